@@ -1,0 +1,32 @@
+r"""scarce — reinforcement learning from scarce experience.
+
+Likelihood-ratio policy search that keeps every trial (Peshkin & Shelton,
+"Learning from Scarce Experience", ICML 2002).
+"""
+
+from scarce.envs import EnvInfo, TabularPOMDP, TabularPOMDPEnv, get_model, list_envs, make
+from scarce.exact import exact_value, value_curve
+from scarce.experience import Episode, Experience
+from scarce.policies import FiniteStateController, ReactivePolicy, parse_policy
+from scarce.sampling import rollouts, sample
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "EnvInfo",
+    "Episode",
+    "Experience",
+    "FiniteStateController",
+    "ReactivePolicy",
+    "TabularPOMDP",
+    "TabularPOMDPEnv",
+    "__version__",
+    "exact_value",
+    "get_model",
+    "list_envs",
+    "make",
+    "parse_policy",
+    "rollouts",
+    "sample",
+    "value_curve",
+]

@@ -1,0 +1,91 @@
+"""``scarce.make``: build an environment by name."""
+
+from __future__ import annotations
+
+import inspect
+from collections.abc import Callable
+from typing import Any, NamedTuple
+
+import gymnasium as gym
+
+from scarce.envs.builtin import bandit_hf, bandit_ht, load_unload
+from scarce.envs.gym_env import TabularPOMDPEnv
+from scarce.envs.model import TabularPOMDP
+
+__all__ = ["BUILTINS", "EnvInfo", "get_model", "list_envs", "make"]
+
+
+class EnvInfo(NamedTuple):
+    """One built-in problem: its name, sizes and a one-line description."""
+
+    name: str
+    n_states: int
+    n_actions: int
+    n_observations: int
+    horizon: int | None
+    discount: float
+    description: str
+
+
+BUILTINS: dict[str, Callable[..., TabularPOMDP]] = {
+    "bandit-ht": bandit_ht,
+    "bandit-hf": bandit_hf,
+    "load-unload": load_unload,
+}
+
+
+DESCRIPTIONS: dict[str, str] = {
+    "bandit-ht": "hidden treasure: a1 mean 1 (rare +1090), a2 pays 0",
+    "bandit-hf": "hidden failure: a1 pays 1, a2 mean 0 (rare -990)",
+    "load-unload": "cart on 5 positions, observe position; optimum 13",
+}
+
+
+def _with_horizon(model: TabularPOMDP, horizon: int | None) -> TabularPOMDP:
+    return model if horizon is None else model.replace(horizon=horizon)
+
+
+def get_model(name: str, **options: Any) -> TabularPOMDP:
+    """The :class:`TabularPOMDP` of a built-in problem, with ``options`` applied.
+
+    Every built-in accepts ``horizon``; other options are those of its builder
+    (for example ``length`` for ``load-unload``). Unknown names or options fail
+    with the allowed values.
+    """
+    if name not in BUILTINS:
+        known = ", ".join(sorted(BUILTINS))
+        raise ValueError(f"unknown environment {name!r}; known environments: {known}")
+    builder = BUILTINS[name]
+    allowed = set(inspect.signature(builder).parameters)
+    horizon = options.pop("horizon", None)
+    unknown = set(options) - allowed
+    if unknown:
+        accepted = ", ".join(sorted(allowed | {"horizon"}))
+        raise ValueError(
+            f"unknown option(s) {', '.join(sorted(unknown))} for {name!r}; accepted: {accepted}"
+        )
+    if horizon is not None and "horizon" in allowed:
+        return builder(horizon=horizon, **options)
+    return _with_horizon(builder(**options), horizon)
+
+
+def make(name: str, **options: Any) -> gym.Env[Any, Any]:
+    """Build an environment by name.
+
+    ``name`` is a built-in problem (see :func:`list_envs`). ``options`` are passed
+    to the problem's builder; ``horizon=H`` changes the number of steps per trial.
+    The tabular model is on ``env.unwrapped.model``.
+    """
+    return TabularPOMDPEnv(get_model(name, **options))
+
+
+def list_envs() -> list[EnvInfo]:
+    """The built-in problems with their sizes."""
+    rows = []
+    for name, builder in BUILTINS.items():
+        m = builder()
+        doc = DESCRIPTIONS.get(name, (builder.__doc__ or "").strip().splitlines()[0])
+        rows.append(
+            EnvInfo(name, m.n_states, m.n_actions, m.n_observations, m.horizon, m.discount, doc)
+        )
+    return rows

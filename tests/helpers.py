@@ -1,0 +1,35 @@
+"""Shared test fixtures: hand-built controllers for the built-in problems."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+
+
+def direction_controller() -> np.ndarray:
+    """Deterministic 2-memory controller for load-unload: memory 0 = going right, 1 = left.
+
+    Shape (M, O, A, M) = (2, 5, 2, 2); action 0 = left, 1 = right.
+    """
+    p = np.zeros((2, 5, 2, 2))
+    for o in range(5):
+        if o == 4:
+            p[0, o, 0, 1] = 1.0  # at the right end: turn round
+        else:
+            p[0, o, 1, 0] = 1.0
+        if o == 0:
+            p[1, o, 1, 0] = 1.0  # at the left end: turn round
+        else:
+            p[1, o, 0, 1] = 1.0
+    return p
+
+
+def deterministic_reactive(n_obs: int, n_actions: int) -> list[np.ndarray]:
+    """Every deterministic reactive policy as an (O, A) table."""
+    out = []
+    for choice in itertools.product(range(n_actions), repeat=n_obs):
+        p = np.zeros((n_obs, n_actions))
+        p[np.arange(n_obs), list(choice)] = 1.0
+        out.append(p)
+    return out
