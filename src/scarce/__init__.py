@@ -7,7 +7,10 @@ Likelihood-ratio policy search that keeps every trial (Peshkin & Shelton,
 from scarce.envs import EnvInfo, TabularPOMDP, TabularPOMDPEnv, get_model, list_envs, make
 from scarce.exact import exact_value, value_curve
 from scarce.experience import Episode, Experience
+from scarce.estimators import effective_sample_size
 from scarce.policies import FiniteStateController, ReactivePolicy, parse_policy
+from scarce.policies.likelihood import log_likelihood, weighted_score
+from scarce.proxy import Estimate, Proxy
 from scarce.sampling import rollouts, sample
 
 __version__ = "0.1.0"
@@ -15,18 +18,23 @@ __version__ = "0.1.0"
 __all__ = [
     "EnvInfo",
     "Episode",
+    "Estimate",
     "Experience",
     "FiniteStateController",
+    "Proxy",
     "ReactivePolicy",
     "TabularPOMDP",
     "TabularPOMDPEnv",
     "__version__",
+    "effective_sample_size",
     "exact_value",
     "get_model",
     "list_envs",
+    "log_likelihood",
     "make",
     "parse_policy",
     "rollouts",
     "sample",
     "value_curve",
+    "weighted_score",
 ]

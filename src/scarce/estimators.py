@@ -1,0 +1,180 @@
+r"""Likelihood-ratio estimators as pure functions of log weights (paper §2.2, DESIGN §2).
+
+Every function takes log importance weights :math:`\ell_i = \log\Phi(h_i|\theta) -
+\log\Phi'_i` (never the weights themselves: with T = 100 the likelihoods reach
+1e-60) and returns an :class:`EstimatorOutput`: the value, the coefficients
+``coef`` such that the gradient is :math:`\sum_i c_i \nabla_\theta \ell_i`
+(per step for the per-decision estimators, where :math:`\ell_{i,t}` is the
+prefix log weight), and the effective sample size. All shift by the largest
+log weight before exponentiating.
+
+* IS: :math:`\hat V = \frac1N \sum_i R_i w_i`.
+* WIS: :math:`\hat V = \sum_i R_i w_i / \sum_i w_i`, gradient
+  :math:`\sum_i w_i (R_i - \hat V)\nabla\ell_i / \sum_i w_i` (paper Table ``evaluate``).
+* PDIS: :math:`\hat V = \frac1N \sum_i \sum_t \gamma^t r_{i,t} w_{i,t}` with prefix weights.
+* PDWIS: :math:`\hat V = \sum_t \sum_i \gamma^t r_{i,t} w_{i,t} / \sum_i w_{i,t}`.
+* ESS: :math:`(\sum w)^2 / \sum w^2`.
+"""
+
+from __future__ import annotations
+
+from typing import Literal, NamedTuple
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+__all__ = [
+    "ESTIMATORS",
+    "EstimatorName",
+    "EstimatorOutput",
+    "effective_sample_size",
+    "estimate",
+    "importance_sampling",
+    "log_mixture_denominator",
+    "per_decision_importance_sampling",
+    "weighted_importance_sampling",
+    "weighted_per_decision_importance_sampling",
+]
+
+FloatArray = NDArray[np.float64]
+EstimatorName = Literal["is", "wis", "pdis", "pdwis"]
+ESTIMATORS: tuple[str, ...] = ("is", "wis", "pdis", "pdwis")
+PER_DECISION: frozenset[str] = frozenset({"pdis", "pdwis"})
+
+
+class EstimatorOutput(NamedTuple):
+    """Value, gradient coefficients on the log weights, and effective sample size."""
+
+    value: float
+    coef: FloatArray
+    ess: float
+
+
+def check_estimator(name: str) -> str:
+    """``name`` if it is a known estimator, else a ``ValueError`` listing them."""
+    if name not in ESTIMATORS:
+        raise ValueError(f"unknown estimator {name!r}; choose one of {', '.join(ESTIMATORS)}")
+    return name
+
+
+def log_mixture_denominator(log_lik: ArrayLike) -> FloatArray:
+    r""":math:`\log \frac1J \sum_j \Phi(h_i|\theta_j)` from ``log_lik[i, j]`` (shape ``(N, J)``).
+
+    The balance-heuristic denominator: the mixture of all behaviour policies.
+    """
+    x = np.asarray(log_lik, dtype=np.float64)
+    top = x.max(axis=1, keepdims=True)
+    top = np.where(np.isfinite(top), top, 0.0)
+    with np.errstate(divide="ignore"):
+        return (top[:, 0] + np.log(np.exp(x - top).sum(axis=1))) - np.log(x.shape[1])
+
+
+def _shifted(log_w: FloatArray, axis: int | None = None) -> tuple[FloatArray, FloatArray]:
+    """``(exp(log_w - max), max)`` with the max taken over ``axis`` (0 if all -inf)."""
+    top = np.max(log_w, axis=axis, keepdims=True) if log_w.size else np.zeros((1,) * log_w.ndim)
+    top = np.where(np.isfinite(top), top, 0.0)
+    return np.exp(log_w - top), top
+
+
+def _check(log_w: ArrayLike, values: ArrayLike, ndim: int) -> tuple[FloatArray, FloatArray]:
+    lw = np.asarray(log_w, dtype=np.float64)
+    v = np.asarray(values, dtype=np.float64)
+    if lw.ndim != ndim or lw.shape != v.shape:
+        kind = "(N,)" if ndim == 1 else "(N, T)"
+        raise ValueError(
+            f"log weights and returns must both have shape {kind}; got {lw.shape} and {v.shape}"
+        )
+    if np.any(np.isnan(lw)) or np.any(lw == np.inf):
+        raise ValueError("log weights must be finite or -inf (zero weight)")
+    return lw, v
+
+
+def effective_sample_size(log_w: ArrayLike) -> float:
+    r"""Kish's effective sample size :math:`(\sum_i w_i)^2 / \sum_i w_i^2`.
+
+    Zero when every weight is zero.
+    """
+    lw = np.asarray(log_w, dtype=np.float64).reshape(-1)
+    if lw.size == 0:
+        return 0.0
+    w, _ = _shifted(lw)
+    s2 = float(np.sum(w * w))
+    return float(np.sum(w)) ** 2 / s2 if s2 > 0 else 0.0
+
+
+def importance_sampling(log_w: ArrayLike, returns: ArrayLike) -> EstimatorOutput:
+    r"""IS: :math:`\frac1N\sum_i R_i w_i`; ``coef[i]`` = :math:`R_i w_i / N`. Unbiased."""
+    lw, r = _check(log_w, returns, 1)
+    n = lw.shape[0]
+    if n == 0:
+        return EstimatorOutput(0.0, np.zeros(0), 0.0)
+    w, top = _shifted(lw)
+    scale = np.exp(top[0])
+    coef = r * w * (scale / n)
+    return EstimatorOutput(float(coef.sum()), coef, effective_sample_size(lw))
+
+
+def weighted_importance_sampling(log_w: ArrayLike, returns: ArrayLike) -> EstimatorOutput:
+    r"""WIS: :math:`\sum_i R_i w_i / \sum_i w_i`.
+
+    ``coef[i]`` = :math:`w_i (R_i - \hat V)/\sum_j w_j` (paper Table ``evaluate``).
+    """
+    lw, r = _check(log_w, returns, 1)
+    if lw.shape[0] == 0:
+        return EstimatorOutput(0.0, np.zeros(0), 0.0)
+    w, _ = _shifted(lw)
+    total = w.sum()
+    if total <= 0:
+        return EstimatorOutput(0.0, np.zeros_like(w), 0.0)
+    p = w / total
+    value = float(p @ r)
+    return EstimatorOutput(value, p * (r - value), effective_sample_size(lw))
+
+
+def per_decision_importance_sampling(
+    log_w_prefix: ArrayLike, rewards: ArrayLike
+) -> EstimatorOutput:
+    r"""PDIS: :math:`\frac1N\sum_i\sum_t \tilde r_{i,t} w_{i,t}`.
+
+    ``log_w_prefix[i, t]`` is the log weight of the prefix up to step ``t``;
+    ``rewards[i, t]`` the discounted reward :math:`\gamma^t r_{i,t}` (0 past
+    the end). ``coef`` has shape ``(N, T)``. ESS is that of the last prefix.
+    """
+    lw, r = _check(log_w_prefix, rewards, 2)
+    n, t = lw.shape
+    if n == 0 or t == 0:
+        return EstimatorOutput(0.0, np.zeros((n, t)), float(n > 0) * n)
+    w, top = _shifted(lw)
+    coef = r * w * (np.exp(top) / n)
+    return EstimatorOutput(float(coef.sum()), coef, effective_sample_size(lw[:, -1]))
+
+
+def weighted_per_decision_importance_sampling(
+    log_w_prefix: ArrayLike, rewards: ArrayLike
+) -> EstimatorOutput:
+    r"""PDWIS: :math:`\sum_t \sum_i \tilde r_{i,t} w_{i,t} / \sum_i w_{i,t}`, normalised per step.
+
+    Shapes as in :func:`per_decision_importance_sampling`; after a history ends
+    its weight stays at its final value and its reward at 0.
+    """
+    lw, r = _check(log_w_prefix, rewards, 2)
+    n, t = lw.shape
+    if n == 0 or t == 0:
+        return EstimatorOutput(0.0, np.zeros((n, t)), float(n))
+    w, _ = _shifted(lw, axis=0)
+    total = w.sum(axis=0, keepdims=True)
+    p = np.divide(w, total, out=np.zeros_like(w), where=total > 0)
+    v_t = (p * r).sum(axis=0, keepdims=True)
+    coef = p * (r - v_t)
+    return EstimatorOutput(float(v_t.sum()), coef, effective_sample_size(lw[:, -1]))
+
+
+def estimate(name: str, log_w: ArrayLike, returns_or_rewards: ArrayLike) -> EstimatorOutput:
+    """Dispatch by estimator name (``is``, ``wis``, ``pdis``, ``pdwis``)."""
+    fn = {
+        "is": importance_sampling,
+        "wis": weighted_importance_sampling,
+        "pdis": per_decision_importance_sampling,
+        "pdwis": weighted_per_decision_importance_sampling,
+    }[check_estimator(name)]
+    return fn(log_w, returns_or_rewards)

@@ -1,0 +1,280 @@
+r"""Policy factors :math:`\Phi(h \mid \theta)` of histories and their scores (DESIGN §3).
+
+:math:`\Phi(h|\theta) = \prod_t \Pr(a_t \mid o_1..o_t, \theta)` is the agent's part
+of a history's probability; the environment's part cancels from every ratio
+(paper §2.2). Two code paths:
+
+* **counts** — reactive policies and ``memory="observed"`` controllers: the
+  log-likelihood is linear in the counts of (m, o, a, m') choices,
+  :math:`\log\Phi = \sum n \log\pi`.
+* **marginal** — controllers with ``memory="marginal"``: the compiled scaled
+  forward pass of :mod:`scarce.policies.kernels`.
+
+Gradients are with respect to the logits ``theta``. For a row with logits
+:math:`z`, :math:`\sigma = \mathrm{softmax}(z)` and
+:math:`\pi = (1-\varepsilon)\sigma + \varepsilon/K`, a loss whose sensitivity
+to the probabilities is :math:`\xi = \pi \odot \partial L/\partial\pi` has
+:math:`\partial L/\partial z_j = \rho_j\xi_j - \sigma_j\sum_k \rho_k\xi_k` with
+:math:`\rho = (1-\varepsilon)\sigma/\pi` (for counts, :math:`\xi = n`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from scarce.experience import Experience
+from scarce.policies.fsc import FiniteStateController
+from scarce.policies.kernels import marginal_adjoint, marginal_forward, marginal_loglik_pairs
+
+__all__ = [
+    "EncodedHistories",
+    "ForwardPass",
+    "encode",
+    "forward",
+    "log_likelihood",
+    "log_likelihood_matrix",
+    "score",
+    "weighted_score",
+]
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+
+
+@dataclass(frozen=True, eq=False)
+class EncodedHistories:
+    """Histories in the form the likelihood code of one policy class needs.
+
+    ``obs``, ``act``: ``(N, T)``; ``lengths``: ``(N,)``. For the counts path,
+    ``index[i, t]`` is the flat index into the ``(M, O, K)`` logits of the
+    choice made at step ``t`` (``-1`` past the end) and ``counts`` is ``(N, P)``.
+    """
+
+    obs: IntArray
+    act: IntArray
+    lengths: IntArray
+    index: IntArray | None
+    counts: FloatArray | None
+
+    def __len__(self) -> int:
+        return int(self.obs.shape[0])
+
+    @property
+    def horizon(self) -> int:
+        """Padded length T."""
+        return int(self.obs.shape[1])
+
+
+def uses_counts(policy: FiniteStateController) -> bool:
+    """True when the log-likelihood is linear in choice counts (reactive or observed memory)."""
+    return policy.n_memory == 1 or policy.memory == "observed"
+
+
+def encode(policy: FiniteStateController, experience: Experience) -> EncodedHistories:
+    """Check ``experience`` against the policy's sizes and encode it.
+
+    Raises ``ValueError`` naming the episode and step of the first observation,
+    action (or, for ``memory="observed"``, memory state) outside the policy.
+    """
+    observed = policy.n_memory > 1 and policy.memory == "observed"
+    experience.check_sizes(policy.n_obs, policy.n_actions, policy.n_memory if observed else None)
+    n, t = experience.observations.shape
+    obs = np.ascontiguousarray(experience.observations)
+    act = np.ascontiguousarray(experience.actions)
+    lengths = np.ascontiguousarray(experience.lengths)
+    if not uses_counts(policy):
+        return EncodedHistories(obs, act, lengths, None, None)
+    n_mem, n_obs, k = policy.shape
+    valid = np.arange(t)[None, :] < lengths[:, None]
+    if observed:
+        m_now = experience.memories[:, :t]
+        m_next = experience.memories[:, 1 : t + 1]
+    else:
+        m_now = np.zeros((n, t), dtype=np.int64)
+        m_next = np.zeros((n, t), dtype=np.int64)
+    flat = (m_now * n_obs + obs) * k + act * n_mem + m_next
+    index = np.where(valid, flat, -1).astype(np.int64)
+    counts = np.zeros((n, policy.n_params))
+    rows = np.broadcast_to(np.arange(n)[:, None], (n, t))
+    np.add.at(counts, (rows[valid], index[valid]), 1.0)
+    return EncodedHistories(obs, act, lengths, index, counts)
+
+
+def _blocks(log_pi: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """``(btilde, logmax)``: per (o, a) block of shape (M, M), scaled by its max."""
+    # log_pi: (..., M, O, A, M) -> (..., O, A, M, M)
+    lp = np.moveaxis(log_pi, -4, -2)
+    logmax = lp.max(axis=(-2, -1))
+    btilde = np.exp(lp - logmax[..., None, None])
+    return np.ascontiguousarray(btilde), np.ascontiguousarray(logmax)
+
+
+@dataclass(frozen=True, eq=False)
+class ForwardPass:
+    r"""Result of one forward pass of a policy over a batch of histories.
+
+    ``loglik``: :math:`\log\Phi(h_i|\theta)`, shape ``(N,)``; ``prefix``:
+    :math:`\log\Phi_t(h_i|\theta)` after each step (frozen past the end), shape
+    ``(N, T)``. The rest is kept for :func:`score`.
+    """
+
+    policy: FiniteStateController
+    theta: FloatArray
+    data: EncodedHistories
+    loglik: FloatArray
+    prefix: FloatArray
+    log_pi: FloatArray
+    btilde: FloatArray | None
+    alpha: FloatArray | None
+
+
+def forward(policy: FiniteStateController, theta: ArrayLike, data: EncodedHistories) -> ForwardPass:
+    """Log-likelihoods (full and prefix) of every history under ``theta``."""
+    theta = policy.check_theta(theta)
+    log_pi = policy.log_probabilities(theta)
+    n, t = data.obs.shape
+    if data.index is not None:
+        flat = log_pi.reshape(-1)
+        steps = np.where(data.index >= 0, flat[np.maximum(data.index, 0)], 0.0)
+        prefix = np.cumsum(steps, axis=1) if t else np.zeros((n, 0))
+        assert data.counts is not None
+        loglik = data.counts @ flat
+        return ForwardPass(policy, theta, data, loglik, prefix, log_pi, None, None)
+    btilde, logmax = _blocks(log_pi)
+    alpha = np.empty((n, t + 1, policy.n_memory))
+    logz = np.empty((n, t))
+    marginal_forward(data.obs, data.act, data.lengths, btilde, logmax, alpha, logz)
+    with np.errstate(invalid="ignore"):
+        prefix = np.cumsum(logz, axis=1) if t else np.zeros((n, 0))
+    loglik = prefix[:, -1].copy() if t else np.zeros(n)
+    return ForwardPass(policy, theta, data, loglik, prefix, log_pi, btilde, alpha)
+
+
+def _logits_gradient(
+    policy: FiniteStateController, log_pi: FloatArray, xi: FloatArray
+) -> FloatArray:
+    """Map :math:`\\xi = \\pi \\odot \\partial L/\\partial\\pi` (``(M, O, K)``) to ``dL/dtheta``."""
+    shape = policy.shape
+    xi = xi.reshape(shape)
+    lp = log_pi.reshape(shape)
+    if policy.floor > 0.0:
+        # sigma = (pi - eps/K) / (1 - eps); rho = (1 - eps) sigma / pi = 1 - (eps/K) / pi
+        pi = np.exp(lp)
+        sigma = (pi - policy.min_probability) / (1.0 - policy.floor)
+        rho = 1.0 - policy.min_probability / pi
+    else:
+        sigma = np.exp(lp)
+        rho = np.ones_like(sigma)
+    rx = rho * xi
+    grad = rx - sigma * rx.sum(axis=-1, keepdims=True)
+    return grad.reshape(-1)
+
+
+def score(fwd: ForwardPass, coef: ArrayLike) -> FloatArray:
+    r"""Weighted score :math:`\sum_i c_i \nabla_\theta \log\Phi(h_i|\theta)`, shape ``(P,)``.
+
+    ``coef`` of shape ``(N,)`` weights full-history scores. Shape ``(N, T)``
+    gives :math:`\sum_{i,t} c_{i,t} \nabla \log\Phi_t(h_i|\theta)` over prefixes
+    (per-decision estimators). No ``N × P`` Jacobian is formed on the marginal path.
+    """
+    c = np.asarray(coef, dtype=np.float64)
+    data = fwd.data
+    n, t = data.obs.shape
+    policy = fwd.policy
+    if c.shape not in ((n,), (n, t)):
+        raise ValueError(f"coef must have shape ({n},) or ({n}, {t}), got {c.shape}")
+    alive = np.isfinite(fwd.loglik)
+    if data.index is not None:
+        assert data.counts is not None
+        if c.ndim == 1:
+            xi = np.where(alive, c, 0.0) @ data.counts
+        else:
+            per_step = _suffix_sums(c)
+            valid = data.index >= 0
+            xi = np.bincount(
+                data.index[valid], weights=per_step[valid], minlength=policy.n_params
+            ).astype(np.float64)
+        return _logits_gradient(policy, fwd.log_pi, xi)
+    per_step = np.broadcast_to(c[:, None], (n, t)) if c.ndim == 1 else _suffix_sums(c)
+    per_step = np.ascontiguousarray(np.where(alive[:, None], per_step, 0.0))
+    assert fwd.btilde is not None and fwd.alpha is not None
+    xi_oamk = np.zeros_like(fwd.btilde)
+    marginal_adjoint(
+        data.obs, data.act, data.lengths, fwd.btilde, fwd.alpha, fwd.loglik, per_step, xi_oamk
+    )
+    xi = np.moveaxis(xi_oamk, -2, -4)  # (O, A, M, M') -> (M, O, A, M')
+    return _logits_gradient(policy, fwd.log_pi, np.ascontiguousarray(xi))
+
+
+def _suffix_sums(c: FloatArray) -> FloatArray:
+    """:math:`D_{i,s} = \\sum_{t \\ge s} c_{i,t}` (a prefix's score counts every step before it)."""
+    return np.cumsum(c[:, ::-1], axis=1)[:, ::-1]
+
+
+def log_likelihood(
+    policy: FiniteStateController, theta: ArrayLike, experience: Experience
+) -> FloatArray:
+    r""":math:`\log\Phi(h_i|\theta)` for every trial in ``experience``, shape ``(N,)``."""
+    return forward(policy, theta, encode(policy, experience)).loglik
+
+
+def weighted_score(
+    policy: FiniteStateController, theta: ArrayLike, experience: Experience, coef: ArrayLike
+) -> FloatArray:
+    r""":math:`\sum_i c_i \nabla_\theta \log\Phi(h_i|\theta)`, shape ``(P,)``.
+
+    ``coef`` of shape ``(N,)`` or ``(N, T)`` as in :func:`score`.
+    """
+    return score(forward(policy, theta, encode(policy, experience)), coef)
+
+
+def log_likelihood_matrix(
+    policy: FiniteStateController,
+    thetas: ArrayLike,
+    data: EncodedHistories,
+    *,
+    pairs: tuple[ArrayLike, ArrayLike] | None = None,
+    prefix: bool = False,
+) -> FloatArray:
+    r"""Log-likelihoods of histories under several policies at once.
+
+    ``thetas`` has shape ``(U, P)``. Without ``pairs``: the full ``(N, U)``
+    matrix :math:`\log\Phi(h_i|\theta_u)` (or ``(N, U, T)`` with ``prefix``).
+    With ``pairs=(hist_index, pol_index)``: only those ``Q`` entries, shape
+    ``(Q,)`` (or ``(Q, T)``).
+    """
+    th = np.atleast_2d(np.asarray(thetas, dtype=np.float64))
+    if th.shape[1] != policy.n_params:
+        raise ValueError(f"thetas must have shape (U, {policy.n_params}), got {th.shape}")
+    n, t = data.obs.shape
+    n_u = th.shape[0]
+    if pairs is None:
+        hist = np.repeat(np.arange(n), n_u)
+        pol = np.tile(np.arange(n_u), n)
+    else:
+        hist = np.asarray(pairs[0], dtype=np.int64).reshape(-1)
+        pol = np.asarray(pairs[1], dtype=np.int64).reshape(-1)
+    log_pi = np.stack([policy.log_probabilities(x) for x in th])  # (U, M, O, A, M)
+    if data.index is not None:
+        flat = log_pi.reshape(n_u, -1)
+        if prefix:
+            steps = np.where(
+                data.index[hist] >= 0, flat[pol[:, None], np.maximum(data.index[hist], 0)], 0.0
+            )
+            out = np.cumsum(steps, axis=1)
+        else:
+            assert data.counts is not None
+            out = np.einsum("qp,qp->q", data.counts[hist], flat[pol])
+    else:
+        btilde, logmax = _blocks(log_pi)
+        out2 = np.empty((hist.shape[0], t if prefix else 1))
+        marginal_loglik_pairs(
+            data.obs, data.act, data.lengths, btilde, logmax, pol, hist, prefix, out2
+        )
+        out = out2 if prefix else out2[:, 0]
+    if pairs is None:
+        return out.reshape((n, n_u, t) if prefix else (n, n_u))
+    return out

@@ -1,0 +1,358 @@
+r"""The proxy environment: stored trials that estimate any policy's value (paper §3).
+
+Every trial is kept with the parameters of the policy that produced it. The
+mixture (balance-heuristic) denominator
+:math:`\log\Phi'_i = \log \frac1N \sum_j \Phi(h_i|\theta_j)` does not depend on
+the policy being evaluated, so it is cached and updated when trials arrive:
+the new history under every stored policy and every stored history under the
+new policy — O(N) likelihood evaluations per added trial, never N × N.
+Identical behaviour parameters are stored once with a multiplicity. Then
+:meth:`Proxy.evaluate` costs one forward and one adjoint pass over the N
+histories (paper Table ``evaluate``, with its inner loop cached away).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from scarce.estimators import PER_DECISION, check_estimator, estimate
+from scarce.experience import PAD, Episode, Experience
+from scarce.policies.fsc import FiniteStateController
+from scarce.policies.likelihood import (
+    EncodedHistories,
+    encode,
+    forward,
+    log_likelihood_matrix,
+    score,
+    uses_counts,
+)
+
+__all__ = ["Estimate", "Proxy"]
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """The proxy's estimate of one policy.
+
+    ``value``: estimated expected return; ``gradient``: its derivative with
+    respect to ``theta`` (shape ``(P,)``); ``ess``: effective sample size of the
+    importance weights; ``n``: number of stored trials used.
+    """
+
+    value: float
+    gradient: FloatArray
+    ess: float
+    n: int
+
+
+class _Rows:
+    """A growable 2-D (or 1-D) array: amortised O(1) appends of row blocks."""
+
+    def __init__(self, width: int | None, dtype: type, fill: float) -> None:
+        self.width = width
+        self.dtype = dtype
+        self.fill = fill
+        shape = (8,) if width is None else (8, width)
+        self.buf: np.ndarray = np.full(shape, fill, dtype=dtype)
+        self.n = 0
+
+    def view(self) -> np.ndarray:
+        return self.buf[: self.n]
+
+    def widen(self, width: int) -> None:
+        assert self.width is not None
+        if width <= self.width:
+            return
+        new: np.ndarray = np.full((self.buf.shape[0], width), self.fill, dtype=self.dtype)
+        new[:, : self.width] = self.buf
+        self.buf, self.width = new, width
+
+    def append(self, rows: np.ndarray) -> None:
+        k = rows.shape[0]
+        if self.n + k > self.buf.shape[0]:
+            cap = max(2 * self.buf.shape[0], self.n + k)
+            shape = (cap,) if self.width is None else (cap, self.width)
+            new: np.ndarray = np.full(shape, self.fill, dtype=self.dtype)
+            new[: self.n] = self.buf[: self.n]
+            self.buf = new
+        if self.width is None:
+            self.buf[self.n : self.n + k] = rows
+        else:
+            self.buf[self.n : self.n + k, : rows.shape[1]] = rows
+        self.n += k
+
+
+class Proxy:
+    r"""Stored trials plus cached mixture denominators: estimates of any policy.
+
+    Parameters
+    ----------
+    policy:
+        The policy class whose parameters are evaluated (and which produced
+        the trials: behaviour parameters are in the same space).
+    estimator:
+        ``"wis"`` (default, the paper's), ``"is"``, ``"pdis"`` or ``"pdwis"``
+        (per-decision: prefix likelihoods with per-prefix mixture denominators).
+    """
+
+    def __init__(self, policy: FiniteStateController, estimator: str = "wis") -> None:
+        if not isinstance(policy, FiniteStateController):
+            raise TypeError("policy must be a ReactivePolicy or FiniteStateController")
+        self.policy = policy
+        self.estimator = check_estimator(estimator)
+        self._per_decision = estimator in PER_DECISION
+        self._counts = uses_counts(policy)
+        self._discount: float | None = None
+        self._t = 0
+        self._obs = _Rows(0, np.int64, PAD)
+        self._act = _Rows(0, np.int64, PAD)
+        self._mem = _Rows(1, np.int64, PAD)
+        self._rew = _Rows(0, np.float64, 0.0)
+        self._disc_rew = _Rows(0, np.float64, 0.0)
+        self._index = _Rows(0, np.int64, -1)
+        self._counts_rows = _Rows(policy.n_params, np.float64, 0.0)
+        self._lengths = _Rows(None, np.int64, 0)
+        self._returns = _Rows(None, np.float64, 0.0)
+        self._behaviour = _Rows(None, np.int64, 0)
+        self._log_sum = _Rows(None, np.float64, -np.inf)  # log sum_u n_u Phi(h_i|theta_u)
+        self._log_sum_prefix = _Rows(0, np.float64, -np.inf)
+        self._thetas = _Rows(policy.n_params, np.float64, 0.0)
+        self._multiplicity: list[int] = []
+        self._lookup: dict[bytes, int] = {}
+
+    # ------------------------------------------------------------- queries
+    def __len__(self) -> int:
+        return self._lengths.n
+
+    def __repr__(self) -> str:
+        return (
+            f"Proxy({self.policy.describe()}, estimator={self.estimator!r}, "
+            f"n={len(self)}, distinct behaviour policies={len(self._multiplicity)})"
+        )
+
+    @property
+    def experience(self) -> Experience:
+        """The stored trials as one :class:`Experience` (a copy)."""
+        if len(self) == 0:
+            return Experience.empty(self._discount or 1.0)
+        return Experience(
+            self._obs.view().copy(), self._act.view().copy(), self._rew.view().copy(),
+            self._mem.view().copy(), self._lengths.view().copy(), self._returns.view().copy(),
+            self._discount or 1.0,
+        )  # fmt: skip
+
+    @property
+    def behaviour_thetas(self) -> FloatArray:
+        """Parameters of the policy that produced each stored trial, shape ``(N, P)``."""
+        return self._thetas.view()[self._behaviour.view()].copy()
+
+    @property
+    def distinct_thetas(self) -> FloatArray:
+        """The distinct behaviour parameters, shape ``(U, P)``."""
+        return self._thetas.view().copy()
+
+    @property
+    def log_denominators(self) -> FloatArray:
+        r"""Cached :math:`\log\Phi'_i = \log\frac1N\sum_j\Phi(h_i|\theta_j)`, shape ``(N,)``."""
+        return self._log_sum.view() - np.log(max(len(self), 1))
+
+    @property
+    def log_denominators_prefix(self) -> FloatArray:
+        """Per-prefix mixture denominators, shape ``(N, T)`` (per-decision estimators only)."""
+        if not self._per_decision:
+            raise AttributeError("prefix denominators are kept only for 'pdis' and 'pdwis'")
+        return self._log_sum_prefix.view() - np.log(max(len(self), 1))
+
+    def _encoded(self) -> EncodedHistories:
+        return EncodedHistories(
+            self._obs.view(), self._act.view(), self._lengths.view(),
+            self._index.view() if self._counts else None,
+            self._counts_rows.view() if self._counts else None,
+        )  # fmt: skip
+
+    # ------------------------------------------------------------- updates
+    def add(self, theta: ArrayLike, episode: Episode | Experience) -> None:
+        """Store one trial produced by the policy ``theta``."""
+        theta = self.policy.check_theta(theta)
+        if isinstance(episode, Episode):
+            exp = Experience.from_episodes([episode])
+        elif isinstance(episode, Experience):
+            exp = episode
+        else:
+            raise TypeError("episode must be an Episode (or an Experience of one trial)")
+        if len(exp) != 1:
+            raise ValueError(f"add takes one trial, got {len(exp)}; use extend for many")
+        self.extend(theta[None, :], exp)
+
+    def extend(self, thetas: ArrayLike, experience: Experience) -> None:
+        """Store trials ``experience`` produced by ``thetas``.
+
+        ``thetas`` has shape ``(K, P)`` (one row per trial) or ``(P,)`` (one
+        policy produced them all).
+
+        All input is checked before anything is stored: a rejected call leaves
+        the proxy unchanged.
+        """
+        if not isinstance(experience, Experience):
+            raise TypeError("experience must be a scarce.Experience")
+        k = len(experience)
+        th = np.asarray(thetas, dtype=np.float64)
+        if th.ndim == 1:
+            th = np.broadcast_to(th, (k, th.shape[0]))
+        if th.ndim != 2 or th.shape != (k, self.policy.n_params):
+            raise ValueError(
+                f"thetas must have shape ({k}, {self.policy.n_params}) (one row per trial) "
+                f"or ({self.policy.n_params},); got {np.shape(thetas)}"
+            )
+        for row in th:
+            self.policy.check_theta(row)
+        if self._discount is not None and k and experience.discount != self._discount:
+            raise ValueError(
+                f"experience has discount {experience.discount}, the proxy holds {self._discount}"
+            )
+        new = encode(self.policy, experience)  # validates sizes
+        if k == 0:
+            return
+        self._commit(th, experience, new)
+
+    def _commit(self, th: FloatArray, exp: Experience, new: EncodedHistories) -> None:
+        k = len(exp)
+        n_old = len(self)
+        # Distinct behaviour policies after the update, and the multiplicity of new ones.
+        ids = np.empty(k, dtype=np.int64)
+        added: list[np.ndarray] = []
+        mult = list(self._multiplicity)
+        lookup = dict(self._lookup)
+        for q in range(k):
+            key = np.ascontiguousarray(th[q]).tobytes()
+            u = lookup.get(key)
+            if u is None:
+                u = len(mult)
+                lookup[key] = u
+                mult.append(0)
+                added.append(th[q])
+            mult[u] += 1
+            ids[q] = u
+        all_thetas = np.concatenate([self._thetas.view(), np.array(added).reshape(-1, th.shape[1])])
+        log_mult = np.log(np.asarray(mult, dtype=np.float64))
+        # (1) new histories under every distinct policy.
+        t_new = max(new.horizon, self._t)
+        pd = self._per_decision
+        mat = log_likelihood_matrix(self.policy, all_thetas, new, prefix=pd)
+        if pd:
+            mat = _pad_prefix(mat, t_new)  # (K, U, T)
+            new_sum_prefix = _logsumexp(mat + log_mult[None, :, None], axis=1)
+            new_sum = new_sum_prefix[:, -1] if t_new else np.zeros(k)
+        else:
+            new_sum = _logsumexp(mat + log_mult[None, :], axis=1)
+        # (2) stored histories under the behaviour policies of the new trials.
+        if n_old:
+            uniq, per = np.unique(ids, return_counts=True)
+            old = self._encoded()
+            hist = np.repeat(np.arange(n_old), uniq.size)
+            pol = np.tile(uniq, n_old)
+            extra = log_likelihood_matrix(
+                self.policy, all_thetas, old, pairs=(hist, pol), prefix=pd
+            )
+            log_per = np.tile(np.log(per.astype(np.float64)), n_old)
+            if pd:
+                extra = extra.reshape(n_old, uniq.size, -1) + log_per.reshape(n_old, -1)[:, :, None]
+                upd_prefix = _logsumexp(extra, axis=1)
+            else:
+                extra = extra.reshape(n_old, uniq.size) + log_per.reshape(n_old, -1)
+                upd = _logsumexp(extra, axis=1)
+        # --- everything computed: now mutate.
+        if t_new > self._t:
+            for rows in (self._obs, self._act, self._rew, self._disc_rew, self._index):
+                rows.widen(t_new)
+            self._mem.widen(t_new + 1)
+            if pd:
+                last = self._log_sum_prefix.view()[:, -1:] if self._t else None
+                self._log_sum_prefix.widen(t_new)
+                if last is not None and n_old:
+                    self._log_sum_prefix.buf[:n_old, self._t :] = last
+            self._t = t_new
+        if n_old:
+            if pd:
+                self._log_sum_prefix.buf[:n_old] = np.logaddexp(
+                    self._log_sum_prefix.buf[:n_old], _pad_prefix(upd_prefix, self._t)
+                )
+                self._log_sum.buf[:n_old] = self._log_sum_prefix.buf[:n_old, -1]
+            else:
+                self._log_sum.buf[:n_old] = np.logaddexp(self._log_sum.buf[:n_old], upd)
+        self._obs.append(exp.observations)
+        self._act.append(exp.actions)
+        self._rew.append(exp.rewards)
+        self._mem.append(exp.memories)
+        steps = np.arange(exp.horizon)
+        self._disc_rew.append(exp.rewards * exp.discount ** steps[None, :])
+        if self._counts:
+            assert new.index is not None and new.counts is not None
+            self._index.append(new.index)
+            self._counts_rows.append(new.counts)
+        self._lengths.append(exp.lengths)
+        self._returns.append(exp.returns)
+        self._behaviour.append(ids)
+        self._log_sum.append(new_sum)
+        if pd:
+            self._log_sum_prefix.append(new_sum_prefix)
+        if added:
+            self._thetas.append(np.array(added))
+        self._multiplicity = mult
+        self._lookup = lookup
+        self._discount = exp.discount
+
+    # ---------------------------------------------------------- evaluation
+    def evaluate(self, theta: ArrayLike, *, gradient: bool = True) -> Estimate:
+        r"""The proxy's estimate of the policy ``theta``: value, gradient, ESS.
+
+        O(N) in the number of stored trials. With ``gradient=False`` the
+        gradient is an empty array and only the forward pass runs. Raises
+        ``ValueError`` when nothing is stored or theta has the wrong length.
+        """
+        theta = self.policy.check_theta(theta)
+        n = len(self)
+        if n == 0:
+            raise ValueError(
+                "the proxy holds no trials yet; add some with proxy.add(theta, episode)"
+            )
+        fwd = forward(self.policy, theta, self._encoded())
+        log_n = np.log(n)
+        if self._per_decision:
+            log_den = self._log_sum_prefix.view() - log_n
+            with np.errstate(invalid="ignore"):
+                log_w = np.where(np.isfinite(fwd.prefix), fwd.prefix - log_den, -np.inf)
+            out = estimate(self.estimator, log_w, self._disc_rew.view())
+        else:
+            log_den = self._log_sum.view() - log_n
+            with np.errstate(invalid="ignore"):
+                log_w = np.where(np.isfinite(fwd.loglik), fwd.loglik - log_den, -np.inf)
+            out = estimate(self.estimator, log_w, self._returns.view())
+        grad = score(fwd, out.coef) if gradient else np.zeros(0)
+        return Estimate(out.value, grad, out.ess, n)
+
+    def value(self, theta: ArrayLike) -> float:
+        """Estimated value only (no gradient)."""
+        return self.evaluate(theta, gradient=False).value
+
+
+def _logsumexp(x: FloatArray, axis: int) -> FloatArray:
+    top = np.max(x, axis=axis, keepdims=True)
+    top = np.where(np.isfinite(top), top, 0.0)
+    with np.errstate(divide="ignore"):
+        return np.squeeze(top, axis=axis) + np.log(np.sum(np.exp(x - top), axis=axis))
+
+
+def _pad_prefix(x: FloatArray, t: int) -> FloatArray:
+    """Extend prefix log-likelihoods along the last axis to length ``t`` by freezing."""
+    if x.shape[-1] >= t:
+        return x
+    if x.shape[-1] == 0:
+        return np.zeros((*x.shape[:-1], t))
+    pad = np.repeat(x[..., -1:], t - x.shape[-1], axis=-1)
+    return np.concatenate([x, pad], axis=-1)

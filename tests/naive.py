@@ -1,0 +1,112 @@
+"""The paper's naive `evaluate` routine (Table `evaluate`), written plainly for tests.
+
+Policy factors are explicit sums over memory sequences (so only for tiny T),
+with their derivatives from the chain rule on each product term. Nothing here
+is shared with the library's likelihood code.
+"""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Sequence
+
+import numpy as np
+
+from scarce import Episode, FiniteStateController
+
+
+def _row_softmax(policy: FiniteStateController, theta: np.ndarray) -> np.ndarray:
+    z = theta.reshape(policy.shape)
+    e = np.exp(z - z.max(axis=-1, keepdims=True))
+    return e / e.sum(axis=-1, keepdims=True)
+
+
+def phi_and_gradient(
+    policy: FiniteStateController, theta: np.ndarray, episode: Episode, steps: int | None = None
+) -> tuple[float, np.ndarray]:
+    """Φ(h|θ) over the first ``steps`` steps and dΦ/dθ, by explicit sums."""
+    sigma = _row_softmax(policy, theta)  # (M, O, K)
+    eps, k_all = policy.floor, policy.n_choices
+    pi = (1 - eps) * sigma + eps / k_all
+    n_mem = policy.n_memory
+    t_len = len(episode) if steps is None else steps
+    obs, act = episode.observations[:t_len], episode.actions[:t_len]
+    if n_mem == 1:
+        sequences: Sequence[tuple[int, ...]] = [(0,) * t_len]
+    elif policy.memory == "observed":
+        sequences = [tuple(int(x) for x in episode.memories[1 : t_len + 1])]
+    else:
+        sequences = list(itertools.product(range(n_mem), repeat=t_len))
+    total = 0.0
+    grad = np.zeros(policy.shape)
+    for seq in sequences:
+        m = int(episode.memories[0]) if policy.memory == "observed" and n_mem > 1 else 0
+        p = 1.0
+        dlog = np.zeros(policy.shape)
+        for t in range(t_len):
+            k = int(act[t]) * n_mem + seq[t]
+            o = int(obs[t])
+            p *= pi[m, o, k]
+            # d log pi_k / d z_j = (1 - eps) sigma_k (delta_kj - sigma_j) / pi_k
+            row = -(1 - eps) * sigma[m, o, k] * sigma[m, o] / pi[m, o, k]
+            row[k] += (1 - eps) * sigma[m, o, k] / pi[m, o, k]
+            dlog[m, o] += row
+            m = seq[t]
+        total += p
+        grad += p * dlog
+    return total, grad.reshape(-1)
+
+
+def naive_evaluate(
+    policy: FiniteStateController,
+    data: Sequence[tuple[np.ndarray, float, Episode]],
+    theta: np.ndarray,
+    estimator: str = "wis",
+) -> tuple[float, np.ndarray]:
+    """Value and gradient of ``theta`` from ``data = [(θ_i, R_i, h_i)]`` by the double loop."""
+    n = len(data)
+    if estimator in ("is", "wis"):
+        v_num, kappa = 0.0, 0.0
+        phis, dphis, dens, rets = [], [], [], []
+        for _, r_i, h_i in data:
+            den = 0.0
+            for th_j, _, _ in data:  # the inner loop the library caches away
+                den += phi_and_gradient(policy, th_j, h_i)[0]
+            den /= n
+            f, df = phi_and_gradient(policy, theta, h_i)
+            phis.append(f)
+            dphis.append(df)
+            dens.append(den)
+            rets.append(r_i)
+            kappa += f / den
+            v_num += r_i * f / den
+        if estimator == "is":
+            value = v_num / n
+            grad = sum(r * df / d for r, df, d in zip(rets, dphis, dens, strict=True)) / n
+            return value, np.asarray(grad)
+        value = v_num / kappa
+        grad = sum((r - value) * df / d for r, df, d in zip(rets, dphis, dens, strict=True))
+        return value, np.asarray(grad) / kappa
+    # per-decision: prefix weights with prefix mixture denominators
+    t_max = max(len(h) for _, _, h in data)
+    value = 0.0
+    grad = np.zeros(policy.n_params)
+    for t in range(t_max):
+        ws, dws, rs = [], [], []
+        for _, _, h_i in data:
+            steps = min(t + 1, len(h_i))
+            den = np.mean([phi_and_gradient(policy, th_j, h_i, steps)[0] for th_j, _, _ in data])
+            f, df = phi_and_gradient(policy, theta, h_i, steps)
+            ws.append(f / den)
+            dws.append(df / den)
+            rew = h_i.rewards[t] * h_i.discount**t if t < len(h_i) else 0.0
+            rs.append(rew)
+        w, dw, r = np.array(ws), np.array(dws), np.array(rs)
+        if estimator == "pdis":
+            value += float(r @ w) / n
+            grad += r @ dw / n
+        else:
+            v_t = float(r @ w) / w.sum()
+            value += v_t
+            grad += (r - v_t) @ dw / w.sum()
+    return value, grad

@@ -1,0 +1,313 @@
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from naive import naive_evaluate
+
+import scarce
+from scarce import FiniteStateController, Proxy, ReactivePolicy, exact_value, rollouts
+from scarce.estimators import log_mixture_denominator
+from scarce.policies.likelihood import encode, log_likelihood_matrix
+
+
+def make_data(
+    policy: FiniteStateController,
+    n_policies: int,
+    per_policy: int,
+    horizon: int,
+    seed: int,
+    env_name: str = "load-unload",
+) -> tuple[list[np.ndarray], scarce.Experience]:
+    env = scarce.make(env_name, horizon=horizon)
+    rng = np.random.default_rng(seed)
+    thetas, parts = [], []
+    for _ in range(n_policies):
+        th = policy.random_params(rng)
+        parts.append(rollouts(env, policy, th, per_policy, rng))
+        thetas += [th] * per_policy
+    return thetas, scarce.Experience.concatenate(parts)
+
+
+POLICIES = [
+    ReactivePolicy(5, 2),
+    ReactivePolicy(5, 2, floor=0.3),
+    FiniteStateController(5, 2, 1),
+    FiniteStateController(5, 2, 2),
+    FiniteStateController(5, 2, 2, floor=0.2, memory="observed"),
+    FiniteStateController(5, 2, 3, floor=0.1),
+    FiniteStateController(5, 2, 3, memory="observed"),
+]
+
+
+@pytest.mark.parametrize("policy", POLICIES, ids=lambda p: f"{p.spec}-{p.memory}-{p.floor}")
+@pytest.mark.parametrize("estimator", ["is", "wis", "pdis", "pdwis"])
+def test_evaluate_matches_the_papers_naive_routine(
+    policy: FiniteStateController, estimator: str
+) -> None:
+    horizon = 4 if policy.n_memory < 3 else 3
+    n_pol, per = (6, 3) if estimator in ("is", "wis") else (4, 2)
+    thetas, exp = make_data(policy, n_pol, per, horizon, seed=policy.n_memory * 7 + len(estimator))
+    proxy = Proxy(policy, estimator)
+    for th, ep in zip(thetas, exp, strict=True):
+        proxy.add(th, ep)
+    data = [(th, ep.ret, ep) for th, ep in zip(thetas, exp, strict=True)]
+    rng = np.random.default_rng(99)
+    for target in (policy.random_params(rng), thetas[0]):
+        est = proxy.evaluate(target)
+        value, grad = naive_evaluate(policy, data, target, estimator)
+        assert est.n == len(data)
+        np.testing.assert_allclose(est.value, value, rtol=1e-9, atol=1e-13)
+        np.testing.assert_allclose(est.gradient, grad, rtol=1e-9, atol=1e-12 * max(1, abs(value)))
+
+
+def test_rewarding_data_is_checked_too() -> None:
+    # With horizon 4 on load-unload returns are mostly 0; check on the bandit too.
+    policy = ReactivePolicy(1, 2, floor=0.2)
+    thetas, exp = make_data(policy, 20, 2, 1, seed=5, env_name="bandit-ht")
+    proxy = Proxy(policy)
+    proxy.extend(np.array(thetas), exp)
+    data = [(th, ep.ret, ep) for th, ep in zip(thetas, exp, strict=True)]
+    target = policy.params(np.array([[0.8, 0.2]]))
+    est = proxy.evaluate(target)
+    value, grad = naive_evaluate(policy, data, target, "wis")
+    assert np.ptp(exp.returns) > 0
+    np.testing.assert_allclose([est.value, *est.gradient], [value, *grad], rtol=1e-9)
+
+
+@pytest.mark.parametrize("estimator", ["is", "wis", "pdis", "pdwis"])
+@pytest.mark.parametrize(
+    "policy",
+    [
+        ReactivePolicy(5, 2, floor=0.1),
+        FiniteStateController(5, 2, 2),
+        FiniteStateController(5, 2, 3, floor=0.2),
+    ],
+    ids=["reactive", "fsc2", "fsc3"],
+)
+def test_gradient_matches_finite_differences(policy: FiniteStateController, estimator: str) -> None:
+    thetas, exp = make_data(policy, 10, 4, 30, seed=3)
+    proxy = Proxy(policy, estimator)
+    proxy.extend(np.array(thetas), exp)
+    theta = policy.random_params(np.random.default_rng(4))
+    grad = proxy.evaluate(theta).gradient
+    h = 1e-5
+    fd = np.array(
+        [
+            (proxy.value(theta + h * e) - proxy.value(theta - h * e)) / (2 * h)
+            for e in np.eye(policy.n_params)
+        ]
+    )
+    np.testing.assert_allclose(grad, fd, rtol=1e-6, atol=1e-8 * np.abs(fd).max())
+
+
+def test_on_policy_wis_is_sample_mean_and_ess_is_n() -> None:
+    policy = FiniteStateController(5, 2, 2)
+    rng = np.random.default_rng(0)
+    theta = policy.random_params(rng)
+    exp = rollouts(scarce.make("load-unload"), policy, theta, 40, rng)
+    proxy = Proxy(policy)
+    proxy.extend(theta, exp)
+    est = proxy.evaluate(theta)
+    assert est.value == pytest.approx(exp.returns.mean(), rel=1e-12)
+    assert est.ess == pytest.approx(40.0, rel=1e-12)
+    assert len(proxy.distinct_thetas) == 1
+
+
+def test_is_is_unbiased() -> None:
+    # 2000 independent data sets of 5 trials from one behaviour policy; the IS
+    # estimate of another policy averages to its exact value (4 standard errors).
+    env = scarce.make("load-unload", horizon=12)
+    model = env.unwrapped.model  # type: ignore[attr-defined]
+    policy = FiniteStateController(5, 2, 2, floor=0.4)
+    rng = np.random.default_rng(2024)
+    behaviour = policy.params(np.full((2, 5, 2, 2), 0.25))
+    target = policy.random_params(rng)
+    truth = exact_value(model, policy.probabilities(target))
+    estimates = []
+    for _ in range(2000):
+        proxy = Proxy(policy, "is")
+        proxy.extend(behaviour, rollouts(env, policy, behaviour, 5, rng))
+        estimates.append(proxy.value(target))
+    mean = np.mean(estimates)
+    se = np.std(estimates, ddof=1) / np.sqrt(len(estimates))
+    assert truth > 0.1
+    assert abs(mean - truth) <= 4 * se, (mean, truth, se)
+
+
+def test_wis_converges_as_n_grows() -> None:
+    env = scarce.make("load-unload", horizon=20)
+    model = env.unwrapped.model  # type: ignore[attr-defined]
+    policy = FiniteStateController(5, 2, 2, floor=0.3)
+    rng = np.random.default_rng(7)
+    behaviours = [policy.random_params(rng) for _ in range(4)]
+    target = policy.random_params(rng)
+    truth = exact_value(model, policy.probabilities(target))
+    errors = {}
+    for n in (20, 2000):
+        errs = []
+        for _ in range(10):
+            proxy = Proxy(policy, "wis")
+            for b in behaviours:
+                proxy.extend(b, rollouts(env, policy, b, n // 4, rng))
+            errs.append(abs(proxy.value(target) - truth))
+        errors[n] = np.mean(errs)
+    # Root-N convergence predicts a 10x drop; demand at least 3x and a small final error.
+    assert errors[2000] * 3 < errors[20]
+    assert errors[2000] < 0.1 * truth, (errors, truth)
+
+
+def test_cached_denominators_equal_full_recomputation_and_batching_is_irrelevant() -> None:
+    policy = FiniteStateController(5, 2, 2)
+    thetas, exp = make_data(policy, 7, 3, 25, seed=11)
+    one_by_one = Proxy(policy, "pdwis")
+    for th, ep in zip(thetas, exp, strict=True):
+        one_by_one.add(th, ep)
+    batched = Proxy(policy, "pdwis")
+    batched.extend(np.array(thetas[:9]), exp.subset(np.arange(9)))
+    batched.extend(np.array(thetas[9:]), exp.subset(np.arange(9, 21)))
+    full = log_likelihood_matrix(policy, np.array(thetas), encode(policy, exp))
+    expected = log_mixture_denominator(full)
+    np.testing.assert_allclose(one_by_one.log_denominators, expected, rtol=1e-12)
+    np.testing.assert_allclose(batched.log_denominators, expected, rtol=1e-12)
+    np.testing.assert_allclose(
+        one_by_one.log_denominators_prefix, batched.log_denominators_prefix, rtol=1e-12
+    )
+    assert len(one_by_one.distinct_thetas) == 7
+    np.testing.assert_array_equal(one_by_one.behaviour_thetas, np.array(thetas))
+
+
+def test_variable_lengths_and_longer_later_episodes() -> None:
+    policy = FiniteStateController(5, 2, 2)
+    rng = np.random.default_rng(0)
+    th1, th2 = policy.random_params(rng), policy.random_params(rng)
+    short = rollouts(scarce.make("load-unload", horizon=3), policy, th1, 3, rng)
+    long = rollouts(scarce.make("load-unload", horizon=4), policy, th2, 3, rng)
+    data = [(th1, e.ret, e) for e in short] + [(th2, e.ret, e) for e in long]
+    for estimator in ("wis", "pdwis"):
+        proxy = Proxy(policy, estimator)
+        proxy.extend(th1, short)
+        proxy.extend(th2, long)
+        target = policy.random_params(rng)
+        est = proxy.evaluate(target)
+        value, grad = naive_evaluate(policy, data, target, estimator)
+        np.testing.assert_allclose(
+            [est.value, *est.gradient], [value, *grad], rtol=1e-9, atol=1e-13
+        )
+    assert proxy.experience.horizon == 4
+    np.testing.assert_array_equal(proxy.experience.lengths, [3, 3, 3, 4, 4, 4])
+
+
+def _reference_loglik(
+    policy: FiniteStateController, theta: np.ndarray, ep: scarce.Episode
+) -> float:
+    """Log-space forward pass in extended precision (np.longdouble)."""
+    z = theta.astype(np.longdouble).reshape(policy.shape)
+    lse = np.log(np.exp(z - z.max(axis=-1, keepdims=True)).sum(axis=-1, keepdims=True))
+    lp = z - z.max(axis=-1, keepdims=True) - lse
+    lp = lp.reshape(policy.n_memory, policy.n_obs, policy.n_actions, policy.n_memory)
+    la = np.full(policy.n_memory, -np.inf, dtype=np.longdouble)
+    la[0] = 0
+    for o, a in zip(ep.observations, ep.actions, strict=True):
+        x = la[:, None] + lp[:, o, a, :]
+        top = x.max(axis=0)
+        la = top + np.log(np.exp(x - top).sum(axis=0))
+    top = la.max()
+    return top + np.log(np.exp(la - top).sum())
+
+
+def test_horizon_3000_is_finite_and_matches_extended_precision() -> None:
+    policy = FiniteStateController(5, 2, 2)
+    env = scarce.make("load-unload", horizon=3000)
+    rng = np.random.default_rng(5)
+    behaviours = [policy.random_params(rng) for _ in range(3)]
+    proxy = Proxy(policy)
+    exps = []
+    for b in behaviours:
+        e = rollouts(env, policy, b, 2, rng)
+        proxy.extend(b, e)
+        exps.append(e)
+    target = behaviours[0] + 0.1 * rng.normal(size=policy.n_params)
+    est = proxy.evaluate(target)
+    assert np.isfinite(est.value) and np.all(np.isfinite(est.gradient))
+    episodes = [ep for e in exps for ep in e]
+    thetas = [b for b in behaviours for _ in range(2)]
+    returns = np.array([ep.ret for ep in episodes], dtype=np.longdouble)
+
+    den = []
+    for ep in episodes:
+        x = np.array([_reference_loglik(policy, t, ep) for t in thetas])
+        den.append(x.max() + np.log(np.exp(x - x.max()).sum()))
+
+    def reference(theta: np.ndarray) -> np.longdouble:
+        ll = np.array([_reference_loglik(policy, theta, ep) for ep in episodes])
+        lw = ll - np.array(den)
+        w = np.exp(lw - lw.max())
+        return (w * returns).sum() / w.sum()
+
+    assert est.value == pytest.approx(float(reference(target)), rel=1e-9)
+    # own likelihoods too: log Phi ~ -2000 here, far below float64's smallest number
+    ll = scarce.policies.likelihood.log_likelihood(policy, target, exps[0])
+    ref = [float(_reference_loglik(policy, target, ep)) for ep in exps[0]]
+    assert max(ll) < -700
+    np.testing.assert_allclose(ll, ref, rtol=1e-11)
+    # gradient against a central difference of the extended-precision reference
+    for j in (0, 7, 23):
+        e = np.zeros(policy.n_params)
+        e[j] = 1e-5
+        fd = float((reference(target + e) - reference(target - e)) / np.longdouble(2e-5))
+        assert est.gradient[j] == pytest.approx(fd, rel=1e-6, abs=1e-9)
+
+
+def test_tiny_probabilities_stay_finite() -> None:
+    policy = FiniteStateController(5, 2, 2)
+    table = np.full((2, 5, 2, 2), 1e-300)
+    table[:, :, 1, 0] = 1 - 3e-300  # "right, memory 0" almost surely
+    theta = policy.params(table)
+    assert policy.probabilities(theta).min() > 0
+    rng = np.random.default_rng(0)
+    behaviour = policy.random_params(rng)
+    exp = rollouts(scarce.make("load-unload", horizon=200), policy, behaviour, 5, rng)
+    proxy = Proxy(policy)
+    proxy.extend(behaviour, exp)
+    lp = np.log(table)
+    theta_exact = lp.reshape(policy.shape) - lp.reshape(policy.shape).mean(axis=-1, keepdims=True)
+    for th in (theta, theta_exact.reshape(-1)):
+        est = proxy.evaluate(th)
+        assert np.isfinite(est.value) and np.all(np.isfinite(est.gradient))
+        ll = scarce.policies.likelihood.log_likelihood(policy, th, exp)
+        assert np.all(np.isfinite(ll))
+
+
+def test_bad_input_is_rejected_and_leaves_the_proxy_unchanged() -> None:
+    policy = FiniteStateController(5, 2, 2)
+    rng = np.random.default_rng(0)
+    theta = policy.random_params(rng)
+    exp = rollouts(scarce.make("load-unload", horizon=10), policy, theta, 3, rng)
+    proxy = Proxy(policy)
+    proxy.extend(theta, exp)
+    before = (proxy.log_denominators.copy(), proxy.experience.observations.copy())
+    with pytest.raises(ValueError, match=r"unknown estimator 'wsi'; choose one of is, wis, pdis"):
+        Proxy(policy, "wsi")
+    with pytest.raises(ValueError, match=r"theta must be a vector of length 40"):
+        proxy.evaluate(np.zeros(12))
+    with pytest.raises(ValueError, match=r"theta must be a vector of length 40"):
+        proxy.add(np.zeros(12), exp.episode(0))
+    bad_obs = scarce.Episode.from_arrays([0, 1, 7], [1, 1, 0], [0.0, 0.0, 0.0])
+    with pytest.raises(ValueError, match=r"episode 0, step 2: observation 7 is outside 0..4"):
+        proxy.add(theta, bad_obs)
+    bad_act = scarce.Episode.from_arrays([0, 1, 2], [1, 2, 0], [0.0, 0.0, 0.0])
+    with pytest.raises(ValueError, match=r"episode 0, step 1: action 2 is outside 0..1"):
+        proxy.add(theta, bad_act)
+    with pytest.raises(ValueError, match=r"thetas must have shape \(3, 40\)"):
+        proxy.extend(np.zeros((2, 40)), exp)
+    with pytest.raises(ValueError, match=r"add takes one trial, got 3"):
+        proxy.add(theta, exp)
+    with pytest.raises(ValueError, match="holds no trials"):
+        Proxy(policy).evaluate(theta)
+    observed = Proxy(FiniteStateController(5, 2, 2, memory="observed"))
+    no_memory = scarce.Episode.from_arrays([0, 1], [1, 1], [0.0, 0.0])
+    with pytest.raises(ValueError, match=r"memory -1 is outside 0..1"):
+        observed.add(theta, no_memory)
+    assert len(proxy) == 3
+    np.testing.assert_array_equal(proxy.log_denominators, before[0])
+    np.testing.assert_array_equal(proxy.experience.observations, before[1])
