@@ -20,7 +20,7 @@ from collections.abc import Callable
 import numpy as np
 
 import scarce
-from scarce.policies.kernels import marginal_forward
+from scarce.policies.kernels import marginal_forward_full
 from scarce.policies.likelihood import _blocks, encode
 
 POLICY = scarce.FiniteStateController(5, 2, 2)
@@ -111,12 +111,12 @@ def main() -> None:
         proxy, _ = build(n, min(100, n), rng)
         data = encode(POLICY, proxy.experience)
         alpha = np.empty((n, data.horizon + 1, 2))
-        logz = np.empty((n, data.horizon))
+        out = np.empty(n)
 
-        def bare(data=data, alpha=alpha, logz=logz) -> None:  # type: ignore[no-untyped-def]
+        def bare(data=data, alpha=alpha, out=out) -> None:  # type: ignore[no-untyped-def]
             # the probabilities and one compiled forward pass: what evaluate needs for its value
-            b, lm = _blocks(POLICY.log_probabilities(target))
-            marginal_forward(data.obs, data.act, data.lengths, b, lm, alpha, logz)
+            b, _ = _blocks(POLICY.log_probabilities(target))
+            marginal_forward_full(data.block, data.lengths, b, alpha, out)
 
         t_eval = best_time(lambda: proxy.evaluate(target))  # noqa: B023
         t_fwd = best_time(bare)

@@ -5,9 +5,9 @@ Likelihood-ratio policy search that keeps every trial (Peshkin & Shelton,
 """
 
 from scarce.envs import EnvInfo, TabularPOMDP, TabularPOMDPEnv, get_model, list_envs, make
+from scarce.estimators import effective_sample_size
 from scarce.exact import exact_value, value_curve
 from scarce.experience import Episode, Experience
-from scarce.estimators import effective_sample_size
 from scarce.policies import FiniteStateController, ReactivePolicy, parse_policy
 from scarce.policies.likelihood import log_likelihood, weighted_score
 from scarce.proxy import Estimate, Proxy

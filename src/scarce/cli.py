@@ -4,15 +4,24 @@ from __future__ import annotations
 
 import functools
 import json
+import time
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any, TypeVar
 
+import numpy as np
 import typer
 from rich.console import Console
+from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 from rich.table import Table
 
 import scarce
 from scarce.envs import list_envs
+from scarce.estimators import ESTIMATORS
+from scarce.io import save_policy
+from scarce.learn import ALGORITHMS, TrialRecord, learn
+from scarce.policies import parse_policy
+from scarce.sampling import model_of
 
 app = typer.Typer(
     name="scarce",
@@ -76,6 +85,176 @@ def envs(
             r.description,
         )
     Console().print(table)
+
+
+def _choice(name: str, value: str, allowed: tuple[str, ...]) -> str:
+    if value not in allowed:
+        raise ValueError(f"{name} must be one of {', '.join(allowed)}; got {value!r}")
+    return value
+
+
+def _env_sizes(env: Any) -> tuple[int, int]:
+    model = model_of(env)
+    if model is not None:
+        return model.n_observations, model.n_actions
+    return int(env.observation_space.n), int(env.action_space.n)
+
+
+@app.command("learn")
+@friendly_errors
+def learn_cmd(
+    env_name: str = typer.Argument(..., metavar="ENV", help="Environment (see `scarce envs`)."),
+    policy_spec: str = typer.Option("fsc:2", "--policy", help="reactive or fsc:M."),
+    samples: int = typer.Option(150, "--samples", help="Number of trials N."),
+    p_star: float = typer.Option(0.5, "--p-star", help="Probability of trying θ* (0..1)."),
+    estimator: str = typer.Option("wis", "--estimator", help="is, wis, pdis or pdwis."),
+    algorithm: str = typer.Option(
+        "proxy", "--algorithm", help="proxy, reinforce or reinforce-explore."
+    ),
+    lr: float = typer.Option(0.1, "--lr", help="REINFORCE step size."),
+    restarts: int = typer.Option(2, "--restarts", help="Random restarts per optimisation."),
+    floor: float = typer.Option(0.0, "--floor", help="Probability floor ε (each ≥ ε/K)."),
+    horizon: int | None = typer.Option(None, "--horizon", help="Steps per trial."),
+    seed: int = typer.Option(0, "--seed", help="Random seed."),
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON object on stdout."),
+    save: Path | None = typer.Option(None, "--save", help="Write the learned policy (JSON)."),
+) -> None:
+    """Learn a policy from scarce trials (the paper's `learn`, or a REINFORCE baseline)."""
+    if samples < 1:
+        raise ValueError(f"--samples must be >= 1, got {samples}")
+    if not 0.0 <= p_star <= 1.0:
+        raise ValueError(f"--p-star must be in [0, 1], got {p_star}")
+    _choice("--estimator", estimator, ESTIMATORS)
+    _choice("--algorithm", algorithm, ALGORITHMS)
+    options = {} if horizon is None else {"horizon": horizon}
+    env = scarce.make(env_name, **options)
+    n_obs, n_actions = _env_sizes(env)
+    policy = parse_policy(policy_spec, n_obs, n_actions, floor=floor)
+    t0 = time.perf_counter()
+    progress = Progress(
+        TextColumn("[bold]learn[/]"),
+        BarColumn(),
+        TextColumn("{task.completed}/{task.total} trials"),
+        TextColumn("estimate {task.fields[estimate]:.4g} · ESS {task.fields[ess]:.1f}"),
+        TextColumn("· value {task.fields[value]}"),
+        TimeElapsedColumn(),
+        TimeRemainingColumn(),
+        console=console,
+        transient=as_json,
+    )
+    with progress:
+        task = progress.add_task("learn", total=samples, estimate=float("nan"), ess=0.0, value="-")
+
+        def update(r: TrialRecord) -> None:
+            value = "-" if r.exact_value is None else f"{r.exact_value:.4g}"
+            progress.update(task, advance=1, estimate=r.estimate, ess=r.ess, value=value)
+
+        result = learn(
+            env, policy, samples, p_star=p_star, estimator=estimator, seed=seed,
+            algorithm=algorithm, restarts=restarts, lr=lr, callback=update,
+        )  # fmt: skip
+    seconds = time.perf_counter() - t0
+    if save is not None:
+        save_policy(
+            save, policy, result.theta, env=env_name, algorithm=algorithm, samples=samples,
+            seed=seed, estimate=result.estimate, exact_value=result.exact_value,
+        )  # fmt: skip
+    doc = {
+        "env": env_name,
+        "policy": policy.spec,
+        "floor": policy.floor,
+        "algorithm": algorithm,
+        "estimator": estimator if algorithm == "proxy" else "is",
+        "p_star": p_star,
+        "samples": samples,
+        "seed": seed,
+        "estimate": result.estimate,
+        "exact_value": result.exact_value,
+        "ess": result.ess,
+        "theta": np.asarray(result.theta).tolist(),
+        "seconds": seconds,
+        "saved": None if save is None else str(save),
+    }
+    if as_json:
+        typer.echo(json.dumps(doc))
+        return
+    table = Table(title=f"{algorithm} on {env_name}, {policy.describe()}")
+    for col in ("samples", "estimate", "exact value", "ESS", "seconds"):
+        table.add_column(col, justify="right")
+    exact = "n/a" if result.exact_value is None else f"{result.exact_value:.4f}"
+    table.add_row(str(samples), f"{result.estimate:.4f}", exact, f"{result.ess:.1f}",
+                  f"{seconds:.1f}")  # fmt: skip
+    Console().print(table)
+    if save is not None:
+        console.print(f"saved the learned policy to {save}")
+
+
+@app.command("bound")
+@friendly_errors
+def bound_cmd(
+    horizon: int = typer.Option(..., "--horizon", help="Horizon T (steps per trial)."),
+    epsilon: float = typer.Option(..., "--epsilon", help="Accuracy ε of the value estimates."),
+    delta: float = typer.Option(..., "--delta", help="Failure probability δ in (0, 1)."),
+    v_max: float = typer.Option(1.0, "--v-max", help="Largest return V_max."),
+    c_low: float = typer.Option(0.1, "--c-low", help="Smallest action probability."),
+    c_high: float = typer.Option(0.9, "--c-high", help="Largest action probability."),
+    metric_entropy: float = typer.Option(1.0, "--metric-entropy", help="𝒦(Θ), for Table 1."),
+    covering_number: float | None = typer.Option(
+        None, "--covering-number", help="𝒩(Θ, ε/8) for the WIS PAC bound (default exp(𝒦))."
+    ),
+    vc_dim: float = typer.Option(1.0, "--vc-dim", help="VC(Θ), for Table 1."),
+    eta: str = typer.Option("paper", "--eta", help="paper | uniform-two-action | a number."),
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON object on stdout."),
+    plot: Path | None = typer.Option(None, "--plot", help="Draw both Table-1 bounds vs T (PNG)."),
+) -> None:
+    """How much to sample: the paper's §5 bounds (Table 1 and the WIS PAC bound)."""
+    from scarce import bounds
+
+    eta_choice: Any = eta
+    if eta not in ("paper", "uniform-two-action"):
+        try:
+            eta_choice = float(eta)
+        except ValueError:
+            raise ValueError(
+                f"--eta must be paper, uniform-two-action or a number, got {eta!r}"
+            ) from None
+    cov = covering_number if covering_number is not None else float(np.exp(metric_entropy))
+    lr = bounds.likelihood_ratio_bound(epsilon, delta, horizon, c_low, v_max, metric_entropy)
+    rt = bounds.reusable_trajectories_bound(epsilon, delta, horizon, v_max, vc_dim)
+    pac = bounds.wis_sample_complexity(
+        epsilon, delta, horizon, c_low, c_high, v_max, cov, eta=eta_choice
+    )
+    doc = {
+        "horizon": horizon, "epsilon": epsilon, "delta": delta, "v_max": v_max,
+        "c_low": c_low, "c_high": c_high, "metric_entropy": metric_entropy,
+        "covering_number": cov, "vc_dim": vc_dim, "eta": eta,
+        "eta_value": bounds.eta_value(horizon, c_low, c_high, eta_choice),
+        "likelihood_ratio": lr, "reusable_trajectories": rt, "wis_pac_samples": pac,
+        "wis_pac_delta": bounds.wis_pac_delta(
+            pac, epsilon, horizon, c_low, c_high, v_max, cov, eta=eta_choice
+        ),
+    }  # fmt: skip
+    if plot is not None:
+        from scarce.experiments.plots import plot_bounds
+
+        plot_bounds(plot, epsilon=epsilon, delta=delta, v_max=v_max, c_low=c_low,
+                    metric_entropy=metric_entropy, vc_dim=vc_dim,
+                    max_horizon=max(2 * horizon, 20))  # fmt: skip
+        doc["plot"] = str(plot)
+    if as_json:
+        typer.echo(json.dumps(doc))
+        return
+    table = Table(
+        title=f"sample sizes for ε={epsilon:g}, δ={delta:g}, T={horizon}, V_max={v_max:g}"
+    )
+    table.add_column("bound")
+    table.add_column("N (trials)", justify="right")
+    table.add_row("likelihood ratio (Table 1)", f"{lr:.4g}")
+    table.add_row("reusable trajectories (Table 1)", f"{rt:.4g}")
+    table.add_row(f"WIS PAC (§5, η={doc['eta_value']:.3g})", f"{pac:,}")
+    Console().print(table)
+    if plot is not None:
+        console.print(f"wrote {plot}")
 
 
 if __name__ == "__main__":  # pragma: no cover

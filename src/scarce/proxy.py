@@ -115,7 +115,9 @@ class Proxy:
         self._rew = _Rows(0, np.float64, 0.0)
         self._disc_rew = _Rows(0, np.float64, 0.0)
         self._index = _Rows(0, np.int64, -1)
-        self._counts_rows = _Rows(policy.n_params, np.float64, 0.0)
+        self._block = _Rows(0, np.int64, -1)
+        width = policy.n_params if self._counts else policy.n_obs * policy.n_actions
+        self._counts_rows = _Rows(width, np.float64, 0.0)  # choice or (o, a) counts
         self._lengths = _Rows(None, np.int64, 0)
         self._returns = _Rows(None, np.float64, 0.0)
         self._behaviour = _Rows(None, np.int64, 0)
@@ -170,9 +172,8 @@ class Proxy:
 
     def _encoded(self) -> EncodedHistories:
         return EncodedHistories(
-            self._obs.view(), self._act.view(), self._lengths.view(),
-            self._index.view() if self._counts else None,
-            self._counts_rows.view() if self._counts else None,
+            self._block.view(), self._lengths.view(),
+            self._index.view() if self._counts else None, self._counts_rows.view(),
         )  # fmt: skip
 
     # ------------------------------------------------------------- updates
@@ -268,7 +269,7 @@ class Proxy:
                 upd = _logsumexp(extra, axis=1)
         # --- everything computed: now mutate.
         if t_new > self._t:
-            for rows in (self._obs, self._act, self._rew, self._disc_rew, self._index):
+            for rows in (self._obs, self._act, self._rew, self._disc_rew, self._index, self._block):
                 rows.widen(t_new)
             self._mem.widen(t_new + 1)
             if pd:
@@ -291,10 +292,10 @@ class Proxy:
         self._mem.append(exp.memories)
         steps = np.arange(exp.horizon)
         self._disc_rew.append(exp.rewards * exp.discount ** steps[None, :])
-        if self._counts:
-            assert new.index is not None and new.counts is not None
+        self._block.append(new.block)
+        self._counts_rows.append(new.counts)
+        if new.index is not None:
             self._index.append(new.index)
-            self._counts_rows.append(new.counts)
         self._lengths.append(exp.lengths)
         self._returns.append(exp.returns)
         self._behaviour.append(ids)
@@ -321,9 +322,9 @@ class Proxy:
             raise ValueError(
                 "the proxy holds no trials yet; add some with proxy.add(theta, episode)"
             )
-        fwd = forward(self.policy, theta, self._encoded())
+        fwd = forward(self.policy, theta, self._encoded(), prefix=self._per_decision)
         log_n = np.log(n)
-        if self._per_decision:
+        if fwd.prefix is not None:
             log_den = self._log_sum_prefix.view() - log_n
             with np.errstate(invalid="ignore"):
                 log_w = np.where(np.isfinite(fwd.prefix), fwd.prefix - log_den, -np.inf)

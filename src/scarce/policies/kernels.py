@@ -1,17 +1,20 @@
 r"""Compiled (numba) likelihood kernels for finite-state controllers (DESIGN §3).
 
-Memory is marginalised by a scaled forward pass over memory states. For a
-history with observations :math:`o_s` and actions :math:`a_s`, let
-:math:`B_s[m, m'] = \pi(a_s, m' \mid m, o_s)`. With :math:`\hat\alpha_0 = e_0`,
+Memory is marginalised by a scaled forward pass over memory states. A history
+is a sequence of blocks :math:`b_s = o_s A + a_s` (observation, action); with
+:math:`B_s[m, m'] = \pi(a_s, m' \mid m, o_s)` and :math:`\hat\alpha_0 = e_0`,
 
 .. math:: u_s = \hat\alpha_{s-1} B_s,\quad z_s = \textstyle\sum u_s,\quad
           \hat\alpha_s = u_s / z_s,\quad \log\Phi_t = \textstyle\sum_{s\le t} \log z_s .
 
-Each :math:`B_s` is divided by its largest entry before use (its log is added
-back), so policies with probabilities down to 1e-300 neither underflow nor
-lose precision. Gradients use reverse-mode differentiation of this recursion
-(an adjoint pass equivalent to forward–backward): for a loss
-:math:`L = \sum_s D_s \log z_s` it returns :math:`\xi = \pi \odot \partial L/\partial \pi`.
+Each block matrix is divided by its largest entry before use (its log is
+added back), so policies with probabilities down to 1e-300 neither underflow
+nor lose precision. Gradients use reverse-mode differentiation of this
+recursion (an adjoint pass, equivalent to forward–backward): for a loss
+:math:`L = \sum_s D_s \log z_s` it accumulates :math:`\xi = \pi \odot \partial L/\partial \pi`.
+
+Arrays: ``block`` ``(N, T)`` int64 (``-1`` past each length), ``btilde``
+``(O·A, M, M)``, ``logmax`` ``(O·A,)``, ``alpha`` ``(N, T+1, M)``.
 """
 
 from __future__ import annotations
@@ -19,20 +22,115 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["marginal_adjoint", "marginal_forward", "marginal_loglik_pairs"]
+__all__ = [
+    "marginal_adjoint",
+    "marginal_adjoint_full",
+    "marginal_forward",
+    "marginal_forward_full",
+    "marginal_loglik_pairs",
+]
+
+#: Lazily rescaled recursions renormalise when their sum leaves [_SMALL, _LARGE].
+_SMALL = 1e-150
+_LARGE = 1e150
 
 
 @njit(cache=True)
-def marginal_forward(obs, act, lengths, btilde, logmax, alpha, logz):  # type: ignore[no-untyped-def]
-    r"""Scaled forward pass over N histories for one policy.
+def marginal_forward_full(block, lengths, btilde, alpha, out):  # type: ignore[no-untyped-def]
+    r"""Forward pass with lazy rescaling: the fast path for full-history weights.
 
-    ``btilde[o, a, m, m']`` is :math:`\pi/\max` per (o, a) block, ``logmax[o, a]`` the
-    log of that max. Writes ``alpha[i, s, :]`` (:math:`\hat\alpha_s`, shape ``(N, T+1, M)``)
-    and ``logz[i, s]`` (true :math:`\log z_{s+1}`, shape ``(N, T)``); ``-inf`` marks a
-    history of zero likelihood. Returns nothing.
+    ``alpha[i, s]`` is :math:`\alpha_s` up to a positive factor (rescaled only
+    when its sum leaves [1e-150, 1e150], so no division sits on the recursion's
+    critical path); ``out[i]`` = :math:`\log \sum_m \alpha_T[m]` plus the logs of
+    the rescalings, *without* the per-block log maxima (add them from the
+    (o, a) counts). ``-inf`` marks a history of zero likelihood.
     """
-    n, t_max = obs.shape
-    n_mem = btilde.shape[2]
+    n = block.shape[0]
+    n_mem = btilde.shape[1]
+    u = np.empty(n_mem)
+    for i in range(n):
+        for m in range(n_mem):
+            alpha[i, 0, m] = 0.0
+            u[m] = 0.0
+        alpha[i, 0, 0] = 1.0
+        u[0] = 1.0
+        log_scale = 0.0
+        total = 1.0
+        for s in range(lengths[i]):
+            j = block[i, s]
+            total = 0.0
+            for k in range(n_mem):
+                acc = 0.0
+                for m in range(n_mem):
+                    acc += alpha[i, s, m] * btilde[j, m, k]
+                alpha[i, s + 1, k] = acc
+                total += acc
+            if total < _SMALL or total > _LARGE:
+                if total == 0.0:
+                    break
+                inv = 1.0 / total
+                for k in range(n_mem):
+                    alpha[i, s + 1, k] *= inv
+                log_scale += np.log(total)
+                total = 1.0
+        out[i] = log_scale + np.log(total) if total > 0.0 else -np.inf
+
+
+@njit(cache=True)
+def marginal_adjoint_full(block, lengths, btilde, alpha, loglik, coef, xi):  # type: ignore[no-untyped-def]
+    r"""Expected choice counts for full-history scores: ``xi[j] += c_i ξ_{i,s}`` over steps.
+
+    Backward pass :math:`\beta_{s-1} = B_s \beta_s` (lazily rescaled) with
+    :math:`\xi_s[m, k] = \alpha_{s-1}[m] B_s[m,k] \beta_s[k] / (\alpha_{s-1} \cdot \beta_{s-1})`,
+    which is free of every scale factor. ``alpha`` from :func:`marginal_forward_full`;
+    ``coef`` shape ``(N,)``; histories whose ``loglik`` is ``-inf`` are skipped.
+    """
+    n = block.shape[0]
+    n_mem = btilde.shape[1]
+    beta = np.empty(n_mem)
+    nxt = np.empty(n_mem)
+    for i in range(n):
+        c = coef[i]
+        length = lengths[i]
+        if length == 0 or loglik[i] == -np.inf or c == 0.0:
+            continue
+        for k in range(n_mem):
+            beta[k] = 1.0
+        for s in range(length - 1, -1, -1):
+            j = block[i, s]
+            den = 0.0
+            big = 0.0
+            for m in range(n_mem):
+                acc = 0.0
+                for k in range(n_mem):
+                    acc += btilde[j, m, k] * beta[k]
+                nxt[m] = acc
+                den += alpha[i, s, m] * acc
+                big += acc
+            scale = c / den
+            for m in range(n_mem):
+                am = alpha[i, s, m] * scale
+                for k in range(n_mem):
+                    xi[j, m, k] += am * btilde[j, m, k] * beta[k]
+            if big < _SMALL or big > _LARGE:
+                inv = 1.0 / big
+                for m in range(n_mem):
+                    beta[m] = nxt[m] * inv
+            else:
+                for m in range(n_mem):
+                    beta[m] = nxt[m]
+
+
+@njit(cache=True)
+def marginal_forward(block, lengths, btilde, logmax, alpha, ztilde, logz):  # type: ignore[no-untyped-def]
+    r"""Scaled forward pass that also keeps every step's log normaliser.
+
+    As :func:`marginal_forward_full`, and ``logz[i, s]`` = true :math:`\log z_{s+1}`
+    (``0`` past the end, ``-inf`` once the likelihood is zero), so prefix
+    log-likelihoods are its cumulative sums.
+    """
+    n, t_max = block.shape
+    n_mem = btilde.shape[1]
     u = np.empty(n_mem)
     for i in range(n):
         for m in range(n_mem):
@@ -43,94 +141,84 @@ def marginal_forward(obs, act, lengths, btilde, logmax, alpha, logz):  # type: i
             if dead:
                 logz[i, s] = -np.inf
                 continue
-            o = obs[i, s]
-            a = act[i, s]
+            j = block[i, s]
+            b = btilde[j]
             z = 0.0
             for k in range(n_mem):
                 acc = 0.0
                 for m in range(n_mem):
-                    acc += alpha[i, s, m] * btilde[o, a, m, k]
+                    acc += alpha[i, s, m] * b[m, k]
                 u[k] = acc
                 z += acc
+            ztilde[i, s] = z
             if z > 0.0:
                 inv = 1.0 / z
                 for k in range(n_mem):
                     alpha[i, s + 1, k] = u[k] * inv
-                logz[i, s] = np.log(z) + logmax[o, a]
+                logz[i, s] = np.log(z) + logmax[j]
             else:
                 dead = True
                 logz[i, s] = -np.inf
-                for k in range(n_mem):
-                    alpha[i, s + 1, k] = 0.0
         for s in range(lengths[i], t_max):
             logz[i, s] = 0.0
 
 
 @njit(cache=True)
-def marginal_adjoint(obs, act, lengths, btilde, alpha, loglik, coef, xi):  # type: ignore[no-untyped-def]
-    r"""Accumulate :math:`\xi \mathrel{+}= \pi \odot \partial L / \partial \pi`.
-
-    ``xi`` has the layout of ``btilde``: ``(O, A, M, M')``.
+def marginal_adjoint(block, lengths, btilde, alpha, ztilde, loglik, coef, xi):  # type: ignore[no-untyped-def]
+    r"""Accumulate :math:`\xi \mathrel{+}= \pi \odot \partial L / \partial \pi` into ``xi``.
 
     :math:`L = \sum_i \sum_s D_{i,s} \log z_{i,s}` with ``coef[i, s]`` = :math:`D_{i,s}`
-    (shape ``(N, T)``). ``alpha`` comes from :func:`marginal_forward` with the
-    same ``btilde``; histories whose ``loglik`` is ``-inf`` are skipped.
+    (shape ``(N, T)``; a broadcast view is fine). ``alpha`` and ``ztilde`` come
+    from a forward pass with the same ``btilde``; histories whose ``loglik`` is
+    ``-inf`` are skipped. ``xi`` has the layout of ``btilde``.
     """
-    n = obs.shape[0]
-    n_mem = btilde.shape[2]
+    n = block.shape[0]
+    n_mem = btilde.shape[1]
     g = np.zeros(n_mem)
     v = np.empty(n_mem)
     for i in range(n):
         length = lengths[i]
-        if length == 0:
-            continue
-        if loglik[i] == -np.inf:
+        if length == 0 or loglik[i] == -np.inf:
             continue
         for m in range(n_mem):
             g[m] = 0.0
         for s in range(length - 1, -1, -1):
-            o = obs[i, s]
-            a = act[i, s]
-            # z~ recomputed from alpha (cheaper than storing it).
-            z = 0.0
-            for k in range(n_mem):
-                acc = 0.0
-                for m in range(n_mem):
-                    acc += alpha[i, s, m] * btilde[o, a, m, k]
-                z += acc
+            j = block[i, s]
+            b = btilde[j]
+            x = xi[j]
             ga = 0.0
             for k in range(n_mem):
                 ga += g[k] * alpha[i, s + 1, k]
             d = coef[i, s]
-            inv = 1.0 / z
+            inv = 1.0 / ztilde[i, s]
             for k in range(n_mem):
                 v[k] = (d + g[k] - ga) * inv
             for m in range(n_mem):
                 am = alpha[i, s, m]
                 acc = 0.0
                 for k in range(n_mem):
-                    bv = btilde[o, a, m, k] * v[k]
-                    xi[o, a, m, k] += am * bv
+                    bv = b[m, k] * v[k]
+                    x[m, k] += am * bv
                     acc += bv
                 g[m] = acc
 
 
 @njit(cache=True)
-def marginal_loglik_pairs(obs, act, lengths, btilde, logmax, pol_index, hist_index, prefix, out):  # type: ignore[no-untyped-def]
+def marginal_loglik_pairs(block, lengths, btilde, logmax, pol_index, hist_index, prefix, out):  # type: ignore[no-untyped-def]
     r"""Log-likelihoods of history ``hist_index[q]`` under policy ``pol_index[q]``.
 
-    ``btilde`` has shape ``(U, O, A, M, M)`` and ``logmax`` ``(U, O, A)`` for U policies.
-    With ``prefix`` True, ``out[q, t]`` is :math:`\log\Phi_{t+1}` (prefix up to step
-    ``t``, frozen past the history's end; shape ``(Q, T)``); otherwise ``out[q, 0]``
-    is the full :math:`\log\Phi`.
+    ``btilde`` has shape ``(U, O·A, M, M)`` and ``logmax`` ``(U, O·A)`` for U
+    policies. With ``prefix`` True, ``out[q, t]`` is :math:`\log\Phi` of the prefix
+    up to step ``t`` (frozen past the history's end; shape ``(Q, T)``);
+    otherwise ``out[q, 0]`` is the full :math:`\log\Phi`.
     """
     n_q = pol_index.shape[0]
-    t_max = obs.shape[1]
-    n_mem = btilde.shape[3]
+    t_max = block.shape[1]
+    n_mem = btilde.shape[2]
     alpha = np.empty(n_mem)
     u = np.empty(n_mem)
     for q in range(n_q):
-        j = pol_index[q]
+        p = pol_index[q]
         i = hist_index[q]
         for m in range(n_mem):
             alpha[m] = 0.0
@@ -138,21 +226,20 @@ def marginal_loglik_pairs(obs, act, lengths, btilde, logmax, pol_index, hist_ind
         total = 0.0
         length = lengths[i]
         for s in range(length):
-            o = obs[i, s]
-            a = act[i, s]
+            j = block[i, s]
             if total > -np.inf:
                 z = 0.0
                 for k in range(n_mem):
                     acc = 0.0
                     for m in range(n_mem):
-                        acc += alpha[m] * btilde[j, o, a, m, k]
+                        acc += alpha[m] * btilde[p, j, m, k]
                     u[k] = acc
                     z += acc
                 if z > 0.0:
                     inv = 1.0 / z
                     for k in range(n_mem):
                         alpha[k] = u[k] * inv
-                    total += np.log(z) + logmax[j, o, a]
+                    total += np.log(z) + logmax[p, j]
                 else:
                     total = -np.inf
             if prefix:

@@ -27,7 +27,13 @@ from numpy.typing import ArrayLike, NDArray
 
 from scarce.experience import Experience
 from scarce.policies.fsc import FiniteStateController
-from scarce.policies.kernels import marginal_adjoint, marginal_forward, marginal_loglik_pairs
+from scarce.policies.kernels import (
+    marginal_adjoint,
+    marginal_adjoint_full,
+    marginal_forward,
+    marginal_forward_full,
+    marginal_loglik_pairs,
+)
 
 __all__ = [
     "EncodedHistories",
@@ -48,24 +54,25 @@ IntArray = NDArray[np.int64]
 class EncodedHistories:
     """Histories in the form the likelihood code of one policy class needs.
 
-    ``obs``, ``act``: ``(N, T)``; ``lengths``: ``(N,)``. For the counts path,
-    ``index[i, t]`` is the flat index into the ``(M, O, K)`` logits of the
-    choice made at step ``t`` (``-1`` past the end) and ``counts`` is ``(N, P)``.
+    ``block[i, t]`` = ``o * A + a`` at step ``t`` (``-1`` past the end), shape
+    ``(N, T)``; ``lengths``: ``(N,)``. For the counts path, ``index[i, t]`` is
+    the flat index into the ``(M, O, K)`` logits of the choice made at step
+    ``t`` (``-1`` past the end) and ``counts`` is ``(N, P)``. For the marginal
+    path ``counts`` holds the (o, a) counts, shape ``(N, O·A)``.
     """
 
-    obs: IntArray
-    act: IntArray
+    block: IntArray
     lengths: IntArray
     index: IntArray | None
-    counts: FloatArray | None
+    counts: FloatArray
 
     def __len__(self) -> int:
-        return int(self.obs.shape[0])
+        return int(self.block.shape[0])
 
     @property
     def horizon(self) -> int:
         """Padded length T."""
-        return int(self.obs.shape[1])
+        return int(self.block.shape[1])
 
 
 def uses_counts(policy: FiniteStateController) -> bool:
@@ -82,13 +89,17 @@ def encode(policy: FiniteStateController, experience: Experience) -> EncodedHist
     observed = policy.n_memory > 1 and policy.memory == "observed"
     experience.check_sizes(policy.n_obs, policy.n_actions, policy.n_memory if observed else None)
     n, t = experience.observations.shape
-    obs = np.ascontiguousarray(experience.observations)
-    act = np.ascontiguousarray(experience.actions)
+    obs = experience.observations
+    act = experience.actions
     lengths = np.ascontiguousarray(experience.lengths)
-    if not uses_counts(policy):
-        return EncodedHistories(obs, act, lengths, None, None)
-    n_mem, n_obs, k = policy.shape
     valid = np.arange(t)[None, :] < lengths[:, None]
+    rows = np.broadcast_to(np.arange(n)[:, None], (n, t))
+    block = np.where(valid, obs * policy.n_actions + act, -1).astype(np.int64)
+    if not uses_counts(policy):
+        oa = np.zeros((n, policy.n_obs * policy.n_actions))
+        np.add.at(oa, (rows[valid], block[valid]), 1.0)
+        return EncodedHistories(block, lengths, None, oa)
+    n_mem, n_obs, k = policy.shape
     if observed:
         m_now = experience.memories[:, :t]
         m_next = experience.memories[:, 1 : t + 1]
@@ -98,15 +109,20 @@ def encode(policy: FiniteStateController, experience: Experience) -> EncodedHist
     flat = (m_now * n_obs + obs) * k + act * n_mem + m_next
     index = np.where(valid, flat, -1).astype(np.int64)
     counts = np.zeros((n, policy.n_params))
-    rows = np.broadcast_to(np.arange(n)[:, None], (n, t))
     np.add.at(counts, (rows[valid], index[valid]), 1.0)
-    return EncodedHistories(obs, act, lengths, index, counts)
+    return EncodedHistories(block, lengths, index, counts)
 
 
 def _blocks(log_pi: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """``(btilde, logmax)``: per (o, a) block of shape (M, M), scaled by its max."""
-    # log_pi: (..., M, O, A, M) -> (..., O, A, M, M)
-    lp = np.moveaxis(log_pi, -4, -2)
+    """``(btilde, logmax)``: per (o, a) block of shape (M, M), scaled by its max.
+
+    ``log_pi`` ``(..., M, O, A, M)`` gives ``btilde`` ``(..., O·A, M, M)`` and
+    ``logmax`` ``(..., O·A)``.
+    """
+    lp = np.moveaxis(log_pi, -4, -2)  # (..., O, A, M, M)
+    lead = lp.shape[:-4]
+    n_oa = lp.shape[-4] * lp.shape[-3]
+    lp = lp.reshape(*lead, n_oa, lp.shape[-2], lp.shape[-1])
     logmax = lp.max(axis=(-2, -1))
     btilde = np.exp(lp - logmax[..., None, None])
     return np.ascontiguousarray(btilde), np.ascontiguousarray(logmax)
@@ -118,39 +134,53 @@ class ForwardPass:
 
     ``loglik``: :math:`\log\Phi(h_i|\theta)`, shape ``(N,)``; ``prefix``:
     :math:`\log\Phi_t(h_i|\theta)` after each step (frozen past the end), shape
-    ``(N, T)``. The rest is kept for :func:`score`.
+    ``(N, T)``, or None when not asked for. The rest is kept for :func:`score`.
     """
 
     policy: FiniteStateController
     theta: FloatArray
     data: EncodedHistories
     loglik: FloatArray
-    prefix: FloatArray
+    prefix: FloatArray | None
     log_pi: FloatArray
     btilde: FloatArray | None
     alpha: FloatArray | None
+    ztilde: FloatArray | None
 
 
-def forward(policy: FiniteStateController, theta: ArrayLike, data: EncodedHistories) -> ForwardPass:
-    """Log-likelihoods (full and prefix) of every history under ``theta``."""
+def forward(
+    policy: FiniteStateController,
+    theta: ArrayLike,
+    data: EncodedHistories,
+    *,
+    prefix: bool = True,
+) -> ForwardPass:
+    """Log-likelihoods of every history under ``theta`` (and of every prefix, if asked)."""
     theta = policy.check_theta(theta)
     log_pi = policy.log_probabilities(theta)
-    n, t = data.obs.shape
+    n, t = data.block.shape
     if data.index is not None:
         flat = log_pi.reshape(-1)
-        steps = np.where(data.index >= 0, flat[np.maximum(data.index, 0)], 0.0)
-        prefix = np.cumsum(steps, axis=1) if t else np.zeros((n, 0))
-        assert data.counts is not None
+        pre = None
+        if prefix:
+            steps = np.where(data.index >= 0, flat[np.maximum(data.index, 0)], 0.0)
+            pre = np.cumsum(steps, axis=1) if t else np.zeros((n, 0))
         loglik = data.counts @ flat
-        return ForwardPass(policy, theta, data, loglik, prefix, log_pi, None, None)
+        return ForwardPass(policy, theta, data, loglik, pre, log_pi, None, None, None)
     btilde, logmax = _blocks(log_pi)
     alpha = np.empty((n, t + 1, policy.n_memory))
-    logz = np.empty((n, t))
-    marginal_forward(data.obs, data.act, data.lengths, btilde, logmax, alpha, logz)
-    with np.errstate(invalid="ignore"):
-        prefix = np.cumsum(logz, axis=1) if t else np.zeros((n, 0))
-    loglik = prefix[:, -1].copy() if t else np.zeros(n)
-    return ForwardPass(policy, theta, data, loglik, prefix, log_pi, btilde, alpha)
+    if prefix:
+        ztilde = np.empty((n, t))
+        logz = np.empty((n, t))
+        marginal_forward(data.block, data.lengths, btilde, logmax, alpha, ztilde, logz)
+        with np.errstate(invalid="ignore"):
+            pre = np.cumsum(logz, axis=1) if t else np.zeros((n, 0))
+        loglik = pre[:, -1].copy() if t else np.zeros(n)
+        return ForwardPass(policy, theta, data, loglik, pre, log_pi, btilde, alpha, ztilde)
+    loglik = np.empty(n)
+    marginal_forward_full(data.block, data.lengths, btilde, alpha, loglik)
+    loglik += data.counts @ logmax
+    return ForwardPass(policy, theta, data, loglik, None, log_pi, btilde, alpha, None)
 
 
 def _logits_gradient(
@@ -182,13 +212,12 @@ def score(fwd: ForwardPass, coef: ArrayLike) -> FloatArray:
     """
     c = np.asarray(coef, dtype=np.float64)
     data = fwd.data
-    n, t = data.obs.shape
+    n, t = data.block.shape
     policy = fwd.policy
     if c.shape not in ((n,), (n, t)):
         raise ValueError(f"coef must have shape ({n},) or ({n}, {t}), got {c.shape}")
     alive = np.isfinite(fwd.loglik)
     if data.index is not None:
-        assert data.counts is not None
         if c.ndim == 1:
             xi = np.where(alive, c, 0.0) @ data.counts
         else:
@@ -198,13 +227,23 @@ def score(fwd: ForwardPass, coef: ArrayLike) -> FloatArray:
                 data.index[valid], weights=per_step[valid], minlength=policy.n_params
             ).astype(np.float64)
         return _logits_gradient(policy, fwd.log_pi, xi)
-    per_step = np.broadcast_to(c[:, None], (n, t)) if c.ndim == 1 else _suffix_sums(c)
-    per_step = np.ascontiguousarray(np.where(alive[:, None], per_step, 0.0))
+    c = np.where(alive if c.ndim == 1 else alive[:, None], c, 0.0)
     assert fwd.btilde is not None and fwd.alpha is not None
-    xi_oamk = np.zeros_like(fwd.btilde)
-    marginal_adjoint(
-        data.obs, data.act, data.lengths, fwd.btilde, fwd.alpha, fwd.loglik, per_step, xi_oamk
-    )
+    xi_blocks = np.zeros_like(fwd.btilde)
+    if fwd.ztilde is None:
+        if c.ndim == 2:
+            raise ValueError("per-prefix coefficients need forward(..., prefix=True)")
+        marginal_adjoint_full(
+            data.block, data.lengths, fwd.btilde, fwd.alpha, fwd.loglik, c, xi_blocks
+        )
+    else:
+        per_step = np.broadcast_to(c[:, None], (n, t)) if c.ndim == 1 else _suffix_sums(c)
+        marginal_adjoint(
+            data.block, data.lengths, fwd.btilde, fwd.alpha, fwd.ztilde, fwd.loglik, per_step,
+            xi_blocks,
+        )  # fmt: skip
+    n_mem = policy.n_memory
+    xi_oamk = xi_blocks.reshape(policy.n_obs, policy.n_actions, n_mem, n_mem)
     xi = np.moveaxis(xi_oamk, -2, -4)  # (O, A, M, M') -> (M, O, A, M')
     return _logits_gradient(policy, fwd.log_pi, np.ascontiguousarray(xi))
 
@@ -249,7 +288,7 @@ def log_likelihood_matrix(
     th = np.atleast_2d(np.asarray(thetas, dtype=np.float64))
     if th.shape[1] != policy.n_params:
         raise ValueError(f"thetas must have shape (U, {policy.n_params}), got {th.shape}")
-    n, t = data.obs.shape
+    n, t = data.block.shape
     n_u = th.shape[0]
     if pairs is None:
         hist = np.repeat(np.arange(n), n_u)
@@ -271,9 +310,7 @@ def log_likelihood_matrix(
     else:
         btilde, logmax = _blocks(log_pi)
         out2 = np.empty((hist.shape[0], t if prefix else 1))
-        marginal_loglik_pairs(
-            data.obs, data.act, data.lengths, btilde, logmax, pol, hist, prefix, out2
-        )
+        marginal_loglik_pairs(data.block, data.lengths, btilde, logmax, pol, hist, prefix, out2)
         out = out2 if prefix else out2[:, 0]
     if pairs is None:
         return out.reshape((n, n_u, t) if prefix else (n, n_u))

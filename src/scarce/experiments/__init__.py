@@ -1,0 +1,1 @@
+"""Experiments kept apart from the library: paper reproductions, sweeps and plots."""

@@ -1,0 +1,458 @@
+r"""The ``learn`` loop (paper §3, Table ``learn``; DESIGN §1) and its REINFORCE instances.
+
+.. code-block:: text
+
+    learn(N):  D = (), θ* = random policy
+               for i in 1..N:
+                   θ  = pick_sample(D, θ*)
+                   R,h = sample(θ)
+                   D  = add_data(D, (θ, R, h))
+                   θ* = optimize(D, θ*)
+
+The three routines are replaceable strategies:
+
+* :class:`UniformExplore` — the paper's ``pick_sample``: θ* with probability
+  p*, otherwise a policy drawn uniformly from the policy space;
+* :func:`keep_all` / :func:`keep_last` — ``add_data``;
+* :class:`FullOptimizer` — full optimisation of the proxy estimate (L-BFGS,
+  warm start plus restarts); :class:`GradientStep` — one step (REINFORCE).
+
+``algorithm="reinforce"`` is Williams' REINFORCE: pick θ*, keep the newest
+trial only, one IS-gradient step of decreasing size. ``"reinforce-explore"``
+is Meuleau et al.'s variant: the trial comes from a mixture of θ* and a random
+policy and the step is corrected by the likelihood ratio.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from typing import Any, Literal, Protocol
+
+import gymnasium as gym
+import numpy as np
+from numpy.typing import NDArray
+from scipy.optimize import minimize
+
+from scarce.envs.model import TabularPOMDP
+from scarce.estimators import check_estimator
+from scarce.exact import exact_value
+from scarce.experience import Episode
+from scarce.policies.fsc import FiniteStateController
+from scarce.policies.likelihood import forward, score
+from scarce.proxy import Estimate, Proxy
+from scarce.sampling import model_of, sample
+
+__all__ = [
+    "ALGORITHMS",
+    "FullOptimizer",
+    "GradientStep",
+    "LearnResult",
+    "MixtureExplore",
+    "TrialRecord",
+    "UniformExplore",
+    "iter_learn",
+    "keep_all",
+    "keep_last",
+    "learn",
+]
+
+FloatArray = NDArray[np.float64]
+Algorithm = Literal["proxy", "reinforce", "reinforce-explore"]
+ALGORITHMS: tuple[str, ...] = ("proxy", "reinforce", "reinforce-explore")
+
+
+# --------------------------------------------------------------------- results
+@dataclass(frozen=True)
+class TrialRecord:
+    """What happened at trial ``i`` (1-based) of a learn run.
+
+    ``theta``: parameters of the policy tried; ``ret``: its return;
+    ``exploit``: whether ``pick_sample`` chose θ*; ``theta_star``: the best
+    policy after optimising; ``estimate``/``ess``: the proxy's estimate of it;
+    ``exact_value``: its true value when the environment has a model, else None.
+    """
+
+    i: int
+    theta: FloatArray
+    ret: float
+    exploit: bool
+    theta_star: FloatArray
+    estimate: float
+    ess: float
+    exact_value: float | None
+    seconds: float
+
+
+@dataclass(frozen=True)
+class LearnResult:
+    """Outcome of :func:`learn`: the final θ*, its estimate and value, and every trial."""
+
+    theta: FloatArray
+    estimate: float
+    ess: float
+    exact_value: float | None
+    records: tuple[TrialRecord, ...]
+    policy: FiniteStateController
+    algorithm: str
+    seconds: float
+
+    @property
+    def curve(self) -> FloatArray:
+        """Exact value of θ* after each trial, shape ``(N,)`` (NaN without a model)."""
+        return np.array([np.nan if r.exact_value is None else r.exact_value for r in self.records])
+
+    @property
+    def returns(self) -> FloatArray:
+        """Return of each trial, shape ``(N,)``."""
+        return np.array([r.ret for r in self.records])
+
+
+# ----------------------------------------------------------------- strategies
+class PickSample(Protocol):
+    """``pick_sample``: the parameters of the next policy to try, and whether it is θ*."""
+
+    def __call__(
+        self,
+        policy: FiniteStateController,
+        proxy: Proxy,
+        theta_star: FloatArray,
+        i: int,
+        rng: np.random.Generator,
+    ) -> tuple[FloatArray, bool]: ...
+
+
+class Optimize(Protocol):
+    """``optimize``: the new θ* and the proxy's estimate of it."""
+
+    def __call__(
+        self, proxy: Proxy, theta_star: FloatArray, i: int, rng: np.random.Generator
+    ) -> tuple[FloatArray, Estimate]: ...
+
+
+AddData = Callable[[Proxy, FloatArray, Episode], Proxy]
+
+
+@dataclass(frozen=True)
+class UniformExplore:
+    """The paper's ``pick_sample`` (§4): θ* w.p. ``p_star``, else a uniformly random policy."""
+
+    p_star: float = 0.5
+
+    def __post_init__(self) -> None:
+        _check_probability("p_star", self.p_star)
+
+    def __call__(
+        self,
+        policy: FiniteStateController,
+        proxy: Proxy,
+        theta_star: FloatArray,
+        i: int,
+        rng: np.random.Generator,
+    ) -> tuple[FloatArray, bool]:
+        if rng.random() < self.p_star:
+            return theta_star.copy(), True
+        return policy.random_params(rng), False
+
+
+@dataclass(frozen=True)
+class MixtureExplore:
+    """Meuleau's exploration: the table ``p·π(θ*) + (1 − p)·π(random)``, one trial.
+
+    The mixed table is a policy of the same class, so the trial enters the
+    proxy with its own parameters and is corrected by the likelihood ratio.
+    """
+
+    p_star: float = 0.5
+
+    def __post_init__(self) -> None:
+        _check_probability("p_star", self.p_star)
+
+    def __call__(
+        self,
+        policy: FiniteStateController,
+        proxy: Proxy,
+        theta_star: FloatArray,
+        i: int,
+        rng: np.random.Generator,
+    ) -> tuple[FloatArray, bool]:
+        mixed = self.p_star * policy.probabilities(theta_star) + (1 - self.p_star) * (
+            policy.probabilities(policy.random_params(rng))
+        )
+        return policy.params(mixed), self.p_star == 1.0
+
+
+def keep_all(proxy: Proxy, theta: FloatArray, episode: Episode) -> Proxy:
+    """``add_data`` of the paper's algorithm: remember every trial."""
+    proxy.add(theta, episode)
+    return proxy
+
+
+def keep_last(proxy: Proxy, theta: FloatArray, episode: Episode) -> Proxy:
+    """``add_data`` of REINFORCE: forget everything but the newest trial."""
+    fresh = Proxy(proxy.policy, proxy.estimator)
+    fresh.add(theta, episode)
+    return fresh
+
+
+@dataclass(frozen=True)
+class FullOptimizer:
+    """Full optimisation of the proxy estimate (paper §3): L-BFGS-B on the logits.
+
+    Starts from the previous θ*, from the behaviour policy of the best return
+    seen, and from ``restarts`` uniformly random policies; the best estimate
+    wins (the previous θ* is kept unless beaten). Logits are boxed to
+    ``[-logit_bound, logit_bound]`` so near-deterministic policies stay finite.
+    """
+
+    restarts: int = 2
+    max_iter: int = 60
+    logit_bound: float = 10.0
+    tol: float = 1e-8
+
+    def __post_init__(self) -> None:
+        if int(self.restarts) != self.restarts or self.restarts < 0:
+            raise ValueError(f"restarts must be a non-negative integer, got {self.restarts!r}")
+        if int(self.max_iter) != self.max_iter or self.max_iter < 1:
+            raise ValueError(f"max_iter must be a positive integer, got {self.max_iter!r}")
+        if not self.logit_bound > 0:
+            raise ValueError(f"logit_bound must be > 0, got {self.logit_bound!r}")
+
+    def __call__(
+        self, proxy: Proxy, theta_star: FloatArray, i: int, rng: np.random.Generator
+    ) -> tuple[FloatArray, Estimate]:
+        policy = proxy.policy
+        b = self.logit_bound
+        starts = [np.clip(theta_star, -b, b)]
+        returns = proxy.experience.returns
+        if len(returns):
+            best = int(np.argmax(returns))
+            starts.append(np.clip(proxy.behaviour_thetas[best], -b, b))
+        starts += [np.clip(policy.random_params(rng), -b, b) for _ in range(self.restarts)]
+        bounds = [(-b, b)] * policy.n_params
+
+        def objective(x: FloatArray) -> tuple[float, FloatArray]:
+            est = proxy.evaluate(x)
+            return -est.value, -est.gradient
+
+        best_theta = starts[0]
+        best_est = proxy.evaluate(best_theta)
+        for x0 in starts:
+            res = minimize(
+                objective, x0, jac=True, method="L-BFGS-B", bounds=bounds,
+                options={"maxiter": self.max_iter, "ftol": self.tol, "gtol": 1e-10},
+            )  # fmt: skip
+            theta = np.asarray(res.x, dtype=np.float64)
+            est = proxy.evaluate(theta)
+            if est.value > best_est.value + 1e-12:
+                best_theta, best_est = theta, est
+        return best_theta, best_est
+
+
+@dataclass(frozen=True)
+class GradientStep:
+    r"""One step of gradient ascent on the IS estimate (REINFORCE's ``optimize``).
+
+    Step size :math:`\text{lr} / \sqrt{i}`. With ``baseline`` the returns are
+    centred on the running mean of all returns seen so far (state kept in
+    ``history``), which lowers the variance without biasing the gradient.
+    """
+
+    lr: float = 0.1
+    baseline: bool = True
+    history: list[float] = field(default_factory=list, compare=False, repr=False)
+
+    def __post_init__(self) -> None:
+        if not self.lr > 0:
+            raise ValueError(f"lr must be > 0, got {self.lr!r}")
+
+    def __call__(
+        self, proxy: Proxy, theta_star: FloatArray, i: int, rng: np.random.Generator
+    ) -> tuple[FloatArray, Estimate]:
+        policy = proxy.policy
+        exp = proxy.experience
+        self.history.extend(float(r) for r in exp.returns[-1:])
+        b = float(np.mean(self.history[:-1])) if self.baseline and len(self.history) > 1 else 0.0
+        est = proxy.evaluate(theta_star)
+        # IS weight of each stored trial for θ*: Φ(h|θ*) / Φ'(h)
+        fwd = forward(policy, theta_star, _encoded(proxy), prefix=False)
+        w = np.exp(fwd.loglik - proxy.log_denominators)
+        grad = score(fwd, w * (exp.returns - b) / len(exp))
+        step = self.lr / np.sqrt(i)
+        return theta_star + step * grad, Estimate(est.value, grad, est.ess, est.n)
+
+
+def _encoded(proxy: Proxy) -> Any:
+    return proxy._encoded()
+
+
+# ------------------------------------------------------------------- the loop
+def _check_probability(name: str, value: float) -> None:
+    if not (0.0 <= float(value) <= 1.0):
+        raise ValueError(f"{name} must be in [0, 1], got {value!r}")
+
+
+def _check_env(env: gym.Env[Any, Any], policy: FiniteStateController) -> TabularPOMDP | None:
+    model = model_of(env)
+    if model is not None:
+        n_obs, n_act = model.n_observations, model.n_actions
+    else:
+        for name, space in (("observation", env.observation_space), ("action", env.action_space)):
+            if not isinstance(space, gym.spaces.Discrete):
+                raise ValueError(f"unsupported {name} space {space}: scarce needs spaces.Discrete")
+        n_obs = int(env.observation_space.n)  # type: ignore[attr-defined]
+        n_act = int(env.action_space.n)  # type: ignore[attr-defined]
+    if (policy.n_obs, policy.n_actions) != (n_obs, n_act):
+        raise ValueError(
+            f"policy sizes (O={policy.n_obs}, A={policy.n_actions}) do not match the "
+            f"environment (O={n_obs}, A={n_act})"
+        )
+    return model
+
+
+def strategies(
+    algorithm: str,
+    *,
+    p_star: float,
+    restarts: int,
+    max_iter: int,
+    lr: float,
+    baseline: bool,
+) -> tuple[PickSample, AddData, Optimize, str]:
+    """The (pick_sample, add_data, optimize, estimator override) of a named algorithm."""
+    if algorithm == "proxy":
+        return UniformExplore(p_star), keep_all, FullOptimizer(restarts, max_iter), ""
+    if algorithm == "reinforce":
+        return UniformExplore(1.0), keep_last, GradientStep(lr, baseline), "is"
+    if algorithm == "reinforce-explore":
+        return MixtureExplore(p_star), keep_last, GradientStep(lr, baseline), "is"
+    raise ValueError(f"unknown algorithm {algorithm!r}; choose one of {', '.join(ALGORITHMS)}")
+
+
+def iter_learn(
+    env: gym.Env[Any, Any],
+    policy: FiniteStateController,
+    n_samples: int,
+    *,
+    p_star: float = 0.5,
+    estimator: str = "wis",
+    seed: int | np.random.Generator = 0,
+    algorithm: str = "proxy",
+    restarts: int = 2,
+    max_iter: int = 60,
+    lr: float = 0.1,
+    baseline: bool = True,
+    horizon: int | None = None,
+    pick_sample: PickSample | None = None,
+    add_data: AddData | None = None,
+    optimize: Optimize | None = None,
+    proxy: Proxy | None = None,
+) -> Iterator[TrialRecord]:
+    r"""Run the learn loop, yielding a :class:`TrialRecord` after every trial.
+
+    Parameters
+    ----------
+    env:
+        A Gymnasium environment with ``Discrete`` spaces (tabular models run in
+        compiled code and report exact values of θ*).
+    policy:
+        The policy class searched.
+    n_samples:
+        Number of trials N in the environment.
+    p_star:
+        Probability of trying θ* rather than a uniformly random policy (§4).
+    estimator:
+        ``wis`` (the paper's), ``is``, ``pdis`` or ``pdwis``.
+    seed:
+        Seed or generator; everything random is drawn from it.
+    algorithm:
+        ``proxy`` (the paper's), ``reinforce`` or ``reinforce-explore``.
+    restarts, max_iter:
+        Random restarts and L-BFGS iterations per optimisation (``proxy``).
+    lr, baseline:
+        Step size and running-mean baseline (REINFORCE variants).
+    horizon:
+        Steps per trial (default: the model's horizon).
+    pick_sample, add_data, optimize:
+        Replace the algorithm's routines.
+    proxy:
+        Start from stored trials (logged data); a new empty proxy by default.
+    """
+    if int(n_samples) != n_samples or n_samples < 0:
+        raise ValueError(f"n_samples must be a non-negative integer, got {n_samples!r}")
+    _check_probability("p_star", p_star)
+    check_estimator(estimator)
+    pick, add, opt, forced = strategies(
+        algorithm, p_star=p_star, restarts=restarts, max_iter=max_iter, lr=lr, baseline=baseline
+    )
+    pick = pick_sample or pick
+    add = add_data or add
+    opt = optimize or opt
+    model = _check_env(env, policy)
+    rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+    data = proxy if proxy is not None else Proxy(policy, forced or estimator)
+    if proxy is not None and proxy.policy != policy:
+        raise ValueError("the proxy's policy class differs from the policy being learned")
+    theta_star = policy.random_params(rng)
+    if len(data):
+        theta_star, _ = opt(data, theta_star, 0, rng)
+    for i in range(1, int(n_samples) + 1):
+        t0 = time.perf_counter()
+        theta, exploit = pick(policy, data, theta_star, i, rng)
+        episode = sample(env, policy, theta, rng, horizon=horizon)
+        data = add(data, theta, episode)
+        theta_star, est = opt(data, theta_star, i, rng)
+        exact = (
+            exact_value(model, policy.probabilities(theta_star), horizon)
+            if model is not None
+            else None
+        )
+        yield TrialRecord(
+            i, theta, episode.ret, exploit, theta_star.copy(), est.value, est.ess, exact,
+            time.perf_counter() - t0,
+        )  # fmt: skip
+
+
+def learn(
+    env: gym.Env[Any, Any],
+    policy: FiniteStateController,
+    n_samples: int,
+    *,
+    p_star: float = 0.5,
+    estimator: str = "wis",
+    seed: int | np.random.Generator = 0,
+    algorithm: str = "proxy",
+    restarts: int = 2,
+    max_iter: int = 60,
+    lr: float = 0.1,
+    baseline: bool = True,
+    horizon: int | None = None,
+    pick_sample: PickSample | None = None,
+    add_data: AddData | None = None,
+    optimize: Optimize | None = None,
+    proxy: Proxy | None = None,
+    callback: Callable[[TrialRecord], None] | None = None,
+) -> LearnResult:
+    """Run the learn loop to the end; see :func:`iter_learn` for the parameters.
+
+    ``callback`` is called with each :class:`TrialRecord` (for progress bars).
+    """
+    t0 = time.perf_counter()
+    records = []
+    for record in iter_learn(
+        env, policy, n_samples, p_star=p_star, estimator=estimator, seed=seed,
+        algorithm=algorithm, restarts=restarts, max_iter=max_iter, lr=lr, baseline=baseline,
+        horizon=horizon, pick_sample=pick_sample, add_data=add_data, optimize=optimize,
+        proxy=proxy,
+    ):  # fmt: skip
+        records.append(record)
+        if callback is not None:
+            callback(record)
+    if not records:
+        raise ValueError("n_samples must be >= 1 to learn anything")
+    last = records[-1]
+    return LearnResult(
+        last.theta_star, last.estimate, last.ess, last.exact_value, tuple(records), policy,
+        algorithm, time.perf_counter() - t0,
+    )  # fmt: skip

@@ -1,0 +1,85 @@
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from scarce.cli import app
+
+runner = CliRunner()
+
+
+def test_envs_lists_builtins() -> None:
+    result = runner.invoke(app, ["envs", "--json"])
+    assert result.exit_code == 0
+    names = {row["name"] for row in json.loads(result.stdout)}
+    assert {"bandit-ht", "bandit-hf", "load-unload"} <= names
+
+
+def test_learn_json_has_the_documented_keys_and_nothing_else_on_stdout(tmp_path: Path) -> None:
+    save = tmp_path / "policy.json"
+    result = runner.invoke(
+        app, ["learn", "load-unload", "--samples", "4", "--horizon", "20", "--json",
+              "--save", str(save)],
+    )  # fmt: skip
+    assert result.exit_code == 0, result.output
+    doc = json.loads(result.stdout)
+    for key in ("env", "policy", "algorithm", "samples", "seed", "estimate", "exact_value",
+                "ess", "theta", "seconds"):  # fmt: skip
+        assert key in doc
+    assert doc["policy"] == "fsc:2" and doc["samples"] == 4 and len(doc["theta"]) == 40
+    from scarce.io import load_policy
+
+    saved = load_policy(save)
+    assert saved.policy.n_memory == 2 and saved.theta.tolist() == doc["theta"]
+
+
+def test_learn_reinforce_runs() -> None:
+    result = runner.invoke(
+        app, ["learn", "load-unload", "--samples", "3", "--algorithm", "reinforce", "--json",
+              "--policy", "reactive"],
+    )  # fmt: skip
+    assert result.exit_code == 0, result.output
+    assert json.loads(result.stdout)["algorithm"] == "reinforce"
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["learn", "nope"], "unknown environment 'nope'; known environments: bandit-hf"),
+        (["learn", "load-unload", "--policy", "lstm"], "unknown policy 'lstm'"),
+        (["learn", "load-unload", "--p-star", "1.5"], "--p-star must be in [0, 1], got 1.5"),
+        (["learn", "load-unload", "--samples", "0"], "--samples must be >= 1, got 0"),
+        (["learn", "load-unload", "--estimator", "xx"], "--estimator must be one of is, wis"),
+        (["learn", "load-unload", "--algorithm", "ppo"], "--algorithm must be one of proxy"),
+        (
+            ["bound", "--horizon", "3", "--epsilon", "0", "--delta", "0.1"],
+            "epsilon must be a finite number > 0",
+        ),
+        (
+            ["bound", "--horizon", "3", "--epsilon", "0.1", "--delta", "2"],
+            "delta must be in (0, 1)",
+        ),
+    ],
+)
+def test_bad_input_exits_nonzero_without_traceback(args: list[str], message: str) -> None:
+    result = runner.invoke(app, args)
+    assert result.exit_code == 2
+    text = " ".join(result.output.split())
+    assert message in text
+    assert "Traceback" not in result.output
+
+
+def test_bound_json_and_plot(tmp_path: Path) -> None:
+    png = tmp_path / "bounds.png"
+    result = runner.invoke(
+        app, ["bound", "--horizon", "5", "--epsilon", "0.1", "--delta", "0.05", "--json",
+              "--plot", str(png)],
+    )  # fmt: skip
+    assert result.exit_code == 0, result.output
+    doc = json.loads(result.stdout)
+    assert {"likelihood_ratio", "reusable_trajectories", "wis_pac_samples"} <= set(doc)
+    assert doc["wis_pac_delta"] <= 0.05
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
