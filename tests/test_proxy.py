@@ -110,7 +110,10 @@ def test_on_policy_wis_is_sample_mean_and_ess_is_n() -> None:
     est = proxy.evaluate(theta)
     assert est.value == pytest.approx(exp.returns.mean(), rel=1e-12)
     assert est.ess == pytest.approx(40.0, rel=1e-12)
+    assert est.log_mean_weight == pytest.approx(0.0, abs=1e-12)
     assert len(proxy.distinct_thetas) == 1
+    far = proxy.evaluate(policy.params(np.full((2, 5, 2, 2), 0.25)))
+    assert far.log_mean_weight < -1.0
 
 
 def test_is_is_unbiased() -> None:

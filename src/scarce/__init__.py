@@ -8,6 +8,8 @@ from scarce.envs import EnvInfo, TabularPOMDP, TabularPOMDPEnv, get_model, list_
 from scarce.estimators import effective_sample_size
 from scarce.exact import exact_value, value_curve
 from scarce.experience import Episode, Experience
+from scarce.io import load_policy, save_policy
+from scarce.learn import LearnResult, TrialRecord, iter_learn, learn
 from scarce.policies import FiniteStateController, ReactivePolicy, parse_policy
 from scarce.policies.likelihood import log_likelihood, weighted_score
 from scarce.proxy import Estimate, Proxy
@@ -21,20 +23,26 @@ __all__ = [
     "Estimate",
     "Experience",
     "FiniteStateController",
+    "LearnResult",
     "Proxy",
     "ReactivePolicy",
     "TabularPOMDP",
     "TabularPOMDPEnv",
+    "TrialRecord",
     "__version__",
     "effective_sample_size",
     "exact_value",
     "get_model",
+    "iter_learn",
+    "learn",
     "list_envs",
+    "load_policy",
     "log_likelihood",
     "make",
     "parse_policy",
     "rollouts",
     "sample",
+    "save_policy",
     "value_curve",
     "weighted_score",
 ]

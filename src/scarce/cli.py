@@ -257,5 +257,110 @@ def bound_cmd(
         console.print(f"wrote {plot}")
 
 
+reproduce_app = typer.Typer(
+    help="Reproduce the paper's experiments (sweeps in parallel, resumable).",
+    no_args_is_help=True,
+)
+app.add_typer(reproduce_app, name="reproduce")
+
+
+def _parse_grid(text: str) -> list[float]:
+    try:
+        grid = [float(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise ValueError(
+            f"--p-star-grid must be numbers separated by commas, got {text!r}"
+        ) from None
+    if not grid or any(not 0.0 <= p <= 1.0 for p in grid):
+        raise ValueError(f"--p-star-grid values must lie in [0, 1], got {text!r}")
+    return grid
+
+
+def _run_reproduce(
+    experiment: str, series: list[Any], runs: int, out: Path, jobs: int, backend: str,
+    scheduler: str | None, seed: int,
+) -> None:  # fmt: skip
+    from scarce.experiments.paper import reproduce
+
+    if runs < 1:
+        raise ValueError(f"--runs must be >= 1, got {runs}")
+    if jobs < 1:
+        raise ValueError(f"--jobs must be >= 1, got {jobs}")
+    _choice("--backend", backend, ("loky", "dask", "serial"))
+    progress = Progress(
+        TextColumn(f"[bold]{experiment}[/]"), BarColumn(),
+        TextColumn("{task.completed}/{task.total} runs"), TimeElapsedColumn(),
+        TextColumn("ETA"), TimeRemainingColumn(), console=console,
+    )  # fmt: skip
+    with progress:
+        task = progress.add_task(experiment, total=None)
+
+        def on_run(done: int, total: int) -> None:
+            progress.update(task, completed=done, total=total)
+
+        result, _, info = reproduce(
+            experiment, series, runs, out, base_seed=seed, jobs=jobs, backend=backend,
+            scheduler=scheduler, on_run=on_run,
+        )  # fmt: skip
+    console.print(
+        f"{result.ran} runs done now, {result.skipped} found finished; "
+        f"{info['seconds']:.0f} s. Wrote {out}/results.csv, summary.csv, summary.json and "
+        f"{experiment}.png"
+    )
+    typer.echo(json.dumps(info["headline"], indent=2))
+
+
+@reproduce_app.command("bandit")
+@friendly_errors
+def reproduce_bandit(
+    runs: int = typer.Option(1000, "--runs", help="Independent runs per (problem, p*)."),
+    samples: int = typer.Option(200, "--samples", help="Trials per run (N)."),
+    p_star_grid: str = typer.Option(
+        "0,0.1,0.2,0.3,0.4,0.5,0.6,0.7,0.8,0.9,1", "--p-star-grid", help="p* values."
+    ),
+    record_every: int = typer.Option(5, "--record-every", help="Record θ* every k trials."),
+    out: Path = typer.Option(Path("results/bandit"), "--out", help="Output folder."),
+    jobs: int = typer.Option(2, "--jobs", help="Parallel worker processes."),
+    backend: str = typer.Option("loky", "--backend", help="loky (local), dask or serial."),
+    scheduler: str | None = typer.Option(None, "--scheduler", help="Dask scheduler address."),
+    seed: int = typer.Option(0, "--seed", help="Base seed of the sweep."),
+    quick: bool = typer.Option(False, "--quick", help="A few runs and trials: a figure fast."),
+) -> None:
+    """Paper §4.1: HT and HF bandits, mean value of θ* over (N, p*) — Figure 3."""
+    from scarce.experiments.paper import bandit_series
+
+    if quick:
+        runs, samples, record_every = min(runs, 40), min(samples, 50), 5
+        p_star_grid = "0,0.25,0.5,0.75,1"
+    if samples < 1:
+        raise ValueError(f"--samples must be >= 1, got {samples}")
+    series = bandit_series(samples, _parse_grid(p_star_grid), record_every)
+    _run_reproduce("bandit", series, runs, out, jobs, backend, scheduler, seed)
+
+
+@reproduce_app.command("load-unload")
+@friendly_errors
+def reproduce_load_unload(
+    runs: int = typer.Option(80, "--runs", help="Independent runs per series."),
+    samples: int = typer.Option(300, "--samples", help="Trials per run."),
+    record_every: int = typer.Option(1, "--record-every", help="Record θ* every k trials."),
+    out: Path = typer.Option(Path("results/load-unload"), "--out", help="Output folder."),
+    jobs: int = typer.Option(2, "--jobs", help="Parallel worker processes."),
+    backend: str = typer.Option("loky", "--backend", help="loky (local), dask or serial."),
+    scheduler: str | None = typer.Option(None, "--scheduler", help="Dask scheduler address."),
+    seed: int = typer.Option(0, "--seed", help="Base seed of the sweep."),
+    quick: bool = typer.Option(False, "--quick", help="A few runs and trials: a figure fast."),
+) -> None:
+    """Paper §5.2: reactive, FSC-2/3/4 and REINFORCE on load-unload — Figure 5."""
+    from scarce.experiments.paper import load_unload_series
+
+    if quick:
+        runs, samples = min(runs, 4), min(samples, 30)
+    if samples < 1:
+        raise ValueError(f"--samples must be >= 1, got {samples}")
+    series = load_unload_series(samples, record_every)
+    _run_reproduce("load-unload", series, runs, out, jobs, backend, scheduler, seed)
+
+
 if __name__ == "__main__":  # pragma: no cover
     app()

@@ -84,7 +84,7 @@ def _check(log_w: ArrayLike, values: ArrayLike, ndim: int) -> tuple[FloatArray, 
         raise ValueError(
             f"log weights and returns must both have shape {kind}; got {lw.shape} and {v.shape}"
         )
-    if np.any(np.isnan(lw)) or np.any(lw == np.inf):
+    if not np.all(lw < np.inf):  # catches NaN and +inf in one pass
         raise ValueError("log weights must be finite or -inf (zero weight)")
     return lw, v
 

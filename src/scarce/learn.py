@@ -25,6 +25,7 @@ policy and the step is corrected by the likelihood ratio.
 
 from __future__ import annotations
 
+import functools
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
@@ -34,6 +35,7 @@ import gymnasium as gym
 import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import minimize
+from threadpoolctl import threadpool_limits
 
 from scarce.envs.model import TabularPOMDP
 from scarce.estimators import check_estimator
@@ -48,6 +50,7 @@ __all__ = [
     "ALGORITHMS",
     "FullOptimizer",
     "GradientStep",
+    "GridSearch",
     "LearnResult",
     "MixtureExplore",
     "TrialRecord",
@@ -200,16 +203,32 @@ def keep_last(proxy: Proxy, theta: FloatArray, episode: Episode) -> Proxy:
 class FullOptimizer:
     """Full optimisation of the proxy estimate (paper §3): L-BFGS-B on the logits.
 
-    Starts from the previous θ*, from the behaviour policy of the best return
-    seen, and from ``restarts`` uniformly random policies; the best estimate
-    wins (the previous θ* is kept unless beaten). Logits are boxed to
-    ``[-logit_bound, logit_bound]`` so near-deterministic policies stay finite.
+    Starts from the previous θ*, from the behaviour policies of the best return
+    seen and of the newest trial, and from ``restarts`` uniformly random
+    policies; the best estimate wins (the previous θ* is kept unless beaten).
+    Logits are boxed to ``[-logit_bound, logit_bound]`` so near-deterministic
+    policies stay finite.
+
+    A candidate replaces θ* if its estimate is higher by more than
+    ``improvement × max(1, |estimate of θ*|)``, or, within that margin, if it
+    puts more absolute weight on the data (larger ``log_mean_weight``). The WIS
+    estimate has plateaus — every policy that reproduces the best stored
+    trajectories, however unlikely in absolute terms, scores their return —
+    and comparing raw estimates lets rounding noise walk θ* along them to
+    policies that are far worse in truth; the tie-break walks towards the
+    policies that reproduce those trajectories most reliably.
+
+    ``min_ess`` (off by default) guards against the other failure mode of WIS,
+    an estimate that rests on one trajectory: a candidate must also have an
+    effective sample size of at least ``min(min_ess, ESS of θ*)``.
     """
 
     restarts: int = 2
     max_iter: int = 60
     logit_bound: float = 10.0
     tol: float = 1e-8
+    min_ess: float = 0.0
+    improvement: float = 1e-6
 
     def __post_init__(self) -> None:
         if int(self.restarts) != self.restarts or self.restarts < 0:
@@ -227,8 +246,10 @@ class FullOptimizer:
         starts = [np.clip(theta_star, -b, b)]
         returns = proxy.experience.returns
         if len(returns):
-            best = int(np.argmax(returns))
-            starts.append(np.clip(proxy.behaviour_thetas[best], -b, b))
+            behaviour = proxy.behaviour_thetas
+            for j in {int(np.argmax(returns)), len(returns) - 1}:
+                if not np.array_equal(behaviour[j], theta_star):
+                    starts.append(np.clip(behaviour[j], -b, b))
         starts += [np.clip(policy.random_params(rng), -b, b) for _ in range(self.restarts)]
         bounds = [(-b, b)] * policy.n_params
 
@@ -238,6 +259,7 @@ class FullOptimizer:
 
         best_theta = starts[0]
         best_est = proxy.evaluate(best_theta)
+        ess_floor = min(self.min_ess, best_est.ess)
         for x0 in starts:
             res = minimize(
                 objective, x0, jac=True, method="L-BFGS-B", bounds=bounds,
@@ -245,9 +267,61 @@ class FullOptimizer:
             )  # fmt: skip
             theta = np.asarray(res.x, dtype=np.float64)
             est = proxy.evaluate(theta)
-            if est.value > best_est.value + 1e-12:
+            margin = self.improvement * max(1.0, abs(best_est.value))
+            better = est.value > best_est.value + margin or (
+                est.value >= best_est.value - margin
+                and est.log_mean_weight > best_est.log_mean_weight + 1e-9
+            )
+            if better and est.ess >= ess_floor:
                 best_theta, best_est = theta, est
         return best_theta, best_est
+
+
+@dataclass(frozen=True)
+class GridSearch:
+    """Exhaustive optimisation for one-dimensional policy spaces (one observation, two actions).
+
+    The policy is then one number p = P(a1) in [ε/2, 1 − ε/2]; the proxy is
+    evaluated on ``points`` evenly spaced values including both ends, and the
+    first point within ``1e-9 × max(1, |best|)`` of the best value wins (so a
+    flat estimate gives the lowest p, not a point picked by rounding noise).
+    For horizon-1 problems (the paper's bandits) the WIS estimate is a ratio
+    of functions linear in p, so its maximum lies at an end and the search is
+    exact.
+    """
+
+    points: int = 101
+
+    def __call__(
+        self, proxy: Proxy, theta_star: FloatArray, i: int, rng: np.random.Generator
+    ) -> tuple[FloatArray, Estimate]:
+        policy = proxy.policy
+        if not is_one_dimensional(policy):
+            raise ValueError("GridSearch needs a one-observation, two-action reactive policy")
+        thetas = _grid(policy, self.points)
+        values = proxy.values(thetas)
+        best = first_near_max(values)
+        return thetas[best], proxy.evaluate(thetas[best])
+
+
+def first_near_max(values: FloatArray, rtol: float = 1e-9) -> int:
+    """Index of the first value within ``rtol × max(1, |max|)`` of the maximum."""
+    top = float(np.max(values))
+    return int(np.flatnonzero(values >= top - rtol * max(1.0, abs(top)))[0])
+
+
+@functools.lru_cache(maxsize=16)
+def _grid(policy: FiniteStateController, points: int) -> FloatArray:
+    lo = policy.min_probability
+    p = np.linspace(lo, 1 - lo, points)
+    grid = np.stack([policy.params(np.array([[q, 1 - q]])) for q in p])
+    grid.setflags(write=False)
+    return grid
+
+
+def is_one_dimensional(policy: FiniteStateController) -> bool:
+    """True for a reactive policy with one observation and two actions (the bandits)."""
+    return policy.n_memory == 1 and policy.n_obs == 1 and policy.n_actions == 2
 
 
 @dataclass(frozen=True)
@@ -280,7 +354,9 @@ class GradientStep:
         w = np.exp(fwd.loglik - proxy.log_denominators)
         grad = score(fwd, w * (exp.returns - b) / len(exp))
         step = self.lr / np.sqrt(i)
-        return theta_star + step * grad, Estimate(est.value, grad, est.ess, est.n)
+        return theta_star + step * grad, Estimate(
+            est.value, grad, est.ess, est.n, est.log_mean_weight
+        )
 
 
 def _encoded(proxy: Proxy) -> Any:
@@ -322,7 +398,8 @@ def strategies(
 ) -> tuple[PickSample, AddData, Optimize, str]:
     """The (pick_sample, add_data, optimize, estimator override) of a named algorithm."""
     if algorithm == "proxy":
-        return UniformExplore(p_star), keep_all, FullOptimizer(restarts, max_iter), ""
+        optimizer: Optimize = FullOptimizer(restarts, max_iter)
+        return UniformExplore(p_star), keep_all, optimizer, ""
     if algorithm == "reinforce":
         return UniformExplore(1.0), keep_last, GradientStep(lr, baseline), "is"
     if algorithm == "reinforce-explore":
@@ -344,6 +421,7 @@ def iter_learn(
     lr: float = 0.1,
     baseline: bool = True,
     horizon: int | None = None,
+    exact_every: int = 1,
     pick_sample: PickSample | None = None,
     add_data: AddData | None = None,
     optimize: Optimize | None = None,
@@ -374,6 +452,9 @@ def iter_learn(
         Step size and running-mean baseline (REINFORCE variants).
     horizon:
         Steps per trial (default: the model's horizon).
+    exact_every:
+        Compute the exact value of θ* after every ``exact_every``-th trial (and
+        the last); other records carry None. 1 records the whole curve.
     pick_sample, add_data, optimize:
         Replace the algorithm's routines.
     proxy:
@@ -383,14 +464,40 @@ def iter_learn(
         raise ValueError(f"n_samples must be a non-negative integer, got {n_samples!r}")
     _check_probability("p_star", p_star)
     check_estimator(estimator)
+    if int(exact_every) != exact_every or exact_every < 1:
+        raise ValueError(f"exact_every must be a positive integer, got {exact_every!r}")
     pick, add, opt, forced = strategies(
         algorithm, p_star=p_star, restarts=restarts, max_iter=max_iter, lr=lr, baseline=baseline
     )
+    if algorithm == "proxy" and is_one_dimensional(policy):
+        opt = GridSearch()
     pick = pick_sample or pick
     add = add_data or add
     opt = optimize or opt
     model = _check_env(env, policy)
     rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+    # The loop's matrix products are tiny: BLAS threads only add overhead and,
+    # in parallel sweeps, oversubscribe the cores.
+    with threadpool_limits(limits=1, user_api="blas"):
+        yield from _loop(env, policy, int(n_samples), model, rng, pick, add, opt,
+                         proxy, estimator, forced, horizon, exact_every)  # fmt: skip
+
+
+def _loop(
+    env: gym.Env[Any, Any],
+    policy: FiniteStateController,
+    n_samples: int,
+    model: TabularPOMDP | None,
+    rng: np.random.Generator,
+    pick: PickSample,
+    add: AddData,
+    opt: Optimize,
+    proxy: Proxy | None,
+    estimator: str,
+    forced: str,
+    horizon: int | None,
+    exact_every: int,
+) -> Iterator[TrialRecord]:
     data = proxy if proxy is not None else Proxy(policy, forced or estimator)
     if proxy is not None and proxy.policy != policy:
         raise ValueError("the proxy's policy class differs from the policy being learned")
@@ -403,9 +510,10 @@ def iter_learn(
         episode = sample(env, policy, theta, rng, horizon=horizon)
         data = add(data, theta, episode)
         theta_star, est = opt(data, theta_star, i, rng)
+        due = i % exact_every == 0 or i == n_samples
         exact = (
             exact_value(model, policy.probabilities(theta_star), horizon)
-            if model is not None
+            if model is not None and due
             else None
         )
         yield TrialRecord(
@@ -428,6 +536,7 @@ def learn(
     lr: float = 0.1,
     baseline: bool = True,
     horizon: int | None = None,
+    exact_every: int = 1,
     pick_sample: PickSample | None = None,
     add_data: AddData | None = None,
     optimize: Optimize | None = None,
@@ -443,8 +552,8 @@ def learn(
     for record in iter_learn(
         env, policy, n_samples, p_star=p_star, estimator=estimator, seed=seed,
         algorithm=algorithm, restarts=restarts, max_iter=max_iter, lr=lr, baseline=baseline,
-        horizon=horizon, pick_sample=pick_sample, add_data=add_data, optimize=optimize,
-        proxy=proxy,
+        horizon=horizon, exact_every=exact_every, pick_sample=pick_sample, add_data=add_data,
+        optimize=optimize, proxy=proxy,
     ):  # fmt: skip
         records.append(record)
         if callback is not None:

@@ -37,17 +37,21 @@ FloatArray = NDArray[np.float64]
 
 @dataclass(frozen=True)
 class Estimate:
-    """The proxy's estimate of one policy.
+    r"""The proxy's estimate of one policy.
 
     ``value``: estimated expected return; ``gradient``: its derivative with
     respect to ``theta`` (shape ``(P,)``); ``ess``: effective sample size of the
-    importance weights; ``n``: number of stored trials used.
+    importance weights; ``n``: number of stored trials used;
+    ``log_mean_weight``: :math:`\log \frac1N \sum_i w_i`, the log of the IS
+    estimate of 1 — near 0 when the stored trials cover ``theta`` well, very
+    negative when ``theta`` lies far from all of them (WIS hides this).
     """
 
     value: float
     gradient: FloatArray
     ess: float
     n: int
+    log_mean_weight: float = 0.0
 
 
 class _Rows:
@@ -316,7 +320,6 @@ class Proxy:
         gradient is an empty array and only the forward pass runs. Raises
         ``ValueError`` when nothing is stored or theta has the wrong length.
         """
-        theta = self.policy.check_theta(theta)
         n = len(self)
         if n == 0:
             raise ValueError(
@@ -335,11 +338,45 @@ class Proxy:
                 log_w = np.where(np.isfinite(fwd.loglik), fwd.loglik - log_den, -np.inf)
             out = estimate(self.estimator, log_w, self._returns.view())
         grad = score(fwd, out.coef) if gradient else np.zeros(0)
-        return Estimate(out.value, grad, out.ess, n)
+        last = log_w[:, -1] if log_w.ndim == 2 else log_w
+        return Estimate(out.value, grad, out.ess, n, _log_mean_exp(last))
 
     def value(self, theta: ArrayLike) -> float:
         """Estimated value only (no gradient)."""
         return self.evaluate(theta, gradient=False).value
+
+    def values(self, thetas: ArrayLike) -> FloatArray:
+        """Estimated values of many policies at once, shape ``(G,)`` for ``thetas`` ``(G, P)``.
+
+        Vectorised over policies for full-history estimators (``is``, ``wis``);
+        per-decision estimators evaluate one policy at a time.
+        """
+        th = np.atleast_2d(np.asarray(thetas, dtype=np.float64))
+        if th.shape[1] != self.policy.n_params:
+            raise ValueError(f"thetas must have shape (G, {self.policy.n_params}), got {th.shape}")
+        if len(self) == 0:
+            raise ValueError(
+                "the proxy holds no trials yet; add some with proxy.add(theta, episode)"
+            )
+        if self._per_decision:
+            return np.array([self.value(x) for x in th])
+        ll = log_likelihood_matrix(self.policy, th, self._encoded())  # (N, G)
+        log_w = ll - self.log_denominators[:, None]
+        top = np.max(log_w, axis=0, keepdims=True)
+        top = np.where(np.isfinite(top), top, 0.0)
+        w = np.exp(log_w - top)
+        r = self._returns.view()
+        if self.estimator == "is":
+            return (r @ w) * np.exp(top[0]) / len(self)
+        total = w.sum(axis=0)
+        return np.divide(r @ w, total, out=np.zeros_like(total), where=total > 0)
+
+
+def _log_mean_exp(x: FloatArray) -> float:
+    top = float(np.max(x)) if x.size else -np.inf
+    if not np.isfinite(top):
+        return -np.inf
+    return top + float(np.log(np.mean(np.exp(x - top))))
 
 
 def _logsumexp(x: FloatArray, axis: int) -> FloatArray:

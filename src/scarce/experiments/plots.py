@@ -12,7 +12,7 @@ import numpy as np
 
 from scarce import bounds
 
-__all__ = ["plot_bounds"]
+__all__ = ["plot_bandit", "plot_bounds", "plot_load_unload"]
 
 
 def plot_bounds(
@@ -48,6 +48,63 @@ def plot_bounds(
     )
     ax.grid(True, which="both", alpha=0.3)
     ax.legend()
+    out = Path(path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=120)
+    plt.close(fig)
+    return out
+
+
+def plot_bandit(path: str | Path, summary: list) -> Path:
+    """Two heat maps (HT, HF): mean exact value of θ* over (trials N, p*) — paper Figure 3."""
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2), constrained_layout=True)
+    titles = {"bandit-ht": "HT: hidden treasure", "bandit-hf": "HF: hidden failure"}
+    for ax, problem in zip(axes, ("bandit-ht", "bandit-hf"), strict=True):
+        rows = [s for s in summary if s.problem == problem]
+        if not rows:
+            ax.set_axis_off()
+            continue
+        ps = sorted({s.p_star for s in rows})
+        ns = sorted({s.n for s in rows})
+        grid = np.full((len(ps), len(ns)), np.nan)
+        for s in rows:
+            grid[ps.index(s.p_star), ns.index(s.n)] = s.mean
+        im = ax.imshow(grid, origin="lower", aspect="auto", cmap="viridis", vmin=0.1, vmax=0.9,
+                       extent=(ns[0] - 0.5, ns[-1] + 0.5, -0.5, len(ps) - 0.5))  # fmt: skip
+        ax.set_yticks(range(len(ps)), [f"{p:g}" for p in ps])
+        ax.set_xlabel("number of trials N")
+        ax.set_ylabel("p* (probability of exploiting θ*)")
+        runs = rows[0].runs
+        ax.set_title(f"{titles[problem]} — mean over {runs} runs", fontsize=10)
+        fig.colorbar(im, ax=ax, label="true value of θ* (= P(a1))")
+    out = Path(path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=120)
+    plt.close(fig)
+    return out
+
+
+def plot_load_unload(path: str | Path, summary: list, optimum: float) -> Path:
+    """Mean exact value of θ* vs trials, one line per series, shaded ±1 SE — paper Figure 5."""
+    fig, ax = plt.subplots(figsize=(7.5, 4.6), constrained_layout=True)
+    order = ["reactive", "fsc-2", "fsc-3", "fsc-4", "reinforce fsc-2"]
+    names = sorted({s.series for s in summary}, key=lambda n: [*order, n].index(n))
+    for name in names:
+        rows = sorted((s for s in summary if s.series == name), key=lambda s: s.n)
+        n = np.array([s.n for s in rows])
+        mean = np.array([s.mean for s in rows])
+        se = np.array([s.se for s in rows])
+        style = "--" if "reinforce" in name else "-"
+        (line,) = ax.plot(n, mean, style, lw=1.6, label=name)
+        ax.fill_between(n, mean - se, mean + se, color=line.get_color(), alpha=0.2, lw=0)
+    ax.axhline(optimum, color="k", ls=":", lw=1, label=f"optimum {optimum:g}")
+    runs = summary[0].runs if summary else 0
+    ax.set_xlabel("number of trials")
+    ax.set_ylabel("exact value of θ* (expected deliveries in 100 steps)")
+    ax.set_title(f"load-unload, p* = 0.5 — mean ± s.e. over {runs} runs", fontsize=10)
+    ax.set_ylim(bottom=0)
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="lower right", fontsize=9)
     out = Path(path)
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=120)

@@ -115,11 +115,16 @@ class FiniteStateController:
 
     def log_probabilities(self, theta: ArrayLike) -> FloatArray:
         r""":math:`\log \pi(a, m' \mid m, o)`, shape ``(M, O, A, M)``; finite for any theta."""
-        z = self.logits(theta)
+        return self._log_probabilities(self.check_theta(theta))
+
+    def _log_probabilities(self, theta: FloatArray) -> FloatArray:
+        """:meth:`log_probabilities` for checked parameters; ``theta`` may be ``(..., P)``."""
+        lead = theta.shape[:-1]
+        z = theta.reshape(*lead, *self.shape)
         log_soft = z - _logsumexp_last(z)
         if self.floor > 0.0:
             log_soft = np.logaddexp(np.log1p(-self.floor) + log_soft, np.log(self.min_probability))
-        return log_soft.reshape(self.n_memory, self.n_obs, self.n_actions, self.n_memory)
+        return log_soft.reshape(*lead, self.n_memory, self.n_obs, self.n_actions, self.n_memory)
 
     def probabilities(self, theta: ArrayLike) -> FloatArray:
         r""":math:`\pi(a, m' \mid m, o)`, shape ``(M, O, A, M)``; rows sum to 1 over (a, m')."""

@@ -35,7 +35,90 @@ _SMALL = 1e-150
 _LARGE = 1e150
 
 
-@njit(cache=True)
+def _make_full_kernels(n_mem: int):  # type: ignore[no-untyped-def]
+    """Compile the full-history forward and adjoint kernels for ``n_mem`` memory states.
+
+    ``n_mem`` is a compile-time constant inside them, so LLVM unrolls the
+    (M × M) inner loops; this roughly halves their cost for small M.
+    """
+
+    @njit(cache=True)
+    def forward_full(block, lengths, btilde, alpha, out):  # type: ignore[no-untyped-def]
+        n = block.shape[0]
+        for i in range(n):
+            for m in range(n_mem):
+                alpha[i, 0, m] = 0.0
+            alpha[i, 0, 0] = 1.0
+            log_scale = 0.0
+            total = 1.0
+            for s in range(lengths[i]):
+                j = block[i, s]
+                total = 0.0
+                for k in range(n_mem):
+                    acc = 0.0
+                    for m in range(n_mem):
+                        acc += alpha[i, s, m] * btilde[j, m, k]
+                    alpha[i, s + 1, k] = acc
+                    total += acc
+                if total < _SMALL or total > _LARGE:
+                    if total == 0.0:
+                        break
+                    inv = 1.0 / total
+                    for k in range(n_mem):
+                        alpha[i, s + 1, k] *= inv
+                    log_scale += np.log(total)
+                    total = 1.0
+            out[i] = log_scale + np.log(total) if total > 0.0 else -np.inf
+
+    @njit(cache=True)
+    def adjoint_full(block, lengths, btilde, alpha, loglik, coef, xi):  # type: ignore[no-untyped-def]
+        n = block.shape[0]
+        beta = np.empty(n_mem)
+        nxt = np.empty(n_mem)
+        for i in range(n):
+            c = coef[i]
+            length = lengths[i]
+            if length == 0 or loglik[i] == -np.inf or c == 0.0:
+                continue
+            for k in range(n_mem):
+                beta[k] = 1.0
+            for s in range(length - 1, -1, -1):
+                j = block[i, s]
+                den = 0.0
+                big = 0.0
+                for m in range(n_mem):
+                    acc = 0.0
+                    for k in range(n_mem):
+                        acc += btilde[j, m, k] * beta[k]
+                    nxt[m] = acc
+                    den += alpha[i, s, m] * acc
+                    big += acc
+                scale = c / den
+                for m in range(n_mem):
+                    am = alpha[i, s, m] * scale
+                    for k in range(n_mem):
+                        xi[j, m, k] += am * btilde[j, m, k] * beta[k]
+                if big < _SMALL or big > _LARGE:
+                    inv = 1.0 / big
+                    for m in range(n_mem):
+                        beta[m] = nxt[m] * inv
+                else:
+                    for m in range(n_mem):
+                        beta[m] = nxt[m]
+
+    return forward_full, adjoint_full
+
+
+_FULL_KERNELS: dict[int, tuple] = {}
+
+
+def _full(n_mem: int) -> tuple:
+    kernels = _FULL_KERNELS.get(n_mem)
+    if kernels is None:
+        kernels = _FULL_KERNELS[n_mem] = _make_full_kernels(n_mem)
+    return kernels
+
+
 def marginal_forward_full(block, lengths, btilde, alpha, out):  # type: ignore[no-untyped-def]
     r"""Forward pass with lazy rescaling: the fast path for full-history weights.
 
@@ -45,38 +128,9 @@ def marginal_forward_full(block, lengths, btilde, alpha, out):  # type: ignore[n
     the rescalings, *without* the per-block log maxima (add them from the
     (o, a) counts). ``-inf`` marks a history of zero likelihood.
     """
-    n = block.shape[0]
-    n_mem = btilde.shape[1]
-    u = np.empty(n_mem)
-    for i in range(n):
-        for m in range(n_mem):
-            alpha[i, 0, m] = 0.0
-            u[m] = 0.0
-        alpha[i, 0, 0] = 1.0
-        u[0] = 1.0
-        log_scale = 0.0
-        total = 1.0
-        for s in range(lengths[i]):
-            j = block[i, s]
-            total = 0.0
-            for k in range(n_mem):
-                acc = 0.0
-                for m in range(n_mem):
-                    acc += alpha[i, s, m] * btilde[j, m, k]
-                alpha[i, s + 1, k] = acc
-                total += acc
-            if total < _SMALL or total > _LARGE:
-                if total == 0.0:
-                    break
-                inv = 1.0 / total
-                for k in range(n_mem):
-                    alpha[i, s + 1, k] *= inv
-                log_scale += np.log(total)
-                total = 1.0
-        out[i] = log_scale + np.log(total) if total > 0.0 else -np.inf
+    _full(btilde.shape[1])[0](block, lengths, btilde, alpha, out)
 
 
-@njit(cache=True)
 def marginal_adjoint_full(block, lengths, btilde, alpha, loglik, coef, xi):  # type: ignore[no-untyped-def]
     r"""Expected choice counts for full-history scores: ``xi[j] += c_i ξ_{i,s}`` over steps.
 
@@ -85,40 +139,7 @@ def marginal_adjoint_full(block, lengths, btilde, alpha, loglik, coef, xi):  # t
     which is free of every scale factor. ``alpha`` from :func:`marginal_forward_full`;
     ``coef`` shape ``(N,)``; histories whose ``loglik`` is ``-inf`` are skipped.
     """
-    n = block.shape[0]
-    n_mem = btilde.shape[1]
-    beta = np.empty(n_mem)
-    nxt = np.empty(n_mem)
-    for i in range(n):
-        c = coef[i]
-        length = lengths[i]
-        if length == 0 or loglik[i] == -np.inf or c == 0.0:
-            continue
-        for k in range(n_mem):
-            beta[k] = 1.0
-        for s in range(length - 1, -1, -1):
-            j = block[i, s]
-            den = 0.0
-            big = 0.0
-            for m in range(n_mem):
-                acc = 0.0
-                for k in range(n_mem):
-                    acc += btilde[j, m, k] * beta[k]
-                nxt[m] = acc
-                den += alpha[i, s, m] * acc
-                big += acc
-            scale = c / den
-            for m in range(n_mem):
-                am = alpha[i, s, m] * scale
-                for k in range(n_mem):
-                    xi[j, m, k] += am * btilde[j, m, k] * beta[k]
-            if big < _SMALL or big > _LARGE:
-                inv = 1.0 / big
-                for m in range(n_mem):
-                    beta[m] = nxt[m] * inv
-            else:
-                for m in range(n_mem):
-                    beta[m] = nxt[m]
+    _full(btilde.shape[1])[1](block, lengths, btilde, alpha, loglik, coef, xi)
 
 
 @njit(cache=True)

@@ -119,7 +119,9 @@ def _blocks(log_pi: FloatArray) -> tuple[FloatArray, FloatArray]:
     ``log_pi`` ``(..., M, O, A, M)`` gives ``btilde`` ``(..., O·A, M, M)`` and
     ``logmax`` ``(..., O·A)``.
     """
-    lp = np.moveaxis(log_pi, -4, -2)  # (..., O, A, M, M)
+    nd = log_pi.ndim
+    axes = (*range(nd - 4), nd - 3, nd - 2, nd - 4, nd - 1)
+    lp = log_pi.transpose(axes)  # (..., O, A, M, M)
     lead = lp.shape[:-4]
     n_oa = lp.shape[-4] * lp.shape[-3]
     lp = lp.reshape(*lead, n_oa, lp.shape[-2], lp.shape[-1])
@@ -157,7 +159,7 @@ def forward(
 ) -> ForwardPass:
     """Log-likelihoods of every history under ``theta`` (and of every prefix, if asked)."""
     theta = policy.check_theta(theta)
-    log_pi = policy.log_probabilities(theta)
+    log_pi = policy._log_probabilities(theta)
     n, t = data.block.shape
     if data.index is not None:
         flat = log_pi.reshape(-1)
@@ -296,7 +298,11 @@ def log_likelihood_matrix(
     else:
         hist = np.asarray(pairs[0], dtype=np.int64).reshape(-1)
         pol = np.asarray(pairs[1], dtype=np.int64).reshape(-1)
-    log_pi = np.stack([policy.log_probabilities(x) for x in th])  # (U, M, O, A, M)
+    if not np.all(np.isfinite(th)):
+        raise ValueError("thetas contain non-finite values")
+    log_pi = policy._log_probabilities(th)  # (U, M, O, A, M)
+    if data.index is not None and pairs is None and not prefix:
+        return data.counts @ log_pi.reshape(n_u, -1).T  # (N, U)
     if data.index is not None:
         flat = log_pi.reshape(n_u, -1)
         if prefix:

@@ -1,0 +1,168 @@
+"""The paper's experiments (§4.1 bandits, §5.2 load-unload) as sweeps, summaries and figures."""
+
+from __future__ import annotations
+
+import json
+import platform
+import time
+from collections import defaultdict
+from collections.abc import Callable
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from scarce.experiments.sweep import Row, Series, SweepResult, run_sweep
+
+__all__ = [
+    "SummaryRow",
+    "bandit_series",
+    "load_unload_series",
+    "reproduce",
+    "summarise",
+    "write_summary",
+]
+
+LOAD_UNLOAD_OPTIMUM = 13.0
+
+
+def bandit_series(samples: int, p_star_grid: list[float], record_every: int = 10) -> list[Series]:
+    """HT and HF, the paper's P(a1) ∈ [0.1, 0.9] policy, one series per p*."""
+    return [
+        Series(problem, problem, policy="reactive", floor=0.2, p_star=p, samples=samples,
+               record_every=record_every)
+        for problem in ("bandit-ht", "bandit-hf")
+        for p in p_star_grid
+    ]  # fmt: skip
+
+
+def load_unload_series(samples: int, record_every: int = 1) -> list[Series]:
+    """p* = 0.5: reactive, FSC-2/3/4 (proxy, WIS) and REINFORCE with an FSC-2 (Figure 5)."""
+    out = [
+        Series("load-unload", name, policy=spec, samples=samples, record_every=record_every)
+        for name, spec in (
+            ("reactive", "reactive"), ("fsc-2", "fsc:2"), ("fsc-3", "fsc:3"), ("fsc-4", "fsc:4"),
+        )
+    ]  # fmt: skip
+    out.append(
+        Series("load-unload", "reinforce fsc-2", policy="fsc:2", algorithm="reinforce",
+               samples=samples, record_every=record_every, lr=0.1)
+    )  # fmt: skip
+    return out
+
+
+class SummaryRow(NamedTuple):
+    """Mean and standard error of the exact value over runs, per (series, p*, n)."""
+
+    problem: str
+    series: str
+    p_star: float
+    n: int
+    runs: int
+    mean: float
+    se: float
+
+
+def summarise(rows: list[Row]) -> list[SummaryRow]:
+    """Group rows by (problem, series, p*, n): mean and standard error over runs."""
+    groups: dict[tuple[str, str, float, int], list[float]] = defaultdict(list)
+    for r in rows:
+        groups[(r.problem, r.series, r.p_star, r.n)].append(r.value)
+    out = []
+    for (problem, series, p, n), values in sorted(groups.items()):
+        v = np.asarray(values)
+        se = float(v.std(ddof=1) / np.sqrt(v.size)) if v.size > 1 else 0.0
+        out.append(SummaryRow(problem, series, p, n, int(v.size), float(v.mean()), se))
+    return out
+
+
+def write_summary(path: Path, summary: list[SummaryRow]) -> None:
+    """``summary.csv``: one line per (problem, series, p*, n)."""
+    lines = [",".join(SummaryRow._fields)]
+    lines += [
+        f"{s.problem},{s.series},{s.p_star!r},{s.n},{s.runs},{s.mean!r},{s.se!r}" for s in summary
+    ]
+    path.write_text("\n".join(lines) + "\n")
+
+
+def _versions() -> dict[str, str]:
+    import numba
+    import scipy
+
+    import scarce
+
+    return {
+        "scarce": scarce.__version__,
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "scipy": scipy.__version__,
+        "numba": numba.__version__,
+    }
+
+
+def headline(experiment: str, summary: list[SummaryRow]) -> dict[str, Any]:
+    """The few numbers the README quotes."""
+    if experiment == "bandit":
+        out: dict[str, Any] = {}
+        for problem in ("bandit-ht", "bandit-hf"):
+            last_n = max(s.n for s in summary if s.problem == problem)
+            out[problem] = {
+                f"p*={s.p_star:g}": round(s.mean, 4)
+                for s in summary if s.problem == problem and s.n == last_n
+            }  # fmt: skip
+            out[problem]["n"] = last_n
+        return out
+    out = {}
+    for name in sorted({s.series for s in summary}):
+        curve = {s.n: s.mean for s in summary if s.series == name}
+        out[name] = {f"n={n}": round(curve[n], 3) for n in (10, 25, 50, 100, 150, 200, 300)
+                     if n in curve}  # fmt: skip
+    return out
+
+
+def reproduce(
+    experiment: str,
+    series: list[Series],
+    runs: int,
+    out: str | Path,
+    *,
+    base_seed: int = 0,
+    jobs: int = 1,
+    backend: str = "loky",
+    scheduler: str | None = None,
+    on_run: Callable[[int, int], None] | None = None,
+    plot: bool = True,
+) -> tuple[SweepResult, list[SummaryRow], dict[str, Any]]:
+    """Run (or resume) a sweep, then write summary.csv, summary.json and the figure."""
+    root = Path(out)
+    t0 = time.perf_counter()
+    result = run_sweep(
+        series, runs, root, base_seed=base_seed, jobs=jobs, backend=backend,
+        scheduler=scheduler, on_run=on_run,
+    )  # fmt: skip
+    seconds = time.perf_counter() - t0
+    summary = summarise(result.rows)
+    write_summary(root / "summary.csv", summary)
+    info = {
+        "experiment": experiment,
+        "runs": runs,
+        "base_seed": base_seed,
+        "series": [asdict(s) for s in series],
+        "backend": backend,
+        "jobs": jobs,
+        "seconds": seconds,
+        "runs_done_now": result.ran,
+        "runs_found_finished": result.skipped,
+        "versions": _versions(),
+        "headline": headline(experiment, summary),
+    }
+    (root / "summary.json").write_text(json.dumps(info, indent=2) + "\n")
+    if plot:
+        from scarce.experiments import plots
+
+        if experiment == "bandit":
+            plots.plot_bandit(root / "bandit.png", summary)
+        else:
+            plots.plot_load_unload(root / "load-unload.png", summary, LOAD_UNLOAD_OPTIMUM)
+    return result, summary, info

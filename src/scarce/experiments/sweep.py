@@ -1,0 +1,303 @@
+r"""Sweeps of independent ``learn`` runs: parallel (joblib or Dask), resumable, reproducible.
+
+A sweep is a list of :class:`Series` (one learning configuration on one
+problem) times ``runs`` independent runs. Each run records the **exact**
+value of θ* after every trial (or on a grid of trial counts) as rows
+``problem, series, p_star, run, n, value``.
+
+* **Reproducible**: run ``r`` of a series draws everything from
+  ``numpy.random.SeedSequence(base_seed, spawn_key=(crc32(series key), r))``,
+  never from execution order, so every backend gives the same numbers.
+* **Resumable**: each finished run is written to its own CSV file by an atomic
+  rename (a run's rows appear whole or not at all); a rerun skips runs whose
+  file exists, and ``results.csv`` is rebuilt from the run files, sorted, with
+  no duplicates. An interrupted sweep loses at most the runs in flight.
+* **Parallel**: ``backend="loky"`` (processes on this machine, ``jobs`` of
+  them) or ``backend="dask"`` (a ``distributed`` cluster at ``scheduler``, or
+  a ``LocalCluster`` started for the sweep).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import os
+import tempfile
+import zlib
+from collections.abc import Callable, Iterable, Iterator
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from scarce.envs.registry import make
+from scarce.experiments.bandit import bandit_curve, supports_fast_bandit
+from scarce.learn import learn
+from scarce.policies.fsc import parse_policy
+from scarce.sampling import model_of
+
+__all__ = [
+    "COLUMNS",
+    "Row",
+    "Series",
+    "SweepResult",
+    "collect",
+    "pending_runs",
+    "run_one",
+    "run_seed",
+    "run_sweep",
+]
+
+COLUMNS = ("problem", "series", "p_star", "run", "n", "value")
+
+
+class Row(NamedTuple):
+    """One result row: the exact value of θ* of ``series`` run ``run`` after ``n`` trials."""
+
+    problem: str
+    series: str
+    p_star: float
+    run: int
+    n: int
+    value: float
+
+
+@dataclass(frozen=True)
+class Series:
+    """One learning configuration on one problem (a line or a cell of a figure)."""
+
+    problem: str
+    series: str
+    policy: str = "fsc:2"
+    floor: float = 0.0
+    algorithm: str = "proxy"
+    estimator: str = "wis"
+    p_star: float = 0.5
+    samples: int = 300
+    lr: float = 0.1
+    restarts: int = 2
+    horizon: int | None = None
+    record_every: int = 1
+    options: tuple[tuple[str, Any], ...] = field(default=())
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.p_star <= 1.0:
+            raise ValueError(f"p_star must be in [0, 1], got {self.p_star!r}")
+        if self.samples < 1:
+            raise ValueError(f"samples must be >= 1, got {self.samples!r}")
+        if self.record_every < 1:
+            raise ValueError(f"record_every must be >= 1, got {self.record_every!r}")
+
+    def key(self) -> str:
+        """Canonical text of every field: the identity used for seeds and file names."""
+        return repr(sorted(asdict(self).items()))
+
+    def slug(self) -> str:
+        """File-system name: readable prefix plus a hash of :meth:`key`."""
+        label = "".join(c if c.isalnum() or c in "-_." else "_" for c in self.series)
+        return f"{self.problem}_{label}_p{self.p_star:g}_{zlib.crc32(self.key().encode()):08x}"
+
+
+def run_seed(base_seed: int, series: Series, run: int) -> np.random.SeedSequence:
+    """The seed sequence of one run: from (base seed, series, run index) only."""
+    return np.random.SeedSequence(base_seed, spawn_key=(zlib.crc32(series.key().encode()), run))
+
+
+def _recorded(series: Series) -> np.ndarray:
+    n = np.arange(1, series.samples + 1)
+    keep = (n % series.record_every == 0) | (n == series.samples)
+    return n[keep]
+
+
+def run_one(series: Series, run: int, base_seed: int = 0) -> list[Row]:
+    """Execute one run and return its rows (exact value of θ* at each recorded n)."""
+    rng = np.random.default_rng(run_seed(base_seed, series, run))
+    env = make(series.problem, **({} if series.horizon is None else {"horizon": series.horizon}))
+    model = model_of(env)
+    if model is None:
+        raise ValueError(f"{series.problem!r} has no model: sweeps record exact values")
+    policy = parse_policy(series.policy, model.n_observations, model.n_actions, floor=series.floor)
+    ns = _recorded(series)
+    if (
+        series.algorithm == "proxy"
+        and series.estimator == "wis"
+        and supports_fast_bandit(model, policy)
+    ):
+        curve = bandit_curve(model, policy, series.samples, series.p_star, rng)
+    else:
+        result = learn(
+            env, policy, series.samples, p_star=series.p_star, estimator=series.estimator,
+            seed=rng, algorithm=series.algorithm, restarts=series.restarts, lr=series.lr,
+            exact_every=series.record_every, **dict(series.options),
+        )  # fmt: skip
+        curve = result.curve
+    return [
+        Row(series.problem, series.series, series.p_star, run, int(n), float(curve[n - 1]))
+        for n in ns
+    ]
+
+
+# ------------------------------------------------------------------ storage
+def _run_path(out: Path, series: Series, run: int) -> Path:
+    return out / "runs" / series.slug() / f"{run:05d}.csv"
+
+
+def _write_atomic(path: Path, text: str) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-", suffix=".csv")
+    try:
+        with os.fdopen(fd, "w", newline="") as fh:
+            fh.write(text)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def _rows_text(rows: Iterable[Row], header: bool = True) -> str:
+    buf = io.StringIO()
+    writer = csv.writer(buf, lineterminator="\n")
+    if header:
+        writer.writerow(COLUMNS)
+    for r in rows:
+        writer.writerow([r.problem, r.series, repr(r.p_star), r.run, r.n, repr(r.value)])
+    return buf.getvalue()
+
+
+def _read_rows(path: Path) -> list[Row]:
+    with path.open(newline="") as fh:
+        reader = csv.DictReader(fh)
+        return [
+            Row(d["problem"], d["series"], float(d["p_star"]), int(d["run"]), int(d["n"]),
+                float(d["value"]))
+            for d in reader
+        ]  # fmt: skip
+
+
+def pending_runs(out: Path, series: Iterable[Series], runs: int) -> list[tuple[Series, int]]:
+    """The (series, run) pairs of a sweep without a finished run file in ``out``."""
+    return [(s, r) for s in series for r in range(runs) if not _run_path(out, s, r).exists()]
+
+
+def collect(out: Path, series: Iterable[Series], runs: int) -> list[Row]:
+    """All finished rows of the sweep in ``out``, sorted, each run once."""
+    rows: list[Row] = []
+    for s in series:
+        for r in range(runs):
+            path = _run_path(out, s, r)
+            if path.exists():
+                rows.extend(_read_rows(path))
+    rows.sort(key=lambda x: (x.problem, x.series, x.p_star, x.run, x.n))
+    return rows
+
+
+class SweepResult(NamedTuple):
+    """Where the results are, how many runs were done now and how many were already there."""
+
+    results: Path
+    rows: list[Row]
+    ran: int
+    skipped: int
+
+
+def _execute(
+    tasks: list[tuple[Series, int]],
+    base_seed: int,
+    jobs: int,
+    backend: str,
+    scheduler: str | None,
+) -> Iterator[tuple[Series, int, list[Row]]]:
+    """Yield each task's rows as it finishes (any order)."""
+    if not tasks:
+        return
+    if backend == "serial" or (backend == "loky" and jobs == 1):
+        for s, r in tasks:
+            yield s, r, run_one(s, r, base_seed)
+        return
+    from joblib import Parallel, delayed, parallel_config
+
+    def calls() -> Iterator[Any]:
+        return (delayed(_task)(s, r, base_seed) for s, r in tasks)
+
+    if backend == "loky":
+        parallel = Parallel(n_jobs=jobs, return_as="generator_unordered", batch_size=1)
+        yield from parallel(calls())
+        return
+    if backend != "dask":
+        raise ValueError(f"backend must be loky, dask or serial; got {backend!r}")
+    try:
+        from distributed import Client, LocalCluster
+    except ImportError:  # pragma: no cover - dask is a dependency
+        raise ValueError("the dask backend needs `pip install 'dask[distributed]'`") from None
+    cluster = None
+    if scheduler is None:
+        cluster = LocalCluster(
+            n_workers=max(1, jobs), threads_per_worker=1, processes=True,
+            dashboard_address=None,
+        )  # fmt: skip
+        client = Client(cluster)
+    else:
+        client = Client(scheduler)
+    try:
+        with parallel_config(backend="dask"):
+            parallel = Parallel(n_jobs=-1, return_as="generator_unordered", batch_size=1)
+            yield from parallel(calls())
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+def _task(series: Series, run: int, base_seed: int) -> tuple[Series, int, list[Row]]:
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(limits=1):  # one process per core: no nested threads
+        return series, run, run_one(series, run, base_seed)
+
+
+def run_sweep(
+    series: list[Series],
+    runs: int,
+    out: str | Path,
+    *,
+    base_seed: int = 0,
+    jobs: int = 1,
+    backend: str = "loky",
+    scheduler: str | None = None,
+    on_run: Callable[[int, int], None] | None = None,
+) -> SweepResult:
+    """Run every (series, run) not yet finished in ``out``; write ``out/results.csv``.
+
+    ``on_run(done, total)`` is called after each finished run (progress bars).
+    Returns the path of ``results.csv``, its rows, and the counts of runs done
+    now and found finished.
+    """
+    if runs < 1:
+        raise ValueError(f"runs must be >= 1, got {runs!r}")
+    if jobs < 1:
+        raise ValueError(f"jobs must be >= 1, got {jobs!r}")
+    if backend not in ("loky", "dask", "serial"):
+        raise ValueError(f"backend must be loky, dask or serial; got {backend!r}")
+    keys = [s.key() for s in series]
+    if len(set(keys)) != len(keys):
+        raise ValueError("two series of the sweep are identical")
+    root = Path(out)
+    root.mkdir(parents=True, exist_ok=True)
+    todo = pending_runs(root, series, runs)
+    total = len(series) * runs
+    done = total - len(todo)
+    skipped = done
+    if on_run is not None:
+        on_run(done, total)
+    for s, r, rows in _execute(todo, base_seed, jobs, backend, scheduler):
+        _write_atomic(_run_path(root, s, r), _rows_text(rows))
+        done += 1
+        if on_run is not None:
+            on_run(done, total)
+    rows = collect(root, series, runs)
+    results = root / "results.csv"
+    _write_atomic(results, _rows_text(rows))
+    return SweepResult(results, rows, done - skipped, skipped)

@@ -1,0 +1,212 @@
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import scarce
+from scarce import FiniteStateController, ReactivePolicy
+from scarce.learn import (
+    FullOptimizer,
+    GridSearch,
+    MixtureExplore,
+    UniformExplore,
+    iter_learn,
+    keep_last,
+    learn,
+)
+
+
+def short_env() -> gym.Env[Any, Any]:
+    return scarce.make("load-unload", horizon=12)
+
+
+def test_same_seed_same_theta_bit_for_bit() -> None:
+    policy = FiniteStateController(5, 2, 2)
+    a = learn(short_env(), policy, 12, seed=3)
+    b = learn(short_env(), policy, 12, seed=3)
+    np.testing.assert_array_equal(a.theta, b.theta)
+    np.testing.assert_array_equal(a.curve, b.curve)
+    c = learn(short_env(), policy, 12, seed=4)
+    assert not np.array_equal(a.theta, c.theta)
+
+
+def test_records_describe_every_trial() -> None:
+    policy = FiniteStateController(5, 2, 2)
+    result = learn(short_env(), policy, 8, seed=0)
+    assert [r.i for r in result.records] == list(range(1, 9))
+    model = short_env().unwrapped.model  # type: ignore[attr-defined]
+    for r in result.records:
+        assert r.theta.shape == r.theta_star.shape == (policy.n_params,)
+        assert r.exact_value == pytest.approx(
+            scarce.exact_value(model, policy.probabilities(r.theta_star))
+        )
+        assert 0 < r.ess <= r.i + 1e-9
+    assert result.exact_value == result.records[-1].exact_value
+    assert result.curve.shape == (8,)
+
+
+def test_iter_learn_is_a_generator_that_can_stop_early() -> None:
+    policy = ReactivePolicy(5, 2)
+    gen = iter_learn(short_env(), policy, 1000, seed=0)
+    first = [next(gen) for _ in range(3)]
+    gen.close()
+    assert [r.i for r in first] == [1, 2, 3]
+
+
+@pytest.mark.parametrize(("p_star", "expected"), [(0.0, False), (1.0, True)])
+def test_p_star_extremes(p_star: float, expected: bool) -> None:
+    result = learn(short_env(), ReactivePolicy(5, 2), 6, p_star=p_star, seed=1)
+    assert all(r.exploit is expected for r in result.records)
+    if expected:  # pure exploitation: every trial tries the previous θ*
+        for prev, rec in zip(result.records, result.records[1:], strict=False):
+            np.testing.assert_array_equal(rec.theta, prev.theta_star)
+
+
+def test_uniform_explore_frequency() -> None:
+    pick = UniformExplore(0.3)
+    policy = ReactivePolicy(5, 2)
+    rng = np.random.default_rng(0)
+    star = policy.uniform_params()
+    hits = sum(pick(policy, scarce.Proxy(policy), star, 1, rng)[1] for _ in range(4000))
+    assert abs(hits / 4000 - 0.3) < 4 * np.sqrt(0.3 * 0.7 / 4000)
+
+
+def test_mixture_explore_mixes_tables() -> None:
+    policy = FiniteStateController(5, 2, 2)
+    rng = np.random.default_rng(0)
+    star = policy.random_params(rng)
+    theta, _ = MixtureExplore(0.75)(policy, scarce.Proxy(policy), star, 1, rng)
+    rand = policy.random_params(np.random.default_rng(0).spawn(1)[0])  # not the same draw
+    mixed = policy.probabilities(theta)
+    assert np.all(mixed >= 0.75 * policy.probabilities(star) - 1e-12)
+    assert not np.allclose(mixed, policy.probabilities(rand))
+
+
+def test_reinforce_keeps_only_the_newest_trial() -> None:
+    policy = FiniteStateController(5, 2, 2)
+    proxy = scarce.Proxy(policy)
+    rng = np.random.default_rng(0)
+    for _ in range(3):
+        th = policy.random_params(rng)
+        proxy = keep_last(proxy, th, scarce.sample(short_env(), policy, th, rng))
+    assert len(proxy) == 1
+
+
+@pytest.mark.parametrize("algorithm", ["reinforce", "reinforce-explore"])
+def test_reinforce_variants_move_theta(algorithm: str) -> None:
+    policy = FiniteStateController(5, 2, 2)
+    result = learn(short_env(), policy, 10, algorithm=algorithm, lr=0.5, seed=0)
+    assert len(result.records) == 10
+    assert not np.array_equal(result.records[0].theta_star, result.theta)
+
+
+def test_reinforce_step_is_the_likelihood_ratio_gradient() -> None:
+    # One REINFORCE step without baseline moves θ by lr * R * ∇log Φ(h|θ).
+    policy = ReactivePolicy(5, 2)
+    env = short_env()
+    rng = np.random.default_rng(5)
+    records = list(iter_learn(env, policy, 1, algorithm="reinforce", lr=0.2, baseline=False,
+                              seed=rng))  # fmt: skip
+    r = records[0]
+    ep = scarce.sample(env, policy, r.theta, np.random.default_rng(0))  # shape check only
+    assert ep.observations.shape == (12,)
+    # rebuild the step from the trial itself
+    proxy = scarce.Proxy(policy, "is")
+    # replay: the trial is reproduced by the same generator stream
+    rng2 = np.random.default_rng(5)
+    theta0 = policy.random_params(rng2)
+    rng2.random()  # pick_sample's draw
+    episode = scarce.sample(env, policy, theta0, rng2)
+    proxy.add(theta0, episode)
+    grad = scarce.weighted_score(policy, theta0, proxy.experience, np.array([episode.ret]))
+    np.testing.assert_allclose(r.theta_star, theta0 + 0.2 * grad, rtol=1e-12, atol=1e-12)
+
+
+def test_full_optimizer_never_returns_worse_than_warm_start() -> None:
+    policy = FiniteStateController(5, 2, 2)
+    rng = np.random.default_rng(0)
+    proxy = scarce.Proxy(policy)
+    for _ in range(6):
+        th = policy.random_params(rng)
+        proxy.add(th, scarce.sample(short_env(), policy, th, rng))
+    warm = policy.random_params(rng)
+    theta, est = FullOptimizer(restarts=1)(proxy, warm, 6, rng)
+    assert est.value >= proxy.value(warm) - 1e-12
+    assert est.value == pytest.approx(proxy.value(theta))
+
+
+def test_min_ess_blocks_single_trajectory_jumps() -> None:
+    policy = FiniteStateController(5, 2, 2)
+    rng = np.random.default_rng(1)
+    proxy = scarce.Proxy(policy)
+    for _ in range(10):
+        th = policy.random_params(rng)
+        proxy.add(th, scarce.sample(short_env(), policy, th, rng))
+    warm = policy.uniform_params()
+    base = proxy.evaluate(warm)
+    _, guarded = FullOptimizer(restarts=2, min_ess=base.ess)(proxy, warm, 10, rng)
+    assert guarded.ess >= base.ess - 1e-9
+
+
+def test_grid_search_finds_the_bandit_endpoint() -> None:
+    policy = ReactivePolicy(1, 2, floor=0.2)
+    proxy = scarce.Proxy(policy)
+    rng = np.random.default_rng(0)
+    env = scarce.make("bandit-hf")
+    for _ in range(20):
+        th = policy.random_params(rng)
+        proxy.add(th, scarce.sample(env, policy, th, rng))
+    theta, est = GridSearch()(proxy, policy.uniform_params(), 20, rng)
+    p = policy.probabilities(theta)[0, 0, 0, 0]
+    assert p == pytest.approx(0.1) or p == pytest.approx(0.9)
+    grid = np.linspace(0.1, 0.9, 17)
+    values = [proxy.value(policy.params(np.array([[q, 1 - q]]))) for q in grid]
+    assert est.value >= max(values) - 1e-12
+
+
+def test_hidden_treasure_blind_beats_greedy() -> None:
+    # Paper §4.1: on HT, p* = 0 (blind sampling) learns a better policy than p* = 1.
+    env = scarce.make("bandit-ht")
+    policy = ReactivePolicy(1, 2, floor=0.2)
+    values = {}
+    for p_star in (0.0, 1.0):
+        values[p_star] = np.array(
+            [learn(env, policy, 100, p_star=p_star, seed=s).exact_value for s in range(200)]
+        )
+    diff = values[0.0].mean() - values[1.0].mean()
+    se = np.sqrt(values[0.0].var(ddof=1) / 200 + values[1.0].var(ddof=1) / 200)
+    assert diff > 3 * se, (values[0.0].mean(), values[1.0].mean(), se)
+
+
+def test_model_free_env_reports_no_exact_value() -> None:
+    class Hidden(gym.Wrapper):  # type: ignore[type-arg]
+        @property
+        def unwrapped(self):  # type: ignore[no-untyped-def]
+            return self
+
+    env = Hidden(short_env())
+    result = learn(env, ReactivePolicy(5, 2), 3, seed=0)
+    assert result.exact_value is None and np.all(np.isnan(result.curve))
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"p_star": 1.5}, r"p_star must be in \[0, 1\], got 1.5"),
+        ({"n_samples": -1}, r"n_samples must be a non-negative integer, got -1"),
+        ({"n_samples": 0}, r"n_samples must be >= 1"),
+        ({"algorithm": "ppo"}, r"unknown algorithm 'ppo'; choose one of proxy, reinforce"),
+        ({"estimator": "xx"}, r"unknown estimator 'xx'"),
+        ({"policy": FiniteStateController(4, 2, 2)}, r"policy sizes \(O=4, A=2\) do not match"),
+    ],
+)
+def test_bad_input(kwargs: dict[str, Any], message: str) -> None:
+    args: dict[str, Any] = {"policy": ReactivePolicy(5, 2), "n_samples": 2}
+    args.update(kwargs)
+    policy = args.pop("policy")
+    n = args.pop("n_samples")
+    with pytest.raises(ValueError, match=message):
+        learn(short_env(), policy, n, **args)

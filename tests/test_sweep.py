@@ -1,0 +1,130 @@
+from __future__ import annotations
+
+import csv
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import scarce
+from scarce.experiments.bandit import bandit_curve
+from scarce.experiments.paper import summarise
+from scarce.experiments.sweep import Series, collect, pending_runs, run_one, run_seed, run_sweep
+
+SMALL = [
+    Series("load-unload", "fsc-2", policy="fsc:2", samples=4, horizon=12),
+    Series("load-unload", "reactive", policy="reactive", samples=4, horizon=12),
+    Series("bandit-ht", "bandit-ht", policy="reactive", floor=0.2, p_star=0.0, samples=10),
+]
+
+
+def read(path: Path) -> list[tuple[str, ...]]:
+    with path.open() as fh:
+        return sorted(tuple(r) for r in csv.reader(fh))
+
+
+def test_seeds_depend_on_series_and_run_only() -> None:
+    a = run_seed(0, SMALL[0], 3).generate_state(4)
+    assert np.array_equal(a, run_seed(0, SMALL[0], 3).generate_state(4))
+    assert not np.array_equal(a, run_seed(0, SMALL[0], 4).generate_state(4))
+    assert not np.array_equal(a, run_seed(0, SMALL[1], 3).generate_state(4))
+    assert not np.array_equal(a, run_seed(1, SMALL[0], 3).generate_state(4))
+
+
+def test_rows_are_exact_values_of_learn() -> None:
+    rows = run_one(SMALL[0], 2, base_seed=5)
+    env = scarce.make("load-unload", horizon=12)
+    rng = np.random.default_rng(run_seed(5, SMALL[0], 2))
+    curve = scarce.learn(env, scarce.FiniteStateController(5, 2, 2), 4, seed=rng).curve
+    assert [r.n for r in rows] == [1, 2, 3, 4]
+    np.testing.assert_allclose([r.value for r in rows], curve, rtol=1e-12)
+
+
+def test_sweep_writes_results_and_resumes_without_duplicates(tmp_path: Path) -> None:
+    first = run_sweep(SMALL, 3, tmp_path, base_seed=1)
+    assert first.ran == 9 and first.skipped == 0
+    assert len(first.rows) == 3 * (4 + 4 + 10)
+    before = read(first.results)
+    again = run_sweep(SMALL, 3, tmp_path, base_seed=1)
+    assert again.ran == 0 and again.skipped == 9
+    assert read(again.results) == before
+    # lose two runs: only they are redone, with the same numbers
+    files = sorted((tmp_path / "runs").rglob("*.csv"))
+    for f in files[:2]:
+        f.unlink()
+    assert len(pending_runs(tmp_path, SMALL, 3)) == 2
+    third = run_sweep(SMALL, 3, tmp_path, base_seed=1)
+    assert third.ran == 2
+    assert read(third.results) == before
+    keys = [(r.series, r.run, r.n) for r in collect(tmp_path, SMALL, 3)]
+    assert len(keys) == len(set(keys))
+
+
+def test_parallel_backends_give_the_same_rows(tmp_path: Path) -> None:
+    serial = run_sweep(SMALL, 2, tmp_path / "serial", backend="serial")
+    loky = run_sweep(SMALL, 2, tmp_path / "loky", jobs=2, backend="loky")
+    assert read(serial.results) == read(loky.results)
+
+
+@pytest.mark.slow
+def test_dask_backend_gives_the_same_rows(tmp_path: Path) -> None:
+    serial = run_sweep(SMALL[:2], 2, tmp_path / "serial", backend="serial")
+    dask = run_sweep(SMALL[:2], 2, tmp_path / "dask", jobs=2, backend="dask")
+    assert read(serial.results) == read(dask.results)
+
+
+def test_killed_sweep_resumes_to_the_same_results(tmp_path: Path) -> None:
+    series = [Series("load-unload", "fsc-2", policy="fsc:2", samples=6, horizon=20)]
+    reference = run_sweep(series, 6, tmp_path / "ref", backend="serial")
+    out = tmp_path / "killed"
+    code = (
+        "import sys; from scarce.experiments.sweep import Series, run_sweep;"
+        "s=[Series('load-unload','fsc-2',policy='fsc:2',samples=6,horizon=20)];"
+        f"run_sweep(s, 6, {str(out)!r}, backend='serial')"
+    )
+    proc = subprocess.Popen([sys.executable, "-c", code])
+    deadline = time.time() + 120
+    while time.time() < deadline and len(list((out / "runs").rglob("*.csv"))) < 2:
+        time.sleep(0.05)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    finished = len(list((out / "runs").rglob("[0-9]*.csv")))
+    assert 2 <= finished <= 6
+    resumed = run_sweep(series, 6, out, backend="serial")
+    assert resumed.ran == 6 - finished
+    assert read(resumed.results) == read(reference.results)
+
+
+def test_bad_sweeps() -> None:
+    with pytest.raises(ValueError, match=r"p_star must be in \[0, 1\]"):
+        Series("bandit-ht", "x", p_star=2.0)
+    with pytest.raises(ValueError, match="two series of the sweep are identical"):
+        run_sweep([SMALL[0], SMALL[0]], 1, "/tmp/never-written")
+    with pytest.raises(ValueError, match="backend must be loky, dask or serial"):
+        run_sweep(SMALL, 1, "/tmp/never-written", backend="ray")
+
+
+def test_fast_bandit_matches_learn() -> None:
+    policy = scarce.ReactivePolicy(1, 2, floor=0.2)
+    for name in ("bandit-ht", "bandit-hf"):
+        env = scarce.make(name)
+        model = env.unwrapped.model  # type: ignore[attr-defined]
+        for seed in range(6):
+            for p_star in (0.0, 0.5, 1.0):
+                fast = bandit_curve(model, policy, 40, p_star, np.random.default_rng(seed))
+                slow = scarce.learn(env, policy, 40, p_star=p_star, seed=seed).curve
+                np.testing.assert_allclose(fast, slow, atol=1e-9)
+
+
+def test_summary_means_and_standard_errors() -> None:
+    from scarce.experiments.sweep import Row
+
+    rows = [Row("p", "s", 0.5, r, 1, v) for r, v in enumerate([1.0, 2.0, 3.0, 6.0])]
+    (s,) = summarise(rows)
+    assert s.mean == 3.0 and s.runs == 4
+    assert s.se == pytest.approx(np.std([1, 2, 3, 6], ddof=1) / 2)
