@@ -169,13 +169,17 @@ def test_grid_search_finds_the_bandit_endpoint() -> None:
 
 def test_hidden_treasure_blind_beats_greedy() -> None:
     # Paper §4.1: on HT, p* = 0 (blind sampling) learns a better policy than p* = 1.
-    env = scarce.make("bandit-ht")
+    # bandit_curve is learn's exact O(1)-per-trial form (tests/test_sweep.py checks it).
+    from scarce.experiments.bandit import bandit_curve
+
+    model = scarce.get_model("bandit-ht")
     policy = ReactivePolicy(1, 2, floor=0.2)
     values = {}
     for p_star in (0.0, 1.0):
         values[p_star] = np.array(
-            [learn(env, policy, 100, p_star=p_star, seed=s).exact_value for s in range(200)]
-        )
+            [bandit_curve(model, policy, 100, p_star, np.random.default_rng(s))[-1]
+             for s in range(200)]
+        )  # fmt: skip
     diff = values[0.0].mean() - values[1.0].mean()
     se = np.sqrt(values[0.0].var(ddof=1) / 200 + values[1.0].var(ddof=1) / 200)
     assert diff > 3 * se, (values[0.0].mean(), values[1.0].mean(), se)
