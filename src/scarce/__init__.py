@@ -4,7 +4,17 @@ Likelihood-ratio policy search that keeps every trial (Peshkin & Shelton,
 "Learning from Scarce Experience", ICML 2002).
 """
 
-from scarce.envs import EnvInfo, TabularPOMDP, TabularPOMDPEnv, get_model, list_envs, make
+from scarce.envs import (
+    EnvInfo,
+    PomdpFileError,
+    TabularPOMDP,
+    TabularPOMDPEnv,
+    get_model,
+    list_envs,
+    make,
+    read_pomdp,
+    write_pomdp,
+)
 from scarce.estimators import effective_sample_size
 from scarce.exact import exact_value, value_curve
 from scarce.experience import Episode, Experience
@@ -24,6 +34,7 @@ __all__ = [
     "Experience",
     "FiniteStateController",
     "LearnResult",
+    "PomdpFileError",
     "Proxy",
     "ReactivePolicy",
     "TabularPOMDP",
@@ -40,9 +51,11 @@ __all__ = [
     "log_likelihood",
     "make",
     "parse_policy",
+    "read_pomdp",
     "rollouts",
     "sample",
     "save_policy",
     "value_curve",
     "weighted_score",
+    "write_pomdp",
 ]

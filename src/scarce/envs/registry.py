@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import inspect
+import math
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any, NamedTuple
 
 import gymnasium as gym
@@ -69,13 +71,40 @@ def get_model(name: str, **options: Any) -> TabularPOMDP:
     return _with_horizon(builder(**options), horizon)
 
 
+def default_horizon(discount: float, tail: float = 0.01) -> int | None:
+    """Steps after which discounting leaves less than ``tail`` of a reward.
+
+    None for an undiscounted model.
+    """
+    if discount >= 1.0:
+        return None
+    return max(1, math.ceil(math.log(tail) / math.log(discount)))
+
+
 def make(name: str, **options: Any) -> gym.Env[Any, Any]:
     """Build an environment by name.
 
-    ``name`` is a built-in problem (see :func:`list_envs`). ``options`` are passed
-    to the problem's builder; ``horizon=H`` changes the number of steps per trial.
-    The tabular model is on ``env.unwrapped.model``.
+    * a built-in problem (see :func:`list_envs`); ``options`` go to its builder;
+    * a path to a Cassandra ``.POMDP`` file; the format has no horizon, so
+      trials last ``horizon`` steps if given, else until discounting leaves
+      less than 1 % (90 steps at discount 0.95).
+
+    ``horizon=H`` changes the number of steps per trial. The tabular model is
+    on ``env.unwrapped.model``.
     """
+    if name.lower().endswith(".pomdp") or (Path(name).suffix and Path(name).is_file()):
+        from scarce.envs.pomdp_file import read_pomdp
+
+        horizon = options.pop("horizon", None)
+        if options:
+            raise ValueError(
+                f"unknown option(s) {', '.join(sorted(options))} for a .POMDP file; "
+                "accepted: horizon"
+            )
+        model = read_pomdp(Path(name))
+        if horizon is None:
+            horizon = default_horizon(model.discount)
+        return TabularPOMDPEnv(model.replace(horizon=horizon))
     return TabularPOMDPEnv(get_model(name, **options))
 
 
