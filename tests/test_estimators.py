@@ -83,3 +83,18 @@ def test_unknown_estimator_name() -> None:
         ValueError, match=r"unknown estimator 'ips'; choose one of is, wis, pdis, pdwis"
     ):
         est.estimate("ips", np.zeros(2), np.zeros(2))
+
+
+@pytest.mark.parametrize("name", ["is", "wis"])
+def test_compiled_full_history_path_equals_the_reference(name: str) -> None:
+    rng = np.random.default_rng(3)
+    loglik = rng.normal(size=30) * 5 - 100
+    log_den = rng.normal(size=30) * 5 - 100
+    r = rng.normal(size=30)
+    out, log_mean = est.full_history_estimate(name, loglik, log_den, r)
+    ref = est.estimate(name, loglik - log_den, r)
+    assert out.value == pytest.approx(ref.value, rel=1e-12)
+    np.testing.assert_allclose(out.coef, ref.coef, rtol=1e-10, atol=1e-14 * np.abs(ref.coef).max())
+    assert out.ess == pytest.approx(ref.ess, rel=1e-12)
+    lw = loglik - log_den
+    assert log_mean == pytest.approx(np.log(np.mean(np.exp(lw - lw.max()))) + lw.max())

@@ -23,7 +23,7 @@ from scarce.learn import LearnResult, TrialRecord, iter_learn, learn
 from scarce.policies import FiniteStateController, ReactivePolicy, parse_policy
 from scarce.policies.likelihood import log_likelihood, weighted_score
 from scarce.proxy import Estimate, Proxy
-from scarce.sampling import rollouts, sample
+from scarce.sampling import MonteCarloEstimate, monte_carlo_value, rollouts, sample
 
 __version__ = "0.1.0"
 
@@ -34,6 +34,7 @@ __all__ = [
     "Experience",
     "FiniteStateController",
     "LearnResult",
+    "MonteCarloEstimate",
     "PomdpFileError",
     "Proxy",
     "ReactivePolicy",
@@ -50,6 +51,7 @@ __all__ = [
     "load_policy",
     "log_likelihood",
     "make",
+    "monte_carlo_value",
     "parse_policy",
     "read_pomdp",
     "rollouts",

@@ -21,6 +21,7 @@ from __future__ import annotations
 from typing import Literal, NamedTuple
 
 import numpy as np
+from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
 __all__ = [
@@ -167,6 +168,57 @@ def weighted_per_decision_importance_sampling(
     v_t = (p * r).sum(axis=0, keepdims=True)
     coef = p * (r - v_t)
     return EstimatorOutput(float(v_t.sum()), coef, effective_sample_size(lw[:, -1]))
+
+
+@njit(cache=True)
+def _full_history_kernel(loglik, log_den, returns, weighted, coef):  # type: ignore[no-untyped-def]
+    """One pass for IS/WIS from log-likelihoods: (value, ess, log mean weight); fills coef."""
+    n = loglik.shape[0]
+    top = -np.inf
+    for i in range(n):
+        lw = loglik[i] - log_den[i]
+        coef[i] = lw
+        if lw > top:
+            top = lw
+    if top == -np.inf:
+        for i in range(n):
+            coef[i] = 0.0
+        return 0.0, 0.0, -np.inf
+    s = 0.0
+    s2 = 0.0
+    num = 0.0
+    for i in range(n):
+        w = np.exp(coef[i] - top)
+        coef[i] = w
+        s += w
+        s2 += w * w
+        num += w * returns[i]
+    ess = s * s / s2
+    log_mean = top + np.log(s / n)
+    if weighted:
+        value = num / s
+        for i in range(n):
+            coef[i] = coef[i] / s * (returns[i] - value)
+    else:
+        scale = np.exp(top) / n
+        value = num * scale
+        for i in range(n):
+            coef[i] = coef[i] * returns[i] * scale
+    return value, ess, log_mean
+
+
+def full_history_estimate(
+    name: str, loglik: FloatArray, log_den: FloatArray, returns: FloatArray
+) -> tuple[EstimatorOutput, float]:
+    r"""Compiled IS/WIS from :math:`\log\Phi` and :math:`\log\Phi'` in one pass.
+
+    The same numbers as :func:`importance_sampling` and
+    :func:`weighted_importance_sampling` on ``loglik - log_den``, plus
+    :math:`\log\frac1N\sum_i w_i`; the proxy's hot path.
+    """
+    coef = np.empty(loglik.shape[0])
+    value, ess, log_mean = _full_history_kernel(loglik, log_den, returns, name == "wis", coef)
+    return EstimatorOutput(float(value), coef, float(ess)), float(log_mean)
 
 
 def estimate(name: str, log_w: ArrayLike, returns_or_rewards: ArrayLike) -> EstimatorOutput:

@@ -38,6 +38,7 @@ from scipy.optimize import minimize
 from threadpoolctl import threadpool_limits
 
 from scarce.envs.model import TabularPOMDP
+from scarce.envs.registry import check_discrete
 from scarce.estimators import check_estimator
 from scarce.exact import exact_value
 from scarce.experience import Episode
@@ -374,11 +375,7 @@ def _check_env(env: gym.Env[Any, Any], policy: FiniteStateController) -> Tabular
     if model is not None:
         n_obs, n_act = model.n_observations, model.n_actions
     else:
-        for name, space in (("observation", env.observation_space), ("action", env.action_space)):
-            if not isinstance(space, gym.spaces.Discrete):
-                raise ValueError(f"unsupported {name} space {space}: scarce needs spaces.Discrete")
-        n_obs = int(env.observation_space.n)  # type: ignore[attr-defined]
-        n_act = int(env.action_space.n)  # type: ignore[attr-defined]
+        n_obs, n_act = check_discrete(env)
     if (policy.n_obs, policy.n_actions) != (n_obs, n_act):
         raise ValueError(
             f"policy sizes (O={policy.n_obs}, A={policy.n_actions}) do not match the "

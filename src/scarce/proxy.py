@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from scarce.estimators import PER_DECISION, check_estimator, estimate
+from scarce.estimators import PER_DECISION, check_estimator, estimate, full_history_estimate
 from scarce.experience import PAD, Episode, Experience
 from scarce.policies.fsc import FiniteStateController
 from scarce.policies.likelihood import (
@@ -332,14 +332,13 @@ class Proxy:
             with np.errstate(invalid="ignore"):
                 log_w = np.where(np.isfinite(fwd.prefix), fwd.prefix - log_den, -np.inf)
             out = estimate(self.estimator, log_w, self._disc_rew.view())
+            log_mean = _log_mean_exp(log_w[:, -1])
         else:
-            log_den = self._log_sum.view() - log_n
-            with np.errstate(invalid="ignore"):
-                log_w = np.where(np.isfinite(fwd.loglik), fwd.loglik - log_den, -np.inf)
-            out = estimate(self.estimator, log_w, self._returns.view())
+            out, log_mean = full_history_estimate(
+                self.estimator, fwd.loglik, self._log_sum.view() - log_n, self._returns.view()
+            )
         grad = score(fwd, out.coef) if gradient else np.zeros(0)
-        last = log_w[:, -1] if log_w.ndim == 2 else log_w
-        return Estimate(out.value, grad, out.ess, n, _log_mean_exp(last))
+        return Estimate(out.value, grad, out.ess, n, log_mean)
 
     def value(self, theta: ArrayLike) -> float:
         """Estimated value only (no gradient)."""

@@ -7,7 +7,7 @@ episodes. Other Gymnasium environments are stepped through their API.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, NamedTuple
 
 import gymnasium as gym
 import numpy as np
@@ -18,7 +18,7 @@ from scarce.envs.model import TabularPOMDP
 from scarce.experience import Episode, Experience, discounted_return
 from scarce.policies.fsc import FiniteStateController
 
-__all__ = ["model_of", "rollouts", "sample"]
+__all__ = ["MonteCarloEstimate", "model_of", "monte_carlo_value", "rollouts", "sample"]
 
 #: Episodes simulated per block (bounds the memory of pre-drawn uniforms).
 _BLOCK = 4096
@@ -241,12 +241,32 @@ def sample(
 
 
 def _check_gym_spaces(env: gym.Env[Any, Any], policy: FiniteStateController) -> None:
-    for name, space in (("observation", env.observation_space), ("action", env.action_space)):
-        if not isinstance(space, gym.spaces.Discrete):
-            raise ValueError(
-                f"unsupported {name} space {space}: scarce needs spaces.Discrete "
-                f"observations and actions"
-            )
-    assert isinstance(env.observation_space, gym.spaces.Discrete)
-    assert isinstance(env.action_space, gym.spaces.Discrete)
-    _check_policy((int(env.observation_space.n), int(env.action_space.n)), policy)
+    from scarce.envs.registry import check_discrete
+
+    _check_policy(check_discrete(env), policy)
+
+
+class MonteCarloEstimate(NamedTuple):
+    """Mean return of ``n`` fresh trials and its standard error."""
+
+    mean: float
+    se: float
+    n: int
+
+
+def monte_carlo_value(
+    env: gym.Env[Any, Any] | TabularPOMDP,
+    policy: FiniteStateController,
+    theta: ArrayLike,
+    n: int,
+    rng: np.random.Generator,
+    *,
+    horizon: int | None = None,
+) -> MonteCarloEstimate:
+    """Value of ``theta`` by ``n`` new trials: for environments without a model."""
+    if int(n) != n or n < 2:
+        raise ValueError(f"n must be an integer >= 2 for a standard error, got {n!r}")
+    returns = rollouts(env, policy, theta, int(n), rng, horizon=horizon).returns
+    return MonteCarloEstimate(
+        float(returns.mean()), float(returns.std(ddof=1) / np.sqrt(returns.size)), int(n)
+    )

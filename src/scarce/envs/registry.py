@@ -87,11 +87,15 @@ def make(name: str, **options: Any) -> gym.Env[Any, Any]:
     * a built-in problem (see :func:`list_envs`); ``options`` go to its builder;
     * a path to a Cassandra ``.POMDP`` file; the format has no horizon, so
       trials last ``horizon`` steps if given, else until discounting leaves
-      less than 1 % (90 steps at discount 0.95).
+      less than 1 % (90 steps at discount 0.95);
+    * ``gym:ID`` — any registered Gymnasium environment (``options`` go to
+      ``gymnasium.make``) whose observation and action spaces are ``Discrete``.
 
     ``horizon=H`` changes the number of steps per trial. The tabular model is
-    on ``env.unwrapped.model``.
+    on ``env.unwrapped.model`` (Gymnasium environments have none).
     """
+    if name.startswith("gym:"):
+        return _make_gym(name[4:], options)
     if name.lower().endswith(".pomdp") or (Path(name).suffix and Path(name).is_file()):
         from scarce.envs.pomdp_file import read_pomdp
 
@@ -106,6 +110,31 @@ def make(name: str, **options: Any) -> gym.Env[Any, Any]:
             horizon = default_horizon(model.discount)
         return TabularPOMDPEnv(model.replace(horizon=horizon))
     return TabularPOMDPEnv(get_model(name, **options))
+
+
+def check_discrete(env: gym.Env[Any, Any]) -> tuple[int, int]:
+    """``(n_observations, n_actions)`` of an env with ``Discrete`` spaces, else a clear error."""
+    for kind, space in (("observation", env.observation_space), ("action", env.action_space)):
+        if not isinstance(space, gym.spaces.Discrete):
+            raise ValueError(
+                f"unsupported {kind} space {space}: scarce needs spaces.Discrete observations "
+                "and actions (finite POMDPs)"
+            )
+        if int(space.start) != 0:
+            raise ValueError(f"the {kind} space {space} must start at 0")
+    return int(env.observation_space.n), int(env.action_space.n)  # type: ignore[attr-defined]
+
+
+def _make_gym(env_id: str, options: dict[str, Any]) -> gym.Env[Any, Any]:
+    horizon = options.pop("horizon", None)
+    if horizon is not None:
+        options["max_episode_steps"] = horizon
+    try:
+        env = gym.make(env_id, **options)
+    except gym.error.Error as exc:
+        raise ValueError(f"gymnasium cannot make {env_id!r}: {exc}") from None
+    check_discrete(env)
+    return env
 
 
 def list_envs() -> list[EnvInfo]:
