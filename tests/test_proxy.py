@@ -314,3 +314,26 @@ def test_bad_input_is_rejected_and_leaves_the_proxy_unchanged() -> None:
     assert len(proxy) == 3
     np.testing.assert_array_equal(proxy.log_denominators, before[0])
     np.testing.assert_array_equal(proxy.experience.observations, before[1])
+
+
+def test_log_weights_and_score_match_the_likelihood_functions() -> None:
+    policy = FiniteStateController(5, 2, 2)
+    thetas, exp = make_data(policy, 4, 3, 15, seed=21)
+    proxy = Proxy(policy, "is")
+    proxy.extend(np.array(thetas), exp)
+    target = policy.random_params(np.random.default_rng(22))
+    lw = proxy.log_weights(target)
+    np.testing.assert_allclose(
+        lw, scarce.log_likelihood(policy, target, exp) - proxy.log_denominators, rtol=1e-12
+    )
+    coef = np.random.default_rng(23).normal(size=len(exp))
+    np.testing.assert_allclose(
+        proxy.score(target, coef), scarce.weighted_score(policy, target, exp, coef), rtol=1e-12
+    )
+    # the IS estimate is the mean of w R, and its gradient the score with c = w R / N
+    w = np.exp(lw)
+    est = proxy.evaluate(target)
+    assert est.value == pytest.approx(np.mean(w * exp.returns), rel=1e-12, abs=1e-15)
+    np.testing.assert_allclose(
+        est.gradient, proxy.score(target, w * exp.returns / len(exp)), rtol=1e-10, atol=1e-15
+    )

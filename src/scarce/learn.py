@@ -43,7 +43,6 @@ from scarce.estimators import check_estimator
 from scarce.exact import exact_value
 from scarce.experience import Episode
 from scarce.policies.fsc import FiniteStateController
-from scarce.policies.likelihood import forward, score
 from scarce.proxy import Estimate, Proxy
 from scarce.sampling import model_of, sample
 
@@ -345,23 +344,17 @@ class GradientStep:
     def __call__(
         self, proxy: Proxy, theta_star: FloatArray, i: int, rng: np.random.Generator
     ) -> tuple[FloatArray, Estimate]:
-        policy = proxy.policy
         exp = proxy.experience
         self.history.extend(float(r) for r in exp.returns[-1:])
         b = float(np.mean(self.history[:-1])) if self.baseline and len(self.history) > 1 else 0.0
         est = proxy.evaluate(theta_star)
         # IS weight of each stored trial for θ*: Φ(h|θ*) / Φ'(h)
-        fwd = forward(policy, theta_star, _encoded(proxy), prefix=False)
-        w = np.exp(fwd.loglik - proxy.log_denominators)
-        grad = score(fwd, w * (exp.returns - b) / len(exp))
+        w = np.exp(proxy.log_weights(theta_star))
+        grad = proxy.score(theta_star, w * (exp.returns - b) / len(exp))
         step = self.lr / np.sqrt(i)
         return theta_star + step * grad, Estimate(
             est.value, grad, est.ess, est.n, est.log_mean_weight
         )
-
-
-def _encoded(proxy: Proxy) -> Any:
-    return proxy._encoded()
 
 
 # ------------------------------------------------------------------- the loop

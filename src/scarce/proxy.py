@@ -340,6 +340,18 @@ class Proxy:
         grad = score(fwd, out.coef) if gradient else np.zeros(0)
         return Estimate(out.value, grad, out.ess, n, log_mean)
 
+    def log_weights(self, theta: ArrayLike) -> FloatArray:
+        r"""Log importance weights :math:`\log\Phi(h_i|\theta) - \log\Phi'_i`, shape ``(N,)``."""
+        fwd = forward(self.policy, theta, self._encoded(), prefix=False)
+        return fwd.loglik - self.log_denominators
+
+    def score(self, theta: ArrayLike, coef: ArrayLike) -> FloatArray:
+        r""":math:`\sum_i c_i \nabla_\theta \log\Phi(h_i|\theta)` over the stored trials.
+
+        ``coef`` has shape ``(N,)``; the result ``(P,)``.
+        """
+        return score(forward(self.policy, theta, self._encoded(), prefix=False), coef)
+
     def value(self, theta: ArrayLike) -> float:
         """Estimated value only (no gradient)."""
         return self.evaluate(theta, gradient=False).value

@@ -106,7 +106,46 @@ def _make_full_kernels(n_mem: int):  # type: ignore[no-untyped-def]
                     for m in range(n_mem):
                         beta[m] = nxt[m]
 
+    if n_mem == 2:
+        return forward_full, _adjoint_full_2
     return forward_full, adjoint_full
+
+
+@njit(cache=True)
+def _adjoint_full_2(block, lengths, btilde, alpha, loglik, coef, xi):  # type: ignore[no-untyped-def]
+    """:func:`marginal_adjoint_full` written out for two memory states (β in registers)."""
+    n = block.shape[0]
+    for i in range(n):
+        c = coef[i]
+        length = lengths[i]
+        if length == 0 or loglik[i] == -np.inf or c == 0.0:
+            continue
+        b0 = 1.0
+        b1 = 1.0
+        for s in range(length - 1, -1, -1):
+            j = block[i, s]
+            p00 = btilde[j, 0, 0] * b0
+            p01 = btilde[j, 0, 1] * b1
+            p10 = btilde[j, 1, 0] * b0
+            p11 = btilde[j, 1, 1] * b1
+            n0 = p00 + p01
+            n1 = p10 + p11
+            a0 = alpha[i, s, 0]
+            a1 = alpha[i, s, 1]
+            scale = c / (a0 * n0 + a1 * n1)
+            a0 *= scale
+            a1 *= scale
+            xi[j, 0, 0] += a0 * p00
+            xi[j, 0, 1] += a0 * p01
+            xi[j, 1, 0] += a1 * p10
+            xi[j, 1, 1] += a1 * p11
+            big = n0 + n1
+            if big < _SMALL or big > _LARGE:
+                inv = 1.0 / big
+                n0 *= inv
+                n1 *= inv
+            b0 = n0
+            b1 = n1
 
 
 _FULL_KERNELS: dict[int, tuple] = {}
