@@ -89,7 +89,8 @@ def test_killed_sweep_resumes_to_the_same_results(tmp_path: Path) -> None:
     )
     proc = subprocess.Popen([sys.executable, "-c", code])
     deadline = time.time() + 120
-    while time.time() < deadline and len(list((out / "runs").rglob("*.csv"))) < 2:
+    # finished run files only: in-flight ones are hidden temporaries (.tmp-*.csv)
+    while time.time() < deadline and len(list((out / "runs").rglob("[0-9]*.csv"))) < 2:
         time.sleep(0.05)
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()

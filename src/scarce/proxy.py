@@ -130,6 +130,7 @@ class Proxy:
         self._thetas = _Rows(policy.n_params, np.float64, 0.0)
         self._multiplicity: list[int] = []
         self._lookup: dict[bytes, int] = {}
+        self._alpha_buf: FloatArray | None = None
 
     # ------------------------------------------------------------- queries
     def __len__(self) -> int:
@@ -173,6 +174,18 @@ class Proxy:
         if not self._per_decision:
             raise AttributeError("prefix denominators are kept only for 'pdis' and 'pdwis'")
         return self._log_sum_prefix.view() - np.log(max(len(self), 1))
+
+    def _workspace(self) -> FloatArray | None:
+        """A reusable (N, T+1, M) buffer for the forward pass (marginal path only)."""
+        if self._counts:
+            return None
+        shape = (len(self), self._t + 1, self.policy.n_memory)
+        buf = self._alpha_buf
+        if buf is None or buf.shape[1:] != shape[1:] or buf.shape[0] < shape[0]:
+            cap = max(shape[0], 2 * (buf.shape[0] if buf is not None else 0))
+            buf = np.empty((cap, *shape[1:]))
+            self._alpha_buf = buf
+        return buf[: shape[0]]
 
     def _encoded(self) -> EncodedHistories:
         return EncodedHistories(
@@ -325,7 +338,10 @@ class Proxy:
             raise ValueError(
                 "the proxy holds no trials yet; add some with proxy.add(theta, episode)"
             )
-        fwd = forward(self.policy, theta, self._encoded(), prefix=self._per_decision)
+        fwd = forward(
+            self.policy, theta, self._encoded(), prefix=self._per_decision,
+            workspace=self._workspace(),
+        )  # fmt: skip
         log_n = np.log(n)
         if fwd.prefix is not None:
             log_den = self._log_sum_prefix.view() - log_n

@@ -156,8 +156,14 @@ def forward(
     data: EncodedHistories,
     *,
     prefix: bool = True,
+    workspace: FloatArray | None = None,
 ) -> ForwardPass:
-    """Log-likelihoods of every history under ``theta`` (and of every prefix, if asked)."""
+    """Log-likelihoods of every history under ``theta`` (and of every prefix, if asked).
+
+    ``workspace``, if given, is a C-contiguous float array of shape
+    ``(N, T + 1, M)`` reused for the forward variables (saves allocating and
+    faulting in a large array on every call in an optimisation loop).
+    """
     theta = policy.check_theta(theta)
     log_pi = policy._log_probabilities(theta)
     n, t = data.block.shape
@@ -170,7 +176,11 @@ def forward(
         loglik = data.counts @ flat
         return ForwardPass(policy, theta, data, loglik, pre, log_pi, None, None, None)
     btilde, logmax = _blocks(log_pi)
-    alpha = np.empty((n, t + 1, policy.n_memory))
+    shape = (n, t + 1, policy.n_memory)
+    if workspace is not None and workspace.shape == shape and workspace.flags.c_contiguous:
+        alpha = workspace
+    else:
+        alpha = np.empty(shape)
     if prefix:
         ztilde = np.empty((n, t))
         logz = np.empty((n, t))
