@@ -20,6 +20,7 @@ from scarce.exact import exact_value, value_curve
 from scarce.experience import Episode, Experience
 from scarce.io import load_policy, save_policy
 from scarce.learn import LearnResult, TrialRecord, iter_learn, learn
+from scarce.logged import LoggedExperience, read_experience, write_experience
 from scarce.policies import FiniteStateController, ReactivePolicy, parse_policy
 from scarce.policies.likelihood import log_likelihood, weighted_score
 from scarce.proxy import Estimate, Proxy
@@ -34,6 +35,7 @@ __all__ = [
     "Experience",
     "FiniteStateController",
     "LearnResult",
+    "LoggedExperience",
     "MonteCarloEstimate",
     "PomdpFileError",
     "Proxy",
@@ -53,11 +55,13 @@ __all__ = [
     "make",
     "monte_carlo_value",
     "parse_policy",
+    "read_experience",
     "read_pomdp",
     "rollouts",
     "sample",
     "save_policy",
     "value_curve",
     "weighted_score",
+    "write_experience",
     "write_pomdp",
 ]

@@ -118,10 +118,15 @@ def learn_cmd(
     seed: int = typer.Option(0, "--seed", help="Random seed."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object on stdout."),
     save: Path | None = typer.Option(None, "--save", help="Write the learned policy (JSON)."),
+    data: Path | None = typer.Option(
+        None, "--data", help="Start from logged trials (.csv/.parquet); --samples 0: offline."
+    ),
 ) -> None:
     """Learn a policy from scarce trials (the paper's `learn`, or a REINFORCE baseline)."""
-    if samples < 1:
-        raise ValueError(f"--samples must be >= 1, got {samples}")
+    if samples < (0 if data is not None else 1):
+        raise ValueError(
+            f"--samples must be >= 1 (or 0 with --data for offline learning), got {samples}"
+        )
     if not 0.0 <= p_star <= 1.0:
         raise ValueError(f"--p-star must be in [0, 1], got {p_star}")
     _choice("--estimator", estimator, ESTIMATORS)
@@ -130,6 +135,15 @@ def learn_cmd(
     env = scarce.make(env_name, **options)
     n_obs, n_actions = _env_sizes(env)
     policy = parse_policy(policy_spec, n_obs, n_actions, floor=floor)
+    start = None
+    if data is not None:
+        from scarce.logged import read_experience
+        from scarce.proxy import Proxy
+
+        model = model_of(env)
+        logged = read_experience(data, discount=model.discount if model is not None else 1.0)
+        start = Proxy(policy, estimator)
+        start.extend_logged(logged.experience, logged.log_behaviour)
     t0 = time.perf_counter()
     progress = Progress(
         TextColumn("[bold]learn[/]"),
@@ -151,7 +165,7 @@ def learn_cmd(
 
         result = learn(
             env, policy, samples, p_star=p_star, estimator=estimator, seed=seed,
-            algorithm=algorithm, restarts=restarts, lr=lr, callback=update,
+            algorithm=algorithm, restarts=restarts, lr=lr, callback=update, proxy=start,
         )  # fmt: skip
     seconds = time.perf_counter() - t0
     if save is not None:
@@ -255,6 +269,57 @@ def bound_cmd(
     Console().print(table)
     if plot is not None:
         console.print(f"wrote {plot}")
+
+
+@app.command("evaluate")
+@friendly_errors
+def evaluate_cmd(
+    policy_file: Path = typer.Argument(..., metavar="POLICY.json", help="A saved policy."),
+    data: Path = typer.Option(..., "--data", help="Logged trials (.csv or .parquet)."),
+    estimator: str = typer.Option("wis", "--estimator", help="is, wis, pdis or pdwis."),
+    bootstrap: int = typer.Option(200, "--bootstrap", help="Bootstrap resamples (0: none)."),
+    discount: float = typer.Option(1.0, "--discount", help="Discount of the returns."),
+    seed: int = typer.Option(0, "--seed", help="Seed of the bootstrap."),
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON object on stdout."),
+) -> None:
+    """Estimate a saved policy's value from logged trials (off-policy evaluation)."""
+    from scarce.io import load_policy
+    from scarce.logged import read_experience
+    from scarce.proxy import Proxy
+
+    _choice("--estimator", estimator, ESTIMATORS)
+    if bootstrap < 0:
+        raise ValueError(f"--bootstrap must be >= 0, got {bootstrap}")
+    saved = load_policy(policy_file)
+    logged = read_experience(data, discount=discount)
+    if len(logged) == 0:
+        raise ValueError(f"{data} holds no trials")
+
+    def estimate_on(index: np.ndarray) -> Any:
+        proxy = Proxy(saved.policy, estimator)
+        exp = logged.experience.subset(index)
+        proxy.extend_logged(exp, logged.log_behaviour[index, : exp.horizon])
+        return proxy.evaluate(saved.theta, gradient=False)
+
+    full = estimate_on(np.arange(len(logged)))
+    rng = np.random.default_rng(seed)
+    boots = [estimate_on(rng.integers(0, len(logged), len(logged))).value
+             for _ in range(bootstrap)]  # fmt: skip
+    lo, hi = np.quantile(boots, [0.025, 0.975]) if boots else (np.nan, np.nan)
+    doc = {
+        "policy": str(policy_file), "data": str(data), "episodes": len(logged),
+        "estimator": estimator, "estimate": full.value, "ess": full.ess,
+        "ci95": [float(lo), float(hi)] if boots else None, "bootstrap": bootstrap,
+    }  # fmt: skip
+    if as_json:
+        typer.echo(json.dumps(doc))
+        return
+    table = Table(title=f"{estimator} estimate of {policy_file.name} from {data.name}")
+    for col in ("episodes", "estimate", "ESS", "95% bootstrap interval"):
+        table.add_column(col, justify="right")
+    ci = f"[{lo:.4g}, {hi:.4g}]" if boots else "-"
+    table.add_row(str(len(logged)), f"{full.value:.4g}", f"{full.ess:.1f}", ci)
+    Console().print(table)
 
 
 reproduce_app = typer.Typer(

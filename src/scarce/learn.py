@@ -248,7 +248,10 @@ class FullOptimizer:
         if len(returns):
             behaviour = proxy.behaviour_thetas
             for j in {int(np.argmax(returns)), len(returns) - 1}:
-                if not np.array_equal(behaviour[j], theta_star):
+                # logged trials (NaN rows) have no parameters to start from
+                if np.all(np.isfinite(behaviour[j])) and not np.array_equal(
+                    behaviour[j], theta_star
+                ):
                     starts.append(np.clip(behaviour[j], -b, b))
         starts += [np.clip(policy.random_params(rng), -b, b) for _ in range(self.restarts)]
         bounds = [(-b, b)] * policy.n_params
@@ -536,8 +539,21 @@ def learn(
     """Run the learn loop to the end; see :func:`iter_learn` for the parameters.
 
     ``callback`` is called with each :class:`TrialRecord` (for progress bars).
+    With ``n_samples=0`` and a ``proxy`` of logged trials, learning is purely
+    offline: one full optimisation of the proxy, no new trials.
     """
     t0 = time.perf_counter()
+    if n_samples == 0 and proxy is not None and len(proxy):
+        rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+        opt = optimize or FullOptimizer(restarts, max_iter)
+        model = _check_env(env, policy)
+        with threadpool_limits(limits=1, user_api="blas"):
+            theta, est = opt(proxy, policy.random_params(rng), 0, rng)
+        exact = (
+            exact_value(model, policy.probabilities(theta), horizon) if model is not None else None
+        )
+        return LearnResult(theta, est.value, est.ess, exact, (), policy, algorithm,
+                           time.perf_counter() - t0)  # fmt: skip
     records = []
     for record in iter_learn(
         env, policy, n_samples, p_star=p_star, estimator=estimator, seed=seed,

@@ -127,6 +127,11 @@ class Proxy:
         self._behaviour = _Rows(None, np.int64, 0)
         self._log_sum = _Rows(None, np.float64, -np.inf)  # log sum_u n_u Phi(h_i|theta_u)
         self._log_sum_prefix = _Rows(0, np.float64, -np.inf)
+        # logged trials: their own behaviour log-likelihoods (NaN for scarce's trials)
+        self._fixed_den = _Rows(None, np.float64, np.nan)
+        self._fixed_den_prefix = _Rows(0, np.float64, np.nan)
+        self._n_mix = 0
+        self._n_fixed = 0
         self._thetas = _Rows(policy.n_params, np.float64, 0.0)
         self._multiplicity: list[int] = []
         self._lookup: dict[bytes, int] = {}
@@ -155,8 +160,15 @@ class Proxy:
 
     @property
     def behaviour_thetas(self) -> FloatArray:
-        """Parameters of the policy that produced each stored trial, shape ``(N, P)``."""
-        return self._thetas.view()[self._behaviour.view()].copy()
+        """Parameters of the policy that produced each stored trial, shape ``(N, P)``.
+
+        Rows of logged trials (:meth:`extend_logged`) are NaN.
+        """
+        ids = self._behaviour.view()
+        out = np.full((len(ids), self.policy.n_params), np.nan)
+        mine = ids >= 0
+        out[mine] = self._thetas.view()[ids[mine]]
+        return out
 
     @property
     def distinct_thetas(self) -> FloatArray:
@@ -166,14 +178,14 @@ class Proxy:
     @property
     def log_denominators(self) -> FloatArray:
         r"""Cached :math:`\log\Phi'_i = \log\frac1N\sum_j\Phi(h_i|\theta_j)`, shape ``(N,)``."""
-        return self._log_sum.view() - np.log(max(len(self), 1))
+        return self._log_den()
 
     @property
     def log_denominators_prefix(self) -> FloatArray:
         """Per-prefix mixture denominators, shape ``(N, T)`` (per-decision estimators only)."""
         if not self._per_decision:
             raise AttributeError("prefix denominators are kept only for 'pdis' and 'pdwis'")
-        return self._log_sum_prefix.view() - np.log(max(len(self), 1))
+        return self._log_den_prefix()
 
     def _workspace(self) -> FloatArray | None:
         """A reusable (N, T+1, M) buffer for the forward pass (marginal path only)."""
@@ -285,16 +297,7 @@ class Proxy:
                 extra = extra.reshape(n_old, uniq.size) + log_per.reshape(n_old, -1)
                 upd = _logsumexp(extra, axis=1)
         # --- everything computed: now mutate.
-        if t_new > self._t:
-            for rows in (self._obs, self._act, self._rew, self._disc_rew, self._index, self._block):
-                rows.widen(t_new)
-            self._mem.widen(t_new + 1)
-            if pd:
-                last = self._log_sum_prefix.view()[:, -1:] if self._t else None
-                self._log_sum_prefix.widen(t_new)
-                if last is not None and n_old:
-                    self._log_sum_prefix.buf[:n_old, self._t :] = last
-            self._t = t_new
+        self._grow(t_new)
         if n_old:
             if pd:
                 self._log_sum_prefix.buf[:n_old] = np.logaddexp(
@@ -303,6 +306,40 @@ class Proxy:
                 self._log_sum.buf[:n_old] = self._log_sum_prefix.buf[:n_old, -1]
             else:
                 self._log_sum.buf[:n_old] = np.logaddexp(self._log_sum.buf[:n_old], upd)
+        self._append(exp, new, ids, new_sum, new_sum_prefix if pd else None)
+        self._fixed_den.append(np.full(k, np.nan))
+        if pd:
+            self._fixed_den_prefix.append(np.full((k, 1), np.nan))
+        self._n_mix += k
+        if added:
+            self._thetas.append(np.array(added))
+        self._multiplicity = mult
+        self._lookup = lookup
+
+    def _grow(self, t_new: int) -> None:
+        """Widen the step axis to ``t_new`` (prefix sums frozen at their last value)."""
+        if t_new <= self._t:
+            return
+        n_old = len(self)
+        for rows in (self._obs, self._act, self._rew, self._disc_rew, self._index, self._block):
+            rows.widen(t_new)
+        self._mem.widen(t_new + 1)
+        if self._per_decision:
+            for rows in (self._log_sum_prefix, self._fixed_den_prefix):
+                last = rows.buf[:n_old, self._t - 1 : self._t].copy() if self._t else None
+                rows.widen(t_new)
+                if last is not None and n_old:
+                    rows.buf[:n_old, self._t :] = last
+        self._t = t_new
+
+    def _append(
+        self,
+        exp: Experience,
+        new: EncodedHistories,
+        ids: np.ndarray,
+        log_sum: FloatArray,
+        log_sum_prefix: FloatArray | None,
+    ) -> None:
         self._obs.append(exp.observations)
         self._act.append(exp.actions)
         self._rew.append(exp.rewards)
@@ -316,14 +353,62 @@ class Proxy:
         self._lengths.append(exp.lengths)
         self._returns.append(exp.returns)
         self._behaviour.append(ids)
-        self._log_sum.append(new_sum)
-        if pd:
-            self._log_sum_prefix.append(new_sum_prefix)
-        if added:
-            self._thetas.append(np.array(added))
-        self._multiplicity = mult
-        self._lookup = lookup
+        self._log_sum.append(log_sum)
+        if log_sum_prefix is not None:
+            self._log_sum_prefix.append(_pad_prefix(log_sum_prefix, self._t))
         self._discount = exp.discount
+
+    def extend_logged(self, experience: Experience, log_behaviour: ArrayLike) -> None:
+        r"""Store trials logged by another system, with the probabilities it gave its actions.
+
+        ``log_behaviour[i, t]`` is :math:`\log \Pr(a_t \mid \text{history})` under the
+        logging policy (shape ``(K, T)``, 0 past each end). Such trials are weighted
+        by their own behaviour likelihood, :math:`\Phi(h|\theta)/\Phi_b(h)`, since the
+        logging policy cannot be evaluated on other histories; the trials of
+        scarce's own policies keep their mixture denominator over scarce's
+        policies. Both parts are unbiased, so their union is too.
+        """
+        if not isinstance(experience, Experience):
+            raise TypeError("experience must be a scarce.Experience")
+        k = len(experience)
+        lb = np.asarray(log_behaviour, dtype=np.float64)
+        if lb.shape != (k, experience.horizon):
+            raise ValueError(
+                f"log_behaviour must have shape ({k}, {experience.horizon}), got {lb.shape}"
+            )
+        valid = np.arange(experience.horizon)[None, :] < experience.lengths[:, None]
+        if np.any(valid & ~(lb <= 0.0)):
+            i, t = (int(x) for x in np.argwhere(valid & ~(lb <= 0.0))[0])
+            raise ValueError(f"episode {i}, step {t}: log behaviour probability {lb[i, t]} > 0")
+        if self._discount is not None and k and experience.discount != self._discount:
+            raise ValueError(
+                f"experience has discount {experience.discount}, the proxy holds {self._discount}"
+            )
+        new = encode(self.policy, experience)
+        if k == 0:
+            return
+        prefix = np.cumsum(np.where(valid, lb, 0.0), axis=1)
+        self._grow(max(new.horizon, self._t))
+        self._append(experience, new, np.full(k, -1, dtype=np.int64), np.full(k, -np.inf),
+                     np.full((k, 1), -np.inf) if self._per_decision else None)  # fmt: skip
+        self._fixed_den.append(prefix[:, -1] if prefix.shape[1] else np.zeros(k))
+        if self._per_decision:
+            self._fixed_den_prefix.append(_pad_prefix(prefix, self._t))
+        self._n_fixed += k
+
+    def _log_den(self) -> FloatArray:
+        den = self._log_sum.view() - np.log(max(self._n_mix, 1))
+        if self._n_fixed:
+            fixed = self._fixed_den.view()
+            den = np.where(np.isnan(fixed), den, fixed)
+        return den
+
+    def _log_den_prefix(self) -> FloatArray:
+        den = self._log_sum_prefix.view() - np.log(max(self._n_mix, 1))
+        if self._n_fixed:
+            fixed = self._fixed_den_prefix.view()
+            den = np.where(np.isnan(fixed), den, fixed)
+        return den
 
     # ---------------------------------------------------------- evaluation
     def evaluate(self, theta: ArrayLike, *, gradient: bool = True) -> Estimate:
@@ -342,16 +427,15 @@ class Proxy:
             self.policy, theta, self._encoded(), prefix=self._per_decision,
             workspace=self._workspace(),
         )  # fmt: skip
-        log_n = np.log(n)
         if fwd.prefix is not None:
-            log_den = self._log_sum_prefix.view() - log_n
+            log_den = self._log_den_prefix()
             with np.errstate(invalid="ignore"):
                 log_w = np.where(np.isfinite(fwd.prefix), fwd.prefix - log_den, -np.inf)
             out = estimate(self.estimator, log_w, self._disc_rew.view())
             log_mean = _log_mean_exp(log_w[:, -1])
         else:
             out, log_mean = full_history_estimate(
-                self.estimator, fwd.loglik, self._log_sum.view() - log_n, self._returns.view()
+                self.estimator, fwd.loglik, self._log_den(), self._returns.view()
             )
         grad = score(fwd, out.coef) if gradient else np.zeros(0)
         return Estimate(out.value, grad, out.ess, n, log_mean)

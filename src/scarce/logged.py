@@ -1,0 +1,181 @@
+r"""Logged trials from other systems: long-format tables in CSV or Parquet.
+
+One row per step with columns ``episode, step, observation, action, reward``
+and the probability the logging system gave the action taken,
+``action_prob`` (RLlib's ``action_prob``, Open Bandit Pipeline's ``pscore``).
+Steps of an episode are consecutive rows numbered 0, 1, 2, …. Episodes are
+kept in order of first appearance. Rows are checked before anything is
+returned: a bad table loads nothing.
+"""
+
+from __future__ import annotations
+
+import csv
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from scarce.experience import PAD, Experience, discounted_return
+
+__all__ = ["COLUMNS", "LoggedExperience", "from_table", "read_experience", "write_experience"]
+
+COLUMNS = ("episode", "step", "observation", "action", "reward")
+PROB = "action_prob"
+
+
+@dataclass(frozen=True, eq=False)
+class LoggedExperience:
+    """Trials read from a table, with the logging policy's action probabilities.
+
+    ``experience``: the trials (memories unknown, -1); ``log_behaviour``:
+    :math:`\\log` of ``action_prob`` per step, shape ``(N, T)``, 0 past each end;
+    ``episode_ids``: the table's episode labels, in order.
+    """
+
+    experience: Experience
+    log_behaviour: NDArray[np.float64]
+    episode_ids: tuple[str, ...]
+
+    def __len__(self) -> int:
+        return len(self.experience)
+
+
+def _columns(table: Any) -> dict[str, np.ndarray]:
+    if hasattr(table, "to_pydict"):  # pyarrow.Table
+        data = table.to_pydict()
+    elif hasattr(table, "to_dict") and hasattr(table, "columns"):  # pandas.DataFrame
+        data = {c: table[c].to_numpy() for c in table.columns}
+    elif isinstance(table, Mapping):
+        data = dict(table)
+    else:
+        raise TypeError("table must be a mapping of columns, a pandas DataFrame or a pyarrow Table")
+    return {str(k): np.asarray(v) for k, v in data.items()}
+
+
+def from_table(table: Any, *, discount: float = 1.0) -> LoggedExperience:
+    """Build :class:`LoggedExperience` from a long-format table (see the module docs)."""
+    cols = _columns(table)
+    missing = [c for c in (*COLUMNS, PROB) if c not in cols]
+    if missing:
+        raise ValueError(
+            f"the table lacks column(s) {', '.join(missing)}; need {', '.join((*COLUMNS, PROB))}"
+        )
+    n_rows = {len(v) for v in cols.values()}
+    if len(n_rows) != 1:
+        raise ValueError("all columns must have the same length")
+    episode = np.array([str(x) for x in cols["episode"]])
+    try:
+        step = cols["step"].astype(np.int64)
+        obs = cols["observation"].astype(np.int64)
+        act = cols["action"].astype(np.int64)
+        rew = cols["reward"].astype(np.float64)
+        prob = cols[PROB].astype(np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"non-numeric value in the table: {exc}") from None
+    order: dict[str, list[int]] = {}
+    for row, ep in enumerate(episode):
+        order.setdefault(ep, []).append(row)
+    ids = tuple(order)
+    t = max((len(r) for r in order.values()), default=0)
+    n = len(ids)
+    o = np.full((n, t), PAD, dtype=np.int64)
+    a = np.full((n, t), PAD, dtype=np.int64)
+    r = np.zeros((n, t))
+    lb = np.zeros((n, t))
+    lengths = np.zeros(n, dtype=np.int64)
+    for i, ep in enumerate(ids):
+        rows = np.asarray(order[ep])
+        steps = step[rows]
+        expected = np.arange(rows.size)
+        if not np.array_equal(steps, expected):
+            k = int(np.flatnonzero(steps != expected)[0])
+            raise ValueError(
+                f"episode {ep}, step {int(steps[k])}: steps must run 0, 1, 2, … in row order "
+                f"(expected step {k})"
+            )
+        p = prob[rows]
+        bad = ~((p > 0.0) & (p <= 1.0))
+        if np.any(bad):
+            k = int(np.flatnonzero(bad)[0])
+            raise ValueError(
+                f"episode {ep}, step {k}: action_prob {float(p[k])!r} is outside (0, 1]"
+            )
+        for name, values in (("observation", obs[rows]), ("action", act[rows])):
+            if np.any(values < 0):
+                k = int(np.flatnonzero(values < 0)[0])
+                raise ValueError(f"episode {ep}, step {k}: negative {name} {values[k]}")
+        k = rows.size
+        o[i, :k], a[i, :k], r[i, :k], lb[i, :k] = obs[rows], act[rows], rew[rows], np.log(p)
+        lengths[i] = k
+    returns = np.array([discounted_return(r[i, : lengths[i]], discount) for i in range(n)])
+    exp = Experience(o, a, r, np.full((n, t + 1), PAD, dtype=np.int64), lengths, returns, discount)
+    return LoggedExperience(exp, lb, ids)
+
+
+def read_experience(path: str | Path, *, discount: float = 1.0) -> LoggedExperience:
+    """Read logged trials from ``.csv`` or ``.parquet`` (see :func:`from_table`)."""
+    p = Path(path)
+    if not p.exists():
+        raise FileNotFoundError(f"no data file at {p}")
+    suffix = p.suffix.lower()
+    if suffix == ".parquet":
+        import pyarrow.parquet as pq
+
+        return from_table(pq.read_table(p), discount=discount)
+    if suffix == ".csv":
+        with p.open(newline="") as fh:
+            reader = csv.DictReader(fh)
+            rows = list(reader)
+            fields = reader.fieldnames or []
+        return from_table({f: [row[f] for row in rows] for f in fields}, discount=discount)
+    raise ValueError(f"unknown data format {p.suffix!r}; use .csv or .parquet")
+
+
+def write_experience(
+    data: LoggedExperience | Experience,
+    path: str | Path,
+    *,
+    action_prob: NDArray[np.float64] | None = None,
+) -> Path:
+    """Write trials in the long format (``.csv`` or ``.parquet``).
+
+    ``action_prob`` ``(N, T)`` gives the logging probabilities for a plain
+    :class:`Experience`; a :class:`LoggedExperience` carries its own.
+    """
+    ids: list[str]
+    if isinstance(data, LoggedExperience):
+        exp, prob, ids = data.experience, np.exp(data.log_behaviour), list(data.episode_ids)
+    else:
+        if action_prob is None:
+            raise ValueError("writing a plain Experience needs action_prob (N, T)")
+        exp, prob = data, np.asarray(action_prob, dtype=np.float64)
+        ids = [str(i) for i in range(len(exp))]
+    columns: dict[str, list[Any]] = {c: [] for c in (*COLUMNS, PROB)}
+    for i in range(len(exp)):
+        for t in range(int(exp.lengths[i])):
+            columns["episode"].append(ids[i])
+            columns["step"].append(t)
+            columns["observation"].append(int(exp.observations[i, t]))
+            columns["action"].append(int(exp.actions[i, t]))
+            columns["reward"].append(float(exp.rewards[i, t]))
+            columns[PROB].append(float(prob[i, t]))
+    out = Path(path)
+    suffix = out.suffix.lower()
+    if suffix == ".parquet":
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
+        pq.write_table(pa.table(columns), out)
+    elif suffix == ".csv":
+        with out.open("w", newline="") as fh:
+            writer = csv.writer(fh)
+            writer.writerow(columns)
+            for row in zip(*columns.values(), strict=True):
+                writer.writerow([repr(x) if isinstance(x, float) else x for x in row])
+    else:
+        raise ValueError(f"unknown data format {out.suffix!r}; use .csv or .parquet")
+    return out

@@ -1,0 +1,170 @@
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import scarce
+from scarce import FiniteStateController, Proxy
+from scarce.logged import from_table, read_experience, write_experience
+from scarce.policies.likelihood import encode, forward
+
+
+def logged_trials(
+    n: int, seed: int, horizon: int = 20
+) -> tuple[FiniteStateController, np.ndarray, scarce.Experience, np.ndarray]:
+    """Trials of a behaviour FSC and the per-step probabilities a logger would record."""
+    env = scarce.make("load-unload", horizon=horizon)
+    policy = FiniteStateController(5, 2, 2, floor=0.3)
+    rng = np.random.default_rng(seed)
+    behaviour = policy.random_params(rng)
+    exp = scarce.rollouts(env, policy, behaviour, n, rng)
+    prefix = forward(policy, behaviour, encode(policy, exp), prefix=True).prefix
+    assert prefix is not None
+    step_lp = np.diff(np.concatenate([np.zeros((n, 1)), prefix], axis=1), axis=1)
+    return policy, behaviour, exp, np.exp(step_lp)
+
+
+@pytest.mark.parametrize("suffix", [".csv", ".parquet"])
+def test_round_trip_gives_identical_estimates(tmp_path: Path, suffix: str) -> None:
+    policy, behaviour, exp, prob = logged_trials(40, seed=1)
+    path = write_experience(exp, tmp_path / f"log{suffix}", action_prob=prob)
+    back = read_experience(path)
+    for key in ("observations", "actions", "rewards", "lengths", "returns"):
+        np.testing.assert_array_equal(getattr(back.experience, key), getattr(exp, key))
+    np.testing.assert_allclose(back.log_behaviour, np.log(prob), rtol=1e-15)
+    target = policy.random_params(np.random.default_rng(2))
+    from_logs = Proxy(policy)
+    from_logs.extend_logged(back.experience, back.log_behaviour)
+    direct = Proxy(policy)
+    direct.extend(behaviour, exp)  # one behaviour policy: mixture = own density
+    assert from_logs.value(target) == pytest.approx(direct.value(target), rel=1e-12)
+    again = read_experience(write_experience(back, tmp_path / f"again{suffix}"))
+    np.testing.assert_allclose(again.log_behaviour, back.log_behaviour, rtol=1e-15, atol=1e-15)
+
+
+def test_logged_and_own_trials_combine() -> None:
+    policy, _, exp, prob = logged_trials(30, seed=3)
+    proxy = Proxy(policy, "pdwis")
+    proxy.extend_logged(exp, np.log(prob))
+    rng = np.random.default_rng(4)
+    theta = policy.random_params(rng)
+    more = scarce.rollouts(scarce.make("load-unload", horizon=25), policy, theta, 5, rng)
+    proxy.extend(theta, more)
+    assert len(proxy) == 35 and proxy.log_denominators_prefix.shape == (35, 25)
+    assert np.isnan(proxy.behaviour_thetas[:30]).all()
+    est = proxy.evaluate(policy.random_params(rng))
+    assert np.isfinite(est.value) and np.all(np.isfinite(est.gradient))
+    # the learn loop can start from logged trials
+    result = scarce.learn(scarce.make("load-unload", horizon=20), policy, 2, seed=0,
+                          proxy=proxy)  # fmt: skip
+    assert len(result.records) == 2
+
+
+def table(**changes: object) -> dict[str, list[object]]:
+    t: dict[str, list[object]] = {
+        "episode": ["a", "a", "b"], "step": [0, 1, 0], "observation": [0, 1, 0],
+        "action": [1, 1, 0], "reward": [0.0, 1.0, 0.0], "action_prob": [0.5, 0.5, 0.25],
+    }  # fmt: skip
+    t.update(changes)  # type: ignore[arg-type]
+    return t
+
+
+def test_from_table_builds_episodes() -> None:
+    logged = scarce.Experience.from_table(table())
+    assert logged.episode_ids == ("a", "b")
+    np.testing.assert_array_equal(logged.experience.lengths, [2, 1])
+    np.testing.assert_array_equal(logged.experience.returns, [1.0, 0.0])
+    np.testing.assert_allclose(logged.log_behaviour[:, 0], np.log([0.5, 0.25]))
+
+
+@pytest.mark.parametrize(
+    ("changes", "message"),
+    [
+        ({"action_prob": None}, r"lacks column\(s\) action_prob"),
+        (
+            {"action_prob": [0.5, 1.5, 0.2]},
+            r"episode a, step 1: action_prob 1.5 is outside \(0, 1\]",
+        ),
+        (
+            {"action_prob": [0.5, 0.5, 0.0]},
+            r"episode b, step 0: action_prob 0.0 is outside \(0, 1\]",
+        ),
+        ({"step": [1, 0, 0]}, r"episode a, step 1: steps must run 0, 1, 2"),
+        ({"observation": [0, -1, 0]}, r"episode a, step 1: negative observation -1"),
+        ({"reward": [0.0, "x", 0.0]}, r"non-numeric value"),
+    ],
+)
+def test_bad_tables(changes: dict[str, object], message: str) -> None:
+    t = table(**changes)
+    if changes.get("action_prob", 1) is None:
+        del t["action_prob"]
+    with pytest.raises(ValueError, match=message):
+        from_table(t)
+
+
+def test_symbols_beyond_the_policy_are_rejected_and_nothing_is_stored() -> None:
+    logged = from_table(table(observation=[0, 7, 0]))
+    proxy = Proxy(FiniteStateController(5, 2, 2))
+    with pytest.raises(ValueError, match=r"episode 0, step 1: observation 7 is outside 0..4"):
+        proxy.extend_logged(logged.experience, logged.log_behaviour)
+    assert len(proxy) == 0
+
+
+def test_cli_evaluate(tmp_path: Path) -> None:
+    from typer.testing import CliRunner
+
+    from scarce.cli import app
+
+    policy, _, exp, prob = logged_trials(60, seed=5)
+    data = write_experience(exp, tmp_path / "log.csv", action_prob=prob)
+    target = policy.random_params(np.random.default_rng(6))
+    saved = scarce.save_policy(tmp_path / "p.json", policy, target)
+    result = CliRunner().invoke(
+        app, ["evaluate", str(saved), "--data", str(data), "--bootstrap", "20", "--json"]
+    )
+    assert result.exit_code == 0, result.output
+    doc = json.loads(result.stdout)
+    assert doc["episodes"] == 60 and doc["ci95"][0] <= doc["estimate"] <= doc["ci95"][1]
+
+
+def test_bootstrap_intervals_cover_the_exact_value() -> None:
+    # 20 data sets of 200 logged trials each; the 95% bootstrap interval of the
+    # WIS estimate of another policy should contain its exact value in most.
+    model = scarce.get_model("load-unload", horizon=20)
+    covered = 0
+    for seed in range(20):
+        policy, _, exp, prob = logged_trials(200, seed=100 + seed)
+        target = policy.random_params(np.random.default_rng(seed))
+        truth = scarce.exact_value(model, policy.probabilities(target))
+        rng = np.random.default_rng(seed)
+        boots = []
+        for _ in range(100):
+            idx = rng.integers(0, 200, 200)
+            proxy = Proxy(policy)
+            proxy.extend_logged(exp.subset(idx), np.log(prob[idx]))
+            boots.append(proxy.value(target))
+        lo, hi = np.quantile(boots, [0.025, 0.975])
+        covered += lo <= truth <= hi
+    assert covered >= 15, covered
+
+
+def test_cli_learn_offline_from_logs(tmp_path: Path) -> None:
+    from typer.testing import CliRunner
+
+    from scarce.cli import app
+
+    _, _, exp, prob = logged_trials(50, seed=7)
+    data = write_experience(exp, tmp_path / "log.parquet", action_prob=prob)
+    args = ["learn", "load-unload", "--horizon", "20", "--floor", "0.3", "--data", str(data),
+            "--json"]  # fmt: skip
+    offline = CliRunner().invoke(app, [*args, "--samples", "0"])
+    assert offline.exit_code == 0, offline.output
+    doc = json.loads(offline.stdout)
+    assert doc["samples"] == 0 and doc["exact_value"] is not None
+    online = CliRunner().invoke(app, [*args, "--samples", "2"])
+    assert online.exit_code == 0, online.output
+    no_data = CliRunner().invoke(app, ["learn", "load-unload", "--samples", "0"])
+    assert no_data.exit_code == 2 and "or 0 with --data" in " ".join(no_data.output.split())
