@@ -51,7 +51,7 @@ def test_learn_reinforce_runs() -> None:
         (["learn", "nope"], "unknown environment 'nope'; known environments: bandit-hf"),
         (["learn", "load-unload", "--policy", "lstm"], "unknown policy 'lstm'"),
         (["learn", "load-unload", "--p-star", "1.5"], "--p-star must be in [0, 1], got 1.5"),
-        (["learn", "load-unload", "--samples", "0"], "--samples must be >= 1, got 0"),
+        (["learn", "load-unload", "--samples", "0"], "--samples must be >= 1 (or 0 with --data"),
         (["learn", "load-unload", "--estimator", "xx"], "--estimator must be one of is, wis"),
         (["learn", "load-unload", "--algorithm", "ppo"], "--algorithm must be one of proxy"),
         (
