@@ -71,7 +71,7 @@ class EnvContract:
         for bad in (n, -1):
             try:
                 env.step(bad)
-            except (ValueError, AssertionError, IndexError):
+            except (ValueError, AssertionError, LookupError):
                 continue
             raise AssertionError(f"action {bad} outside the space was accepted")
 

@@ -168,3 +168,32 @@ def test_cli_learn_offline_from_logs(tmp_path: Path) -> None:
     assert online.exit_code == 0, online.output
     no_data = CliRunner().invoke(app, ["learn", "load-unload", "--samples", "0"])
     assert no_data.exit_code == 2 and "or 0 with --data" in " ".join(no_data.output.split())
+
+
+def test_behavior_column_names_a_saved_policy(tmp_path: Path) -> None:
+    from scarce.logged import add_to_proxy
+
+    policy, behaviour, exp, _ = logged_trials(20, seed=8)
+    scarce.save_policy(tmp_path / "b.json", policy, behaviour)
+    rows: dict[str, list[object]] = {c: [] for c in
+                                     ("episode", "step", "observation", "action", "reward",
+                                      "behavior")}  # fmt: skip
+    for i in range(len(exp)):
+        for t in range(int(exp.lengths[i])):
+            for key, value in (("episode", f"e{i}"), ("step", t),
+                               ("observation", exp.observations[i, t]),
+                               ("action", exp.actions[i, t]), ("reward", exp.rewards[i, t]),
+                               ("behavior", "b.json")):  # fmt: skip
+                rows[key].append(value)
+    logged = from_table(rows, base=tmp_path)
+    assert logged.behaviour == ("b.json",) * 20
+    proxy = Proxy(policy)
+    add_to_proxy(proxy, logged)
+    direct = Proxy(policy)
+    direct.extend(behaviour, exp)
+    target = policy.random_params(np.random.default_rng(9))
+    assert proxy.value(target) == pytest.approx(direct.value(target), rel=1e-12)
+    np.testing.assert_array_equal(proxy.behaviour_thetas, direct.behaviour_thetas)
+    other = Proxy(FiniteStateController(5, 2, 3))
+    with pytest.raises(ValueError, match=r"episode e0: behavior b.json is a 2-memory FSC"):
+        add_to_proxy(other, logged)

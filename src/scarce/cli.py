@@ -137,13 +137,13 @@ def learn_cmd(
     policy = parse_policy(policy_spec, n_obs, n_actions, floor=floor)
     start = None
     if data is not None:
-        from scarce.logged import read_experience
+        from scarce.logged import add_to_proxy, read_experience
         from scarce.proxy import Proxy
 
         model = model_of(env)
         logged = read_experience(data, discount=model.discount if model is not None else 1.0)
         start = Proxy(policy, estimator)
-        start.extend_logged(logged.experience, logged.log_behaviour)
+        add_to_proxy(start, logged)
     t0 = time.perf_counter()
     progress = Progress(
         TextColumn("[bold]learn[/]"),
@@ -284,7 +284,7 @@ def evaluate_cmd(
 ) -> None:
     """Estimate a saved policy's value from logged trials (off-policy evaluation)."""
     from scarce.io import load_policy
-    from scarce.logged import read_experience
+    from scarce.logged import add_to_proxy, read_experience
     from scarce.proxy import Proxy
 
     _choice("--estimator", estimator, ESTIMATORS)
@@ -297,8 +297,7 @@ def evaluate_cmd(
 
     def estimate_on(index: np.ndarray) -> Any:
         proxy = Proxy(saved.policy, estimator)
-        exp = logged.experience.subset(index)
-        proxy.extend_logged(exp, logged.log_behaviour[index, : exp.horizon])
+        add_to_proxy(proxy, logged, index)
         return proxy.evaluate(saved.theta, gradient=False)
 
     full = estimate_on(np.arange(len(logged)))

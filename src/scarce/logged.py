@@ -1,8 +1,10 @@
 r"""Logged trials from other systems: long-format tables in CSV or Parquet.
 
 One row per step with columns ``episode, step, observation, action, reward``
-and the probability the logging system gave the action taken,
-``action_prob`` (RLlib's ``action_prob``, Open Bandit Pipeline's ``pscore``).
+and either the probability the logging system gave the action taken,
+``action_prob`` (RLlib's ``action_prob``, Open Bandit Pipeline's ``pscore``),
+or ``behavior``: the path (relative to the data file) of a saved scarce
+policy that produced the episode (see :func:`scarce.save_policy`).
 Steps of an episode are consecutive rows numbered 0, 1, 2, …. Episodes are
 kept in order of first appearance. Rows are checked before anything is
 returned: a bad table loads nothing.
@@ -21,10 +23,18 @@ from numpy.typing import NDArray
 
 from scarce.experience import PAD, Experience, discounted_return
 
-__all__ = ["COLUMNS", "LoggedExperience", "from_table", "read_experience", "write_experience"]
+__all__ = [
+    "COLUMNS",
+    "LoggedExperience",
+    "add_to_proxy",
+    "from_table",
+    "read_experience",
+    "write_experience",
+]
 
 COLUMNS = ("episode", "step", "observation", "action", "reward")
 PROB = "action_prob"
+BEHAVIOR = "behavior"
 
 
 @dataclass(frozen=True, eq=False)
@@ -33,12 +43,16 @@ class LoggedExperience:
 
     ``experience``: the trials (memories unknown, -1); ``log_behaviour``:
     :math:`\\log` of ``action_prob`` per step, shape ``(N, T)``, 0 past each end;
-    ``episode_ids``: the table's episode labels, in order.
+    ``episode_ids``: the table's episode labels, in order; ``behaviour``: per
+    episode, the saved policy named in the ``behavior`` column (None where the
+    table gives ``action_prob``); ``base``: the folder those paths are relative to.
     """
 
     experience: Experience
     log_behaviour: NDArray[np.float64]
     episode_ids: tuple[str, ...]
+    behaviour: tuple[str | None, ...] | None = None
+    base: Path | None = None
 
     def __len__(self) -> int:
         return len(self.experience)
@@ -56,14 +70,20 @@ def _columns(table: Any) -> dict[str, np.ndarray]:
     return {str(k): np.asarray(v) for k, v in data.items()}
 
 
-def from_table(table: Any, *, discount: float = 1.0) -> LoggedExperience:
+def from_table(table: Any, *, discount: float = 1.0, base: Path | None = None) -> LoggedExperience:
     """Build :class:`LoggedExperience` from a long-format table (see the module docs)."""
     cols = _columns(table)
-    missing = [c for c in (*COLUMNS, PROB) if c not in cols]
+    missing = [c for c in COLUMNS if c not in cols]
+    if PROB not in cols and BEHAVIOR not in cols:
+        missing.append(f"{PROB} (or {BEHAVIOR})")
     if missing:
         raise ValueError(
-            f"the table lacks column(s) {', '.join(missing)}; need {', '.join((*COLUMNS, PROB))}"
+            f"the table lacks column(s) {', '.join(missing)}; need "
+            f"{', '.join(COLUMNS)} and {PROB} or {BEHAVIOR}"
         )
+    has_prob = PROB in cols
+    if not has_prob:
+        cols[PROB] = np.ones(len(cols["episode"]))
     n_rows = {len(v) for v in cols.values()}
     if len(n_rows) != 1:
         raise ValueError("all columns must have the same length")
@@ -87,8 +107,16 @@ def from_table(table: Any, *, discount: float = 1.0) -> LoggedExperience:
     r = np.zeros((n, t))
     lb = np.zeros((n, t))
     lengths = np.zeros(n, dtype=np.int64)
+    names: list[str | None] = []
     for i, ep in enumerate(ids):
         rows = np.asarray(order[ep])
+        if BEHAVIOR in cols and not has_prob:
+            labels = {str(x) for x in cols[BEHAVIOR][rows]}
+            if len(labels) != 1:
+                raise ValueError(f"episode {ep}, step 0: one episode names several behaviors")
+            names.append(labels.pop())
+        else:
+            names.append(None)
         steps = step[rows]
         expected = np.arange(rows.size)
         if not np.array_equal(steps, expected):
@@ -113,7 +141,44 @@ def from_table(table: Any, *, discount: float = 1.0) -> LoggedExperience:
         lengths[i] = k
     returns = np.array([discounted_return(r[i, : lengths[i]], discount) for i in range(n)])
     exp = Experience(o, a, r, np.full((n, t + 1), PAD, dtype=np.int64), lengths, returns, discount)
-    return LoggedExperience(exp, lb, ids)
+    if not has_prob:
+        lb = np.full((n, t), np.nan)
+    return LoggedExperience(exp, lb, ids, None if has_prob else tuple(names), base)
+
+
+def add_to_proxy(
+    proxy: Any, logged: LoggedExperience, index: NDArray[np.int64] | None = None
+) -> None:
+    """Store logged trials (or those at ``index``) in a :class:`scarce.Proxy`.
+
+    ``action_prob`` trials go in with their own logging probabilities
+    (:meth:`~scarce.Proxy.extend_logged`); ``behavior`` trials with the saved
+    policy's parameters (:meth:`~scarce.Proxy.extend`), so they join the mixture.
+    The saved policies must be of the proxy's policy class.
+    """
+    from scarce.io import load_policy
+
+    idx = np.arange(len(logged)) if index is None else np.asarray(index, dtype=np.int64)
+    exp = logged.experience.subset(idx)
+    if logged.behaviour is None:
+        proxy.extend_logged(exp, logged.log_behaviour[idx, : exp.horizon])
+        return
+    cache: dict[str, NDArray[np.float64]] = {}
+    thetas = []
+    for i in idx:
+        name = logged.behaviour[int(i)]
+        assert name is not None
+        if name not in cache:
+            path = Path(name) if logged.base is None else logged.base / name
+            saved = load_policy(path)
+            if saved.policy != proxy.policy:
+                raise ValueError(
+                    f"episode {logged.episode_ids[int(i)]}: behavior {name} is a "
+                    f"{saved.policy.describe()}, the proxy evaluates {proxy.policy.describe()}"
+                )
+            cache[name] = saved.theta
+        thetas.append(cache[name])
+    proxy.extend(np.array(thetas), exp)
 
 
 def read_experience(path: str | Path, *, discount: float = 1.0) -> LoggedExperience:
@@ -125,13 +190,14 @@ def read_experience(path: str | Path, *, discount: float = 1.0) -> LoggedExperie
     if suffix == ".parquet":
         import pyarrow.parquet as pq
 
-        return from_table(pq.read_table(p), discount=discount)
+        return from_table(pq.read_table(p), discount=discount, base=p.parent)
     if suffix == ".csv":
         with p.open(newline="") as fh:
             reader = csv.DictReader(fh)
             rows = list(reader)
             fields = reader.fieldnames or []
-        return from_table({f: [row[f] for row in rows] for f in fields}, discount=discount)
+        table = {f: [row[f] for row in rows] for f in fields}
+        return from_table(table, discount=discount, base=p.parent)
     raise ValueError(f"unknown data format {p.suffix!r}; use .csv or .parquet")
 
 

@@ -1,0 +1,48 @@
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from env_contract import EnvContract
+
+import scarce
+from scarce import ReactivePolicy, monte_carlo_value
+
+
+class TestFrozenLakeContract(EnvContract):
+    def make_env(self) -> gym.Env[Any, Any]:
+        return scarce.make("gym:FrozenLake-v1")
+
+
+def test_unsupported_spaces_and_ids() -> None:
+    with pytest.raises(ValueError, match=r"unsupported observation space Box"):
+        scarce.make("gym:CartPole-v1")
+    with pytest.raises(ValueError, match=r"gymnasium cannot make 'Nope-v0'"):
+        scarce.make("gym:Nope-v0")
+
+
+def test_early_termination_gives_variable_lengths() -> None:
+    env = scarce.make("gym:FrozenLake-v1")
+    policy = ReactivePolicy(16, 4)
+    exp = scarce.rollouts(env, policy, policy.uniform_params(), 30, np.random.default_rng(0))
+    assert len(set(exp.lengths.tolist())) > 1 and exp.lengths.max() <= 100
+    mc = monte_carlo_value(env, policy, policy.uniform_params(), 50, np.random.default_rng(1))
+    assert mc.n == 50 and mc.se >= 0
+
+
+def test_frozen_lake_learns_above_the_uniform_policy() -> None:
+    # Slippery FrozenLake, reactive policy with a probability floor, p* = 0.8, 200 trials:
+    # the learned policy's Monte-Carlo value beats the uniform policy's by > 3 standard errors.
+    env = scarce.make("gym:FrozenLake-v1")
+    policy = ReactivePolicy(16, 4, floor=0.2)
+    uniform = monte_carlo_value(env, policy, policy.uniform_params(), 4000,
+                                np.random.default_rng(1))  # fmt: skip
+    for seed in (0, 1):
+        result = scarce.learn(env, policy, 200, p_star=0.8, seed=seed)
+        assert result.exact_value is None
+        learned = monte_carlo_value(env, policy, result.theta, 2000,
+                                    np.random.default_rng(100 + seed))  # fmt: skip
+        gap = learned.mean - uniform.mean
+        assert gap > 3 * np.hypot(learned.se, uniform.se), (seed, learned, uniform)
