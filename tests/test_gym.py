@@ -46,3 +46,20 @@ def test_frozen_lake_learns_above_the_uniform_policy() -> None:
                                     np.random.default_rng(100 + seed))  # fmt: skip
         gap = learned.mean - uniform.mean
         assert gap > 3 * np.hypot(learned.se, uniform.se), (seed, learned, uniform)
+
+
+def test_cli_reports_null_exact_value_and_a_monte_carlo_estimate() -> None:
+    import json
+
+    from typer.testing import CliRunner
+
+    from scarce.cli import app
+
+    result = CliRunner().invoke(
+        app, ["learn", "gym:FrozenLake-v1", "--policy", "reactive", "--samples", "3",
+              "--mc-episodes", "50", "--json"],
+    )  # fmt: skip
+    assert result.exit_code == 0, result.output
+    doc = json.loads(result.stdout)
+    assert doc["exact_value"] is None and doc["mc_episodes"] == 50
+    assert 0.0 <= doc["mc_value"] <= 1.0 and doc["mc_se"] >= 0.0

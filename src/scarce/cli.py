@@ -121,6 +121,9 @@ def learn_cmd(
     data: Path | None = typer.Option(
         None, "--data", help="Start from logged trials (.csv/.parquet); --samples 0: offline."
     ),
+    mc_episodes: int = typer.Option(
+        0, "--mc-episodes", help="Also estimate θ*'s value from K fresh episodes (no model)."
+    ),
 ) -> None:
     """Learn a policy from scarce trials (the paper's `learn`, or a REINFORCE baseline)."""
     if samples < (0 if data is not None else 1):
@@ -168,6 +171,12 @@ def learn_cmd(
             algorithm=algorithm, restarts=restarts, lr=lr, callback=update, proxy=start,
         )  # fmt: skip
     seconds = time.perf_counter() - t0
+    mc = None
+    if mc_episodes:
+        from scarce.sampling import monte_carlo_value
+
+        mc = monte_carlo_value(env, policy, result.theta, mc_episodes,
+                               np.random.default_rng([seed, 1]))  # fmt: skip
     if save is not None:
         save_policy(
             save, policy, result.theta, env=env_name, algorithm=algorithm, samples=samples,
@@ -188,6 +197,9 @@ def learn_cmd(
         "theta": np.asarray(result.theta).tolist(),
         "seconds": seconds,
         "saved": None if save is None else str(save),
+        "mc_value": None if mc is None else mc.mean,
+        "mc_se": None if mc is None else mc.se,
+        "mc_episodes": mc_episodes,
     }
     if as_json:
         typer.echo(json.dumps(doc))
@@ -196,6 +208,8 @@ def learn_cmd(
     for col in ("samples", "estimate", "exact value", "ESS", "seconds"):
         table.add_column(col, justify="right")
     exact = "n/a" if result.exact_value is None else f"{result.exact_value:.4f}"
+    if mc is not None:
+        exact += f" (MC {mc.mean:.4f} ± {mc.se:.4f})"
     table.add_row(str(samples), f"{result.estimate:.4f}", exact, f"{result.ess:.1f}",
                   f"{seconds:.1f}")  # fmt: skip
     Console().print(table)
