@@ -214,3 +214,8 @@ def test_bad_input(kwargs: dict[str, Any], message: str) -> None:
     n = args.pop("n_samples")
     with pytest.raises(ValueError, match=message):
         learn(short_env(), policy, n, **args)
+
+
+def test_iter_learn_checks_arguments_when_called() -> None:
+    with pytest.raises(ValueError, match=r"p_star must be in \[0, 1\]"):
+        iter_learn(short_env(), ReactivePolicy(5, 2), 3, p_star=-0.1)  # no next() needed

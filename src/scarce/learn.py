@@ -422,6 +422,9 @@ def iter_learn(
 ) -> Iterator[TrialRecord]:
     r"""Run the learn loop, yielding a :class:`TrialRecord` after every trial.
 
+    Arguments are checked when it is called; the trials run as the returned
+    iterator is consumed.
+
     Parameters
     ----------
     env:
@@ -469,11 +472,17 @@ def iter_learn(
     opt = optimize or opt
     model = _check_env(env, policy)
     rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+    if proxy is not None and proxy.policy != policy:
+        raise ValueError("the proxy's policy class differs from the policy being learned")
+    return _limited(env, policy, int(n_samples), model, rng, pick, add, opt,
+                    proxy, estimator, forced, horizon, exact_every)  # fmt: skip
+
+
+def _limited(*args: Any) -> Iterator[TrialRecord]:
     # The loop's matrix products are tiny: BLAS threads only add overhead and,
     # in parallel sweeps, oversubscribe the cores.
     with threadpool_limits(limits=1, user_api="blas"):
-        yield from _loop(env, policy, int(n_samples), model, rng, pick, add, opt,
-                         proxy, estimator, forced, horizon, exact_every)  # fmt: skip
+        yield from _loop(*args)
 
 
 def _loop(
@@ -492,8 +501,6 @@ def _loop(
     exact_every: int,
 ) -> Iterator[TrialRecord]:
     data = proxy if proxy is not None else Proxy(policy, forced or estimator)
-    if proxy is not None and proxy.policy != policy:
-        raise ValueError("the proxy's policy class differs from the policy being learned")
     theta_star = policy.random_params(rng)
     if len(data):
         theta_star, _ = opt(data, theta_star, 0, rng)
