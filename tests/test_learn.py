@@ -111,15 +111,14 @@ def test_reinforce_step_is_the_likelihood_ratio_gradient() -> None:
     records = list(iter_learn(env, policy, 1, algorithm="reinforce", lr=0.2, baseline=False,
                               seed=rng))  # fmt: skip
     r = records[0]
-    ep = scarce.sample(env, policy, r.theta, np.random.default_rng(0))  # shape check only
-    assert ep.observations.shape == (12,)
-    # rebuild the step from the trial itself
-    proxy = scarce.Proxy(policy, "is")
-    # replay: the trial is reproduced by the same generator stream
+    # replay the trial from the same generator stream: θ0, pick_sample's draw, the episode
     rng2 = np.random.default_rng(5)
     theta0 = policy.random_params(rng2)
-    rng2.random()  # pick_sample's draw
+    rng2.random()
     episode = scarce.sample(env, policy, theta0, rng2)
+    np.testing.assert_array_equal(r.theta, theta0)  # REINFORCE tries θ* itself
+    assert r.ret == episode.ret
+    proxy = scarce.Proxy(policy, "is")
     proxy.add(theta0, episode)
     grad = scarce.weighted_score(policy, theta0, proxy.experience, np.array([episode.ret]))
     np.testing.assert_allclose(r.theta_star, theta0 + 0.2 * grad, rtol=1e-12, atol=1e-12)

@@ -29,7 +29,7 @@ import functools
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
-from typing import Any, Literal, Protocol
+from typing import Any, Protocol
 
 import gymnasium as gym
 import numpy as np
@@ -62,7 +62,6 @@ __all__ = [
 ]
 
 FloatArray = NDArray[np.float64]
-Algorithm = Literal["proxy", "reinforce", "reinforce-explore"]
 ALGORITHMS: tuple[str, ...] = ("proxy", "reinforce", "reinforce-explore")
 
 
