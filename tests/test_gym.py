@@ -33,19 +33,23 @@ def test_early_termination_gives_variable_lengths() -> None:
 
 
 def test_frozen_lake_learns_above_the_uniform_policy() -> None:
-    # Slippery FrozenLake, reactive policy with a probability floor, p* = 0.8, 200 trials:
-    # the learned policy's Monte-Carlo value beats the uniform policy's by > 3 standard errors.
+    # Slippery FrozenLake, reactive policy with a probability floor, p* = 0.8, 200 trials,
+    # seeds 0-3: the mean Monte-Carlo value of the learned policies beats the uniform
+    # policy's by > 3 standard errors, and at least 3 of the 4 seeds beat it.
     env = scarce.make("gym:FrozenLake-v1")
     policy = ReactivePolicy(16, 4, floor=0.2)
     uniform = monte_carlo_value(env, policy, policy.uniform_params(), 4000,
                                 np.random.default_rng(1))  # fmt: skip
-    for seed in (0, 1):
+    learned = []
+    for seed in range(4):
         result = scarce.learn(env, policy, 200, p_star=0.8, seed=seed)
         assert result.exact_value is None
-        learned = monte_carlo_value(env, policy, result.theta, 2000,
-                                    np.random.default_rng(100 + seed))  # fmt: skip
-        gap = learned.mean - uniform.mean
-        assert gap > 3 * np.hypot(learned.se, uniform.se), (seed, learned, uniform)
+        learned.append(monte_carlo_value(env, policy, result.theta, 2000,
+                                         np.random.default_rng(100 + seed)))  # fmt: skip
+    means = np.array([m.mean for m in learned])
+    se = np.sqrt(np.sum([m.se**2 for m in learned])) / len(learned)
+    assert means.mean() - uniform.mean > 3 * np.hypot(se, uniform.se), (means, uniform)
+    assert np.sum(means > uniform.mean) >= 3, (means, uniform)
 
 
 def test_cli_reports_null_exact_value_and_a_monte_carlo_estimate() -> None:

@@ -337,3 +337,94 @@ def test_log_weights_and_score_match_the_likelihood_functions() -> None:
     np.testing.assert_allclose(
         est.gradient, proxy.score(target, w * exp.returns / len(exp)), rtol=1e-10, atol=1e-15
     )
+
+
+@pytest.mark.parametrize("estimator", ["is", "wis"])
+def test_repeated_histories_are_stored_once_and_change_nothing(estimator: str) -> None:
+    policy = FiniteStateController(5, 2, 2)
+    thetas, exp = make_data(policy, 5, 3, 4, seed=5)
+    episodes = list(exp)
+    rng = np.random.default_rng(6)
+    # the first trial again under two other policies, once with a different return
+    first = episodes[0]
+    bumped = first.rewards + np.r_[5.0, np.zeros(len(first) - 1)]
+    extra = [first, scarce.Episode.from_arrays(first.observations, first.actions, bumped)]
+    extra_thetas = [policy.random_params(rng) for _ in extra]
+    proxy = Proxy(policy, estimator)
+    data = []
+    for th, ep in zip(thetas + extra_thetas, episodes + extra, strict=True):
+        proxy.add(th, ep)
+        data.append((th, ep.ret, ep))
+    assert proxy.n_distinct_histories <= len(proxy) - 2
+    assert f"distinct histories={proxy.n_distinct_histories}" in repr(proxy)
+    for target in (policy.random_params(rng), extra_thetas[1]):
+        est = proxy.evaluate(target)
+        value, grad = naive_evaluate(policy, data, target, estimator)
+        np.testing.assert_allclose(est.value, value, rtol=1e-9, atol=1e-13)
+        np.testing.assert_allclose(est.gradient, grad, rtol=1e-9, atol=1e-12 * max(1, abs(value)))
+        np.testing.assert_allclose(proxy.values(target[None])[0], value, rtol=1e-9, atol=1e-13)
+        lw = proxy.log_weights(target)
+        np.testing.assert_allclose(
+            lw[-2:], scarce.log_likelihood(policy, target, exp)[0] - proxy.log_denominators[-2:]
+        )
+
+
+@pytest.mark.parametrize("estimator", ["is", "wis"])
+@pytest.mark.parametrize(
+    "policy",
+    [ReactivePolicy(5, 2, floor=0.1), FiniteStateController(5, 2, 2, floor=0.05)],
+    ids=["reactive", "fsc2"],
+)
+def test_lower_bound_gradient_matches_finite_differences(
+    policy: FiniteStateController, estimator: str
+) -> None:
+    thetas, exp = make_data(policy, 8, 3, 25, seed=11)
+    proxy = Proxy(policy, estimator)
+    proxy.extend(np.array(thetas), exp)
+    theta = policy.random_params(np.random.default_rng(12))
+    lam = 1.5
+    est = proxy.evaluate(theta, lcb=lam)
+    assert est.se > 0 and est.lower_bound(lam) == pytest.approx(est.value - lam * est.se)
+    assert est.value == pytest.approx(proxy.evaluate(theta).value, rel=1e-12)
+
+    def bound(x: np.ndarray) -> float:
+        return proxy.evaluate(x, gradient=False).lower_bound(lam)
+
+    h = 1e-5
+    fd = np.array([(bound(theta + h * e) - bound(theta - h * e)) / (2 * h)
+                   for e in np.eye(policy.n_params)])  # fmt: skip
+    np.testing.assert_allclose(est.gradient, fd, rtol=1e-5, atol=1e-7 * np.abs(fd).max())
+
+
+def test_standard_error_matches_its_formula() -> None:
+    rng = np.random.default_rng(3)
+    lw, r = rng.normal(size=40), rng.normal(2.0, 1.0, size=40)
+    w = np.exp(lw)
+    x = w * r
+    assert scarce.estimators.standard_error("is", lw, r) == pytest.approx(
+        np.std(x) / np.sqrt(40), rel=1e-12
+    )
+    p = w / w.sum()
+    v = p @ r
+    ess = w.sum() ** 2 / (w * w).sum()
+    spread = p @ (r - v) ** 2
+    var = (ess * spread + np.var(r)) / (ess + 1) / ess
+    assert scarce.estimators.standard_error("wis", lw, r) == pytest.approx(np.sqrt(var), rel=1e-12)
+    # one trajectory carries all the weight: the bound still sees the spread of returns
+    one = np.r_[0.0, np.full(39, -800.0)]
+    assert scarce.estimators.standard_error("wis", one, r) == pytest.approx(
+        np.std(r) / np.sqrt(2), rel=1e-9
+    )
+    with pytest.raises(ValueError, match="standard errors are for 'is' and 'wis'"):
+        scarce.estimators.standard_error("pdis", lw, r)
+
+
+def test_lcb_is_rejected_where_it_is_undefined() -> None:
+    policy = FiniteStateController(5, 2, 2)
+    thetas, exp = make_data(policy, 2, 2, 5, seed=1)
+    proxy = Proxy(policy, "pdwis")
+    proxy.extend(np.array(thetas), exp)
+    with pytest.raises(ValueError, match=r"lcb needs a full-history estimator \('is' or 'wis'\)"):
+        proxy.evaluate(thetas[0], lcb=1.0)
+    with pytest.raises(ValueError, match=r"lcb must be >= 0, got -1\.0"):
+        proxy.evaluate(thetas[0], lcb=-1.0)

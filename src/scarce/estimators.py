@@ -33,6 +33,7 @@ __all__ = [
     "importance_sampling",
     "log_mixture_denominator",
     "per_decision_importance_sampling",
+    "standard_error",
     "weighted_importance_sampling",
     "weighted_per_decision_importance_sampling",
 ]
@@ -171,8 +172,12 @@ def weighted_per_decision_importance_sampling(
 
 
 @njit(cache=True)
-def _full_history_kernel(loglik, log_den, returns, weighted, coef):  # type: ignore[no-untyped-def]
-    """One pass for IS/WIS from log-likelihoods: (value, ess, log mean weight); fills coef."""
+def full_history_kernel(loglik, log_den, returns, weighted, lam, coef):  # type: ignore[no-untyped-def]
+    r"""One pass for IS/WIS: ``(value, ess, log mean weight, se)``; fills ``coef``.
+
+    ``coef[i]`` = :math:`\partial(\hat V - \lambda\,\widehat{se})/\partial\ell_i` with
+    ``lam`` = λ (0: the plain estimate). See :func:`standard_error` for ``se``.
+    """
     n = loglik.shape[0]
     top = -np.inf
     for i in range(n):
@@ -183,7 +188,7 @@ def _full_history_kernel(loglik, log_den, returns, weighted, coef):  # type: ign
     if top == -np.inf:
         for i in range(n):
             coef[i] = 0.0
-        return 0.0, 0.0, -np.inf
+        return 0.0, 0.0, -np.inf, np.inf
     s = 0.0
     s2 = 0.0
     num = 0.0
@@ -197,14 +202,67 @@ def _full_history_kernel(loglik, log_den, returns, weighted, coef):  # type: ign
     log_mean = top + np.log(s / n)
     if weighted:
         value = num / s
+        mean_r = 0.0
         for i in range(n):
-            coef[i] = coef[i] / s * (returns[i] - value)
+            mean_r += returns[i]
+        mean_r /= n
+        pooled = 0.0
+        spread = 0.0
+        for i in range(n):
+            pooled += (returns[i] - mean_r) ** 2
+            spread += coef[i] / s * (returns[i] - value) ** 2
+        pooled /= n
+        big = spread * ess + pooled
+        var = big / ((ess + 1.0) * ess)
+        se = np.sqrt(var)
+        for i in range(n):
+            p = coef[i] / s
+            d = returns[i] - value
+            g = p * d
+            if lam != 0.0 and var > 0.0:
+                d_ess = 2.0 * ess * (p - coef[i] * coef[i] / s2)
+                d_spread = p * (d * d - spread)
+                d_log_var = (
+                    (ess * d_spread + spread * d_ess) / big - d_ess / (ess + 1.0) - d_ess / ess
+                )
+                g -= lam * 0.5 * se * d_log_var
+            coef[i] = g
     else:
         scale = np.exp(top) / n
         value = num * scale
+        m2 = 0.0
         for i in range(n):
-            coef[i] = coef[i] * returns[i] * scale
-    return value, ess, log_mean
+            x = coef[i] * returns[i] * scale * n
+            m2 += x * x
+        var = max(m2 / n - value * value, 0.0) / n
+        se = np.sqrt(var)
+        for i in range(n):
+            x = coef[i] * returns[i] * scale * n
+            g = x / n
+            if lam != 0.0 and var > 0.0:
+                g -= lam * x * (x - value) / (n * n * se)
+            coef[i] = g
+    return value, ess, log_mean, se
+
+
+def standard_error(name: str, log_w: ArrayLike, returns: ArrayLike) -> float:
+    r"""Estimated standard error of the IS or WIS estimate (for lower confidence bounds).
+
+    IS: the sample standard deviation of :math:`w_i R_i` over :math:`\sqrt N`.
+    WIS: :math:`\sqrt{\hat\sigma^2 / \text{ESS}}`, where the weighted spread of
+    returns :math:`s^2 = \sum_i \tilde w_i (R_i - \hat V)^2` is shrunk towards the
+    spread of all stored returns :math:`\sigma_0^2` by one pseudo-trial,
+    :math:`\hat\sigma^2 = (\text{ESS}\, s^2 + \sigma_0^2) / (\text{ESS} + 1)`: an
+    estimate resting on one trajectory (ESS ≈ 1, :math:`s^2 = 0`) gets
+    :math:`\sigma_0/\sqrt2`, not zero (paper §6: use the proxy's variance).
+    """
+    lw, r = _check(log_w, returns, 1)
+    if name not in ("is", "wis"):
+        raise ValueError(f"standard errors are for 'is' and 'wis', got {name!r}")
+    if lw.shape[0] == 0:
+        return float("inf")
+    coef = np.empty(lw.shape[0])
+    return float(full_history_kernel(lw, np.zeros_like(lw), r, name == "wis", 0.0, coef)[3])
 
 
 def full_history_estimate(
@@ -217,7 +275,9 @@ def full_history_estimate(
     :math:`\log\frac1N\sum_i w_i`; the proxy's hot path.
     """
     coef = np.empty(loglik.shape[0])
-    value, ess, log_mean = _full_history_kernel(loglik, log_den, returns, name == "wis", coef)
+    value, ess, log_mean, _ = full_history_kernel(
+        loglik, log_den, returns, name == "wis", 0.0, coef
+    )
     return EstimatorOutput(float(value), coef, float(ess)), float(log_mean)
 
 

@@ -202,8 +202,8 @@ def keep_last(proxy: Proxy, theta: FloatArray, episode: Episode) -> Proxy:
 class FullOptimizer:
     """Full optimisation of the proxy estimate (paper §3): L-BFGS-B on the logits.
 
-    Starts from the previous θ*, from the behaviour policies of the best return
-    seen and of the newest trial, and from ``restarts`` uniformly random
+    Starts from the previous θ*, from the behaviour policy of the best return
+    seen, and from ``restarts`` uniformly random
     policies; the best estimate wins (the previous θ* is kept unless beaten).
     Logits are boxed to ``[-logit_bound, logit_bound]`` so near-deterministic
     policies stay finite.
@@ -245,13 +245,10 @@ class FullOptimizer:
         starts = [np.clip(theta_star, -b, b)]
         returns = proxy.experience.returns
         if len(returns):
-            behaviour = proxy.behaviour_thetas
-            for j in {int(np.argmax(returns)), len(returns) - 1}:
-                # logged trials (NaN rows) have no parameters to start from
-                if np.all(np.isfinite(behaviour[j])) and not np.array_equal(
-                    behaviour[j], theta_star
-                ):
-                    starts.append(np.clip(behaviour[j], -b, b))
+            best = proxy.behaviour_thetas[int(np.argmax(returns))]
+            # logged trials (NaN rows) have no parameters to start from
+            if np.all(np.isfinite(best)) and not np.array_equal(best, theta_star):
+                starts.append(np.clip(best, -b, b))
         starts += [np.clip(policy.random_params(rng), -b, b) for _ in range(self.restarts)]
         bounds = [(-b, b)] * policy.n_params
 

@@ -6,9 +6,12 @@ mixture (balance-heuristic) denominator
 the policy being evaluated, so it is cached and updated when trials arrive:
 the new history under every stored policy and every stored history under the
 new policy — O(N) likelihood evaluations per added trial, never N × N.
-Identical behaviour parameters are stored once with a multiplicity. Then
-:meth:`Proxy.evaluate` costs one forward and one adjoint pass over the N
-histories (paper Table ``evaluate``, with its inner loop cached away).
+Identical behaviour parameters are stored once with a multiplicity, and so
+are identical histories (the likelihood of a history depends only on its
+observations and actions): :meth:`Proxy.evaluate` costs one forward and one
+adjoint pass over the distinct histories (paper Table ``evaluate``, with its
+inner loop cached away). Exploitation trials of a near-deterministic policy in
+a deterministic problem repeat exactly, so this often saves a third or more.
 """
 
 from __future__ import annotations
@@ -18,7 +21,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from scarce.estimators import PER_DECISION, check_estimator, estimate, full_history_estimate
+from scarce._objective import counts_objective, marginal_objective
+from scarce.estimators import PER_DECISION, check_estimator, estimate
 from scarce.experience import PAD, Episode, Experience
 from scarce.policies.fsc import FiniteStateController
 from scarce.policies.likelihood import (
@@ -44,7 +48,9 @@ class Estimate:
     importance weights; ``n``: number of stored trials used;
     ``log_mean_weight``: :math:`\log \frac1N \sum_i w_i`, the log of the IS
     estimate of 1 — near 0 when the stored trials cover ``theta`` well, very
-    negative when ``theta`` lies far from all of them (WIS hides this).
+    negative when ``theta`` lies far from all of them (WIS hides this);
+    ``se``: estimated standard error of ``value``
+    (:func:`scarce.estimators.standard_error`; NaN for per-decision estimators).
     """
 
     value: float
@@ -52,6 +58,11 @@ class Estimate:
     ess: float
     n: int
     log_mean_weight: float = 0.0
+    se: float = float("nan")
+
+    def lower_bound(self, lam: float) -> float:
+        r""":math:`\hat V - \lambda\,\widehat{se}` (the plain value for λ = 0)."""
+        return self.value - lam * self.se if lam else self.value
 
 
 class _Rows:
@@ -136,6 +147,14 @@ class Proxy:
         self._multiplicity: list[int] = []
         self._lookup: dict[bytes, int] = {}
         self._alpha_buf: FloatArray | None = None
+        # Distinct histories (marginal-memory, full-history estimators): the
+        # likelihood passes run over these and are scattered to the N trials.
+        self._dedup = not self._counts and not self._per_decision
+        self._ublock = _Rows(0, np.int64, -1)
+        self._ulengths = _Rows(None, np.int64, 0)
+        self._ucounts = _Rows(policy.n_obs * policy.n_actions, np.float64, 0.0)
+        self._hid = _Rows(None, np.int64, 0)
+        self._hkeys: dict[bytes, int] = {}
 
     # ------------------------------------------------------------- queries
     def __len__(self) -> int:
@@ -144,7 +163,8 @@ class Proxy:
     def __repr__(self) -> str:
         return (
             f"Proxy({self.policy.describe()}, estimator={self.estimator!r}, "
-            f"n={len(self)}, distinct behaviour policies={len(self._multiplicity)})"
+            f"n={len(self)}, distinct behaviour policies={len(self._multiplicity)}, "
+            f"distinct histories={self.n_distinct_histories})"
         )
 
     @property
@@ -171,6 +191,11 @@ class Proxy:
         return out
 
     @property
+    def n_distinct_histories(self) -> int:
+        """Number of histories the likelihood passes run over (distinct ones, when deduplicated)."""
+        return self._ulengths.n if self._dedup else len(self)
+
+    @property
     def distinct_thetas(self) -> FloatArray:
         """The distinct behaviour parameters, shape ``(U, P)``."""
         return self._thetas.view().copy()
@@ -191,7 +216,8 @@ class Proxy:
         """A reusable (N, T+1, M) buffer for the forward pass (marginal path only)."""
         if self._counts:
             return None
-        shape = (len(self), self._t + 1, self.policy.n_memory)
+        rows = self._ulengths.n if self._dedup else len(self)
+        shape = (rows, self._t + 1, self.policy.n_memory)
         buf = self._alpha_buf
         if buf is None or buf.shape[1:] != shape[1:] or buf.shape[0] < shape[0]:
             cap = max(shape[0], 2 * (buf.shape[0] if buf is not None else 0))
@@ -200,10 +226,31 @@ class Proxy:
         return buf[: shape[0]]
 
     def _encoded(self) -> EncodedHistories:
+        """The histories the likelihood passes run over (the distinct ones if deduplicated)."""
+        if self._dedup:
+            return EncodedHistories(
+                self._ublock.view(), self._ulengths.view(), None, self._ucounts.view()
+            )
         return EncodedHistories(
             self._block.view(), self._lengths.view(),
             self._index.view() if self._counts else None, self._counts_rows.view(),
         )  # fmt: skip
+
+    def _history_index(self) -> np.ndarray | None:
+        """Row of :meth:`_encoded` holding each trial's history, ``(N,)``; None without dedup."""
+        return self._hid.view() if self._dedup else None
+
+    def _scatter(self, per_row: FloatArray) -> FloatArray:
+        """Values per row of :meth:`_encoded` → values per trial."""
+        hid = self._history_index()
+        return per_row if hid is None else per_row[hid]
+
+    def _gather(self, coef: FloatArray) -> FloatArray:
+        """Coefficients per trial → summed per row of :meth:`_encoded`."""
+        hid = self._history_index()
+        if hid is None:
+            return coef
+        return np.bincount(hid, weights=coef, minlength=self._ulengths.n).astype(np.float64)
 
     # ------------------------------------------------------------- updates
     def add(self, theta: ArrayLike, episode: Episode | Experience) -> None:
@@ -284,18 +331,20 @@ class Proxy:
         if n_old:
             uniq, per = np.unique(ids, return_counts=True)
             old = self._encoded()
-            hist = np.repeat(np.arange(n_old), uniq.size)
-            pol = np.tile(uniq, n_old)
+            n_rows = len(old)
+            hist = np.repeat(np.arange(n_rows), uniq.size)
+            pol = np.tile(uniq, n_rows)
             extra = log_likelihood_matrix(
                 self.policy, all_thetas, old, pairs=(hist, pol), prefix=pd
             )
-            log_per = np.tile(np.log(per.astype(np.float64)), n_old)
+            log_per = np.tile(np.log(per.astype(np.float64)), n_rows)
             if pd:
-                extra = extra.reshape(n_old, uniq.size, -1) + log_per.reshape(n_old, -1)[:, :, None]
+                extra = extra.reshape(n_rows, uniq.size, -1)
+                extra = extra + log_per.reshape(n_rows, -1)[:, :, None]
                 upd_prefix = _logsumexp(extra, axis=1)
             else:
-                extra = extra.reshape(n_old, uniq.size) + log_per.reshape(n_old, -1)
-                upd = _logsumexp(extra, axis=1)
+                extra = extra.reshape(n_rows, uniq.size) + log_per.reshape(n_rows, -1)
+                upd = self._scatter(_logsumexp(extra, axis=1))
         # --- everything computed: now mutate.
         self._grow(t_new)
         if n_old:
@@ -321,7 +370,8 @@ class Proxy:
         if t_new <= self._t:
             return
         n_old = len(self)
-        for rows in (self._obs, self._act, self._rew, self._disc_rew, self._index, self._block):
+        for rows in (self._obs, self._act, self._rew, self._disc_rew, self._index, self._block,
+                     self._ublock):  # fmt: skip
             rows.widen(t_new)
         self._mem.widen(t_new + 1)
         if self._per_decision:
@@ -347,6 +397,8 @@ class Proxy:
         steps = np.arange(exp.horizon)
         self._disc_rew.append(exp.rewards * exp.discount ** steps[None, :])
         self._block.append(new.block)
+        if self._dedup:
+            self._hid.append(self._history_ids(new))
         self._counts_rows.append(new.counts)
         if new.index is not None:
             self._index.append(new.index)
@@ -357,6 +409,24 @@ class Proxy:
         if log_sum_prefix is not None:
             self._log_sum_prefix.append(_pad_prefix(log_sum_prefix, self._t))
         self._discount = exp.discount
+
+    def _history_ids(self, new: EncodedHistories) -> np.ndarray:
+        """Distinct-history rows of new histories, storing the unseen ones."""
+        ids = np.empty(len(new), dtype=np.int64)
+        fresh: list[int] = []
+        for q in range(len(new)):
+            key = new.block[q, : new.lengths[q]].tobytes()
+            u = self._hkeys.get(key)
+            if u is None:
+                u = self._ulengths.n + len(fresh)
+                self._hkeys[key] = u
+                fresh.append(q)
+            ids[q] = u
+        if fresh:
+            self._ublock.append(new.block[fresh])
+            self._ulengths.append(new.lengths[fresh])
+            self._ucounts.append(new.counts[fresh])
+        return ids
 
     def extend_logged(self, experience: Experience, log_behaviour: ArrayLike) -> None:
         r"""Store trials logged by another system, with the probabilities it gave its actions.
@@ -411,46 +481,76 @@ class Proxy:
         return den
 
     # ---------------------------------------------------------- evaluation
-    def evaluate(self, theta: ArrayLike, *, gradient: bool = True) -> Estimate:
-        r"""The proxy's estimate of the policy ``theta``: value, gradient, ESS.
+    def evaluate(self, theta: ArrayLike, *, gradient: bool = True, lcb: float = 0.0) -> Estimate:
+        r"""The proxy's estimate of the policy ``theta``: value, gradient, ESS, standard error.
 
-        O(N) in the number of stored trials. With ``gradient=False`` the
-        gradient is an empty array and only the forward pass runs. Raises
-        ``ValueError`` when nothing is stored or theta has the wrong length.
+        O(N) in the number of stored trials (one compiled call for ``is`` and
+        ``wis``). With ``gradient=False`` the gradient is an empty array and
+        only the forward pass runs. With ``lcb`` = λ > 0 the gradient is that
+        of the lower confidence bound :math:`\hat V - \lambda\,\widehat{se}`
+        (see :func:`scarce.estimators.standard_error`; full-history estimators
+        only); ``value`` stays the plain estimate. Raises ``ValueError`` when
+        nothing is stored or theta has the wrong length.
         """
         n = len(self)
         if n == 0:
             raise ValueError(
                 "the proxy holds no trials yet; add some with proxy.add(theta, episode)"
             )
-        fwd = forward(
-            self.policy, theta, self._encoded(), prefix=self._per_decision,
-            workspace=self._workspace(),
-        )  # fmt: skip
-        if fwd.prefix is not None:
-            log_den = self._log_den_prefix()
-            with np.errstate(invalid="ignore"):
-                log_w = np.where(np.isfinite(fwd.prefix), fwd.prefix - log_den, -np.inf)
-            out = estimate(self.estimator, log_w, self._disc_rew.view())
-            log_mean = _log_mean_exp(log_w[:, -1])
-        else:
-            out, log_mean = full_history_estimate(
-                self.estimator, fwd.loglik, self._log_den(), self._returns.view()
+        if not lcb >= 0.0:
+            raise ValueError(f"lcb must be >= 0, got {lcb!r}")
+        if self._per_decision:
+            if lcb:
+                raise ValueError("lcb needs a full-history estimator ('is' or 'wis')")
+            return self._evaluate_prefix(theta, gradient)
+        policy = self.policy
+        theta = policy.check_theta(theta)
+        grad = np.zeros(policy.n_params)
+        weighted = self.estimator == "wis"
+        args = (self._log_den(), self._returns.view(), weighted, float(lcb), gradient)
+        if self._counts:
+            rows = policy.n_memory * policy.n_obs
+            value, ess, log_mean, se = counts_objective(
+                theta, rows, policy.n_choices, policy.floor, self._counts_rows.view(), *args, grad
             )
+        else:
+            fn = marginal_objective(policy.n_memory)
+            value, ess, log_mean, se = fn(
+                theta, policy.n_obs, policy.n_actions, policy.floor, self._ublock.view(),
+                self._ulengths.view(), self._ucounts.view(), self._hid.view(), *args,
+                self._workspace(), grad,
+            )  # fmt: skip
+        return Estimate(
+            float(value), grad if gradient else np.zeros(0), float(ess), n, float(log_mean),
+            float(se),
+        )  # fmt: skip
+
+    def _evaluate_prefix(self, theta: ArrayLike, gradient: bool) -> Estimate:
+        """Per-decision estimators: prefix likelihoods and per-step coefficients."""
+        fwd = forward(self.policy, theta, self._encoded(), prefix=True, workspace=self._workspace())
+        assert fwd.prefix is not None
+        log_den = self._log_den_prefix()
+        with np.errstate(invalid="ignore"):
+            log_w = np.where(np.isfinite(fwd.prefix), fwd.prefix - log_den, -np.inf)
+        out = estimate(self.estimator, log_w, self._disc_rew.view())
+        log_mean = _log_mean_exp(log_w[:, -1])
         grad = score(fwd, out.coef) if gradient else np.zeros(0)
-        return Estimate(out.value, grad, out.ess, n, log_mean)
+        return Estimate(out.value, grad, out.ess, len(self), log_mean)
 
     def log_weights(self, theta: ArrayLike) -> FloatArray:
         r"""Log importance weights :math:`\log\Phi(h_i|\theta) - \log\Phi'_i`, shape ``(N,)``."""
         fwd = forward(self.policy, theta, self._encoded(), prefix=False)
-        return fwd.loglik - self.log_denominators
+        return self._scatter(fwd.loglik) - self.log_denominators
 
     def score(self, theta: ArrayLike, coef: ArrayLike) -> FloatArray:
         r""":math:`\sum_i c_i \nabla_\theta \log\Phi(h_i|\theta)` over the stored trials.
 
         ``coef`` has shape ``(N,)``; the result ``(P,)``.
         """
-        return score(forward(self.policy, theta, self._encoded(), prefix=False), coef)
+        c = np.asarray(coef, dtype=np.float64)
+        if c.shape != (len(self),):
+            raise ValueError(f"coef must have shape ({len(self)},), got {c.shape}")
+        return score(forward(self.policy, theta, self._encoded(), prefix=False), self._gather(c))
 
     def value(self, theta: ArrayLike) -> float:
         """Estimated value only (no gradient)."""
@@ -471,7 +571,7 @@ class Proxy:
             )
         if self._per_decision:
             return np.array([self.value(x) for x in th])
-        ll = log_likelihood_matrix(self.policy, th, self._encoded())  # (N, G)
+        ll = self._scatter(log_likelihood_matrix(self.policy, th, self._encoded()))  # (N, G)
         log_w = ll - self.log_denominators[:, None]
         top = np.max(log_w, axis=0, keepdims=True)
         top = np.where(np.isfinite(top), top, 0.0)
