@@ -11,8 +11,12 @@ from scarce import FiniteStateController, ReactivePolicy
 from scarce.learn import (
     FullOptimizer,
     GridSearch,
+    LocalExplore,
+    MixedExplore,
     MixtureExplore,
+    ScheduledExplore,
     UniformExplore,
+    explorer,
     iter_learn,
     keep_last,
     learn,
@@ -203,6 +207,9 @@ def test_model_free_env_reports_no_exact_value() -> None:
         ({"n_samples": 0}, r"n_samples must be >= 1"),
         ({"algorithm": "ppo"}, r"unknown algorithm 'ppo'; choose one of proxy, reinforce"),
         ({"estimator": "xx"}, r"unknown estimator 'xx'"),
+        ({"explore": "greedy"}, r"unknown explore strategy 'greedy'; choose one of uniform, local"),
+        ({"explore": "local", "explore_scale": 0.0}, r"scale must be > 0, got 0.0"),
+        ({"lcb": -1.0}, r"lcb must be >= 0, got -1.0"),
         ({"policy": FiniteStateController(4, 2, 2)}, r"policy sizes \(O=4, A=2\) do not match"),
     ],
 )
@@ -218,3 +225,77 @@ def test_bad_input(kwargs: dict[str, Any], message: str) -> None:
 def test_iter_learn_checks_arguments_when_called() -> None:
     with pytest.raises(ValueError, match=r"p_star must be in \[0, 1\]"):
         iter_learn(short_env(), ReactivePolicy(5, 2), 3, p_star=-0.1)  # no next() needed
+
+
+def test_local_explore_perturbs_theta_star_by_the_stated_scale() -> None:
+    policy = FiniteStateController(5, 2, 2)
+    rng = np.random.default_rng(0)
+    star = policy.random_params(rng)
+    proxy = scarce.Proxy(policy)
+    draws = [LocalExplore(p_star=0.0, scale=0.7)(policy, proxy, star, 1, rng) for _ in range(400)]
+    noise = np.array([th - star for th, exploit in draws if not exploit])
+    assert len(noise) == 400
+    # 400 × 40 normal draws: the sample sd is within 3 % of 0.7, the mean near 0
+    assert np.std(noise) == pytest.approx(0.7, rel=0.03)
+    assert abs(np.mean(noise)) < 4 * 0.7 / np.sqrt(noise.size)
+
+
+def test_mixed_explore_frequencies() -> None:
+    policy = FiniteStateController(5, 2, 2)
+    rng = np.random.default_rng(1)
+    star = np.full(policy.n_params, 3.0)
+    proxy = scarce.Proxy(policy)
+    pick = MixedExplore(p_star=0.2, p_local=0.5, scale=0.1)
+    kinds = {"star": 0, "local": 0, "uniform": 0}
+    n = 4000
+    for _ in range(n):
+        th, exploit = pick(policy, proxy, star, 1, rng)
+        if exploit:
+            kinds["star"] += 1
+        elif np.max(np.abs(th - star)) < 1.0:
+            kinds["local"] += 1
+        else:
+            kinds["uniform"] += 1
+    for kind, p in (("star", 0.2), ("local", 0.4), ("uniform", 0.4)):
+        assert abs(kinds[kind] / n - p) < 4 * np.sqrt(p * (1 - p) / n), kinds
+
+
+def test_schedule_rises_from_start_to_end() -> None:
+    sched = ScheduledExplore(start=0.1, end=0.9, ramp=5)
+    assert [round(sched.p_star_at(i), 10) for i in (1, 3, 5, 50)] == [0.1, 0.5, 0.9, 0.9]
+    assert isinstance(explorer("schedule", p_star=0.5), ScheduledExplore)
+    assert explorer("uniform", p_star=0.3) == UniformExplore(0.3)
+    assert explorer("local", p_star=0.3, scale=2.0) == LocalExplore(0.3, 2.0)
+
+
+@pytest.mark.parametrize("explore", ["local", "mixture", "schedule"])
+def test_new_strategies_store_their_behaviour_policies_and_are_reproducible(explore: str) -> None:
+    policy = FiniteStateController(5, 2, 2)
+    seen: list[np.ndarray] = []
+
+    def remember(proxy: scarce.Proxy, theta: np.ndarray, episode: scarce.Episode) -> scarce.Proxy:
+        seen.append(theta)
+        proxy.add(theta, episode)
+        return proxy
+
+    a = learn(short_env(), policy, 8, seed=3, explore=explore, lcb=1.0, add_data=remember)
+    b = learn(short_env(), policy, 8, seed=3, explore=explore, lcb=1.0)
+    np.testing.assert_array_equal(a.theta, b.theta)
+    np.testing.assert_array_equal(np.array([r.theta for r in a.records]), np.array(seen))
+
+
+def test_lcb_optimizer_prefers_well_supported_policies() -> None:
+    policy = FiniteStateController(5, 2, 2)
+    rng = np.random.default_rng(4)
+    proxy = scarce.Proxy(policy)
+    for _ in range(12):
+        th = policy.random_params(rng)
+        proxy.add(th, scarce.sample(short_env(), policy, th, rng))
+    warm = policy.uniform_params()
+    plain_theta, plain = FullOptimizer(restarts=2)(proxy, warm, 12, np.random.default_rng(5))
+    _, bounded = FullOptimizer(restarts=2, lcb=2.0)(proxy, warm, 12,
+                                                            np.random.default_rng(5))  # fmt: skip
+    # the plain optimiser maximises V; the LCB one trades some V for a larger ESS
+    assert plain.value >= bounded.value - 1e-9
+    assert bounded.lower_bound(2.0) >= proxy.evaluate(plain_theta).lower_bound(2.0) - 1e-9
+    assert bounded.ess >= plain.ess - 1e-9

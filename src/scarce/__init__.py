@@ -21,6 +21,7 @@ from scarce.experience import Episode, Experience
 from scarce.io import load_policy, save_policy
 from scarce.learn import LearnResult, TrialRecord, iter_learn, learn
 from scarce.logged import LoggedExperience, read_experience, write_experience
+from scarce.planning import Optimum, exact_optimum, exact_value_and_gradient
 from scarce.policies import FiniteStateController, ReactivePolicy, parse_policy
 from scarce.policies.likelihood import log_likelihood, weighted_score
 from scarce.proxy import Estimate, Proxy
@@ -37,6 +38,7 @@ __all__ = [
     "LearnResult",
     "LoggedExperience",
     "MonteCarloEstimate",
+    "Optimum",
     "PomdpFileError",
     "Proxy",
     "ReactivePolicy",
@@ -45,7 +47,9 @@ __all__ = [
     "TrialRecord",
     "__version__",
     "effective_sample_size",
+    "exact_optimum",
     "exact_value",
+    "exact_value_and_gradient",
     "get_model",
     "iter_learn",
     "learn",

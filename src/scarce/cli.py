@@ -19,7 +19,7 @@ import scarce
 from scarce.envs import list_envs
 from scarce.estimators import ESTIMATORS
 from scarce.io import save_policy
-from scarce.learn import ALGORITHMS, TrialRecord, learn
+from scarce.learn import ALGORITHMS, EXPLORERS, TrialRecord, learn
 from scarce.policies import parse_policy
 from scarce.sampling import model_of
 
@@ -113,6 +113,13 @@ def learn_cmd(
     ),
     lr: float = typer.Option(0.1, "--lr", help="REINFORCE step size."),
     restarts: int = typer.Option(2, "--restarts", help="Random restarts per optimisation."),
+    explore: str = typer.Option(
+        "uniform", "--explore", help="pick_sample: uniform (paper), local, mixture or schedule."
+    ),
+    explore_scale: float = typer.Option(
+        1.0, "--explore-scale", help="Logit noise of local exploration trials."
+    ),
+    lcb: float = typer.Option(0.0, "--lcb", help="λ: maximise WIS − λ·se (0: the paper's)."),
     floor: float = typer.Option(0.0, "--floor", help="Probability floor ε (each ≥ ε/K)."),
     horizon: int | None = typer.Option(None, "--horizon", help="Steps per trial."),
     seed: int = typer.Option(0, "--seed", help="Random seed."),
@@ -134,6 +141,7 @@ def learn_cmd(
         raise ValueError(f"--p-star must be in [0, 1], got {p_star}")
     _choice("--estimator", estimator, ESTIMATORS)
     _choice("--algorithm", algorithm, ALGORITHMS)
+    _choice("--explore", explore, EXPLORERS)
     options = {} if horizon is None else {"horizon": horizon}
     env = scarce.make(env_name, **options)
     n_obs, n_actions = _env_sizes(env)
@@ -169,6 +177,7 @@ def learn_cmd(
         result = learn(
             env, policy, samples, p_star=p_star, estimator=estimator, seed=seed,
             algorithm=algorithm, restarts=restarts, lr=lr, callback=update, proxy=start,
+            explore=explore, explore_scale=explore_scale, lcb=lcb,
         )  # fmt: skip
     seconds = time.perf_counter() - t0
     mc = None
@@ -189,6 +198,8 @@ def learn_cmd(
         "algorithm": algorithm,
         "estimator": estimator if algorithm == "proxy" else "is",
         "p_star": p_star,
+        "explore": explore,
+        "lcb": lcb,
         "samples": samples,
         "seed": seed,
         "estimate": result.estimate,
@@ -215,6 +226,47 @@ def learn_cmd(
     Console().print(table)
     if save is not None:
         console.print(f"saved the learned policy to {save}")
+
+
+@app.command("optimum")
+@friendly_errors
+def optimum_cmd(
+    env_name: str = typer.Argument(..., metavar="ENV", help="Environment with a model."),
+    policy_spec: str = typer.Option("fsc:2", "--policy", help="reactive or fsc:M."),
+    floor: float = typer.Option(0.0, "--floor", help="Probability floor ε (each ≥ ε/K)."),
+    horizon: int | None = typer.Option(
+        None, "--horizon", help="Plan for H steps (default: as scarce.exact_value)."
+    ),
+    restarts: int = typer.Option(10, "--restarts", help="Starts of the gradient ascent."),
+    seed: int = typer.Option(0, "--seed", help="Random seed of the starts."),
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON object on stdout."),
+) -> None:
+    """The best controller of a class by gradient ascent on the exact value (the ceiling)."""
+    from scarce.planning import exact_optimum
+
+    env = scarce.make(env_name)
+    model = model_of(env)
+    if model is None:
+        raise ValueError(f"{env_name!r} has no tabular model: planning needs one")
+    policy = parse_policy(policy_spec, model.n_observations, model.n_actions, floor=floor)
+    t0 = time.perf_counter()
+    with console.status(f"planning {policy.describe()} on {env_name} from {restarts} starts"):
+        opt = exact_optimum(model, policy, horizon=horizon, restarts=restarts, seed=seed)
+    seconds = time.perf_counter() - t0
+    doc = {
+        "env": env_name, "policy": policy.spec, "floor": policy.floor, "horizon": horizon,
+        "restarts": restarts, "seed": seed, "value": opt.value, "values": opt.values.tolist(),
+        "theta": opt.theta.tolist(), "seconds": seconds,
+    }  # fmt: skip
+    if as_json:
+        typer.echo(json.dumps(doc))
+        return
+    table = Table(title=f"exact optimum on {env_name}, {policy.describe()}")
+    for col in ("value", "starts reaching it", "seconds"):
+        table.add_column(col, justify="right")
+    hits = int(np.sum(opt.values >= opt.value - 1e-6 * max(1.0, abs(opt.value))))
+    table.add_row(f"{opt.value:.6g}", f"{hits}/{restarts}", f"{seconds:.1f}")
+    Console().print(table)
 
 
 @app.command("bound")

@@ -48,13 +48,18 @@ from scarce.sampling import model_of, sample
 
 __all__ = [
     "ALGORITHMS",
+    "EXPLORERS",
     "FullOptimizer",
     "GradientStep",
     "GridSearch",
     "LearnResult",
+    "LocalExplore",
+    "MixedExplore",
     "MixtureExplore",
+    "ScheduledExplore",
     "TrialRecord",
     "UniformExplore",
+    "explorer",
     "iter_learn",
     "keep_all",
     "keep_last",
@@ -185,6 +190,135 @@ class MixtureExplore:
         return policy.params(mixed), self.p_star == 1.0
 
 
+def _check_scale(scale: float) -> None:
+    if not scale > 0:
+        raise ValueError(f"scale must be > 0, got {scale!r}")
+
+
+def _perturb(
+    policy: FiniteStateController, theta_star: FloatArray, scale: float, rng: np.random.Generator
+) -> FloatArray:
+    """θ* with Gaussian noise of standard deviation ``scale`` on every logit."""
+    return theta_star + scale * rng.standard_normal(policy.n_params)
+
+
+@dataclass(frozen=True)
+class LocalExplore:
+    """Local search (paper §6): θ* w.p. ``p_star``, else θ* plus N(0, ``scale``²) on each logit.
+
+    Trials near θ* make the estimate accurate where the optimiser is about to
+    move; the perturbed policy enters the mixture denominator like any other.
+    """
+
+    p_star: float = 0.5
+    scale: float = 1.0
+
+    def __post_init__(self) -> None:
+        _check_probability("p_star", self.p_star)
+        _check_scale(self.scale)
+
+    def __call__(
+        self,
+        policy: FiniteStateController,
+        proxy: Proxy,
+        theta_star: FloatArray,
+        i: int,
+        rng: np.random.Generator,
+    ) -> tuple[FloatArray, bool]:
+        if rng.random() < self.p_star:
+            return theta_star.copy(), True
+        return _perturb(policy, theta_star, self.scale, rng), False
+
+
+@dataclass(frozen=True)
+class MixedExplore:
+    """θ* w.p. ``p_star``; otherwise a local perturbation w.p. ``p_local``, else uniform.
+
+    Local trials refine the neighbourhood of θ*; uniform ones keep the proxy
+    informed about the rest of the policy space (and about other optima).
+    """
+
+    p_star: float = 0.5
+    p_local: float = 0.5
+    scale: float = 1.0
+
+    def __post_init__(self) -> None:
+        _check_probability("p_star", self.p_star)
+        _check_probability("p_local", self.p_local)
+        _check_scale(self.scale)
+
+    def __call__(
+        self,
+        policy: FiniteStateController,
+        proxy: Proxy,
+        theta_star: FloatArray,
+        i: int,
+        rng: np.random.Generator,
+    ) -> tuple[FloatArray, bool]:
+        if rng.random() < self.p_star:
+            return theta_star.copy(), True
+        if rng.random() < self.p_local:
+            return _perturb(policy, theta_star, self.scale, rng), False
+        return policy.random_params(rng), False
+
+
+@dataclass(frozen=True)
+class ScheduledExplore:
+    r"""A p* schedule: from ``start`` at trial 1 to ``end`` at trial ``ramp``, then constant.
+
+    Non-θ* trials are drawn as by :class:`MixedExplore` (``p_local``,
+    ``scale``). Exploration is heavy while the proxy knows little and fades
+    as trials accumulate.
+    """
+
+    start: float = 0.2
+    end: float = 0.8
+    ramp: int = 50
+    p_local: float = 0.5
+    scale: float = 1.0
+
+    def __post_init__(self) -> None:
+        _check_probability("start", self.start)
+        _check_probability("end", self.end)
+        _check_probability("p_local", self.p_local)
+        _check_scale(self.scale)
+        if int(self.ramp) != self.ramp or self.ramp < 1:
+            raise ValueError(f"ramp must be a positive integer, got {self.ramp!r}")
+
+    def p_star_at(self, i: int) -> float:
+        """p* at trial ``i`` (1-based)."""
+        frac = min(max(i - 1, 0) / max(self.ramp - 1, 1), 1.0)
+        return self.start + (self.end - self.start) * frac
+
+    def __call__(
+        self,
+        policy: FiniteStateController,
+        proxy: Proxy,
+        theta_star: FloatArray,
+        i: int,
+        rng: np.random.Generator,
+    ) -> tuple[FloatArray, bool]:
+        inner = MixedExplore(self.p_star_at(i), self.p_local, self.scale)
+        return inner(policy, proxy, theta_star, i, rng)
+
+
+#: ``explore=`` names of :func:`learn` (the paper's is ``uniform``).
+EXPLORERS: tuple[str, ...] = ("uniform", "local", "mixture", "schedule")
+
+
+def explorer(name: str, *, p_star: float, scale: float = 1.0) -> PickSample:
+    """The ``pick_sample`` strategy called ``name`` (see :data:`EXPLORERS`)."""
+    if name == "uniform":
+        return UniformExplore(p_star)
+    if name == "local":
+        return LocalExplore(p_star, scale)
+    if name == "mixture":
+        return MixedExplore(p_star, 0.5, scale)
+    if name == "schedule":
+        return ScheduledExplore(start=min(p_star, 0.2), end=max(p_star, 0.8), scale=scale)
+    raise ValueError(f"unknown explore strategy {name!r}; choose one of {', '.join(EXPLORERS)}")
+
+
 def keep_all(proxy: Proxy, theta: FloatArray, episode: Episode) -> Proxy:
     """``add_data`` of the paper's algorithm: remember every trial."""
     proxy.add(theta, episode)
@@ -200,7 +334,7 @@ def keep_last(proxy: Proxy, theta: FloatArray, episode: Episode) -> Proxy:
 
 @dataclass(frozen=True)
 class FullOptimizer:
-    """Full optimisation of the proxy estimate (paper §3): L-BFGS-B on the logits.
+    r"""Full optimisation of the proxy estimate (paper §3): L-BFGS-B on the logits.
 
     Starts from the previous θ*, from the behaviour policy of the best return
     seen, and from ``restarts`` uniformly random
@@ -217,9 +351,14 @@ class FullOptimizer:
     policies that are far worse in truth; the tie-break walks towards the
     policies that reproduce those trajectories most reliably.
 
-    ``min_ess`` (off by default) guards against the other failure mode of WIS,
-    an estimate that rests on one trajectory: a candidate must also have an
-    effective sample size of at least ``min(min_ess, ESS of θ*)``.
+    Two guards against the other failure mode of WIS, an estimate that rests
+    on one or two trajectories (paper §6):
+
+    * ``lcb`` = λ > 0 maximises the lower confidence bound
+      :math:`\hat V - \lambda\,\widehat{se}` instead of :math:`\hat V`
+      (:func:`scarce.estimators.standard_error`); λ = 0 is the paper's optimiser;
+    * ``min_ess`` (off by default): a candidate must also have an effective
+      sample size of at least ``min(min_ess, ESS of θ*)``.
     """
 
     restarts: int = 2
@@ -228,6 +367,7 @@ class FullOptimizer:
     tol: float = 1e-8
     min_ess: float = 0.0
     improvement: float = 1e-6
+    lcb: float = 0.0
 
     def __post_init__(self) -> None:
         if int(self.restarts) != self.restarts or self.restarts < 0:
@@ -236,6 +376,8 @@ class FullOptimizer:
             raise ValueError(f"max_iter must be a positive integer, got {self.max_iter!r}")
         if not self.logit_bound > 0:
             raise ValueError(f"logit_bound must be > 0, got {self.logit_bound!r}")
+        if not self.lcb >= 0:
+            raise ValueError(f"lcb must be >= 0, got {self.lcb!r}")
 
     def __call__(
         self, proxy: Proxy, theta_star: FloatArray, i: int, rng: np.random.Generator
@@ -252,12 +394,14 @@ class FullOptimizer:
         starts += [np.clip(policy.random_params(rng), -b, b) for _ in range(self.restarts)]
         bounds = [(-b, b)] * policy.n_params
 
+        lam = self.lcb
+
         def objective(x: FloatArray) -> tuple[float, FloatArray]:
-            est = proxy.evaluate(x)
-            return -est.value, -est.gradient
+            est = proxy.evaluate(x, lcb=lam)
+            return -est.lower_bound(lam), -est.gradient
 
         best_theta = starts[0]
-        best_est = proxy.evaluate(best_theta)
+        best_est = proxy.evaluate(best_theta, gradient=False)
         ess_floor = min(self.min_ess, best_est.ess)
         for x0 in starts:
             res = minimize(
@@ -265,15 +409,15 @@ class FullOptimizer:
                 options={"maxiter": self.max_iter, "ftol": self.tol, "gtol": 1e-10},
             )  # fmt: skip
             theta = np.asarray(res.x, dtype=np.float64)
-            est = proxy.evaluate(theta)
-            margin = self.improvement * max(1.0, abs(best_est.value))
-            better = est.value > best_est.value + margin or (
-                est.value >= best_est.value - margin
-                and est.log_mean_weight > best_est.log_mean_weight + 1e-9
+            est = proxy.evaluate(theta, gradient=False)
+            top, new = best_est.lower_bound(lam), est.lower_bound(lam)
+            margin = self.improvement * max(1.0, abs(top))
+            better = new > top + margin or (
+                new >= top - margin and est.log_mean_weight > best_est.log_mean_weight + 1e-9
             )
             if better and est.ess >= ess_floor:
                 best_theta, best_est = theta, est
-        return best_theta, best_est
+        return best_theta, proxy.evaluate(best_theta)
 
 
 @dataclass(frozen=True)
@@ -384,11 +528,14 @@ def strategies(
     max_iter: int,
     lr: float,
     baseline: bool,
+    explore: str = "uniform",
+    explore_scale: float = 1.0,
+    lcb: float = 0.0,
 ) -> tuple[PickSample, AddData, Optimize, str]:
     """The (pick_sample, add_data, optimize, estimator override) of a named algorithm."""
     if algorithm == "proxy":
-        optimizer: Optimize = FullOptimizer(restarts, max_iter)
-        return UniformExplore(p_star), keep_all, optimizer, ""
+        optimizer: Optimize = FullOptimizer(restarts, max_iter, lcb=lcb)
+        return explorer(explore, p_star=p_star, scale=explore_scale), keep_all, optimizer, ""
     if algorithm == "reinforce":
         return UniformExplore(1.0), keep_last, GradientStep(lr, baseline), "is"
     if algorithm == "reinforce-explore":
@@ -409,6 +556,9 @@ def iter_learn(
     max_iter: int = 60,
     lr: float = 0.1,
     baseline: bool = True,
+    explore: str = "uniform",
+    explore_scale: float = 1.0,
+    lcb: float = 0.0,
     horizon: int | None = None,
     exact_every: int = 1,
     pick_sample: PickSample | None = None,
@@ -440,6 +590,15 @@ def iter_learn(
         ``proxy`` (the paper's), ``reinforce`` or ``reinforce-explore``.
     restarts, max_iter:
         Random restarts and L-BFGS iterations per optimisation (``proxy``).
+    explore, explore_scale:
+        ``pick_sample`` by name (``proxy``): ``uniform`` (the paper's),
+        ``local`` (:class:`LocalExplore`), ``mixture`` (:class:`MixedExplore`,
+        local or uniform with probability ½ each), ``schedule``
+        (:class:`ScheduledExplore`, p* rising from min(p*, 0.2) to max(p*, 0.8)
+        over 50 trials); ``explore_scale`` is the logit noise of local trials.
+    lcb:
+        λ of the variance-aware optimiser (:class:`FullOptimizer`): maximise
+        WIS − λ·se; 0 is the paper's optimiser.
     lr, baseline:
         Step size and running-mean baseline (REINFORCE variants).
     horizon:
@@ -459,8 +618,9 @@ def iter_learn(
     if int(exact_every) != exact_every or exact_every < 1:
         raise ValueError(f"exact_every must be a positive integer, got {exact_every!r}")
     pick, add, opt, forced = strategies(
-        algorithm, p_star=p_star, restarts=restarts, max_iter=max_iter, lr=lr, baseline=baseline
-    )
+        algorithm, p_star=p_star, restarts=restarts, max_iter=max_iter, lr=lr, baseline=baseline,
+        explore=explore, explore_scale=explore_scale, lcb=lcb,
+    )  # fmt: skip
     if algorithm == "proxy" and is_one_dimensional(policy):
         opt = GridSearch()
     pick = pick_sample or pick
@@ -531,6 +691,9 @@ def learn(
     max_iter: int = 60,
     lr: float = 0.1,
     baseline: bool = True,
+    explore: str = "uniform",
+    explore_scale: float = 1.0,
+    lcb: float = 0.0,
     horizon: int | None = None,
     exact_every: int = 1,
     pick_sample: PickSample | None = None,
@@ -548,7 +711,7 @@ def learn(
     t0 = time.perf_counter()
     if n_samples == 0 and proxy is not None and len(proxy):
         rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
-        opt = optimize or FullOptimizer(restarts, max_iter)
+        opt = optimize or FullOptimizer(restarts, max_iter, lcb=lcb)
         model = _check_env(env, policy)
         with threadpool_limits(limits=1, user_api="blas"):
             theta, est = opt(proxy, policy.random_params(rng), 0, rng)
@@ -561,8 +724,9 @@ def learn(
     for record in iter_learn(
         env, policy, n_samples, p_star=p_star, estimator=estimator, seed=seed,
         algorithm=algorithm, restarts=restarts, max_iter=max_iter, lr=lr, baseline=baseline,
-        horizon=horizon, exact_every=exact_every, pick_sample=pick_sample, add_data=add_data,
-        optimize=optimize, proxy=proxy,
+        explore=explore, explore_scale=explore_scale, lcb=lcb, horizon=horizon,
+        exact_every=exact_every, pick_sample=pick_sample, add_data=add_data, optimize=optimize,
+        proxy=proxy,
     ):  # fmt: skip
         records.append(record)
         if callback is not None:

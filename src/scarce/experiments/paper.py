@@ -39,8 +39,11 @@ def bandit_series(samples: int, p_star_grid: list[float], record_every: int = 10
 
 def load_unload_series(samples: int, record_every: int = 1) -> list[Series]:
     """p* = 0.5: reactive, FSC-2/3/4 (proxy, WIS) and REINFORCE with an FSC-2 (Figure 5)."""
+    # the paper's configuration, pinned: uniform exploration, plain WIS maximisation
+    paper = (("explore", "uniform"), ("lcb", 0.0))
     out = [
-        Series("load-unload", name, policy=spec, samples=samples, record_every=record_every)
+        Series("load-unload", name, policy=spec, samples=samples, record_every=record_every,
+               options=paper)
         for name, spec in (
             ("reactive", "reactive"), ("fsc-2", "fsc:2"), ("fsc-3", "fsc:3"), ("fsc-4", "fsc:4"),
         )

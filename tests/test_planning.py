@@ -1,0 +1,115 @@
+from __future__ import annotations
+
+import itertools
+import json
+
+import numpy as np
+import pytest
+from conftest import SHARED
+from typer.testing import CliRunner
+
+from scarce import FiniteStateController, ReactivePolicy, exact_value, read_pomdp
+from scarce.cli import app
+from scarce.envs.model import TabularPOMDP
+from scarce.envs.registry import get_model
+from scarce.planning import exact_optimum, exact_value_and_gradient
+
+
+def brute_force_deterministic(model: TabularPOMDP, n_memory: int) -> float:
+    """Best value over every deterministic controller of a deterministic model, by simulation.
+
+    Independent of :mod:`scarce.exact`: all (A·M)^(M·O) controllers are
+    simulated at once, one integer state per controller.
+    """
+    assert set(np.unique(model.transitions)) <= {0.0, 1.0}
+    assert set(np.unique(model.observations)) <= {0.0, 1.0}
+    n_o, n_a, n_m = model.n_observations, model.n_actions, n_memory
+    rows, choices = n_m * n_o, n_a * n_m
+    count = choices**rows
+    code = np.arange(count, dtype=np.int64)
+    table = np.empty((count, rows), dtype=np.int8)  # choice k = a*M + m' per (m, o)
+    for r in range(rows):
+        table[:, r] = code % choices
+        code //= choices
+    nxt = np.argmax(model.transitions, axis=2)  # (A, S)
+    obs = np.argmax(model.observations, axis=2)  # (A, S')
+    reward = model.expected_rewards()  # (A, S)
+    s0 = int(np.argmax(model.start))
+    state = np.full(count, s0)
+    o = np.full(count, int(np.argmax(model.initial_observations[s0])))
+    m = np.zeros(count, dtype=np.int64)
+    total = np.zeros(count)
+    assert model.horizon is not None
+    for t in range(model.horizon):
+        k = table[np.arange(count), m * n_o + o].astype(np.int64)
+        a, m = k // n_m, k % n_m
+        total += model.discount**t * reward[a, state]
+        state = nxt[a, state]
+        o = obs[a, state]
+    return float(total.max())
+
+
+def test_gradient_matches_finite_differences_finite_and_infinite_horizon() -> None:
+    tiger = read_pomdp(SHARED / "pomdp" / "tiger.95.POMDP")
+    load = get_model("load-unload")
+    for model, horizon in ((load, None), (tiger, None), (tiger, 6)):
+        policy = FiniteStateController(model.n_observations, model.n_actions, 2, floor=0.1)
+        theta = policy.random_params(np.random.default_rng(0))
+        value, grad = exact_value_and_gradient(model, policy, theta, horizon)
+        assert value == pytest.approx(exact_value(model, policy.probabilities(theta), horizon))
+        h = 1e-6
+        fd = np.array([
+            (exact_value(model, policy.probabilities(theta + h * e), horizon)
+             - exact_value(model, policy.probabilities(theta - h * e), horizon)) / (2 * h)
+            for e in np.eye(policy.n_params)
+        ])  # fmt: skip
+        np.testing.assert_allclose(grad, fd, rtol=1e-5, atol=1e-7 * np.abs(fd).max())
+
+
+def test_load_unload_optimum_equals_brute_force_enumeration() -> None:
+    model = get_model("load-unload")
+    best = brute_force_deterministic(model, 2)
+    assert best == pytest.approx(13.0)
+    opt = exact_optimum(model, FiniteStateController(5, 2, 2), restarts=6, seed=0)
+    assert opt.value == pytest.approx(best, abs=1e-6)
+    assert opt.values.shape == (6,) and opt.value == pytest.approx(opt.values.max())
+    assert exact_value(model, FiniteStateController(5, 2, 2).probabilities(opt.theta)) == (
+        pytest.approx(opt.value)
+    )
+    # reactive: the best of the 32 deterministic policies delivers once (value 1); a
+    # stochastic memoryless policy does better (Singh, Jaakkola & Jordan 1994)
+    assert brute_force_deterministic(model, 1) == pytest.approx(1.0)
+    reactive = exact_optimum(model, ReactivePolicy(5, 2), restarts=4)
+    assert 3.0 < reactive.value < 13.0
+
+
+def test_tiger_optimum_beats_every_deterministic_reactive_policy() -> None:
+    tiger = read_pomdp(SHARED / "pomdp" / "tiger.95.POMDP")
+    policy = ReactivePolicy(tiger.n_observations, tiger.n_actions)
+    best_det = max(
+        exact_value(tiger, np.eye(tiger.n_actions)[list(choice)])
+        for choice in itertools.product(range(tiger.n_actions), repeat=tiger.n_observations)
+    )
+    opt = exact_optimum(tiger, policy, restarts=4, seed=1)
+    assert opt.value >= best_det - 1e-6
+
+
+def test_bad_arguments() -> None:
+    model = get_model("load-unload")
+    policy = FiniteStateController(5, 2, 2)
+    with pytest.raises(ValueError, match="restarts must be a positive integer, got 0"):
+        exact_optimum(model, policy, restarts=0)
+    with pytest.raises(ValueError, match=r"policy sizes \(O=3, A=2\) do not match the model"):
+        exact_value_and_gradient(model, FiniteStateController(3, 2, 2), np.zeros(24))
+    with pytest.raises(ValueError, match="horizon must be a positive integer, got 0"):
+        exact_optimum(model, policy, horizon=0)
+
+
+def test_cli_optimum_json() -> None:
+    result = CliRunner().invoke(
+        app, ["optimum", "load-unload", "--policy", "fsc:2", "--restarts", "3", "--json"]
+    )
+    assert result.exit_code == 0, result.output
+    out = json.loads(result.output)
+    assert out["value"] == pytest.approx(13.0, abs=1e-6)
+    assert out["policy"] == "fsc:2" and len(out["theta"]) == 40
