@@ -268,7 +268,7 @@ def test_schedule_rises_from_start_to_end() -> None:
     assert explorer("local", p_star=0.3, scale=2.0) == LocalExplore(0.3, 2.0)
 
 
-@pytest.mark.parametrize("explore", ["local", "mixture", "schedule"])
+@pytest.mark.parametrize("explore", ["local", "rows", "mixture", "schedule"])
 def test_new_strategies_store_their_behaviour_policies_and_are_reproducible(explore: str) -> None:
     policy = FiniteStateController(5, 2, 2)
     seen: list[np.ndarray] = []
@@ -299,3 +299,26 @@ def test_lcb_optimizer_prefers_well_supported_policies() -> None:
     assert plain.value >= bounded.value - 1e-9
     assert bounded.lower_bound(2.0) >= proxy.evaluate(plain_theta).lower_bound(2.0) - 1e-9
     assert bounded.ess >= plain.ess - 1e-9
+
+
+def test_row_explore_changes_one_or_two_decision_rules() -> None:
+    from scarce.learn import RowExplore
+
+    policy = FiniteStateController(5, 2, 2)
+    rng = np.random.default_rng(2)
+    star = policy.random_params(rng)
+    proxy = scarce.Proxy(policy)
+    pick = RowExplore(p_star=0.0, p_two=0.3)
+    changed = []
+    for _ in range(2000):
+        th, exploit = pick(policy, proxy, star, 1, rng)
+        assert not exploit
+        diff = (th != star).reshape(policy.n_memory * policy.n_obs, -1)
+        rows = diff.any(axis=1)
+        # a changed row is redrawn whole; the others are θ*'s exactly
+        assert np.all(diff[rows].all(axis=1))
+        changed.append(int(rows.sum()))
+    counts = np.bincount(changed, minlength=3)
+    assert counts[0] == 0 and counts[1] + counts[2] == 2000
+    assert abs(counts[2] / 2000 - 0.3) < 4 * np.sqrt(0.3 * 0.7 / 2000)
+    assert explorer("rows", p_star=0.4) == RowExplore(0.4)

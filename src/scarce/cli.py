@@ -114,7 +114,9 @@ def learn_cmd(
     lr: float = typer.Option(0.1, "--lr", help="REINFORCE step size."),
     restarts: int = typer.Option(2, "--restarts", help="Random restarts per optimisation."),
     explore: str = typer.Option(
-        "uniform", "--explore", help="pick_sample: uniform (paper), local, mixture or schedule."
+        "uniform",
+        "--explore",
+        help="pick_sample: uniform (paper), local, rows, mixture or schedule.",
     ),
     explore_scale: float = typer.Option(
         1.0, "--explore-scale", help="Logit noise of local exploration trials."

@@ -48,19 +48,26 @@ def value_curve(model: TabularPOMDP, probabilities: ArrayLike, horizon: int) -> 
     pi = _check_table(model, probabilities)
     if int(horizon) != horizon or horizon < 1:
         raise ValueError(f"horizon must be a positive integer, got {horizon!r}")
-    reward_as = model.expected_rewards()  # (A, S)
-    d = _initial(model, pi.shape[0])
+    reward_sa = model.expected_rewards().T  # (S, A)
+    to = _transition_observation(model)
+    n_s, n_o, n_m = model.n_states, model.n_observations, pi.shape[0]
+    d = _initial(model, n_m)
     out = np.empty(int(horizon))
     total = 0.0
     scale = 1.0
     for t in range(int(horizon)):
-        q = np.einsum("smo,moan->sman", d, pi)
-        total += scale * float(np.einsum("sman,as->", q, reward_as))
+        q = np.einsum("smo,moan->san", d, pi)  # P(s, a, m') this step
+        total += scale * float(np.einsum("san,sa->", q, reward_sa))
         out[t] = total
-        u = np.einsum("sman,ast->ant", q, model.transitions)
-        d = np.einsum("ant,ato->tno", u, model.observations)
+        d = np.einsum("san,asq->nq", q, to).reshape(n_m, n_s, n_o).transpose(1, 0, 2)
         scale *= model.discount
     return out
+
+
+def _transition_observation(model: TabularPOMDP) -> FloatArray:
+    """``TO[a, s, (s', o')]`` = T(s'|s, a) O(o'|a, s'), shape ``(A, S, S·O)``."""
+    to = model.transitions[:, :, :, None] * model.observations[:, None, :, :]
+    return to.reshape(model.n_actions, model.n_states, model.n_states * model.n_observations)
 
 
 def exact_value(model: TabularPOMDP, probabilities: ArrayLike, horizon: int | None = None) -> float:

@@ -34,7 +34,7 @@ from typing import Any, Protocol
 import gymnasium as gym
 import numpy as np
 from numpy.typing import NDArray
-from scipy.optimize import minimize
+from scipy.optimize import Bounds, minimize
 from threadpoolctl import threadpool_limits
 
 from scarce.envs.model import TabularPOMDP
@@ -56,6 +56,7 @@ __all__ = [
     "LocalExplore",
     "MixedExplore",
     "MixtureExplore",
+    "RowExplore",
     "ScheduledExplore",
     "TrialRecord",
     "UniformExplore",
@@ -231,6 +232,44 @@ class LocalExplore:
 
 
 @dataclass(frozen=True)
+class RowExplore:
+    r"""Coordinate-wise local search: θ* w.p. ``p_star``, else θ* with one (m, o) row redrawn.
+
+    The redrawn row (two rows w.p. ``p_two``) gets fresh logits from
+    :meth:`~FiniteStateController.random_params`; the rest of the controller is
+    θ*'s. When θ* is near-deterministic — as WIS maximisation makes it —
+    Gaussian noise on its saturated logits changes almost nothing, while
+    changing one decision rule consistently shows what that rule is worth: the
+    trial follows θ* everywhere else, so it also keeps most of its weight
+    under θ* and its neighbours.
+    """
+
+    p_star: float = 0.5
+    p_two: float = 0.3
+
+    def __post_init__(self) -> None:
+        _check_probability("p_star", self.p_star)
+        _check_probability("p_two", self.p_two)
+
+    def __call__(
+        self,
+        policy: FiniteStateController,
+        proxy: Proxy,
+        theta_star: FloatArray,
+        i: int,
+        rng: np.random.Generator,
+    ) -> tuple[FloatArray, bool]:
+        if rng.random() < self.p_star:
+            return theta_star.copy(), True
+        n_rows = policy.n_memory * policy.n_obs
+        k = 2 if n_rows > 1 and rng.random() < self.p_two else 1
+        rows = rng.choice(n_rows, size=k, replace=False)
+        theta = theta_star.reshape(n_rows, policy.n_choices).copy()
+        theta[rows] = policy.random_params(rng).reshape(n_rows, policy.n_choices)[rows]
+        return theta.reshape(-1), False
+
+
+@dataclass(frozen=True)
 class MixedExplore:
     """θ* w.p. ``p_star``; otherwise a local perturbation w.p. ``p_local``, else uniform.
 
@@ -303,7 +342,7 @@ class ScheduledExplore:
 
 
 #: ``explore=`` names of :func:`learn` (the paper's is ``uniform``).
-EXPLORERS: tuple[str, ...] = ("uniform", "local", "mixture", "schedule")
+EXPLORERS: tuple[str, ...] = ("uniform", "local", "rows", "mixture", "schedule")
 
 
 def explorer(name: str, *, p_star: float, scale: float = 1.0) -> PickSample:
@@ -312,6 +351,8 @@ def explorer(name: str, *, p_star: float, scale: float = 1.0) -> PickSample:
         return UniformExplore(p_star)
     if name == "local":
         return LocalExplore(p_star, scale)
+    if name == "rows":
+        return RowExplore(p_star)
     if name == "mixture":
         return MixedExplore(p_star, 0.5, scale)
     if name == "schedule":
@@ -392,7 +433,7 @@ class FullOptimizer:
             if np.all(np.isfinite(best)) and not np.array_equal(best, theta_star):
                 starts.append(np.clip(best, -b, b))
         starts += [np.clip(policy.random_params(rng), -b, b) for _ in range(self.restarts)]
-        bounds = [(-b, b)] * policy.n_params
+        bounds = Bounds(np.full(policy.n_params, -b), np.full(policy.n_params, b))
 
         lam = self.lcb
 
@@ -592,8 +633,9 @@ def iter_learn(
         Random restarts and L-BFGS iterations per optimisation (``proxy``).
     explore, explore_scale:
         ``pick_sample`` by name (``proxy``): ``uniform`` (the paper's),
-        ``local`` (:class:`LocalExplore`), ``mixture`` (:class:`MixedExplore`,
-        local or uniform with probability ½ each), ``schedule``
+        ``local`` (:class:`LocalExplore`), ``rows`` (:class:`RowExplore`),
+        ``mixture`` (:class:`MixedExplore`, local or uniform with probability ½
+        each), ``schedule``
         (:class:`ScheduledExplore`, p* rising from min(p*, 0.2) to max(p*, 0.8)
         over 50 trials); ``explore_scale`` is the logit noise of local trials.
     lcb:

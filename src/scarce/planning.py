@@ -24,10 +24,10 @@ from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.optimize import minimize
+from scipy.optimize import Bounds, minimize
 
 from scarce.envs.model import TabularPOMDP
-from scarce.exact import _initial
+from scarce.exact import _initial, _transition_observation
 from scarce.policies.fsc import FiniteStateController
 from scarce.policies.likelihood import _logits_gradient
 
@@ -84,10 +84,7 @@ def exact_value_and_gradient(
     h = _check_horizon(model, horizon)
     n_s, n_o, n_m = model.n_states, model.n_observations, policy.n_memory
     reward = model.expected_rewards()  # (A, S)
-    # TO[a, s, (s', o')] = T(s'|s, a) O(o'|a, s')
-    to = (model.transitions[:, :, :, None] * model.observations[:, None, :, :]).reshape(
-        model.n_actions, n_s, n_s * n_o
-    )
+    to = _transition_observation(model)  # TO[a, s, (s', o')] = T(s'|s, a) O(o'|a, s')
     gamma = model.discount
     d0 = _initial(model, n_m)  # (S, M, O)
 
@@ -165,7 +162,7 @@ def exact_optimum(
         value, grad = exact_value_and_gradient(model, policy, x, horizon)
         return -value, -grad
 
-    bounds = [(-logit_bound, logit_bound)] * policy.n_params
+    bounds = Bounds(np.full(policy.n_params, -logit_bound), np.full(policy.n_params, logit_bound))
     best_theta, best_value = starts[0], -np.inf
     values = np.empty(len(starts))
     for k, x0 in enumerate(starts):

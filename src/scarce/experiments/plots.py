@@ -12,7 +12,7 @@ import numpy as np
 
 from scarce import bounds
 
-__all__ = ["plot_bandit", "plot_bounds", "plot_load_unload"]
+__all__ = ["plot_bandit", "plot_bounds", "plot_load_unload", "plot_race"]
 
 
 def plot_bounds(
@@ -108,5 +108,36 @@ def plot_load_unload(path: str | Path, summary: list, optimum: float) -> Path:
     out = Path(path)
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=120)
+    plt.close(fig)
+    return out
+
+
+def plot_race(path: str | Path, lines: list, threshold: float = 0.9) -> Path:
+    """One panel per problem: mean score of θ* vs trials, one line per configuration."""
+    problems = list(dict.fromkeys(ln.problem for ln in lines))
+    cols = min(3, len(problems))
+    rows = -(-len(problems) // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(4.6 * cols, 3.4 * rows), squeeze=False,
+                             constrained_layout=True)  # fmt: skip
+    for ax, problem in zip(axes.flat, problems, strict=False):
+        for ln in (x for x in lines if x.problem == problem):
+            n = np.arange(1, ln.mean_curve.size + 1)
+            style = "--" if ln.config in ("paper", "reinforce") else "-"
+            ax.plot(n, ln.mean_curve, style, lw=1.4, label=ln.config)
+        ax.axhline(threshold, color="k", ls=":", lw=1)
+        ax.set_title(problem, fontsize=10)
+        ax.set_xlabel("number of trials")
+        ax.set_ylabel("score of θ* (0 uniform, 1 optimum)")
+        ax.set_ylim(-0.2, 1.05)
+        ax.grid(True, alpha=0.3)
+    for ax in list(axes.flat)[len(problems) :]:
+        ax.set_axis_off()
+    handles, labels = axes.flat[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside lower center", ncols=min(len(labels), 7), fontsize=9)
+    seeds = lines[0].seeds if lines else 0
+    fig.suptitle(f"sample-efficiency race — mean over {seeds} seeds; dotted: 90 %", fontsize=11)
+    out = Path(path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=110)
     plt.close(fig)
     return out

@@ -95,8 +95,12 @@ class Series:
 
     def slug(self) -> str:
         """File-system name: readable prefix plus a hash of :meth:`key`."""
-        label = "".join(c if c.isalnum() or c in "-_." else "_" for c in self.series)
-        return f"{self.problem}_{label}_p{self.p_star:g}_{zlib.crc32(self.key().encode()):08x}"
+
+        def clean(text: str) -> str:
+            return "".join(c if c.isalnum() or c in "-_." else "_" for c in text)
+
+        label = f"{clean(Path(self.problem).name)}_{clean(self.series)}"
+        return f"{label}_p{self.p_star:g}_{zlib.crc32(self.key().encode()):08x}"
 
 
 def run_seed(base_seed: int, series: Series, run: int) -> np.random.SeedSequence:

@@ -1,0 +1,99 @@
+"""Sample-efficiency race (issue 8): trials to 90 % of the exact optimum, per problem and strategy.
+
+Problems: load-unload and the five files of ``../shared/pomdp`` (tiger.95,
+shuttle.95, cheese.95, 4x3.95, loadunload), FSC-2 controllers. Configurations:
+:data:`scarce.experiments.race.CONFIGS` (the paper's; REINFORCE; local, rows,
+mixture and schedule exploration; the LCB optimiser). The exact value of θ*
+is recorded after every trial and scored 0 (uniform controller) .. 1
+(:func:`scarce.exact_optimum`). Prints a Markdown table and writes
+``OUT/race.md``, ``OUT/race.png``, ``OUT/results.csv`` and ``OUT/race.json``.
+Resumable: rerunning the same command skips finished runs.
+
+    python benchmarks/race.py [--seeds 20] [--trials 100] [--jobs 2] [--out DIR]
+        [--problems load-unload,tiger.95] [--configs paper,rows]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
+from scarce.experiments import plots
+from scarce.experiments.race import (
+    CONFIGS,
+    analyse,
+    default_problems,
+    format_table,
+    race_series,
+    scales,
+)
+from scarce.experiments.sweep import run_sweep
+
+
+def main(argv: list[str] | None = None) -> str:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seeds", type=int, default=20)
+    parser.add_argument("--trials", type=int, default=100)
+    parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument("--backend", default="loky")
+    parser.add_argument("--out", type=Path, default=Path("results/race"))
+    parser.add_argument("--shared", default="../shared")
+    parser.add_argument("--problems", default="", help="comma-separated labels (default: all)")
+    parser.add_argument("--configs", default="", help="comma-separated names (default: all)")
+    parser.add_argument("--no-plot", action="store_true")
+    args = parser.parse_args(argv)
+    problems = default_problems(args.shared)
+    if args.problems:
+        wanted = args.problems.split(",")
+        unknown = set(wanted) - {p.label for p in problems}
+        if unknown:
+            parser.error(f"unknown problems {sorted(unknown)}")
+        problems = tuple(p for p in problems if p.label in wanted)
+    configs = CONFIGS
+    if args.configs:
+        names = args.configs.split(",")
+        unknown = set(names) - {c.name for c in CONFIGS}
+        if unknown:
+            parser.error(f"unknown configurations {sorted(unknown)}")
+        configs = tuple(c for c in CONFIGS if c.name in names)
+    t0 = time.perf_counter()
+    scale = scales(problems, cache=args.out / "scales.json")
+    t_plan = time.perf_counter() - t0
+    series = race_series(problems, configs, args.trials)
+    progress = Progress(TextColumn("[bold]race[/]"), BarColumn(),
+                        TextColumn("{task.completed}/{task.total} runs"),
+                        TimeElapsedColumn(), TimeRemainingColumn())  # fmt: skip
+    with progress:
+        task = progress.add_task("race", total=len(series) * args.seeds)
+        result = run_sweep(
+            series, args.seeds, args.out, jobs=args.jobs, backend=args.backend,
+            on_run=lambda done, total: progress.update(task, completed=done),
+        )  # fmt: skip
+    seconds = time.perf_counter() - t0
+    lines = analyse(result.rows, scale)
+    order = {c.name: k for k, c in enumerate(configs)}
+    labels = [p.label for p in problems]
+    lines.sort(key=lambda ln: (labels.index(ln.problem), order[ln.config]))
+    table = format_table(lines, scale)
+    print(table)
+    print(f"\n{len(series) * args.seeds} runs ({result.ran} now) in {seconds:.0f} s "
+          f"(planning {t_plan:.0f} s), {args.jobs} jobs")  # fmt: skip
+    (args.out / "race.md").write_text(table + "\n")
+    doc = {
+        "seeds": args.seeds, "trials": args.trials, "jobs": args.jobs, "seconds": seconds,
+        "scales": {k: v._asdict() for k, v in scale.items()},
+        "lines": [{**ln._asdict(), "mean_curve": ln.mean_curve.round(4).tolist()}
+                  for ln in lines],
+    }  # fmt: skip
+    (args.out / "race.json").write_text(json.dumps(doc, indent=1) + "\n")
+    if not args.no_plot:
+        plots.plot_race(args.out / "race.png", lines)
+    return table
+
+
+if __name__ == "__main__":
+    main()

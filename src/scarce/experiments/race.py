@@ -1,0 +1,214 @@
+r"""The sample-efficiency race (issue 8): trials needed to reach 90 % of the optimum.
+
+Every (problem, configuration) pair is a :class:`~scarce.experiments.sweep.Series`
+run by :func:`~scarce.experiments.sweep.run_sweep` (parallel, resumable, the
+same numbers on every backend). Each run records the exact value of θ* after
+every trial. Values are put on a common scale by
+
+.. math:: \text{score} = \frac{V(\theta^*) - V_\text{uniform}}{V_\text{opt} - V_\text{uniform}},
+
+0 for the uniformly random controller and 1 for :func:`scarce.exact_optimum`
+of the same controller class. (A plain fraction :math:`V / V_\text{opt}` is
+meaningless when values are negative, as on tiger; where
+:math:`V_\text{uniform} = 0` the two agree.) The race reports, per problem and
+configuration, the first trial count at which the *mean* score reaches 0.9
+and the worst score any seed falls to after it first reached 0.9.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from scarce.envs.registry import make
+from scarce.exact import exact_value
+from scarce.experiments.sweep import Row, Series
+from scarce.planning import exact_optimum
+from scarce.policies.fsc import parse_policy
+from scarce.sampling import model_of
+
+__all__ = [
+    "CONFIGS",
+    "Config",
+    "Problem",
+    "RaceLine",
+    "Scale",
+    "analyse",
+    "default_problems",
+    "format_table",
+    "race_series",
+    "scales",
+]
+
+
+@dataclass(frozen=True)
+class Problem:
+    """A race problem: its label, what :func:`scarce.make` opens, and the controller class."""
+
+    label: str
+    env: str
+    policy: str = "fsc:2"
+
+
+@dataclass(frozen=True)
+class Config:
+    """A learning configuration: ``learn`` arguments beyond the problem and seed."""
+
+    name: str
+    algorithm: str = "proxy"
+    p_star: float = 0.5
+    lr: float = 0.1
+    restarts: int = 2
+    options: tuple[tuple[str, Any], ...] = ()
+
+
+#: The configurations raced by ``benchmarks/race.py`` (``paper`` is the paper's).
+CONFIGS: tuple[Config, ...] = (
+    Config("paper", options=(("explore", "uniform"), ("lcb", 0.0))),
+    Config("reinforce", algorithm="reinforce", p_star=1.0, lr=0.1),
+    Config("local", options=(("explore", "local"), ("explore_scale", 1.0))),
+    Config("mixture", options=(("explore", "mixture"), ("explore_scale", 1.0))),
+    Config("schedule", options=(("explore", "schedule"),)),
+    Config("paper+lcb", options=(("explore", "uniform"), ("lcb", 1.0))),
+    Config("rows", options=(("explore", "rows"), ("lcb", 0.0))),
+)
+
+
+def default_problems(shared: str | Path = "../shared") -> tuple[Problem, ...]:
+    """load-unload (built in) and the five benchmark files of ``shared/pomdp``."""
+    root = Path(shared) / "pomdp"
+    files = ("tiger.95", "shuttle.95", "cheese.95", "4x3.95", "loadunload")
+    return (
+        Problem("load-unload", "load-unload"),
+        *(Problem(name, str(root / f"{name}.POMDP")) for name in files),
+    )
+
+
+def race_series(
+    problems: Iterable[Problem], configs: Iterable[Config], trials: int
+) -> list[Series]:
+    """One sweep series per (problem, configuration); ``series`` is ``label/config``."""
+    return [
+        Series(p.env, f"{p.label}/{c.name}", policy=p.policy, algorithm=c.algorithm,
+               p_star=c.p_star, samples=trials, lr=c.lr, restarts=c.restarts,
+               options=c.options)
+        for p in problems
+        for c in configs
+    ]  # fmt: skip
+
+
+class Scale(NamedTuple):
+    """Exact values that fix a problem's score scale: uniform controller and optimum."""
+
+    uniform: float
+    optimum: float
+
+
+def scales(
+    problems: Iterable[Problem], cache: Path | None = None, restarts: int = 10
+) -> dict[str, Scale]:
+    """:class:`Scale` of every problem (``exact_optimum`` with ``restarts`` starts, seed 0).
+
+    With ``cache``, results are read from and written to that JSON file.
+    """
+    known: dict[str, Any] = {}
+    if cache is not None and cache.exists():
+        known = json.loads(cache.read_text())
+    out: dict[str, Scale] = {}
+    for p in problems:
+        key = f"{p.label}|{p.policy}|{restarts}"
+        if key not in known:
+            model = model_of(make(p.env))
+            if model is None:
+                raise ValueError(f"{p.env!r} has no model: the race needs exact values")
+            policy = parse_policy(p.policy, model.n_observations, model.n_actions)
+            uniform = exact_value(model, policy.probabilities(policy.uniform_params()))
+            opt = exact_optimum(model, policy, restarts=restarts, seed=0)
+            known[key] = [uniform, opt.value]
+        out[p.label] = Scale(*known[key])
+    if cache is not None:
+        cache.parent.mkdir(parents=True, exist_ok=True)
+        cache.write_text(json.dumps(known, indent=2) + "\n")
+    return out
+
+
+class RaceLine(NamedTuple):
+    """One line of the race table.
+
+    ``reach``: first trial count at which the mean score is ≥ ``threshold``
+    (None: not reached); ``worst_after``: the lowest score any seed has after
+    first reaching the threshold (None: no seed reached it); ``collapses``:
+    seeds that fell below ``collapse`` after reaching it; ``final``: mean
+    score after the last trial; ``mean_curve``: mean score per trial.
+    """
+
+    problem: str
+    config: str
+    seeds: int
+    reach: int | None
+    worst_after: float | None
+    collapses: int
+    final: float
+    mean_curve: np.ndarray
+
+
+def analyse(
+    rows: Iterable[Row],
+    scale: Mapping[str, Scale],
+    *,
+    threshold: float = 0.9,
+    collapse: float = 0.5,
+) -> list[RaceLine]:
+    """Score curves per (problem, configuration) and the race's figures."""
+    curves: dict[tuple[str, str], dict[int, dict[int, float]]] = {}
+    for r in rows:
+        label, config = r.series.split("/", 1)
+        curves.setdefault((label, config), {}).setdefault(r.run, {})[r.n] = r.value
+    out = []
+    for (label, config), runs in curves.items():
+        s = scale[label]
+        span = s.optimum - s.uniform
+        if not span > 0:
+            raise ValueError(f"{label}: optimum {s.optimum} is not above uniform {s.uniform}")
+        ns = sorted(next(iter(runs.values())))
+        values = np.array([[runs[k][n] for n in ns] for k in sorted(runs)])
+        score = (values - s.uniform) / span
+        mean = score.mean(axis=0)
+        hit = np.flatnonzero(mean >= threshold)
+        worst: float | None = None
+        collapses = 0
+        for seed_curve in score:
+            first = np.flatnonzero(seed_curve >= threshold)
+            if first.size:
+                low = float(seed_curve[first[0] :].min())
+                worst = low if worst is None else min(worst, low)
+                collapses += int(low < collapse)
+        out.append(
+            RaceLine(label, config, score.shape[0], int(ns[hit[0]]) if hit.size else None,
+                     worst, collapses, float(mean[-1]), mean)
+        )  # fmt: skip
+    return out
+
+
+def format_table(lines: Iterable[RaceLine], scale: Mapping[str, Scale]) -> str:
+    """A Markdown table: problem, optimum, configuration, trials to 90 %, worst after, final."""
+    head = (
+        "| problem | V uniform → optimum | configuration | seeds | trials to 90 % "
+        "| worst after 90 % | collapses (< 50 %) | final score |\n"
+        "|---|---|---|---:|---:|---:|---:|---:|"
+    )
+    body = []
+    for ln in lines:
+        s = scale[ln.problem]
+        reach = "not reached" if ln.reach is None else str(ln.reach)
+        worst = "—" if ln.worst_after is None else f"{ln.worst_after:.2f}"
+        body.append(
+            f"| {ln.problem} | {s.uniform:.3g} → {s.optimum:.4g} | {ln.config} | {ln.seeds} "
+            f"| {reach} | {worst} | {ln.collapses} | {ln.final:.2f} |"
+        )
+    return "\n".join([head, *body])

@@ -1,0 +1,70 @@
+from __future__ import annotations
+
+import importlib.util
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import SHARED
+
+from scarce.experiments.race import Scale, analyse, default_problems, format_table, race_series
+from scarce.experiments.sweep import Row
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def rows_of(label: str, config: str, curves: list[list[float]]) -> list[Row]:
+    return [
+        Row("x", f"{label}/{config}", 0.5, run, n + 1, v)
+        for run, curve in enumerate(curves)
+        for n, v in enumerate(curve)
+    ]
+
+
+def test_analyse_reach_worst_drop_and_collapses() -> None:
+    scale = {"p": Scale(uniform=-1.0, optimum=9.0)}  # score = (v + 1) / 10
+    curves = [
+        [0.0, 8.0, 9.0, 3.0, 9.0],  # passes 0.9 at n=3, falls to 0.4 (a collapse)
+        [8.0, 8.0, 8.0, 9.0, 9.0],  # passes at n=4, stays
+    ]
+    (line,) = analyse(rows_of("p", "c", curves), scale)
+    mean = np.array([0.5, 0.9, 0.95, 0.7, 1.0])
+    np.testing.assert_allclose(line.mean_curve, mean)
+    assert line.reach == 2 and line.seeds == 2
+    assert line.worst_after == pytest.approx(0.4) and line.collapses == 1
+    assert line.final == pytest.approx(1.0)
+    never = analyse(rows_of("p", "d", [[0.0, 1.0], [2.0, 3.0]]), scale)[0]
+    assert never.reach is None and never.worst_after is None and never.collapses == 0
+    table = format_table([line, never], scale)
+    assert "| p | -1 → 9 | c | 2 | 2 | 0.40 | 1 | 1.00 |" in table
+    assert "| p | -1 → 9 | d | 2 | not reached | — | 0 |" in table
+    with pytest.raises(ValueError, match=r"optimum 1\.0 is not above uniform 1\.0"):
+        analyse(rows_of("p", "c", curves), {"p": Scale(1.0, 1.0)})
+
+
+def test_series_are_distinct_and_name_problem_and_config() -> None:
+    from scarce.experiments.race import CONFIGS
+
+    problems = default_problems(SHARED)
+    series = race_series(problems, CONFIGS, 10)
+    assert len({s.key() for s in series}) == len(problems) * len(CONFIGS)
+    assert {s.series.split("/")[0] for s in series} == {p.label for p in problems}
+    assert all(Path(s.problem).exists() for s in series if s.problem.endswith(".POMDP"))
+
+
+def test_benchmark_script_runs_a_tiny_race(tmp_path: Path) -> None:
+    spec = importlib.util.spec_from_file_location("race_script", ROOT / "benchmarks" / "race.py")
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    out = tmp_path / "race"
+    argv = ["--seeds", "2", "--trials", "4", "--jobs", "1", "--out", str(out), "--shared",
+            str(SHARED), "--problems", "tiger.95", "--configs", "paper,rows"]  # fmt: skip
+    table = module.main(argv)
+    assert table.count("| tiger.95 |") == 2
+    doc = json.loads((out / "race.json").read_text())
+    assert doc["scales"]["tiger.95"]["optimum"] > doc["scales"]["tiger.95"]["uniform"]
+    assert (out / "race.png").stat().st_size > 10_000
+    # rerunning resumes: nothing left to run, the same table
+    assert module.main(argv) == table
