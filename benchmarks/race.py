@@ -2,7 +2,7 @@
 
 Problems: load-unload and the five files of ``../shared/pomdp`` (tiger.95,
 shuttle.95, cheese.95, 4x3.95, loadunload), FSC-2 controllers. Configurations:
-:data:`scarce.experiments.race.CONFIGS` (the paper's; REINFORCE; local, rows,
+:data:`scarce.experiments.race.CONFIGS` (the paper's; REINFORCE; local, rows, coordinate,
 mixture and schedule exploration; the LCB optimiser). The exact value of θ*
 is recorded after every trial and scored 0 (uniform controller) .. 1
 (:func:`scarce.exact_optimum`). Prints a Markdown table and writes

@@ -268,7 +268,7 @@ def test_schedule_rises_from_start_to_end() -> None:
     assert explorer("local", p_star=0.3, scale=2.0) == LocalExplore(0.3, 2.0)
 
 
-@pytest.mark.parametrize("explore", ["local", "rows", "mixture", "schedule"])
+@pytest.mark.parametrize("explore", ["local", "rows", "coordinate", "mixture", "schedule"])
 def test_new_strategies_store_their_behaviour_policies_and_are_reproducible(explore: str) -> None:
     policy = FiniteStateController(5, 2, 2)
     seen: list[np.ndarray] = []
@@ -322,3 +322,35 @@ def test_row_explore_changes_one_or_two_decision_rules() -> None:
     assert counts[0] == 0 and counts[1] + counts[2] == 2000
     assert abs(counts[2] / 2000 - 0.3) < 4 * np.sqrt(0.3 * 0.7 / 2000)
     assert explorer("rows", p_star=0.4) == RowExplore(0.4)
+
+
+def test_coordinate_explore_tries_each_one_rule_neighbour_once() -> None:
+    from scarce.learn import CoordinateExplore
+
+    env = short_env()
+    policy = FiniteStateController(5, 2, 2)
+    rng = np.random.default_rng(7)
+    star = policy.random_params(rng)
+    proxy = scarce.Proxy(policy)
+    pick = CoordinateExplore(bound=10.0)
+    theta, exploit = pick(policy, proxy, star, 1, rng)
+    assert exploit and np.array_equal(theta, star)
+    episode = scarce.sample(env, policy, theta, rng)
+    proxy.add(theta, episode)
+    used = set((episode.memories[:-1] * 5 + episode.observations).tolist())
+    best = star.reshape(-1, policy.n_choices).argmax(axis=1)
+    seen = set()
+    for _ in range(len(used) * (policy.n_choices - 1)):
+        th, exploit = pick(policy, proxy, star, 2, rng)
+        assert not exploit
+        rows = np.flatnonzero((th != star).reshape(-1, policy.n_choices).any(axis=1))
+        assert rows.size == 1 and int(rows[0]) in used
+        row = th.reshape(-1, policy.n_choices)[rows[0]]
+        choice = int(np.argmax(row))
+        assert choice != best[rows[0]] and row[choice] == 10.0 and np.sum(row == -10.0) == 3
+        seen.add((int(rows[0]), choice))
+    assert len(seen) == len(used) * (policy.n_choices - 1)  # no neighbour twice
+    th, exploit = pick(policy, proxy, star, 3, rng)  # then random redraws of a row
+    assert not exploit and (th != star).any()
+    changed = star + 1.0
+    assert pick(policy, proxy, changed, 4, rng) == (pytest.approx(changed), True)

@@ -116,7 +116,7 @@ def learn_cmd(
     explore: str = typer.Option(
         "uniform",
         "--explore",
-        help="pick_sample: uniform (paper), local, rows, mixture or schedule.",
+        help="pick_sample: uniform (paper), local, rows, coordinate, mixture, schedule.",
     ),
     explore_scale: float = typer.Option(
         1.0, "--explore-scale", help="Logit noise of local exploration trials."

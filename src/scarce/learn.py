@@ -49,6 +49,7 @@ from scarce.sampling import model_of, sample
 __all__ = [
     "ALGORITHMS",
     "EXPLORERS",
+    "CoordinateExplore",
     "FullOptimizer",
     "GradientStep",
     "GridSearch",
@@ -269,6 +270,78 @@ class RowExplore:
         return theta.reshape(-1), False
 
 
+@dataclass
+class CoordinateExplore:
+    r"""Coordinate search over decision rules: try every one-rule change of θ*, once.
+
+    Each new θ* is tried once (its trial shows which (memory, observation)
+    rows it uses). Then, until θ* changes, every trial is θ* with one *used*
+    row replaced by a deterministic choice it does not already prefer (logits
+    ±``bound``), in random order and without repetition; when every such
+    neighbour has been tried, :class:`RowExplore` (random redraws) takes over.
+    This is policy improvement one decision rule at a time, with the proxy in
+    the role of the evaluator: each neighbour's trial follows θ* wherever the
+    rules agree, and the optimiser (which starts from the best trial's
+    behaviour policy) adopts a neighbour as soon as its trial beats θ*.
+
+    Stateful (it remembers θ* and the neighbours left): use one instance per
+    learn run. ``p_repeat`` retries an unchanged θ* (useful when returns are
+    noisy); ``p_star`` is not used — θ* is tried exactly when it changes.
+    """
+
+    bound: float = 10.0
+    p_repeat: float = 0.0
+    _reference: FloatArray | None = field(default=None, repr=False, compare=False)
+    _left: list[tuple[int, int]] | None = field(default=None, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        _check_probability("p_repeat", self.p_repeat)
+        if not self.bound > 0:
+            raise ValueError(f"bound must be > 0, got {self.bound!r}")
+
+    def __call__(
+        self,
+        policy: FiniteStateController,
+        proxy: Proxy,
+        theta_star: FloatArray,
+        i: int,
+        rng: np.random.Generator,
+    ) -> tuple[FloatArray, bool]:
+        if self._reference is None or not np.array_equal(self._reference, theta_star):
+            self._reference, self._left = theta_star.copy(), None
+            return theta_star.copy(), True
+        if self._left is None:
+            self._left = self._neighbours(policy, proxy, theta_star, rng)
+        if rng.random() < self.p_repeat:
+            return theta_star.copy(), True
+        if not self._left:
+            return RowExplore(0.0)(policy, proxy, theta_star, i, rng)
+        row, choice = self._left.pop()
+        theta = theta_star.reshape(-1, policy.n_choices).copy()
+        theta[row] = -self.bound
+        theta[row, choice] = self.bound
+        return theta.reshape(-1), False
+
+    @staticmethod
+    def _neighbours(
+        policy: FiniteStateController, proxy: Proxy, theta_star: FloatArray,
+        rng: np.random.Generator,
+    ) -> list[tuple[int, int]]:  # fmt: skip
+        """(row, choice) pairs to try: rows θ*'s newest trial used, choices it does not prefer."""
+        n_rows = policy.n_memory * policy.n_obs
+        rows = np.arange(n_rows)
+        exp = proxy.experience
+        if len(exp):
+            k = len(exp) - 1  # θ*'s trial: the newest one
+            length = int(exp.lengths[k])
+            mem, obs = exp.memories[k, :length], exp.observations[k, :length]
+            if length and np.all(mem >= 0):
+                rows = np.unique(mem * policy.n_obs + obs)
+        best = theta_star.reshape(n_rows, policy.n_choices).argmax(axis=1)
+        pairs = [(int(r), c) for r in rows for c in range(policy.n_choices) if c != best[r]]
+        return [pairs[j] for j in rng.permutation(len(pairs))]
+
+
 @dataclass(frozen=True)
 class MixedExplore:
     """θ* w.p. ``p_star``; otherwise a local perturbation w.p. ``p_local``, else uniform.
@@ -342,7 +415,7 @@ class ScheduledExplore:
 
 
 #: ``explore=`` names of :func:`learn` (the paper's is ``uniform``).
-EXPLORERS: tuple[str, ...] = ("uniform", "local", "rows", "mixture", "schedule")
+EXPLORERS: tuple[str, ...] = ("uniform", "local", "rows", "coordinate", "mixture", "schedule")
 
 
 def explorer(name: str, *, p_star: float, scale: float = 1.0) -> PickSample:
@@ -353,6 +426,8 @@ def explorer(name: str, *, p_star: float, scale: float = 1.0) -> PickSample:
         return LocalExplore(p_star, scale)
     if name == "rows":
         return RowExplore(p_star)
+    if name == "coordinate":
+        return CoordinateExplore()
     if name == "mixture":
         return MixedExplore(p_star, 0.5, scale)
     if name == "schedule":
@@ -634,10 +709,11 @@ def iter_learn(
     explore, explore_scale:
         ``pick_sample`` by name (``proxy``): ``uniform`` (the paper's),
         ``local`` (:class:`LocalExplore`), ``rows`` (:class:`RowExplore`),
-        ``mixture`` (:class:`MixedExplore`, local or uniform with probability ½
-        each), ``schedule``
-        (:class:`ScheduledExplore`, p* rising from min(p*, 0.2) to max(p*, 0.8)
-        over 50 trials); ``explore_scale`` is the logit noise of local trials.
+        ``coordinate`` (:class:`CoordinateExplore`; ignores ``p_star``),
+        ``mixture`` (:class:`MixedExplore`, local or uniform with probability
+        ½ each), ``schedule`` (:class:`ScheduledExplore`, p* rising from
+        min(p*, 0.2) to max(p*, 0.8) over 50 trials); ``explore_scale`` is the
+        logit noise of local trials.
     lcb:
         λ of the variance-aware optimiser (:class:`FullOptimizer`): maximise
         WIS − λ·se; 0 is the paper's optimiser.
