@@ -24,7 +24,7 @@ import numpy as np
 from numba import njit
 
 from scarce.estimators import full_history_kernel
-from scarce.policies.kernels import _full
+from scarce.policies.kernels import _adjoint_full_2, _adjoint_full_body, _forward_full_body
 
 __all__ = ["counts_objective", "marginal_objective"]
 
@@ -120,8 +120,8 @@ def marginal_objective(n_mem: int):  # type: ignore[no-untyped-def]
 
 
 def _make_marginal(n_mem: int):  # type: ignore[no-untyped-def]
-    forward_full, adjoint_full = _full(n_mem)
-
+    # The closure captures only the integer n_mem (the kernels are module-level
+    # functions inlined here), so numba can cache it on disk.
     @njit(cache=True)
     def objective(  # type: ignore[no-untyped-def]
         theta, n_obs, n_act, floor, block, lengths, oa_counts, hid, log_den, returns,
@@ -147,7 +147,7 @@ def _make_marginal(n_mem: int):  # type: ignore[no-untyped-def]
                         btilde[j, m, m2] = np.exp(lp - top)
         n_hist = block.shape[0]
         ll_hist = np.empty(n_hist)
-        forward_full(block, lengths, btilde, alpha, ll_hist)
+        _forward_full_body(block, lengths, btilde, alpha, ll_hist, n_mem)
         for u in range(n_hist):
             acc = 0.0
             for j in range(n_oa):
@@ -166,7 +166,12 @@ def _make_marginal(n_mem: int):  # type: ignore[no-untyped-def]
             for i in range(n):
                 coef_hist[hid[i]] += coef[i]
             xi_blocks = np.zeros((n_oa, n_mem, n_mem))
-            adjoint_full(block, lengths, btilde, alpha, ll_hist, coef_hist, xi_blocks)
+            if n_mem == 2:
+                _adjoint_full_2(block, lengths, btilde, alpha, ll_hist, coef_hist, xi_blocks)
+            else:
+                _adjoint_full_body(
+                    block, lengths, btilde, alpha, ll_hist, coef_hist, xi_blocks, n_mem
+                )
             xi = np.empty(theta.shape[0])
             for m in range(n_mem):
                 for o in range(n_obs):

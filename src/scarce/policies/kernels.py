@@ -35,76 +35,89 @@ _SMALL = 1e-150
 _LARGE = 1e150
 
 
+@njit(cache=True, inline="always")
+def _forward_full_body(block, lengths, btilde, alpha, out, n_mem):  # type: ignore[no-untyped-def]
+    """:func:`marginal_forward_full` for ``n_mem`` states (inlined where it is a constant)."""
+    n = block.shape[0]
+    for i in range(n):
+        for m in range(n_mem):
+            alpha[i, 0, m] = 0.0
+        alpha[i, 0, 0] = 1.0
+        log_scale = 0.0
+        total = 1.0
+        for s in range(lengths[i]):
+            j = block[i, s]
+            total = 0.0
+            for k in range(n_mem):
+                acc = 0.0
+                for m in range(n_mem):
+                    acc += alpha[i, s, m] * btilde[j, m, k]
+                alpha[i, s + 1, k] = acc
+                total += acc
+            if total < _SMALL or total > _LARGE:
+                if total == 0.0:
+                    break
+                inv = 1.0 / total
+                for k in range(n_mem):
+                    alpha[i, s + 1, k] *= inv
+                log_scale += np.log(total)
+                total = 1.0
+        out[i] = log_scale + np.log(total) if total > 0.0 else -np.inf
+
+
+@njit(cache=True, inline="always")
+def _adjoint_full_body(block, lengths, btilde, alpha, loglik, coef, xi, n_mem):  # type: ignore[no-untyped-def]
+    """:func:`marginal_adjoint_full` for ``n_mem`` states (inlined where it is a constant)."""
+    n = block.shape[0]
+    beta = np.empty(n_mem)
+    nxt = np.empty(n_mem)
+    for i in range(n):
+        c = coef[i]
+        length = lengths[i]
+        if length == 0 or loglik[i] == -np.inf or c == 0.0:
+            continue
+        for k in range(n_mem):
+            beta[k] = 1.0
+        for s in range(length - 1, -1, -1):
+            j = block[i, s]
+            den = 0.0
+            big = 0.0
+            for m in range(n_mem):
+                acc = 0.0
+                for k in range(n_mem):
+                    acc += btilde[j, m, k] * beta[k]
+                nxt[m] = acc
+                den += alpha[i, s, m] * acc
+                big += acc
+            scale = c / den
+            for m in range(n_mem):
+                am = alpha[i, s, m] * scale
+                for k in range(n_mem):
+                    xi[j, m, k] += am * btilde[j, m, k] * beta[k]
+            if big < _SMALL or big > _LARGE:
+                inv = 1.0 / big
+                for m in range(n_mem):
+                    beta[m] = nxt[m] * inv
+            else:
+                for m in range(n_mem):
+                    beta[m] = nxt[m]
+
+
 def _make_full_kernels(n_mem: int):  # type: ignore[no-untyped-def]
     """Compile the full-history forward and adjoint kernels for ``n_mem`` memory states.
 
-    ``n_mem`` is a compile-time constant inside them, so LLVM unrolls the
-    (M × M) inner loops; this roughly halves their cost for small M.
+    ``n_mem`` is a compile-time constant inside them (the bodies are inlined),
+    so LLVM unrolls the (M × M) inner loops; this roughly halves their cost for
+    small M. The closures capture only that integer, so numba's disk cache works.
     """
 
     @njit(cache=True)
     def forward_full(block, lengths, btilde, alpha, out):  # type: ignore[no-untyped-def]
-        n = block.shape[0]
-        for i in range(n):
-            for m in range(n_mem):
-                alpha[i, 0, m] = 0.0
-            alpha[i, 0, 0] = 1.0
-            log_scale = 0.0
-            total = 1.0
-            for s in range(lengths[i]):
-                j = block[i, s]
-                total = 0.0
-                for k in range(n_mem):
-                    acc = 0.0
-                    for m in range(n_mem):
-                        acc += alpha[i, s, m] * btilde[j, m, k]
-                    alpha[i, s + 1, k] = acc
-                    total += acc
-                if total < _SMALL or total > _LARGE:
-                    if total == 0.0:
-                        break
-                    inv = 1.0 / total
-                    for k in range(n_mem):
-                        alpha[i, s + 1, k] *= inv
-                    log_scale += np.log(total)
-                    total = 1.0
-            out[i] = log_scale + np.log(total) if total > 0.0 else -np.inf
+        _forward_full_body(block, lengths, btilde, alpha, out, n_mem)
 
     @njit(cache=True)
     def adjoint_full(block, lengths, btilde, alpha, loglik, coef, xi):  # type: ignore[no-untyped-def]
-        n = block.shape[0]
-        beta = np.empty(n_mem)
-        nxt = np.empty(n_mem)
-        for i in range(n):
-            c = coef[i]
-            length = lengths[i]
-            if length == 0 or loglik[i] == -np.inf or c == 0.0:
-                continue
-            for k in range(n_mem):
-                beta[k] = 1.0
-            for s in range(length - 1, -1, -1):
-                j = block[i, s]
-                den = 0.0
-                big = 0.0
-                for m in range(n_mem):
-                    acc = 0.0
-                    for k in range(n_mem):
-                        acc += btilde[j, m, k] * beta[k]
-                    nxt[m] = acc
-                    den += alpha[i, s, m] * acc
-                    big += acc
-                scale = c / den
-                for m in range(n_mem):
-                    am = alpha[i, s, m] * scale
-                    for k in range(n_mem):
-                        xi[j, m, k] += am * btilde[j, m, k] * beta[k]
-                if big < _SMALL or big > _LARGE:
-                    inv = 1.0 / big
-                    for m in range(n_mem):
-                        beta[m] = nxt[m] * inv
-                else:
-                    for m in range(n_mem):
-                        beta[m] = nxt[m]
+        _adjoint_full_body(block, lengths, btilde, alpha, loglik, coef, xi, n_mem)
 
     if n_mem == 2:
         return forward_full, _adjoint_full_2
