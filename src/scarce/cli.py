@@ -106,7 +106,9 @@ def learn_cmd(
     env_name: str = typer.Argument(..., metavar="ENV", help="Environment (see `scarce envs`)."),
     policy_spec: str = typer.Option("fsc:2", "--policy", help="reactive or fsc:M."),
     samples: int = typer.Option(150, "--samples", help="Number of trials N."),
-    p_star: float = typer.Option(0.5, "--p-star", help="Probability of trying θ* (0..1)."),
+    p_star: float | None = typer.Option(
+        None, "--p-star", help="Probability of trying θ* (0..1; default: the strategy's)."
+    ),
     estimator: str = typer.Option("wis", "--estimator", help="is, wis, pdis or pdwis."),
     algorithm: str = typer.Option(
         "proxy", "--algorithm", help="proxy, reinforce or reinforce-explore."
@@ -139,7 +141,7 @@ def learn_cmd(
         raise ValueError(
             f"--samples must be >= 1 (or 0 with --data for offline learning), got {samples}"
         )
-    if not 0.0 <= p_star <= 1.0:
+    if p_star is not None and not 0.0 <= p_star <= 1.0:
         raise ValueError(f"--p-star must be in [0, 1], got {p_star}")
     _choice("--estimator", estimator, ESTIMATORS)
     _choice("--algorithm", algorithm, ALGORITHMS)

@@ -285,8 +285,8 @@ class CoordinateExplore:
     behaviour policy) adopts a neighbour as soon as its trial beats θ*.
 
     Stateful (it remembers θ* and the neighbours left): use one instance per
-    learn run. ``p_repeat`` retries an unchanged θ* (useful when returns are
-    noisy); ``p_star`` is not used — θ* is tried exactly when it changes.
+    learn run. ``p_repeat`` is the probability of trying an unchanged θ*
+    again (useful when returns are noisy; ``learn(p_star=...)`` sets it).
     """
 
     bound: float = 10.0
@@ -418,16 +418,21 @@ class ScheduledExplore:
 EXPLORERS: tuple[str, ...] = ("uniform", "local", "rows", "coordinate", "mixture", "schedule")
 
 
-def explorer(name: str, *, p_star: float, scale: float = 1.0) -> PickSample:
-    """The ``pick_sample`` strategy called ``name`` (see :data:`EXPLORERS`)."""
+def explorer(name: str, *, p_star: float | None = None, scale: float = 1.0) -> PickSample:
+    """The ``pick_sample`` strategy called ``name`` (see :data:`EXPLORERS`).
+
+    ``p_star`` None means each strategy's default: 0.5, and for ``coordinate``
+    (whose θ* trials happen when θ* changes) no repeats of an unchanged θ*.
+    """
+    if name == "coordinate":
+        return CoordinateExplore(p_repeat=0.0 if p_star is None else p_star)
+    p_star = 0.5 if p_star is None else p_star
     if name == "uniform":
         return UniformExplore(p_star)
     if name == "local":
         return LocalExplore(p_star, scale)
     if name == "rows":
         return RowExplore(p_star)
-    if name == "coordinate":
-        return CoordinateExplore()
     if name == "mixture":
         return MixedExplore(p_star, 0.5, scale)
     if name == "schedule":
@@ -639,7 +644,7 @@ def _check_env(env: gym.Env[Any, Any], policy: FiniteStateController) -> Tabular
 def strategies(
     algorithm: str,
     *,
-    p_star: float,
+    p_star: float | None,
     restarts: int,
     max_iter: int,
     lr: float,
@@ -655,7 +660,8 @@ def strategies(
     if algorithm == "reinforce":
         return UniformExplore(1.0), keep_last, GradientStep(lr, baseline), "is"
     if algorithm == "reinforce-explore":
-        return MixtureExplore(p_star), keep_last, GradientStep(lr, baseline), "is"
+        mix = MixtureExplore(0.5 if p_star is None else p_star)
+        return mix, keep_last, GradientStep(lr, baseline), "is"
     raise ValueError(f"unknown algorithm {algorithm!r}; choose one of {', '.join(ALGORITHMS)}")
 
 
@@ -664,7 +670,7 @@ def iter_learn(
     policy: FiniteStateController,
     n_samples: int,
     *,
-    p_star: float = 0.5,
+    p_star: float | None = None,
     estimator: str = "wis",
     seed: int | np.random.Generator = 0,
     algorithm: str = "proxy",
@@ -697,7 +703,9 @@ def iter_learn(
     n_samples:
         Number of trials N in the environment.
     p_star:
-        Probability of trying θ* rather than a uniformly random policy (§4).
+        Probability of trying θ* rather than an exploratory policy (§4); None:
+        the strategy's default (0.5; for ``coordinate``, θ* is tried whenever
+        it changes and ``p_star`` is the probability of trying it again).
     estimator:
         ``wis`` (the paper's), ``is``, ``pdis`` or ``pdwis``.
     seed:
@@ -731,7 +739,8 @@ def iter_learn(
     """
     if int(n_samples) != n_samples or n_samples < 0:
         raise ValueError(f"n_samples must be a non-negative integer, got {n_samples!r}")
-    _check_probability("p_star", p_star)
+    if p_star is not None:
+        _check_probability("p_star", p_star)
     check_estimator(estimator)
     if int(exact_every) != exact_every or exact_every < 1:
         raise ValueError(f"exact_every must be a positive integer, got {exact_every!r}")
@@ -801,7 +810,7 @@ def learn(
     policy: FiniteStateController,
     n_samples: int,
     *,
-    p_star: float = 0.5,
+    p_star: float | None = None,
     estimator: str = "wis",
     seed: int | np.random.Generator = 0,
     algorithm: str = "proxy",
