@@ -143,11 +143,10 @@ class Optimize(Protocol):
 AddData = Callable[[Proxy, FloatArray, Episode], Proxy]
 
 
-@dataclass(frozen=True)
-class UniformExplore:
-    """The paper's ``pick_sample`` (§4): θ* w.p. ``p_star``, else a uniformly random policy."""
+class _ThetaStarOr:
+    """Shared ``pick_sample`` shape: θ* w.p. ``p_star``, else :meth:`explore` (one draw each)."""
 
-    p_star: float = 0.5
+    p_star: float
 
     def __post_init__(self) -> None:
         _check_probability("p_star", self.p_star)
@@ -162,7 +161,25 @@ class UniformExplore:
     ) -> tuple[FloatArray, bool]:
         if rng.random() < self.p_star:
             return theta_star.copy(), True
-        return policy.random_params(rng), False
+        return self.explore(policy, theta_star, rng), False
+
+    def explore(
+        self, policy: FiniteStateController, theta_star: FloatArray, rng: np.random.Generator
+    ) -> FloatArray:
+        """The parameters of an exploratory trial."""
+        raise NotImplementedError
+
+
+@dataclass(frozen=True)
+class UniformExplore(_ThetaStarOr):
+    """The paper's ``pick_sample`` (§4): θ* w.p. ``p_star``, else a uniformly random policy."""
+
+    p_star: float = 0.5
+
+    def explore(
+        self, policy: FiniteStateController, theta_star: FloatArray, rng: np.random.Generator
+    ) -> FloatArray:
+        return policy.random_params(rng)
 
 
 @dataclass(frozen=True)
@@ -205,7 +222,7 @@ def _perturb(
 
 
 @dataclass(frozen=True)
-class LocalExplore:
+class LocalExplore(_ThetaStarOr):
     """Local search (paper §6): θ* w.p. ``p_star``, else θ* plus N(0, ``scale``²) on each logit.
 
     Trials near θ* make the estimate accurate where the optimiser is about to
@@ -216,24 +233,17 @@ class LocalExplore:
     scale: float = 1.0
 
     def __post_init__(self) -> None:
-        _check_probability("p_star", self.p_star)
+        super().__post_init__()
         _check_scale(self.scale)
 
-    def __call__(
-        self,
-        policy: FiniteStateController,
-        proxy: Proxy,
-        theta_star: FloatArray,
-        i: int,
-        rng: np.random.Generator,
-    ) -> tuple[FloatArray, bool]:
-        if rng.random() < self.p_star:
-            return theta_star.copy(), True
-        return _perturb(policy, theta_star, self.scale, rng), False
+    def explore(
+        self, policy: FiniteStateController, theta_star: FloatArray, rng: np.random.Generator
+    ) -> FloatArray:
+        return _perturb(policy, theta_star, self.scale, rng)
 
 
 @dataclass(frozen=True)
-class RowExplore:
+class RowExplore(_ThetaStarOr):
     r"""Coordinate-wise local search: θ* w.p. ``p_star``, else θ* with one (m, o) row redrawn.
 
     The redrawn row (two rows w.p. ``p_two``) gets fresh logits from
@@ -249,25 +259,18 @@ class RowExplore:
     p_two: float = 0.3
 
     def __post_init__(self) -> None:
-        _check_probability("p_star", self.p_star)
+        super().__post_init__()
         _check_probability("p_two", self.p_two)
 
-    def __call__(
-        self,
-        policy: FiniteStateController,
-        proxy: Proxy,
-        theta_star: FloatArray,
-        i: int,
-        rng: np.random.Generator,
-    ) -> tuple[FloatArray, bool]:
-        if rng.random() < self.p_star:
-            return theta_star.copy(), True
+    def explore(
+        self, policy: FiniteStateController, theta_star: FloatArray, rng: np.random.Generator
+    ) -> FloatArray:
         n_rows = policy.n_memory * policy.n_obs
         k = 2 if n_rows > 1 and rng.random() < self.p_two else 1
         rows = rng.choice(n_rows, size=k, replace=False)
         theta = theta_star.reshape(n_rows, policy.n_choices).copy()
         theta[rows] = policy.random_params(rng).reshape(n_rows, policy.n_choices)[rows]
-        return theta.reshape(-1), False
+        return theta.reshape(-1)
 
 
 @dataclass
@@ -343,7 +346,7 @@ class CoordinateExplore:
 
 
 @dataclass(frozen=True)
-class MixedExplore:
+class MixedExplore(_ThetaStarOr):
     """θ* w.p. ``p_star``; otherwise a local perturbation w.p. ``p_local``, else uniform.
 
     Local trials refine the neighbourhood of θ*; uniform ones keep the proxy
@@ -355,23 +358,16 @@ class MixedExplore:
     scale: float = 1.0
 
     def __post_init__(self) -> None:
-        _check_probability("p_star", self.p_star)
+        super().__post_init__()
         _check_probability("p_local", self.p_local)
         _check_scale(self.scale)
 
-    def __call__(
-        self,
-        policy: FiniteStateController,
-        proxy: Proxy,
-        theta_star: FloatArray,
-        i: int,
-        rng: np.random.Generator,
-    ) -> tuple[FloatArray, bool]:
-        if rng.random() < self.p_star:
-            return theta_star.copy(), True
+    def explore(
+        self, policy: FiniteStateController, theta_star: FloatArray, rng: np.random.Generator
+    ) -> FloatArray:
         if rng.random() < self.p_local:
-            return _perturb(policy, theta_star, self.scale, rng), False
-        return policy.random_params(rng), False
+            return _perturb(policy, theta_star, self.scale, rng)
+        return policy.random_params(rng)
 
 
 @dataclass(frozen=True)
