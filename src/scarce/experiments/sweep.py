@@ -65,7 +65,11 @@ class Row(NamedTuple):
 
 @dataclass(frozen=True)
 class Series:
-    """One learning configuration on one problem (a line or a cell of a figure)."""
+    """One learning configuration on one problem (a line or a cell of a figure).
+
+    ``options`` are further :func:`scarce.learn` arguments; without an
+    ``explore`` entry a series uses the paper's uniform exploration.
+    """
 
     problem: str
     series: str
@@ -123,9 +127,15 @@ def run_one(series: Series, run: int, base_seed: int = 0) -> list[Row]:
         raise ValueError(f"{series.problem!r} has no model: sweeps record exact values")
     policy = parse_policy(series.policy, model.n_observations, model.n_actions, floor=series.floor)
     ns = _recorded(series)
+    options = dict(series.options)
+    # a series means the paper's exploration unless it says otherwise, whatever
+    # learn's default is (so a series' numbers never change with that default)
+    options.setdefault("explore", "uniform")
     if (
         series.algorithm == "proxy"
         and series.estimator == "wis"
+        and options["explore"] == "uniform"
+        and options.get("lcb", 0.0) == 0.0
         and supports_fast_bandit(model, policy)
     ):
         curve = bandit_curve(model, policy, series.samples, series.p_star, rng)
@@ -133,7 +143,7 @@ def run_one(series: Series, run: int, base_seed: int = 0) -> list[Row]:
         result = learn(
             env, policy, series.samples, p_star=series.p_star, estimator=series.estimator,
             seed=rng, algorithm=series.algorithm, restarts=series.restarts, lr=series.lr,
-            exact_every=series.record_every, **dict(series.options),
+            exact_every=series.record_every, **options,
         )  # fmt: skip
         curve = result.curve
     return [
