@@ -33,7 +33,8 @@ def test_early_termination_gives_variable_lengths() -> None:
 
 
 def test_frozen_lake_learns_above_the_uniform_policy() -> None:
-    # Slippery FrozenLake, reactive policy with a probability floor, p* = 0.8, 200 trials,
+    # Slippery FrozenLake, reactive policy with a probability floor, the paper's uniform
+    # exploration with p* = 0.8, 200 trials,
     # seeds 0-3: the mean Monte-Carlo value of the learned policies beats the uniform
     # policy's by > 3 standard errors, and at least 3 of the 4 seeds beat it.
     env = scarce.make("gym:FrozenLake-v1")
@@ -42,7 +43,7 @@ def test_frozen_lake_learns_above_the_uniform_policy() -> None:
                                 np.random.default_rng(1))  # fmt: skip
     learned = []
     for seed in range(4):
-        result = scarce.learn(env, policy, 200, p_star=0.8, seed=seed)
+        result = scarce.learn(env, policy, 200, p_star=0.8, seed=seed, explore="uniform")
         assert result.exact_value is None
         learned.append(monte_carlo_value(env, policy, result.theta, 2000,
                                          np.random.default_rng(100 + seed)))  # fmt: skip

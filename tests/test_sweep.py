@@ -40,7 +40,8 @@ def test_rows_are_exact_values_of_learn() -> None:
     rows = run_one(SMALL[0], 2, base_seed=5)
     env = scarce.make("load-unload", horizon=12)
     rng = np.random.default_rng(run_seed(5, SMALL[0], 2))
-    curve = scarce.learn(env, scarce.FiniteStateController(5, 2, 2), 4, seed=rng).curve
+    policy = scarce.FiniteStateController(5, 2, 2)
+    curve = scarce.learn(env, policy, 4, seed=rng, explore="uniform").curve
     assert [r.n for r in rows] == [1, 2, 3, 4]
     np.testing.assert_allclose([r.value for r in rows], curve, rtol=1e-12)
 
@@ -118,7 +119,8 @@ def test_fast_bandit_matches_learn() -> None:
         for seed in range(6):
             for p_star in (0.0, 0.5, 1.0):
                 fast = bandit_curve(model, policy, 40, p_star, np.random.default_rng(seed))
-                slow = scarce.learn(env, policy, 40, p_star=p_star, seed=seed).curve
+                slow = scarce.learn(env, policy, 40, p_star=p_star, seed=seed,
+                                    explore="uniform").curve  # fmt: skip
                 np.testing.assert_allclose(fast, slow, atol=1e-9)
 
 

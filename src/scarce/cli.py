@@ -19,7 +19,7 @@ import scarce
 from scarce.envs import list_envs
 from scarce.estimators import ESTIMATORS
 from scarce.io import save_policy
-from scarce.learn import ALGORITHMS, EXPLORERS, TrialRecord, learn
+from scarce.learn import ALGORITHMS, DEFAULT_EXPLORE, EXPLORERS, TrialRecord, learn
 from scarce.policies import parse_policy
 from scarce.sampling import model_of
 
@@ -116,9 +116,10 @@ def learn_cmd(
     lr: float = typer.Option(0.1, "--lr", help="REINFORCE step size."),
     restarts: int = typer.Option(2, "--restarts", help="Random restarts per optimisation."),
     explore: str = typer.Option(
-        "uniform",
+        DEFAULT_EXPLORE,
         "--explore",
-        help="pick_sample: uniform (paper), local, rows, coordinate, mixture, schedule.",
+        help="pick_sample: coordinate (default), uniform (the paper's), local, rows, "
+        "mixture, schedule.",
     ),
     explore_scale: float = typer.Option(
         1.0, "--explore-scale", help="Logit noise of local exploration trials."

@@ -48,6 +48,7 @@ from scarce.sampling import model_of, sample
 
 __all__ = [
     "ALGORITHMS",
+    "DEFAULT_EXPLORE",
     "EXPLORERS",
     "CoordinateExplore",
     "FullOptimizer",
@@ -411,7 +412,9 @@ class ScheduledExplore:
 
 
 #: ``explore=`` names of :func:`learn` (the paper's is ``uniform``).
+#: ``coordinate`` is the default: fastest to 90 % of the optimum in ``benchmarks/race.py``.
 EXPLORERS: tuple[str, ...] = ("uniform", "local", "rows", "coordinate", "mixture", "schedule")
+DEFAULT_EXPLORE = "coordinate"
 
 
 def explorer(name: str, *, p_star: float | None = None, scale: float = 1.0) -> PickSample:
@@ -645,7 +648,7 @@ def strategies(
     max_iter: int,
     lr: float,
     baseline: bool,
-    explore: str = "uniform",
+    explore: str = DEFAULT_EXPLORE,
     explore_scale: float = 1.0,
     lcb: float = 0.0,
 ) -> tuple[PickSample, AddData, Optimize, str]:
@@ -674,7 +677,7 @@ def iter_learn(
     max_iter: int = 60,
     lr: float = 0.1,
     baseline: bool = True,
-    explore: str = "uniform",
+    explore: str = DEFAULT_EXPLORE,
     explore_scale: float = 1.0,
     lcb: float = 0.0,
     horizon: int | None = None,
@@ -814,7 +817,7 @@ def learn(
     max_iter: int = 60,
     lr: float = 0.1,
     baseline: bool = True,
-    explore: str = "uniform",
+    explore: str = DEFAULT_EXPLORE,
     explore_scale: float = 1.0,
     lcb: float = 0.0,
     horizon: int | None = None,
