@@ -77,6 +77,7 @@ CONFIGS: tuple[Config, ...] = (
     Config("paper+lcb", options=(("explore", "uniform"), ("lcb", 1.0))),
     Config("rows", options=(("explore", "rows"), ("lcb", 0.0))),
     Config("coordinate", options=(("explore", "coordinate"), ("lcb", 0.0))),
+    Config("coordinate+lcb", options=(("explore", "coordinate"), ("lcb", 1.0))),
 )
 
 
