@@ -396,10 +396,11 @@ class Proxy:
         self._mem.append(exp.memories)
         steps = np.arange(exp.horizon)
         self._disc_rew.append(exp.rewards * exp.discount ** steps[None, :])
-        self._block.append(new.block)
-        if self._dedup:
+        if self._dedup:  # the likelihood data live in the distinct-history rows only
             self._hid.append(self._history_ids(new))
-        self._counts_rows.append(new.counts)
+        else:
+            self._block.append(new.block)
+            self._counts_rows.append(new.counts)
         if new.index is not None:
             self._index.append(new.index)
         self._lengths.append(exp.lengths)
