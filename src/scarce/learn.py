@@ -39,7 +39,7 @@ from threadpoolctl import threadpool_limits
 
 from scarce.envs.model import TabularPOMDP
 from scarce.envs.registry import check_discrete
-from scarce.estimators import check_estimator
+from scarce.estimators import PER_DECISION, check_estimator
 from scarce.exact import exact_value
 from scarce.experience import Episode
 from scarce.policies.fsc import FiniteStateController
@@ -741,6 +741,8 @@ def iter_learn(
     if p_star is not None:
         _check_probability("p_star", p_star)
     check_estimator(estimator)
+    if lcb and estimator in PER_DECISION:
+        raise ValueError(f"lcb needs a full-history estimator ('is' or 'wis'), not {estimator!r}")
     if int(exact_every) != exact_every or exact_every < 1:
         raise ValueError(f"exact_every must be a positive integer, got {exact_every!r}")
     pick, add, opt, forced = strategies(
