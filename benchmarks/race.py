@@ -19,6 +19,7 @@ import argparse
 import json
 import time
 from pathlib import Path
+from typing import TypeVar
 
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
@@ -33,6 +34,20 @@ from scarce.experiments.race import (
 )
 from scarce.experiments.sweep import run_sweep
 
+T = TypeVar("T")
+
+
+def _select(
+    parser: argparse.ArgumentParser, kind: str, text: str, named: dict[str, T]
+) -> tuple[T, ...]:
+    """The items named in the comma-separated ``text`` (all if empty); unknown names fail."""
+    if not text:
+        return tuple(named.values())
+    unknown = set(text.split(",")) - set(named)
+    if unknown:
+        parser.error(f"unknown {kind} {sorted(unknown)}")
+    return tuple(item for name, item in named.items() if name in text.split(","))
+
 
 def main(argv: list[str] | None = None) -> str:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -46,20 +61,9 @@ def main(argv: list[str] | None = None) -> str:
     parser.add_argument("--configs", default="", help="comma-separated names (default: all)")
     parser.add_argument("--no-plot", action="store_true")
     args = parser.parse_args(argv)
-    problems = default_problems(args.shared)
-    if args.problems:
-        wanted = args.problems.split(",")
-        unknown = set(wanted) - {p.label for p in problems}
-        if unknown:
-            parser.error(f"unknown problems {sorted(unknown)}")
-        problems = tuple(p for p in problems if p.label in wanted)
-    configs = CONFIGS
-    if args.configs:
-        names = args.configs.split(",")
-        unknown = set(names) - {c.name for c in CONFIGS}
-        if unknown:
-            parser.error(f"unknown configurations {sorted(unknown)}")
-        configs = tuple(c for c in CONFIGS if c.name in names)
+    all_problems = {p.label: p for p in default_problems(args.shared)}
+    problems = _select(parser, "problems", args.problems, all_problems)
+    configs = _select(parser, "configurations", args.configs, {c.name: c for c in CONFIGS})
     t0 = time.perf_counter()
     scale = scales(problems, cache=args.out / "scales.json")
     t_plan = time.perf_counter() - t0
