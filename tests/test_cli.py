@@ -54,6 +54,9 @@ def test_learn_reinforce_runs() -> None:
         (["learn", "load-unload", "--samples", "0"], "--samples must be >= 1 (or 0 with --data"),
         (["learn", "load-unload", "--estimator", "xx"], "--estimator must be one of is, wis"),
         (["learn", "load-unload", "--algorithm", "ppo"], "--algorithm must be one of proxy"),
+        (["reproduce", "load-unload", "--restarts", "-1"], "--restarts must be >= 0, got -1"),
+        (["reproduce", "bandit", "--p-star-grid", "0,2"], "--p-star-grid values must lie in"),
+        (["reproduce", "bandit", "--runs", "0"], "--runs must be >= 1, got 0"),
         (
             ["bound", "--horizon", "3", "--epsilon", "0", "--delta", "0.1"],
             "epsilon must be a finite number > 0",
@@ -83,3 +86,27 @@ def test_bound_json_and_plot(tmp_path: Path) -> None:
     assert {"likelihood_ratio", "reusable_trajectories", "wis_pac_samples"} <= set(doc)
     assert doc["wis_pac_delta"] <= 0.05
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.mark.parametrize(
+    ("experiment", "args"),
+    [
+        ("load-unload", ["--runs", "1", "--samples", "4"]),
+        ("bandit", ["--runs", "2", "--samples", "10", "--p-star-grid", "0,1"]),
+    ],
+)
+def test_reproduce_quick_writes_every_file(
+    tmp_path: Path, experiment: str, args: list[str]
+) -> None:
+    out = tmp_path / experiment
+    result = runner.invoke(
+        app, ["reproduce", experiment, "--quick", "--jobs", "1", "--backend", "serial",
+              "--out", str(out), *args],
+    )  # fmt: skip
+    assert result.exit_code == 0, result.output
+    header = (out / "results.csv").read_text().splitlines()[0]
+    assert header == "problem,series,p_star,run,n,value"
+    assert (out / "summary.csv").read_text().startswith("problem,series,p_star,n,runs,mean,se")
+    info = json.loads((out / "summary.json").read_text())
+    assert info["runs"] == int(args[1])
+    assert (out / f"{experiment}.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

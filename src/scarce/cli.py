@@ -479,6 +479,9 @@ def reproduce_load_unload(
     runs: int = typer.Option(80, "--runs", help="Independent runs per series."),
     samples: int = typer.Option(300, "--samples", help="Trials per run."),
     record_every: int = typer.Option(1, "--record-every", help="Record θ* every k trials."),
+    restarts: int = typer.Option(
+        0, "--restarts", help="Random restarts per optimisation (besides θ* and the best trial)."
+    ),
     out: Path = typer.Option(Path("results/load-unload"), "--out", help="Output folder."),
     jobs: int = typer.Option(2, "--jobs", help="Parallel worker processes."),
     backend: str = typer.Option("loky", "--backend", help="loky (local), dask or serial."),
@@ -493,7 +496,9 @@ def reproduce_load_unload(
         runs, samples = min(runs, 4), min(samples, 30)
     if samples < 1:
         raise ValueError(f"--samples must be >= 1, got {samples}")
-    series = load_unload_series(samples, record_every)
+    if restarts < 0:
+        raise ValueError(f"--restarts must be >= 0, got {restarts}")
+    series = load_unload_series(samples, record_every, restarts)
     _run_reproduce("load-unload", series, runs, out, jobs, backend, scheduler, seed)
 
 

@@ -9,6 +9,7 @@ costs :math:`O(|S|^2 |A| |M|^2 |O|)`.
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
 from scarce.envs.model import TabularPOMDP, check_distribution
@@ -48,19 +49,61 @@ def value_curve(model: TabularPOMDP, probabilities: ArrayLike, horizon: int) -> 
     pi = _check_table(model, probabilities)
     if int(horizon) != horizon or horizon < 1:
         raise ValueError(f"horizon must be a positive integer, got {horizon!r}")
-    reward_sa = model.expected_rewards().T  # (S, A)
+    reward_sa = np.ascontiguousarray(model.expected_rewards().T)  # (S, A)
     to = _transition_observation(model)
-    n_s, n_o, n_m = model.n_states, model.n_observations, pi.shape[0]
-    d = _initial(model, n_m)
-    out = np.empty(int(horizon))
+    d0 = _initial(model, pi.shape[0])
+    return _curve_kernel(d0, np.ascontiguousarray(pi), reward_sa, to, model.discount, int(horizon))
+
+
+@njit(cache=True)
+def _curve_kernel(
+    d0: FloatArray,
+    pi: FloatArray,
+    reward_sa: FloatArray,
+    to: FloatArray,
+    discount: float,
+    horizon: int,
+) -> FloatArray:  # pragma: no cover - compiled
+    """Forward pass of the (s, m, o) chain; ``d0`` (S, M, O), ``to`` (A, S, S·O)."""
+    n_s, n_m, n_o = d0.shape
+    n_a = pi.shape[2]
+    d = d0.copy()
+    q = np.empty((n_s, n_a, n_m))
+    out = np.empty(horizon)
     total = 0.0
     scale = 1.0
-    for t in range(int(horizon)):
-        q = np.einsum("smo,moan->san", d, pi)  # P(s, a, m') this step
-        total += scale * float(np.einsum("san,sa->", q, reward_sa))
+    for t in range(horizon):
+        # q[s, a, n] = P(state s, action a, next memory n) at step t
+        q[:] = 0.0
+        for s in range(n_s):
+            for m in range(n_m):
+                for o in range(n_o):
+                    w = d[s, m, o]
+                    if w == 0.0:
+                        continue
+                    for a in range(n_a):
+                        for n in range(n_m):
+                            q[s, a, n] += w * pi[m, o, a, n]
+        step = 0.0
+        for s in range(n_s):
+            for a in range(n_a):
+                acc = 0.0
+                for n in range(n_m):
+                    acc += q[s, a, n]
+                step += acc * reward_sa[s, a]
+        total += scale * step
         out[t] = total
-        d = np.einsum("san,asq->nq", q, to).reshape(n_m, n_s, n_o).transpose(1, 0, 2)
-        scale *= model.discount
+        d[:] = 0.0
+        for s in range(n_s):
+            for a in range(n_a):
+                for n in range(n_m):
+                    w = q[s, a, n]
+                    if w == 0.0:
+                        continue
+                    for s2 in range(n_s):
+                        for o2 in range(n_o):
+                            d[s2, n, o2] += w * to[a, s, s2 * n_o + o2]
+        scale *= discount
     return out
 
 

@@ -37,13 +37,19 @@ def bandit_series(samples: int, p_star_grid: list[float], record_every: int = 10
     ]  # fmt: skip
 
 
-def load_unload_series(samples: int, record_every: int = 1) -> list[Series]:
-    """p* = 0.5: reactive, FSC-2/3/4 (proxy, WIS) and REINFORCE with an FSC-2 (Figure 5)."""
+def load_unload_series(samples: int, record_every: int = 1, restarts: int = 0) -> list[Series]:
+    """p* = 0.5: reactive, FSC-2/3/4 (proxy, WIS) and REINFORCE with an FSC-2 (Figure 5).
+
+    ``restarts`` random starts per optimisation on top of the warm start (θ*) and the
+    best trial's behaviour policy. 0 by default: with uniform exploration the best
+    trial's policy is itself a random start, and on a 10-seed pilot two more random
+    starts cost 2.5× the time without raising the value after 300 trials (README).
+    """
     # the paper's configuration, pinned: uniform exploration, plain WIS maximisation
     paper = (("explore", "uniform"), ("lcb", 0.0))
     out = [
         Series("load-unload", name, policy=spec, samples=samples, record_every=record_every,
-               options=paper)
+               restarts=restarts, options=paper)
         for name, spec in (
             ("reactive", "reactive"), ("fsc-2", "fsc:2"), ("fsc-3", "fsc:3"), ("fsc-4", "fsc:4"),
         )
