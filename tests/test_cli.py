@@ -55,6 +55,7 @@ def test_learn_reinforce_runs() -> None:
         (["learn", "load-unload", "--estimator", "xx"], "--estimator must be one of is, wis"),
         (["learn", "load-unload", "--algorithm", "ppo"], "--algorithm must be one of proxy"),
         (["reproduce", "load-unload", "--restarts", "-1"], "--restarts must be >= 0, got -1"),
+        (["reproduce", "load-unload", "--tol", "0"], "--tol must be in (0, 1), got 0.0"),
         (["reproduce", "bandit", "--p-star-grid", "0,2"], "--p-star-grid values must lie in"),
         (["reproduce", "bandit", "--runs", "0"], "--runs must be >= 1, got 0"),
         (
@@ -109,4 +110,8 @@ def test_reproduce_quick_writes_every_file(
     assert (out / "summary.csv").read_text().startswith("problem,series,p_star,n,runs,mean,se")
     info = json.loads((out / "summary.json").read_text())
     assert info["runs"] == int(args[1])
+    machine = info["machine"]  # None where /proc/stat is missing
+    assert machine is None or (
+        machine["busy_cpu_seconds"] >= 0 and 0 <= machine["steal_share"] <= 1
+    )
     assert (out / f"{experiment}.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

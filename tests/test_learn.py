@@ -210,6 +210,8 @@ def test_model_free_env_reports_no_exact_value() -> None:
         ({"explore": "greedy"}, r"unknown explore strategy 'greedy'; choose one of uniform, local"),
         ({"explore": "local", "explore_scale": 0.0}, r"scale must be > 0, got 0.0"),
         ({"lcb": -1.0}, r"lcb must be >= 0, got -1.0"),
+        ({"tol": 0.0}, r"tol must be in \(0, 1\), got 0.0"),
+        ({"restarts": -1}, r"restarts must be a non-negative integer, got -1"),
         ({"lcb": 1.0, "estimator": "pdwis"}, r"lcb needs a full-history estimator"),
         ({"policy": FiniteStateController(4, 2, 2)}, r"policy sizes \(O=4, A=2\) do not match"),
     ],

@@ -480,8 +480,9 @@ def reproduce_load_unload(
     samples: int = typer.Option(300, "--samples", help="Trials per run."),
     record_every: int = typer.Option(1, "--record-every", help="Record θ* every k trials."),
     restarts: int = typer.Option(
-        0, "--restarts", help="Random restarts per optimisation (besides θ* and the best trial)."
+        2, "--restarts", help="Random restarts per optimisation (besides θ* and the best trial)."
     ),
+    tol: float = typer.Option(1e-4, "--tol", help="Relative tolerance of each L-BFGS climb."),
     out: Path = typer.Option(Path("results/load-unload"), "--out", help="Output folder."),
     jobs: int = typer.Option(2, "--jobs", help="Parallel worker processes."),
     backend: str = typer.Option("loky", "--backend", help="loky (local), dask or serial."),
@@ -498,7 +499,9 @@ def reproduce_load_unload(
         raise ValueError(f"--samples must be >= 1, got {samples}")
     if restarts < 0:
         raise ValueError(f"--restarts must be >= 0, got {restarts}")
-    series = load_unload_series(samples, record_every, restarts)
+    if not 0 < tol < 1:
+        raise ValueError(f"--tol must be in (0, 1), got {tol}")
+    series = load_unload_series(samples, record_every, restarts, tol)
     _run_reproduce("load-unload", series, runs, out, jobs, backend, scheduler, seed)
 
 

@@ -457,10 +457,11 @@ class FullOptimizer:
     r"""Full optimisation of the proxy estimate (paper §3): L-BFGS-B on the logits.
 
     Starts from the previous θ*, from the behaviour policy of the best return
-    seen, and from ``restarts`` uniformly random
-    policies; the best estimate wins (the previous θ* is kept unless beaten).
-    Logits are boxed to ``[-logit_bound, logit_bound]`` so near-deterministic
-    policies stay finite.
+    seen, and from ``restarts`` uniformly random policies; the best estimate
+    wins (the previous θ* is kept unless beaten). Each climb stops after
+    ``max_iter`` iterations or when an iteration gains less than ``tol``
+    relative to the estimate (scipy's ``ftol``). Logits are boxed to
+    ``[-logit_bound, logit_bound]`` so near-deterministic policies stay finite.
 
     A candidate replaces θ* if its estimate is higher by more than
     ``improvement × max(1, |estimate of θ*|)``, or, within that margin, if it
@@ -496,6 +497,8 @@ class FullOptimizer:
             raise ValueError(f"max_iter must be a positive integer, got {self.max_iter!r}")
         if not self.logit_bound > 0:
             raise ValueError(f"logit_bound must be > 0, got {self.logit_bound!r}")
+        if not 0 < self.tol < 1:
+            raise ValueError(f"tol must be in (0, 1), got {self.tol!r}")
         if not self.lcb >= 0:
             raise ValueError(f"lcb must be >= 0, got {self.lcb!r}")
 
@@ -651,10 +654,11 @@ def strategies(
     explore: str = DEFAULT_EXPLORE,
     explore_scale: float = 1.0,
     lcb: float = 0.0,
+    tol: float = 1e-8,
 ) -> tuple[PickSample, AddData, Optimize, str]:
     """The (pick_sample, add_data, optimize, estimator override) of a named algorithm."""
     if algorithm == "proxy":
-        optimizer: Optimize = FullOptimizer(restarts, max_iter, lcb=lcb)
+        optimizer: Optimize = FullOptimizer(restarts, max_iter, tol=tol, lcb=lcb)
         return explorer(explore, p_star=p_star, scale=explore_scale), keep_all, optimizer, ""
     if algorithm == "reinforce":
         return UniformExplore(1.0), keep_last, GradientStep(lr, baseline), "is"
@@ -675,6 +679,7 @@ def iter_learn(
     algorithm: str = "proxy",
     restarts: int = 2,
     max_iter: int = 60,
+    tol: float = 1e-8,
     lr: float = 0.1,
     baseline: bool = True,
     explore: str = DEFAULT_EXPLORE,
@@ -711,8 +716,9 @@ def iter_learn(
         Seed or generator; everything random is drawn from it.
     algorithm:
         ``proxy`` (the paper's), ``reinforce`` or ``reinforce-explore``.
-    restarts, max_iter:
-        Random restarts and L-BFGS iterations per optimisation (``proxy``).
+    restarts, max_iter, tol:
+        Random restarts, L-BFGS iterations and relative tolerance (``ftol``)
+        per optimisation (``proxy``).
     explore, explore_scale:
         ``pick_sample`` by name (``proxy``): ``uniform`` (the paper's),
         ``local`` (:class:`LocalExplore`), ``rows`` (:class:`RowExplore`),
@@ -747,7 +753,7 @@ def iter_learn(
         raise ValueError(f"exact_every must be a positive integer, got {exact_every!r}")
     pick, add, opt, forced = strategies(
         algorithm, p_star=p_star, restarts=restarts, max_iter=max_iter, lr=lr, baseline=baseline,
-        explore=explore, explore_scale=explore_scale, lcb=lcb,
+        explore=explore, explore_scale=explore_scale, lcb=lcb, tol=tol,
     )  # fmt: skip
     if algorithm == "proxy" and is_one_dimensional(policy):
         opt = GridSearch()
@@ -817,6 +823,7 @@ def learn(
     algorithm: str = "proxy",
     restarts: int = 2,
     max_iter: int = 60,
+    tol: float = 1e-8,
     lr: float = 0.1,
     baseline: bool = True,
     explore: str = DEFAULT_EXPLORE,
@@ -839,7 +846,7 @@ def learn(
     t0 = time.perf_counter()
     if n_samples == 0 and proxy is not None and len(proxy):
         rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
-        opt = optimize or FullOptimizer(restarts, max_iter, lcb=lcb)
+        opt = optimize or FullOptimizer(restarts, max_iter, tol=tol, lcb=lcb)
         model = _check_env(env, policy)
         with threadpool_limits(limits=1, user_api="blas"):
             theta, est = opt(proxy, policy.random_params(rng), 0, rng)
@@ -851,8 +858,8 @@ def learn(
     records = []
     for record in iter_learn(
         env, policy, n_samples, p_star=p_star, estimator=estimator, seed=seed,
-        algorithm=algorithm, restarts=restarts, max_iter=max_iter, lr=lr, baseline=baseline,
-        explore=explore, explore_scale=explore_scale, lcb=lcb, horizon=horizon,
+        algorithm=algorithm, restarts=restarts, max_iter=max_iter, tol=tol, lr=lr,
+        baseline=baseline, explore=explore, explore_scale=explore_scale, lcb=lcb, horizon=horizon,
         exact_every=exact_every, pick_sample=pick_sample, add_data=add_data, optimize=optimize,
         proxy=proxy,
     ):  # fmt: skip

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import platform
 import time
 from collections import defaultdict
@@ -37,16 +38,19 @@ def bandit_series(samples: int, p_star_grid: list[float], record_every: int = 10
     ]  # fmt: skip
 
 
-def load_unload_series(samples: int, record_every: int = 1, restarts: int = 0) -> list[Series]:
+def load_unload_series(
+    samples: int, record_every: int = 1, restarts: int = 2, tol: float = 1e-4
+) -> list[Series]:
     """p* = 0.5: reactive, FSC-2/3/4 (proxy, WIS) and REINFORCE with an FSC-2 (Figure 5).
 
-    ``restarts`` random starts per optimisation on top of the warm start (θ*) and the
-    best trial's behaviour policy. 0 by default: with uniform exploration the best
-    trial's policy is itself a random start, and on a 10-seed pilot two more random
-    starts cost 2.5× the time without raising the value after 300 trials (README).
+    Each optimisation climbs from θ*, the best trial's behaviour policy and
+    ``restarts`` random policies, each climb stopping when an iteration gains
+    less than ``tol`` (relative). ``tol`` = 1e-4 rather than learn's 1e-8: on
+    24-seed pilots (FSC-2, 300 trials) it took 5.1 s of CPU per run instead of
+    8.8 and ended higher (12.70 ± 0.13 against 12.17 ± 0.21; README).
     """
     # the paper's configuration, pinned: uniform exploration, plain WIS maximisation
-    paper = (("explore", "uniform"), ("lcb", 0.0))
+    paper = (("explore", "uniform"), ("lcb", 0.0), ("tol", tol))
     out = [
         Series("load-unload", name, policy=spec, samples=samples, record_every=record_every,
                restarts=restarts, options=paper)
@@ -130,6 +134,34 @@ def headline(experiment: str, summary: list[SummaryRow]) -> dict[str, Any]:
     return out
 
 
+def _cpu_times() -> np.ndarray | None:
+    """Machine-wide CPU seconds (busy, steal) so far, from ``/proc/stat``; None off Linux."""
+    try:
+        fields = Path("/proc/stat").read_text().split("\n", 1)[0].split()
+        user, nice, system, _idle, _iowait, irq, softirq, steal = map(int, fields[1:9])
+    except (OSError, ValueError):
+        return None
+    tick = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
+    return np.array([user + nice + system + irq + softirq, steal], dtype=float) / tick
+
+
+def _machine_use(before: np.ndarray | None, seconds: float) -> dict[str, float] | None:
+    """CPU seconds the machine spent busy during the sweep and the share the host stole.
+
+    A virtual machine's hypervisor can run other guests on "our" cores (steal
+    time); wall-clock times of sweeps are only comparable at equal steal.
+    """
+    after = _cpu_times()
+    if before is None or after is None:
+        return None
+    busy, steal = after - before
+    cores = os.cpu_count() or 1
+    return {
+        "busy_cpu_seconds": round(float(busy), 1),
+        "steal_share": round(float(steal / max(cores * seconds, 1e-9)), 3),
+    }
+
+
 def reproduce(
     experiment: str,
     series: list[Series],
@@ -146,6 +178,7 @@ def reproduce(
     """Run (or resume) a sweep, then write summary.csv, summary.json and the figure."""
     root = Path(out)
     t0 = time.perf_counter()
+    cpu0 = _cpu_times()
     result = run_sweep(
         series, runs, root, base_seed=base_seed, jobs=jobs, backend=backend,
         scheduler=scheduler, on_run=on_run,
@@ -161,6 +194,7 @@ def reproduce(
         "backend": backend,
         "jobs": jobs,
         "seconds": seconds,
+        "machine": _machine_use(cpu0, seconds),
         "runs_done_now": result.ran,
         "runs_found_finished": result.skipped,
         "versions": _versions(),
