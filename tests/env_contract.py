@@ -36,7 +36,8 @@ class EnvContract:
         return out
 
     def test_passes_gymnasium_check_env(self) -> None:
-        check_env(self.make_env(), skip_render_check=True)
+        # the environment's own implementation: gymnasium's wrappers are its concern
+        check_env(self.make_env().unwrapped, skip_render_check=True)
 
     def test_spaces_are_discrete(self) -> None:
         env = self.make_env()
