@@ -72,6 +72,17 @@ def test_parallel_backends_give_the_same_rows(tmp_path: Path) -> None:
     assert read(serial.results) == read(loky.results)
 
 
+def test_chunked_runs_give_the_same_rows_and_files(tmp_path: Path) -> None:
+    serial = run_sweep(SMALL, 3, tmp_path / "serial", backend="serial")
+    seen: list[tuple[int, int]] = []
+    chunked = run_sweep(SMALL, 3, tmp_path / "chunked", jobs=2, chunk=2,
+                        on_run=lambda done, total: seen.append((done, total)))  # fmt: skip
+    assert read(serial.results) == read(chunked.results)
+    assert chunked.ran == 3 * len(SMALL)
+    assert pending_runs(tmp_path / "chunked", SMALL, 3) == []  # one file per run
+    assert seen[0] == (0, 3 * len(SMALL)) and seen[-1] == (3 * len(SMALL), 3 * len(SMALL))
+
+
 @pytest.mark.slow
 def test_dask_backend_gives_the_same_rows(tmp_path: Path) -> None:
     serial = run_sweep(SMALL[:2], 2, tmp_path / "serial", backend="serial")
@@ -109,6 +120,8 @@ def test_bad_sweeps() -> None:
         run_sweep([SMALL[0], SMALL[0]], 1, "/tmp/never-written")
     with pytest.raises(ValueError, match="backend must be loky, dask or serial"):
         run_sweep(SMALL, 1, "/tmp/never-written", backend="ray")
+    with pytest.raises(ValueError, match="chunk must be >= 1, got 0"):
+        run_sweep(SMALL, 1, "/tmp/never-written", chunk=0)
 
 
 def test_fast_bandit_matches_learn() -> None:

@@ -413,7 +413,7 @@ def _parse_grid(text: str) -> list[float]:
 
 def _run_reproduce(
     experiment: str, series: list[Any], runs: int, out: Path, jobs: int, backend: str,
-    scheduler: str | None, seed: int,
+    scheduler: str | None, seed: int, chunk: int = 1,
 ) -> None:  # fmt: skip
     from scarce.experiments.paper import reproduce
 
@@ -435,7 +435,7 @@ def _run_reproduce(
 
         result, _, info = reproduce(
             experiment, series, runs, out, base_seed=seed, jobs=jobs, backend=backend,
-            scheduler=scheduler, on_run=on_run,
+            scheduler=scheduler, on_run=on_run, chunk=chunk,
         )  # fmt: skip
     console.print(
         f"{result.ran} runs done now, {result.skipped} found finished; "
@@ -470,7 +470,8 @@ def reproduce_bandit(
     if samples < 1:
         raise ValueError(f"--samples must be >= 1, got {samples}")
     series = bandit_series(samples, _parse_grid(p_star_grid), record_every)
-    _run_reproduce("bandit", series, runs, out, jobs, backend, scheduler, seed)
+    # one bandit run takes ~10 ms: send 20 at a time so dispatch does not dominate
+    _run_reproduce("bandit", series, runs, out, jobs, backend, scheduler, seed, chunk=20)
 
 
 @reproduce_app.command("load-unload")

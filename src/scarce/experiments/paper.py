@@ -174,14 +174,18 @@ def reproduce(
     scheduler: str | None = None,
     on_run: Callable[[int, int], None] | None = None,
     plot: bool = True,
+    chunk: int = 1,
 ) -> tuple[SweepResult, list[SummaryRow], dict[str, Any]]:
-    """Run (or resume) a sweep, then write summary.csv, summary.json and the figure."""
+    """Run (or resume) a sweep, then write summary.csv, summary.json and the figure.
+
+    ``chunk``: runs per worker task (:func:`scarce.experiments.sweep.run_sweep`).
+    """
     root = Path(out)
     t0 = time.perf_counter()
     cpu0 = _cpu_times()
     result = run_sweep(
         series, runs, root, base_seed=base_seed, jobs=jobs, backend=backend,
-        scheduler=scheduler, on_run=on_run,
+        scheduler=scheduler, on_run=on_run, chunk=chunk,
     )  # fmt: skip
     seconds = time.perf_counter() - t0
     summary = summarise(result.rows)
@@ -193,6 +197,7 @@ def reproduce(
         "series": [asdict(s) for s in series],
         "backend": backend,
         "jobs": jobs,
+        "chunk": chunk,
         "seconds": seconds,
         "machine": _machine_use(cpu0, seconds),
         "runs_done_now": result.ran,

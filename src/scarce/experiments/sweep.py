@@ -223,18 +223,21 @@ def _execute(
     jobs: int,
     backend: str,
     scheduler: str | None,
-) -> Iterator[tuple[Series, int, list[Row]]]:
-    """Yield each task's rows as it finishes (any order)."""
+    chunk: int = 1,
+) -> Iterator[list[tuple[Series, int, list[Row]]]]:
+    """Yield the rows of each chunk of ``chunk`` runs as it finishes (any order)."""
     if not tasks:
         return
     if backend == "serial" or (backend == "loky" and jobs == 1):
         for s, r in tasks:
-            yield s, r, run_one(s, r, base_seed)
+            yield [(s, r, run_one(s, r, base_seed))]
         return
     from joblib import Parallel, delayed, parallel_config
 
     def calls() -> Iterator[Any]:
-        return (delayed(_task)(s, r, base_seed) for s, r in tasks)
+        return (
+            delayed(_task)(tasks[i : i + chunk], base_seed) for i in range(0, len(tasks), chunk)
+        )
 
     if backend == "loky":
         parallel = Parallel(n_jobs=jobs, return_as="generator_unordered", batch_size=1)
@@ -265,11 +268,11 @@ def _execute(
             cluster.close()
 
 
-def _task(series: Series, run: int, base_seed: int) -> tuple[Series, int, list[Row]]:
+def _task(chunk: list[tuple[Series, int]], base_seed: int) -> list[tuple[Series, int, list[Row]]]:
     from threadpoolctl import threadpool_limits
 
     with threadpool_limits(limits=1):  # one process per core: no nested threads
-        return series, run, run_one(series, run, base_seed)
+        return [(s, r, run_one(s, r, base_seed)) for s, r in chunk]
 
 
 def run_sweep(
@@ -282,10 +285,15 @@ def run_sweep(
     backend: str = "loky",
     scheduler: str | None = None,
     on_run: Callable[[int, int], None] | None = None,
+    chunk: int = 1,
 ) -> SweepResult:
     """Run every (series, run) not yet finished in ``out``; write ``out/results.csv``.
 
     ``on_run(done, total)`` is called after each finished run (progress bars).
+    ``chunk`` runs go to a worker at a time (parallel backends): more than 1
+    for runs of milliseconds, whose dispatch would otherwise cost as much as
+    the run; each run is still written to its own file, so the rows, and what
+    an interrupted sweep keeps, are the same.
     Returns the path of ``results.csv``, its rows, and the counts of runs done
     now and found finished.
     """
@@ -293,6 +301,8 @@ def run_sweep(
         raise ValueError(f"runs must be >= 1, got {runs!r}")
     if jobs < 1:
         raise ValueError(f"jobs must be >= 1, got {jobs!r}")
+    if chunk < 1:
+        raise ValueError(f"chunk must be >= 1, got {chunk!r}")
     if backend not in ("loky", "dask", "serial"):
         raise ValueError(f"backend must be loky, dask or serial; got {backend!r}")
     keys = [s.key() for s in series]
@@ -306,9 +316,10 @@ def run_sweep(
     skipped = done
     if on_run is not None:
         on_run(done, total)
-    for s, r, rows in _execute(todo, base_seed, jobs, backend, scheduler):
-        _write_atomic(_run_path(root, s, r), _rows_text(rows))
-        done += 1
+    for finished in _execute(todo, base_seed, jobs, backend, scheduler, chunk):
+        for s, r, rows in finished:
+            _write_atomic(_run_path(root, s, r), _rows_text(rows))
+        done += len(finished)
         if on_run is not None:
             on_run(done, total)
     rows = collect(root, series, runs)
