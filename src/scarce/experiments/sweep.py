@@ -292,8 +292,8 @@ def run_sweep(
     ``on_run(done, total)`` is called after each finished run (progress bars).
     ``chunk`` runs go to a worker at a time (parallel backends): more than 1
     for runs of milliseconds, whose dispatch would otherwise cost as much as
-    the run; each run is still written to its own file, so the rows, and what
-    an interrupted sweep keeps, are the same.
+    the run; each run is still written to its own file, so the rows are the
+    same and an interrupted sweep loses at most the chunks in flight.
     Returns the path of ``results.csv``, its rows, and the counts of runs done
     now and found finished.
     """
