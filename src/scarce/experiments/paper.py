@@ -139,9 +139,9 @@ def _cpu_times() -> np.ndarray | None:
     try:
         fields = Path("/proc/stat").read_text().split("\n", 1)[0].split()
         user, nice, system, _idle, _iowait, irq, softirq, steal = map(int, fields[1:9])
+        tick = os.sysconf("SC_CLK_TCK")
     except (OSError, ValueError):
         return None
-    tick = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
     return np.array([user + nice + system + irq + softirq, steal], dtype=float) / tick
 
 
