@@ -1,7 +1,7 @@
 """Sample-efficiency race (issue 8): trials to 90 % of the exact optimum, per problem and strategy.
 
-Problems: load-unload and the five files of ``../shared/pomdp`` (tiger.95,
-shuttle.95, cheese.95, 4x3.95, loadunload), FSC-2 controllers. Configurations:
+Problems: load-unload and five shipped benchmarks (tiger, shuttle, cheese, 4x3,
+loadunload), FSC-2 controllers. Configurations:
 :data:`scarce.experiments.race.CONFIGS` (the paper's; REINFORCE; local, rows, coordinate,
 mixture and schedule exploration; the LCB optimiser). The exact value of θ*
 is recorded after every trial and scored 0 (uniform controller) .. 1
@@ -56,12 +56,11 @@ def main(argv: list[str] | None = None) -> str:
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--backend", default="loky")
     parser.add_argument("--out", type=Path, default=Path("results/race"))
-    parser.add_argument("--shared", default="../shared")
     parser.add_argument("--problems", default="", help="comma-separated labels (default: all)")
     parser.add_argument("--configs", default="", help="comma-separated names (default: all)")
     parser.add_argument("--no-plot", action="store_true")
     args = parser.parse_args(argv)
-    all_problems = {p.label: p for p in default_problems(args.shared)}
+    all_problems = {p.label: p for p in default_problems()}
     problems = _select(parser, "problems", args.problems, all_problems)
     configs = _select(parser, "configurations", args.configs, {c.name: c for c in CONFIGS})
     t0 = time.perf_counter()

@@ -48,7 +48,7 @@ def test_learn_reinforce_runs() -> None:
 @pytest.mark.parametrize(
     ("args", "message"),
     [
-        (["learn", "nope"], "unknown environment 'nope'; known environments: bandit-hf"),
+        (["learn", "nope"], "unknown environment 'nope'; known environments: 4x3, 4x4, bandit-hf"),
         (["learn", "load-unload", "--policy", "lstm"], "unknown policy 'lstm'"),
         (["learn", "load-unload", "--p-star", "1.5"], "--p-star must be in [0, 1], got 1.5"),
         (["learn", "load-unload", "--samples", "0"], "--samples must be >= 1 (or 0 with --data"),

@@ -41,7 +41,8 @@ def test_unknown_env_lists_known_ones() -> None:
     with pytest.raises(
         ValueError,
         match=r"unknown environment 'nope'; known environments: "
-        r"bandit-hf, bandit-ht, load-unload",
+        r"4x3, 4x4, bandit-hf, bandit-ht, cheese, fourth, hallway, hallway2, load-unload, "
+        r"loadunload, mit, network, paint, rocksample-5-6, shuttle, tag, tiger, tiger-grid$",
     ):
         scarce.make("nope")
 

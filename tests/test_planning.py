@@ -5,10 +5,9 @@ import json
 
 import numpy as np
 import pytest
-from conftest import SHARED
 from typer.testing import CliRunner
 
-from scarce import FiniteStateController, ReactivePolicy, exact_value, read_pomdp
+from scarce import FiniteStateController, ReactivePolicy, exact_value
 from scarce.cli import app
 from scarce.envs.model import TabularPOMDP
 from scarce.envs.registry import get_model
@@ -50,7 +49,7 @@ def brute_force_deterministic(model: TabularPOMDP, n_memory: int) -> float:
 
 
 def test_gradient_matches_finite_differences_finite_and_infinite_horizon() -> None:
-    tiger = read_pomdp(SHARED / "pomdp" / "tiger.95.POMDP")
+    tiger = get_model("tiger")
     load = get_model("load-unload")
     for model, horizon in ((load, None), (tiger, None), (tiger, 6)):
         policy = FiniteStateController(model.n_observations, model.n_actions, 2, floor=0.1)
@@ -84,7 +83,7 @@ def test_load_unload_optimum_equals_brute_force_enumeration() -> None:
 
 
 def test_tiger_optimum_beats_every_deterministic_reactive_policy() -> None:
-    tiger = read_pomdp(SHARED / "pomdp" / "tiger.95.POMDP")
+    tiger = get_model("tiger")
     policy = ReactivePolicy(tiger.n_observations, tiger.n_actions)
     best_det = max(
         exact_value(tiger, np.eye(tiger.n_actions)[list(choice)])

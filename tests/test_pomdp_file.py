@@ -4,13 +4,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import SHARED
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import scarce
 from scarce import PomdpFileError, read_pomdp, write_pomdp
+from scarce.envs import pomdp_file
 from scarce.envs.pomdp_file import START_OBSERVATION
+from scarce.envs.registry import BENCHMARKS, benchmark_path
 
 FILES = {
     "tiger.95": (2, 3, 2),
@@ -22,7 +23,8 @@ FILES = {
 
 
 def path(name: str) -> Path:
-    return SHARED / "pomdp" / f"{name}.POMDP"
+    """The shipped file of a benchmark, by its file stem (``tiger.95``)."""
+    return next(benchmark_path(k) for k, b in BENCHMARKS.items() if b.file == f"{name}.POMDP")
 
 
 @pytest.mark.parametrize(("name", "sizes"), FILES.items())
@@ -161,12 +163,13 @@ def test_errors_name_the_file(tmp_path: Path) -> None:
         read_pomdp(tmp_path / "missing.POMDP")
 
 
-_VALID = path("tiger.95").read_text() if path("tiger.95").exists() else BASE
+_VALID = path("tiger.95").read_text()
 
 
+@pytest.mark.parametrize("limit", [pomdp_file.DENSE_LIMIT, 0], ids=["dense", "sparse"])
 @settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(
-    st.lists(
+    edits=st.lists(
         st.tuples(st.integers(0, len(_VALID) - 1), st.integers(0, 6),
                   st.sampled_from(["", " ", "\n", ":", "*", "0", "1.5", "-", "x", "uniform",
                                    "reset", "T:", "#", ".", "1e999", "identity", "start:"])),
@@ -174,14 +177,17 @@ _VALID = path("tiger.95").read_text() if path("tiger.95").exists() else BASE
     )
 )  # fmt: skip
 def test_fuzzed_files_give_a_model_or_the_documented_error(
-    edits: list[tuple[int, int, str]],
+    edits: list[tuple[int, int, str]], limit: int
 ) -> None:
     text = _VALID
     for pos, cut, insert in edits:
         pos = min(pos, len(text))
         text = text[:pos] + insert + text[pos + cut :]
+    old, pomdp_file.DENSE_LIMIT = pomdp_file.DENSE_LIMIT, limit
     try:
         model = read_pomdp(text)
     except PomdpFileError:
         return
-    assert isinstance(model, scarce.TabularPOMDP)
+    finally:
+        pomdp_file.DENSE_LIMIT = old
+    assert isinstance(model, scarce.TabularPOMDP) and model.is_sparse == (limit == 0)

@@ -6,8 +6,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import SHARED
 
+import scarce
 from scarce.experiments.race import Scale, analyse, default_problems, format_table, race_series
 from scarce.experiments.sweep import Row
 
@@ -46,11 +46,11 @@ def test_analyse_reach_worst_drop_and_collapses() -> None:
 def test_series_are_distinct_and_name_problem_and_config() -> None:
     from scarce.experiments.race import CONFIGS
 
-    problems = default_problems(SHARED)
+    problems = default_problems()
     series = race_series(problems, CONFIGS, 10)
     assert len({s.key() for s in series}) == len(problems) * len(CONFIGS)
     assert {s.series.split("/")[0] for s in series} == {p.label for p in problems}
-    assert all(Path(s.problem).exists() for s in series if s.problem.endswith(".POMDP"))
+    assert all(s.problem in {e.name for e in scarce.list_envs()} for s in series)
 
 
 def test_benchmark_script_runs_a_tiny_race(tmp_path: Path) -> None:
@@ -59,12 +59,12 @@ def test_benchmark_script_runs_a_tiny_race(tmp_path: Path) -> None:
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     out = tmp_path / "race"
-    argv = ["--seeds", "2", "--trials", "4", "--jobs", "1", "--out", str(out), "--shared",
-            str(SHARED), "--problems", "tiger.95", "--configs", "paper,rows"]  # fmt: skip
+    argv = ["--seeds", "2", "--trials", "4", "--jobs", "1", "--out", str(out)]
+    argv += ["--problems", "tiger", "--configs", "paper,rows"]
     table = module.main(argv)
-    assert table.count("| tiger.95 |") == 2
+    assert table.count("| tiger |") == 2
     doc = json.loads((out / "race.json").read_text())
-    assert doc["scales"]["tiger.95"]["optimum"] > doc["scales"]["tiger.95"]["uniform"]
+    assert doc["scales"]["tiger"]["optimum"] > doc["scales"]["tiger"]["uniform"]
     assert (out / "race.png").stat().st_size > 10_000
     # rerunning resumes: nothing left to run, the same table
     assert module.main(argv) == table

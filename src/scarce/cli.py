@@ -64,16 +64,17 @@ def version() -> None:
 def envs(
     as_json: bool = typer.Option(False, "--json", help="Print JSON instead of a table."),
 ) -> None:
-    """List the built-in environments with their sizes."""
+    """List the built-in problems and shipped benchmarks: sizes, default horizon, source."""
     rows = list_envs()
     if as_json:
         typer.echo(json.dumps([r._asdict() for r in rows], indent=2))
         return
-    table = Table(title="built-in environments")
+    table = Table(title="built-in environments (scarce.make(NAME); O counts 'start')")
     table.add_column("name", no_wrap=True)
     for col in ("S", "A", "O", "horizon", "discount"):
         table.add_column(col, justify="right")
     table.add_column("description")
+    table.add_column("source")
     for r in rows:
         table.add_row(
             r.name,
@@ -83,6 +84,7 @@ def envs(
             str(r.horizon),
             f"{r.discount:g}",
             r.description,
+            r.source,
         )
     Console().print(table)
 

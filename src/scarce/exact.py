@@ -3,7 +3,9 @@ r"""Exact expected return of a controller on a tabular model (DESIGN §5).
 The joint distribution over (state s, memory m, current observation o) is
 propagated through the product chain. The observation is part of the chain
 state because it depends on the last action and the arrival state. One step
-costs :math:`O(|S|^2 |A| |M|^2 |O|)`.
+visits every stored transition once per memory pair, :math:`O(\mathrm{nnz}(TO)\,
+|M|^2)` with ``TO`` the model's :attr:`~scarce.TabularPOMDP.transition_observation`
+matrix, so sparse models (tag, RockSample) cost what they store, not :math:`S^2`.
 """
 
 from __future__ import annotations
@@ -11,12 +13,17 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 from numpy.typing import ArrayLike, NDArray
+from scipy import sparse
+from scipy.sparse import linalg as splinalg
 
 from scarce.envs.model import TabularPOMDP, check_distribution
 
-__all__ = ["exact_value", "value_curve"]
+__all__ = ["Chain", "exact_value", "value_curve"]
 
 FloatArray = NDArray[np.float64]
+
+#: Largest chain (S·M·O states) solved densely; larger ones iteratively.
+DENSE_CHAIN = 3000
 
 
 def _check_table(model: TabularPOMDP, probabilities: ArrayLike) -> FloatArray:
@@ -50,9 +57,12 @@ def value_curve(model: TabularPOMDP, probabilities: ArrayLike, horizon: int) -> 
     if int(horizon) != horizon or horizon < 1:
         raise ValueError(f"horizon must be a positive integer, got {horizon!r}")
     reward_sa = np.ascontiguousarray(model.expected_rewards().T)  # (S, A)
-    to = _transition_observation(model)
+    to = model.transition_observation
     d0 = _initial(model, pi.shape[0])
-    return _curve_kernel(d0, np.ascontiguousarray(pi), reward_sa, to, model.discount, int(horizon))
+    return _curve_kernel(
+        d0, np.ascontiguousarray(pi), reward_sa, to.indptr.astype(np.int64),
+        to.indices.astype(np.int64), to.data, model.discount, int(horizon),
+    )  # fmt: skip
 
 
 @njit(cache=True)
@@ -60,11 +70,13 @@ def _curve_kernel(
     d0: FloatArray,
     pi: FloatArray,
     reward_sa: FloatArray,
-    to: FloatArray,
+    indptr: NDArray[np.int64],
+    indices: NDArray[np.int64],
+    data: FloatArray,
     discount: float,
     horizon: int,
 ) -> FloatArray:  # pragma: no cover - compiled
-    """Forward pass of the (s, m, o) chain; ``d0`` (S, M, O), ``to`` (A, S, S·O)."""
+    """Forward pass of the (s, m, o) chain; ``d0`` (S, M, O); TO as CSR (A·S, S·O)."""
     n_s, n_m, n_o = d0.shape
     n_a = pi.shape[2]
     d = d0.copy()
@@ -96,21 +108,105 @@ def _curve_kernel(
         d[:] = 0.0
         for s in range(n_s):
             for a in range(n_a):
+                row = a * n_s + s
                 for n in range(n_m):
                     w = q[s, a, n]
                     if w == 0.0:
                         continue
-                    for s2 in range(n_s):
-                        for o2 in range(n_o):
-                            d[s2, n, o2] += w * to[a, s, s2 * n_o + o2]
+                    for k in range(indptr[row], indptr[row + 1]):
+                        col = indices[k]
+                        d[col // n_o, n, col % n_o] += w * data[k]
         scale *= discount
     return out
 
 
-def _transition_observation(model: TabularPOMDP) -> FloatArray:
-    """``TO[a, s, (s', o')]`` = T(s'|s, a) O(o'|a, s'), shape ``(A, S, S·O)``."""
-    to = model.transitions[:, :, :, None] * model.observations[:, None, :, :]
-    return to.reshape(model.n_actions, model.n_states, model.n_states * model.n_observations)
+class Chain:
+    r"""The (s, m, o) chain of a model under a controller table ``pi`` (M, O, A, M).
+
+    Arrays over chain states have shape ``(S, M, O)``; the chain matrix is
+    :math:`P[(s,m,o), (s',m',o')] = \sum_a \pi(a, m' | m, o)\, T(s'|s,a)\, O(o'|a,s')`.
+    Only products with ``P`` and its transpose are formed (cost
+    :math:`O(\mathrm{nnz}(TO)\, M + S M^2 O A)`), except for small chains, which
+    are solved densely.
+    """
+
+    def __init__(self, model: TabularPOMDP, pi: FloatArray) -> None:
+        self.model = model
+        self.pi = pi
+        self.n_s, self.n_o, self.n_a = model.n_states, model.n_observations, model.n_actions
+        self.n_m = pi.shape[0]
+        self.shape = (self.n_s, self.n_m, self.n_o)
+        self.size = self.n_s * self.n_m * self.n_o
+        self.to = model.transition_observation
+        self.pi_mat = pi.reshape(self.n_m * self.n_o, self.n_a * self.n_m)
+        self.reward = model.expected_rewards()  # (A, S)
+
+    def act(self, d: FloatArray) -> FloatArray:
+        """``q[s, a, m']`` = Σ_{m,o} d[s, m, o] π[m, o, a, m'], from (S, M, O) to (S, A, M)."""
+        return (d.reshape(self.n_s, -1) @ self.pi_mat).reshape(self.n_s, self.n_a, self.n_m)
+
+    def average(self, g: FloatArray) -> FloatArray:
+        """``v[s, m, o]`` = Σ_{a,m'} π[m, o, a, m'] g[s, a, m'], from (S, A, M) to (S, M, O)."""
+        return (g.reshape(self.n_s, -1) @ self.pi_mat.T).reshape(self.shape)
+
+    def forward(self, d: FloatArray) -> FloatArray:
+        """One step of the occupancy, :math:`P^T d`: (S, M, O) to (S, M, O)."""
+        q = self.act(d).transpose(1, 0, 2).reshape(self.n_a * self.n_s, self.n_m)
+        nxt = self.to.T @ q  # (S·O, M)
+        return nxt.reshape(self.n_s, self.n_o, self.n_m).transpose(0, 2, 1)
+
+    def lookahead(self, v: FloatArray) -> FloatArray:
+        """``f[s, a, m']`` = Σ_{s',o'} TO[(a, s), (s', o')] v[s', m', o'], (S, M, O) → (S, A, M)."""
+        vq = v.transpose(0, 2, 1).reshape(self.n_s * self.n_o, self.n_m)
+        return (self.to @ vq).reshape(self.n_a, self.n_s, self.n_m).transpose(1, 0, 2)
+
+    def q_values(self, v: FloatArray) -> FloatArray:
+        """``G[s, a, m']`` = r(a, s) + γ lookahead(v): the value of acting, (S, A, M)."""
+        return self.reward.T[:, :, None] + self.model.discount * self.lookahead(v)
+
+    def rewards(self) -> FloatArray:
+        """Expected reward of each chain state, (S, M, O)."""
+        return self.average(
+            np.broadcast_to(self.reward.T[:, :, None], (self.n_s, self.n_a, self.n_m))
+        )
+
+    def matrix(self) -> sparse.csr_array:
+        """The chain matrix ``P`` as CSR ``(S·M·O, S·M·O)`` (for small chains)."""
+        to = self.to.tocoo()
+        n_s, n_o, n_m = self.n_s, self.n_o, self.n_m
+        a, s = np.divmod(to.row, n_s)
+        s2, o2 = np.divmod(to.col, n_o)
+        w = self.pi.transpose(2, 0, 1, 3)[a] * to.data[:, None, None, None]  # (nnz, M, O, M')
+        k, m, o, m2 = np.nonzero(w)
+        rows = (s[k] * n_m + m) * n_o + o
+        cols = (s2[k] * n_m + m2) * n_o + o2[k]
+        return sparse.csr_array((w[k, m, o, m2], (rows, cols)), shape=(self.size, self.size))
+
+    def solve(self, rhs: FloatArray, transpose: bool = False) -> FloatArray:
+        r"""Solve :math:`(I - \gamma P) x = b` (or with :math:`P^T`); ``rhs`` and result (S, M, O).
+
+        Dense LU up to :data:`DENSE_CHAIN` unknowns, else matrix-free BiCGSTAB
+        (the system is diagonally dominant for :math:`\gamma < 1`) to a relative
+        residual of 1e-13, with LGMRES as the fallback.
+        """
+        gamma = self.model.discount
+        b = np.ascontiguousarray(rhs).ravel()
+        if self.size <= DENSE_CHAIN:
+            p = self.matrix().toarray()
+            a_mat = np.eye(self.size) - gamma * (p.T if transpose else p)
+            return np.linalg.solve(a_mat, b).reshape(self.shape)
+        step = self.forward if transpose else (lambda v: self.average(self.lookahead(v)))
+        op = splinalg.LinearOperator(
+            (self.size, self.size),
+            matvec=lambda x: x - gamma * step(x.reshape(self.shape)).ravel(),
+            dtype=np.float64,
+        )
+        x, info = splinalg.bicgstab(op, b, rtol=1e-13, atol=0.0, maxiter=10 * self.size)
+        if info != 0:  # pragma: no cover - not seen on the shipped benchmarks
+            x, info = splinalg.lgmres(op, b, rtol=1e-13, atol=0.0, maxiter=1000)
+            if info != 0:
+                raise RuntimeError(f"the chain's linear system did not converge (info {info})")
+        return np.asarray(x, dtype=np.float64).reshape(self.shape)
 
 
 def exact_value(model: TabularPOMDP, probabilities: ArrayLike, horizon: int | None = None) -> float:
@@ -138,14 +234,5 @@ def exact_value(model: TabularPOMDP, probabilities: ArrayLike, horizon: int | No
 
 
 def _infinite_horizon(model: TabularPOMDP, pi: FloatArray) -> float:
-    n_s, n_o = model.n_states, model.n_observations
-    n_m = pi.shape[0]
-    reward_as = model.expected_rewards()
-    # r[s, m, o] = sum_{a, m'} pi[m, o, a, m'] ER[a, s]
-    r = np.einsum("moan,as->smo", pi, reward_as)
-    # P[s, m, o, s', m', o'] = sum_a pi[m,o,a,m'] T[a,s,s'] O[a,s',o']
-    p = np.einsum("moan,ast,atp->smotnp", pi, model.transitions, model.observations)
-    size = n_s * n_m * n_o
-    a_mat = np.eye(size) - model.discount * p.reshape(size, size)
-    v = np.linalg.solve(a_mat, r.reshape(size))
-    return float(_initial(model, n_m).reshape(size) @ v)
+    chain = Chain(model, pi)
+    return float(np.sum(_initial(model, pi.shape[0]) * chain.solve(chain.rewards())))

@@ -27,7 +27,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import Bounds, minimize
 
 from scarce.envs.model import TabularPOMDP
-from scarce.exact import _initial, _transition_observation
+from scarce.exact import Chain, _initial
 from scarce.policies.fsc import FiniteStateController
 from scarce.policies.likelihood import _logits_gradient
 
@@ -83,47 +83,31 @@ def exact_value_and_gradient(
     pi = np.exp(log_pi)  # (M, O, A, M')
     h = _check_horizon(model, horizon)
     n_s, n_o, n_m = model.n_states, model.n_observations, policy.n_memory
-    reward = model.expected_rewards()  # (A, S)
-    to = _transition_observation(model)  # TO[a, s, (s', o')] = T(s'|s, a) O(o'|a, s')
-    gamma = model.discount
+    chain = Chain(model, pi)
     d0 = _initial(model, n_m)  # (S, M, O)
 
-    def g_of(v_next: FloatArray) -> FloatArray:
-        # G[s, a, m'] = r(a, s) + γ Σ_q TO[a, s, q] v_next[m', q]
-        vq = v_next.transpose(1, 0, 2).reshape(n_m, n_s * n_o)
-        return reward.T[:, :, None] + gamma * np.einsum("asq,nq->san", to, vq)
-
-    def v_of(g: FloatArray) -> FloatArray:
-        # v[s, m, o] = Σ_{a, m'} π[m, o, a, m'] G[s, a, m']
-        return np.einsum("moan,san->smo", pi, g)
+    def dpi_of(occupancy: FloatArray, g: FloatArray) -> FloatArray:
+        # dV/dπ[m, o, a, m'] = Σ_s occupancy[s, m, o] G[s, a, m']
+        return (occupancy.reshape(n_s, n_m * n_o).T @ g.reshape(n_s, -1)).reshape(pi.shape)
 
     if h is None:
-        size = n_s * n_m * n_o
-        # P[(s,m,o), (s',m',o')] = Σ_a π[m,o,a,m'] T O
-        to4 = to.reshape(model.n_actions, n_s, n_s, n_o)
-        p = np.einsum("moan,astp->smotnp", pi, to4).reshape(size, size)
-        r = np.einsum("moan,as->smo", pi, reward).reshape(size)
-        a_mat = np.eye(size) - gamma * p
-        v = np.linalg.solve(a_mat, r)
-        u = np.linalg.solve(a_mat.T, d0.reshape(size))
-        value = float(d0.reshape(size) @ v)
-        g = g_of(v.reshape(n_s, n_m, n_o))
-        dpi = np.einsum("smo,san->moan", u.reshape(n_s, n_m, n_o), g)
+        v = chain.solve(chain.rewards())
+        u = chain.solve(d0, transpose=True)  # discounted occupancy
+        value = float(np.sum(d0 * v))
+        dpi = dpi_of(u, chain.q_values(v))
     else:
         occ = np.empty((h, n_s, n_m, n_o))
         d = d0
         for t in range(h):
             occ[t] = d
-            # next occupancy: d'[s', m', o'] = Σ d[s,m,o] π[m,o,a,m'] TO[a, s, (s', o')]
-            q = np.einsum("smo,moan->san", d, pi)
-            d = np.einsum("san,asq->nq", q, to).reshape(n_m, n_s, n_o).transpose(1, 0, 2)
+            d = chain.forward(d)
         v = np.zeros((n_s, n_m, n_o))
         dpi = np.zeros_like(pi)
-        scale = gamma ** np.arange(h)
+        scale = model.discount ** np.arange(h)
         for t in range(h - 1, -1, -1):
-            g = g_of(v)
-            dpi += scale[t] * np.einsum("smo,san->moan", occ[t], g)
-            v = v_of(g)
+            g = chain.q_values(v)
+            dpi += scale[t] * dpi_of(occ[t], g)
+            v = chain.average(g)
         value = float(np.sum(d0 * v))
     xi = (pi * dpi).reshape(policy.shape)
     return value, _logits_gradient(policy, log_pi, xi)

@@ -43,12 +43,37 @@ def _pick(cdf: NDArray[np.float64], u: float) -> int:
 
 
 @njit(cache=True)
+def _pick_row(indptr: NDArray[np.int64], cdf: NDArray[np.float64], row: int, u: float) -> int:
+    """Position (into the CSR arrays) of the entry of ``row`` drawn by the uniform ``u``."""
+    lo, hi = indptr[row], indptr[row + 1]
+    x = u * cdf[hi - 1]
+    for k in range(lo, hi - 1):
+        if x < cdf[k]:
+            return k
+    return hi - 1
+
+
+@njit(cache=True)
+def row_cumsum(indptr: NDArray[np.int64], data: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Cumulative sums of each CSR row, in entry order (the same floats as a dense cumsum)."""
+    out = np.empty_like(data)
+    for r in range(indptr.shape[0] - 1):
+        acc = 0.0
+        for k in range(indptr[r], indptr[r + 1]):
+            acc += data[k]
+            out[k] = acc
+    return out
+
+
+@njit(cache=True)
 def _rollout_kernel(  # type: ignore[no-untyped-def]
     cdf_start,
     cdf_init,
+    indptr,
+    indices,
     cdf_trans,
     cdf_obs,
-    rewards,
+    entry_rewards,
     terminal,
     cdf_pi,
     n_memory,
@@ -63,6 +88,7 @@ def _rollout_kernel(  # type: ignore[no-untyped-def]
     returns,
 ):
     n = uniforms.shape[0]
+    n_s = cdf_start.shape[0]
     for i in range(n):
         s = _pick(cdf_start, uniforms[i, 0, 0])
         o = _pick(cdf_init[s], uniforms[i, 0, 1])
@@ -75,9 +101,10 @@ def _rollout_kernel(  # type: ignore[no-untyped-def]
             k = _pick(cdf_pi[m, o], uniforms[i, t + 1, 2])
             a = k // n_memory
             m2 = k % n_memory
-            s2 = _pick(cdf_trans[a, s], uniforms[i, t + 1, 0])
+            entry = _pick_row(indptr, cdf_trans, a * n_s + s, uniforms[i, t + 1, 0])
+            s2 = indices[entry]
             o2 = _pick(cdf_obs[a, s2], uniforms[i, t + 1, 1])
-            r = rewards[a, s, s2, o2]
+            r = entry_rewards[entry, o2]
             obs[i, t] = o
             act[i, t] = a
             rew[i, t] = r
@@ -119,7 +146,9 @@ def _tabular_rollouts(
     cdf_pi = np.cumsum(pi, axis=-1)
     cdf_start = np.cumsum(model.start)
     cdf_init = np.cumsum(model.initial_observations, axis=-1)
-    cdf_trans = np.cumsum(model.transitions, axis=-1)
+    csr = model.transition_matrix
+    indptr, indices = csr.indptr.astype(np.int64), csr.indices.astype(np.int64)
+    cdf_trans = row_cumsum(indptr, csr.data)
     cdf_obs = np.cumsum(model.observations, axis=-1)
     obs = np.empty((n, horizon), dtype=np.int64)
     act = np.empty((n, horizon), dtype=np.int64)
@@ -133,9 +162,11 @@ def _tabular_rollouts(
         _rollout_kernel(
             cdf_start,
             cdf_init,
+            indptr,
+            indices,
             cdf_trans,
             cdf_obs,
-            model.rewards,
+            model.entry_rewards,
             model.terminal,
             cdf_pi,
             policy.n_memory,

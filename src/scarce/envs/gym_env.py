@@ -62,9 +62,12 @@ class TabularPOMDPEnv(gym.Env[np.int64, np.int64]):
         a = int(action)
         m = self.model
         s = self._state
-        s2 = _draw(self.np_random, m.transitions[a, s])
+        csr = m.transition_matrix
+        lo, hi = csr.indptr[a * m.n_states + s], csr.indptr[a * m.n_states + s + 1]
+        entry = lo + _draw(self.np_random, csr.data[lo:hi])  # the stored transitions only
+        s2 = int(csr.indices[entry])
         o2 = _draw(self.np_random, m.observations[a, s2])
-        reward = float(m.rewards[a, s, s2, o2])
+        reward = float(m.entry_rewards[entry, o2])
         self._state, self._obs = s2, o2
         self._t += 1
         assert m.terminal is not None

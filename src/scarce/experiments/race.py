@@ -81,14 +81,10 @@ CONFIGS: tuple[Config, ...] = (
 )
 
 
-def default_problems(shared: str | Path = "../shared") -> tuple[Problem, ...]:
-    """load-unload (built in) and the five benchmark files of ``shared/pomdp``."""
-    root = Path(shared) / "pomdp"
-    files = ("tiger.95", "shuttle.95", "cheese.95", "4x3.95", "loadunload")
-    return (
-        Problem("load-unload", "load-unload"),
-        *(Problem(name, str(root / f"{name}.POMDP")) for name in files),
-    )
+def default_problems() -> tuple[Problem, ...]:
+    """load-unload (the paper's) and five standard benchmarks shipped with scarce."""
+    names = ("load-unload", "tiger", "shuttle", "cheese", "4x3", "loadunload")
+    return tuple(Problem(name, name) for name in names)
 
 
 def race_series(
