@@ -234,3 +234,22 @@ def test_from_sparse_builds_a_valid_model_and_checks_its_input() -> None:
             rewards=np.zeros((3, 1)),
             initial_observations=np.ones((2, 1)),
         )
+
+
+def test_learn_reports_estimate_and_exact_value_on_the_trials_horizon() -> None:
+    result = CliRunner().invoke(
+        app, ["learn", "tiger", "--samples", "3", "--horizon", "12", "--json", "--infinite"]
+    )
+    assert result.exit_code == 0, result.output
+    out = json.loads(result.stdout)
+    assert out["horizon"] == 12
+    m = scarce.get_model("tiger")
+    policy = FiniteStateController(m.n_observations, m.n_actions, 2)
+    pi = policy.probabilities(np.array(out["theta"]))
+    assert out["exact_value"] == pytest.approx(exact_value(m, pi, 12), abs=1e-12)
+    assert out["exact_value_infinite"] == pytest.approx(exact_value(m, pi), abs=1e-12)
+    assert out["exact_value"] != pytest.approx(out["exact_value_infinite"], abs=1e-3)
+    table = CliRunner().invoke(app, ["learn", "tiger", "--samples", "2"], env={"COLUMNS": "200"})
+    assert table.exit_code == 0 and "values over 90 steps" in table.stdout
+    bad = CliRunner().invoke(app, ["learn", "load-unload", "--samples", "2", "--infinite"])
+    assert bad.exit_code != 0 and "--infinite needs a model with a discount below 1" in bad.output

@@ -71,7 +71,11 @@ def test_load_unload_optimum_equals_brute_force_enumeration() -> None:
     assert best == pytest.approx(13.0)
     opt = exact_optimum(model, FiniteStateController(5, 2, 2), restarts=6, seed=0)
     assert opt.value == pytest.approx(best, abs=1e-6)
-    assert opt.values.shape == (6,) and opt.value == pytest.approx(opt.values.max())
+    n_starts = len(opt.starts)
+    assert opt.starts[:12] == ("uniform",) + ("random",) * 5 + ("near-uniform",) * 6
+    assert set(opt.starts[12:]) == {"local-search"} and opt.horizon == 100 and n_starts > 12
+    assert opt.values.shape == (n_starts,) and opt.value == pytest.approx(opt.values.max())
+    assert 1 <= opt.agreed <= n_starts
     assert exact_value(model, FiniteStateController(5, 2, 2).probabilities(opt.theta)) == (
         pytest.approx(opt.value)
     )
@@ -112,3 +116,23 @@ def test_cli_optimum_json() -> None:
     out = json.loads(result.output)
     assert out["value"] == pytest.approx(13.0, abs=1e-6)
     assert out["policy"] == "fsc:2" and len(out["theta"]) == 40
+
+
+def test_paint_ceiling_is_the_stochastic_optimum_and_starts_agree() -> None:
+    # paint's best FSC-2 mixes two decision rules (0.78 / 0.22): one start in 30 finds
+    # it from full-scale random logits, one in 6 from near-uniform ones
+    model = get_model("paint")
+    opt = exact_optimum(model, FiniteStateController(model.n_observations, 4, 2), seed=0)
+    assert opt.value >= 1.70 and opt.agreed >= 2 and opt.horizon is None
+    assert opt.value == pytest.approx(1.7015, abs=1e-4)
+
+
+def test_cli_optimum_names_its_horizon() -> None:
+    result = CliRunner().invoke(app, ["optimum", "tiger", "--restarts", "2", "--json"])
+    assert result.exit_code == 0, result.output
+    out = json.loads(result.output)
+    assert (
+        out["horizon"] is None and out["agreed"] >= 1 and len(out["starts"]) == len(out["values"])
+    )
+    result = CliRunner().invoke(app, ["optimum", "tiger", "--restarts", "2", "--horizon", "5"])
+    assert result.exit_code == 0 and "5 steps" in result.output

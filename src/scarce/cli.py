@@ -18,6 +18,7 @@ from rich.table import Table
 import scarce
 from scarce.envs import list_envs
 from scarce.estimators import ESTIMATORS
+from scarce.exact import exact_value, trial_horizon
 from scarce.io import save_policy
 from scarce.learn import ALGORITHMS, DEFAULT_EXPLORE, EXPLORERS, TrialRecord, learn
 from scarce.policies import parse_policy
@@ -138,8 +139,15 @@ def learn_cmd(
     mc_episodes: int = typer.Option(
         0, "--mc-episodes", help="Also estimate θ*'s value from K fresh episodes (no model)."
     ),
+    infinite: bool = typer.Option(
+        False, "--infinite", help="Also give θ*'s infinite-horizon discounted value."
+    ),
 ) -> None:
-    """Learn a policy from scarce trials (the paper's `learn`, or a REINFORCE baseline)."""
+    """Learn a policy from scarce trials (the paper's `learn`, or a REINFORCE baseline).
+
+    The estimate and the exact value are both over the trials' horizon (shown);
+    --infinite adds the infinite-horizon value of θ* for a discounted model.
+    """
     if samples < (0 if data is not None else 1):
         raise ValueError(
             f"--samples must be >= 1 (or 0 with --data for offline learning), got {samples}"
@@ -187,6 +195,13 @@ def learn_cmd(
             explore=explore, explore_scale=explore_scale, lcb=lcb,
         )  # fmt: skip
     seconds = time.perf_counter() - t0
+    model = model_of(env)
+    steps = trial_horizon(model, horizon) if model is not None else horizon
+    value_infinite = None
+    if infinite:
+        if model is None or model.discount >= 1.0:
+            raise ValueError("--infinite needs a model with a discount below 1")
+        value_infinite = exact_value(model, policy.probabilities(result.theta))
     mc = None
     if mc_episodes:
         from scarce.sampling import monte_carlo_value
@@ -209,8 +224,10 @@ def learn_cmd(
         "lcb": lcb,
         "samples": samples,
         "seed": seed,
+        "horizon": steps,
         "estimate": result.estimate,
         "exact_value": result.exact_value,
+        "exact_value_infinite": value_infinite,
         "ess": result.ess,
         "theta": np.asarray(result.theta).tolist(),
         "seconds": seconds,
@@ -222,14 +239,20 @@ def learn_cmd(
     if as_json:
         typer.echo(json.dumps(doc))
         return
-    table = Table(title=f"{algorithm} on {env_name}, {policy.describe()}")
-    for col in ("samples", "estimate", "exact value", "ESS", "seconds"):
+    basis = "per trial" if steps is None else f"over {steps} steps"
+    table = Table(title=f"{algorithm} on {env_name}, {policy.describe()}; values {basis}")
+    columns = ["samples", "estimate", "exact value", "ESS", "seconds"]
+    if value_infinite is not None:
+        columns.insert(3, "exact value, infinite horizon")
+    for col in columns:
         table.add_column(col, justify="right")
     exact = "n/a" if result.exact_value is None else f"{result.exact_value:.4f}"
     if mc is not None:
         exact += f" (MC {mc.mean:.4f} ± {mc.se:.4f})"
-    table.add_row(str(samples), f"{result.estimate:.4f}", exact, f"{result.ess:.1f}",
-                  f"{seconds:.1f}")  # fmt: skip
+    cells = [str(samples), f"{result.estimate:.4f}", exact, f"{result.ess:.1f}", f"{seconds:.1f}"]
+    if value_infinite is not None:
+        cells.insert(3, f"{value_infinite:.4f}")
+    table.add_row(*cells)
     Console().print(table)
     if save is not None:
         console.print(f"saved the learned policy to {save}")
@@ -244,7 +267,9 @@ def optimum_cmd(
     horizon: int | None = typer.Option(
         None, "--horizon", help="Plan for H steps (default: as scarce.exact_value)."
     ),
-    restarts: int = typer.Option(10, "--restarts", help="Starts of the gradient ascent."),
+    restarts: int = typer.Option(
+        30, "--restarts", help="Random starts (as many near-uniform, half as many local-search)."
+    ),
     seed: int = typer.Option(0, "--seed", help="Random seed of the starts."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object on stdout."),
 ) -> None:
@@ -261,18 +286,27 @@ def optimum_cmd(
         opt = exact_optimum(model, policy, horizon=horizon, restarts=restarts, seed=seed)
     seconds = time.perf_counter() - t0
     doc = {
-        "env": env_name, "policy": policy.spec, "floor": policy.floor, "horizon": horizon,
-        "restarts": restarts, "seed": seed, "value": opt.value, "values": opt.values.tolist(),
-        "theta": opt.theta.tolist(), "seconds": seconds,
-    }  # fmt: skip
+        "env": env_name,
+        "policy": policy.spec,
+        "floor": policy.floor,
+        "horizon": opt.horizon,
+        "restarts": restarts,
+        "seed": seed,
+        "value": opt.value,
+        "agreed": opt.agreed,
+        "starts": list(opt.starts),
+        "values": opt.values.tolist(),
+        "theta": opt.theta.tolist(),
+        "seconds": seconds,
+    }
     if as_json:
         typer.echo(json.dumps(doc))
         return
-    table = Table(title=f"exact optimum on {env_name}, {policy.describe()}")
+    basis = "infinite horizon" if opt.horizon is None else f"{opt.horizon} steps"
+    table = Table(title=f"exact optimum on {env_name}, {policy.describe()}, {basis}")
     for col in ("value", "starts reaching it", "seconds"):
         table.add_column(col, justify="right")
-    hits = int(np.sum(opt.values >= opt.value - 1e-6 * max(1.0, abs(opt.value))))
-    table.add_row(f"{opt.value:.6g}", f"{hits}/{restarts}", f"{seconds:.1f}")
+    table.add_row(f"{opt.value:.6g}", f"{opt.agreed}/{len(opt.starts)}", f"{seconds:.1f}")
     Console().print(table)
 
 

@@ -18,7 +18,7 @@ from scipy.sparse import linalg as splinalg
 
 from scarce.envs.model import TabularPOMDP, check_distribution
 
-__all__ = ["Chain", "exact_value", "value_curve"]
+__all__ = ["Chain", "exact_value", "trial_horizon", "value_curve"]
 
 FloatArray = NDArray[np.float64]
 
@@ -140,6 +140,7 @@ class Chain:
         self.to = model.transition_observation
         self.pi_mat = pi.reshape(self.n_m * self.n_o, self.n_a * self.n_m)
         self.reward = model.expected_rewards()  # (A, S)
+        self._system: FloatArray | None = None
 
     def act(self, d: FloatArray) -> FloatArray:
         """``q[s, a, m']`` = Σ_{m,o} d[s, m, o] π[m, o, a, m'], from (S, M, O) to (S, A, M)."""
@@ -182,6 +183,15 @@ class Chain:
         cols = (s2[k] * n_m + m2) * n_o + o2[k]
         return sparse.csr_array((w[k, m, o, m2], (rows, cols)), shape=(self.size, self.size))
 
+    def _dense_system(self) -> FloatArray:
+        r""":math:`I - \gamma P` as a dense array (small chains; built once per chain)."""
+        if self._system is None:
+            to = self.to.toarray().reshape(self.n_a, self.n_s, self.n_s, self.n_o)
+            p = np.einsum("moan,astp->smotnp", self.pi, to, optimize=True)
+            p = p.reshape(self.size, self.size)
+            self._system = np.eye(self.size) - self.model.discount * p
+        return self._system
+
     def solve(self, rhs: FloatArray, transpose: bool = False) -> FloatArray:
         r"""Solve :math:`(I - \gamma P) x = b` (or with :math:`P^T`); ``rhs`` and result (S, M, O).
 
@@ -192,9 +202,9 @@ class Chain:
         gamma = self.model.discount
         b = np.ascontiguousarray(rhs).ravel()
         if self.size <= DENSE_CHAIN:
-            p = self.matrix().toarray()
-            a_mat = np.eye(self.size) - gamma * (p.T if transpose else p)
-            return np.linalg.solve(a_mat, b).reshape(self.shape)
+            a_mat = self._dense_system()
+            x = np.linalg.solve(a_mat.T if transpose else a_mat, b)
+            return np.asarray(x, dtype=np.float64).reshape(self.shape)
         step = self.forward if transpose else (lambda v: self.average(self.lookahead(v)))
         op = splinalg.LinearOperator(
             (self.size, self.size),
@@ -207,6 +217,15 @@ class Chain:
             if info != 0:
                 raise RuntimeError(f"the chain's linear system did not converge (info {info})")
         return np.asarray(x, dtype=np.float64).reshape(self.shape)
+
+
+def trial_horizon(model: TabularPOMDP, horizon: int | None = None) -> int | None:
+    """The number of steps a trial lasts: ``horizon`` if given, else the model's.
+
+    Exact values reported beside estimates from trials use this horizon, so the
+    two are on the same basis (an infinite-horizon value only on request).
+    """
+    return horizon if horizon is not None else model.horizon
 
 
 def exact_value(model: TabularPOMDP, probabilities: ArrayLike, horizon: int | None = None) -> float:

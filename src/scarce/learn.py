@@ -40,7 +40,7 @@ from threadpoolctl import threadpool_limits
 from scarce.envs.model import TabularPOMDP
 from scarce.envs.registry import check_discrete
 from scarce.estimators import PER_DECISION, check_estimator
-from scarce.exact import exact_value
+from scarce.exact import exact_value, trial_horizon
 from scarce.experience import Episode
 from scarce.policies.fsc import FiniteStateController
 from scarce.proxy import Estimate, Proxy
@@ -81,7 +81,8 @@ class TrialRecord:
     ``theta``: parameters of the policy tried; ``ret``: its return;
     ``exploit``: whether ``pick_sample`` chose θ*; ``theta_star``: the best
     policy after optimising; ``estimate``/``ess``: the proxy's estimate of it;
-    ``exact_value``: its true value when the environment has a model, else None.
+    ``exact_value``: its true value when the environment has a model, else
+    None — over the trials' horizon, the basis of ``estimate`` too.
     """
 
     i: int
@@ -802,7 +803,7 @@ def _loop(
         theta_star, est = opt(data, theta_star, i, rng)
         due = i % exact_every == 0 or i == n_samples
         exact = (
-            exact_value(model, policy.probabilities(theta_star), horizon)
+            exact_value(model, policy.probabilities(theta_star), trial_horizon(model, horizon))
             if model is not None and due
             else None
         )
@@ -851,7 +852,9 @@ def learn(
         with threadpool_limits(limits=1, user_api="blas"):
             theta, est = opt(proxy, policy.random_params(rng), 0, rng)
         exact = (
-            exact_value(model, policy.probabilities(theta), horizon) if model is not None else None
+            exact_value(model, policy.probabilities(theta), trial_horizon(model, horizon))
+            if model is not None
+            else None
         )
         return LearnResult(theta, est.value, est.ess, exact, (), policy, algorithm,
                            time.perf_counter() - t0)  # fmt: skip

@@ -25,13 +25,14 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import Bounds, minimize
+from threadpoolctl import threadpool_limits
 
 from scarce.envs.model import TabularPOMDP
-from scarce.exact import Chain, _initial
+from scarce.exact import Chain, _initial, exact_value
 from scarce.policies.fsc import FiniteStateController
 from scarce.policies.likelihood import _logits_gradient
 
-__all__ = ["Optimum", "exact_optimum", "exact_value_and_gradient"]
+__all__ = ["Optimum", "exact_optimum", "exact_value_and_gradient", "local_search"]
 
 FloatArray = NDArray[np.float64]
 
@@ -39,12 +40,21 @@ FloatArray = NDArray[np.float64]
 class Optimum(NamedTuple):
     """Result of :func:`exact_optimum`: the best parameters found and their exact value.
 
-    ``values``: the value reached from each start, shape ``(restarts,)``.
+    ``values``: the value reached from each start, shape ``(starts,)``;
+    ``starts``: what each start was (``uniform``, ``random``, ``near-uniform`` or
+    ``local-search``:
+    a deterministic controller at a local optimum of one-rule changes);
+    ``agreed``: how many starts ended within ``1e-6 · max(1, |value|)`` of the
+    best — a check on the ceiling, not a proof; ``horizon``: the horizon planned
+    for (None: infinite, discounted).
     """
 
     theta: FloatArray
     value: float
     values: FloatArray
+    starts: tuple[str, ...]
+    agreed: int
+    horizon: int | None
 
 
 def _check_horizon(model: TabularPOMDP, horizon: int | None) -> int | None:
@@ -113,34 +123,121 @@ def exact_value_and_gradient(
     return value, _logits_gradient(policy, log_pi, xi)
 
 
+#: Logit scale of the near-uniform random starts (paint's optimum is found from 16 % of
+#: them against 3 % of full-scale random starts; 4x3's needs full-scale or local-search ones).
+NEAR_UNIFORM = 0.3
+
+
+def _deterministic_table(policy: FiniteStateController, choice: NDArray[np.int64]) -> FloatArray:
+    """The table (M, O, A, M) of the deterministic controller ``choice[m, o] = a·M + m'``."""
+    rows = np.zeros((policy.n_memory, policy.n_obs, policy.n_choices))
+    np.put_along_axis(rows, choice[:, :, None], 1.0, axis=-1)
+    return rows.reshape(policy.n_memory, policy.n_obs, policy.n_actions, policy.n_memory)
+
+
+def local_search(
+    model: TabularPOMDP,
+    policy: FiniteStateController,
+    rng: np.random.Generator,
+    horizon: int | None = None,
+    max_steps: int = 100,
+) -> tuple[NDArray[np.int64], float]:
+    """A deterministic controller no single-rule change improves, from a random one.
+
+    Steepest ascent over ``choice[m, o]`` (one decision rule changed at a time,
+    exact values), from a uniformly drawn deterministic controller. Returns the
+    choices (M, O) and their exact value.
+    """
+    n_m, n_o, n_k = policy.n_memory, policy.n_obs, policy.n_choices
+    choice = rng.integers(0, n_k, size=(n_m, n_o))
+
+    def value(c: NDArray[np.int64]) -> float:
+        return exact_value(model, _deterministic_table(policy, c), horizon)
+
+    best = value(choice)
+    for _ in range(max_steps):
+        top, move = best, None
+        for m in range(n_m):
+            for o in range(n_o):
+                for k in range(n_k):
+                    if k == choice[m, o]:
+                        continue
+                    trial = choice.copy()
+                    trial[m, o] = k
+                    v = value(trial)
+                    if v > top + 1e-12 * max(1.0, abs(top)):
+                        top, move = v, (m, o, k)
+        if move is None:
+            break
+        choice[move[0], move[1]] = move[2]
+        best = top
+    return choice, best
+
+
 def exact_optimum(
     model: TabularPOMDP,
     policy: FiniteStateController,
     *,
     horizon: int | None = None,
-    restarts: int = 10,
+    restarts: int = 30,
+    local_starts: int | None = None,
     seed: int | np.random.Generator = 0,
     max_iter: int = 500,
     logit_bound: float = 20.0,
 ) -> Optimum:
     """The best controller of ``policy``'s class on ``model``, by multi-start gradient ascent.
 
-    L-BFGS-B on the logits (boxed to ``±logit_bound``) from the uniform policy
-    and ``restarts - 1`` random policies (:meth:`~FiniteStateController.random_params`);
-    the best exact value wins. A local method: more restarts make finding the
-    global optimum likelier, never certain. ``horizon`` as in :func:`scarce.exact_value`.
+    L-BFGS-B on the logits (boxed to ``±logit_bound``) from the uniform policy,
+    ``restarts - 1`` random policies (:meth:`~FiniteStateController.random_params`),
+    ``restarts`` near-uniform ones (those logits times :data:`NEAR_UNIFORM`) and
+    ``local_starts`` (default ``restarts // 2``, at least 1; 0 for none)
+    deterministic controllers found by :func:`local_search`, softened so that the
+    gradient can leave them; the best exact value wins. A local method: the more starts agree
+    (:attr:`Optimum.agreed`), the likelier the global optimum, never certain.
+    ``horizon`` as in :func:`scarce.exact_value`.
     """
     if int(restarts) != restarts or restarts < 1:
         raise ValueError(f"restarts must be a positive integer, got {restarts!r}")
+    n_local = max(1, restarts // 2) if local_starts is None else local_starts
+    if int(n_local) != n_local or n_local < 0:
+        raise ValueError(f"local_starts must be a non-negative integer, got {local_starts!r}")
     if int(max_iter) != max_iter or max_iter < 1:
         raise ValueError(f"max_iter must be a positive integer, got {max_iter!r}")
     if not logit_bound > 0:
         raise ValueError(f"logit_bound must be > 0, got {logit_bound!r}")
-    _check_horizon(model, horizon)
+    h = _check_horizon(model, horizon)
     rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+    # BLAS threads make each small solve and L-BFGS step ~10x slower (measured on 4x3)
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _optimum(model, policy, h, restarts, int(n_local), rng, max_iter, logit_bound)
+
+
+def _optimum(
+    model: TabularPOMDP,
+    policy: FiniteStateController,
+    horizon: int | None,
+    restarts: int,
+    n_local: int,
+    rng: np.random.Generator,
+    max_iter: int,
+    logit_bound: float,
+) -> Optimum:
+    h = horizon
     starts = [policy.uniform_params()] + [policy.random_params(rng) for _ in range(restarts - 1)]
     # break the symmetry of the uniform start (its memory gradient is zero)
     starts[0] = starts[0] + 1e-3 * rng.standard_normal(policy.n_params)
+    starts += [NEAR_UNIFORM * policy.random_params(rng) for _ in range(restarts)]
+    kinds = ["uniform"] + ["random"] * (restarts - 1) + ["near-uniform"] * restarts
+    seen: set[bytes] = set()
+    for _ in range(n_local):
+        choice, _ = local_search(model, policy, rng, h)
+        if choice.tobytes() in seen:
+            continue
+        seen.add(choice.tobytes())
+        soft = 0.9 * _deterministic_table(policy, choice) + 0.1 / policy.n_choices
+        floor = policy.min_probability
+        starts.append(policy.params((1 - policy.floor) * soft + floor))
+        kinds.append("local-search")
 
     def objective(x: FloatArray) -> tuple[float, FloatArray]:
         value, grad = exact_value_and_gradient(model, policy, x, horizon)
@@ -150,9 +247,11 @@ def exact_optimum(
     best_theta, best_value = starts[0], -np.inf
     values = np.empty(len(starts))
     for k, x0 in enumerate(starts):
+        x0 = np.clip(x0, -logit_bound, logit_bound)
         res = minimize(objective, x0, jac=True, method="L-BFGS-B", bounds=bounds,
                        options={"maxiter": int(max_iter), "ftol": 1e-12, "gtol": 1e-9})  # fmt: skip
         values[k] = -float(res.fun)
         if values[k] > best_value:
             best_theta, best_value = np.asarray(res.x, dtype=np.float64), values[k]
-    return Optimum(best_theta, float(best_value), values)
+    agreed = int(np.sum(values >= best_value - 1e-6 * max(1.0, abs(best_value))))
+    return Optimum(best_theta, float(best_value), values, tuple(kinds), agreed, h)

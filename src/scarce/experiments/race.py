@@ -26,7 +26,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from scarce.envs.registry import make
-from scarce.exact import exact_value
+from scarce.exact import exact_value, trial_horizon
 from scarce.experiments.sweep import Row, Series
 from scarce.planning import exact_optimum
 from scarce.policies.fsc import parse_policy
@@ -108,25 +108,28 @@ class Scale(NamedTuple):
 
 
 def scales(
-    problems: Iterable[Problem], cache: Path | None = None, restarts: int = 10
+    problems: Iterable[Problem], cache: Path | None = None, restarts: int = 30
 ) -> dict[str, Scale]:
     """:class:`Scale` of every problem (``exact_optimum`` with ``restarts`` starts, seed 0).
 
-    With ``cache``, results are read from and written to that JSON file.
+    Values are over the trials' horizon (the model's), the basis of the values
+    the race records. With ``cache``, results are read from and written to
+    that JSON file.
     """
     known: dict[str, Any] = {}
     if cache is not None and cache.exists():
         known = json.loads(cache.read_text())
     out: dict[str, Scale] = {}
     for p in problems:
-        key = f"{p.label}|{p.policy}|{restarts}"
+        key = f"{p.label}|{p.policy}|{restarts}|trial-horizon"
         if key not in known:
             model = model_of(make(p.env))
             if model is None:
                 raise ValueError(f"{p.env!r} has no model: the race needs exact values")
             policy = parse_policy(p.policy, model.n_observations, model.n_actions)
-            uniform = exact_value(model, policy.probabilities(policy.uniform_params()))
-            opt = exact_optimum(model, policy, restarts=restarts, seed=0)
+            h = trial_horizon(model)
+            uniform = exact_value(model, policy.probabilities(policy.uniform_params()), h)
+            opt = exact_optimum(model, policy, horizon=h, restarts=restarts, seed=0)
             known[key] = [uniform, opt.value]
         out[p.label] = Scale(*known[key])
     if cache is not None:
