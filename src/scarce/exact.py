@@ -22,6 +22,11 @@ __all__ = ["Chain", "exact_value", "trial_horizon", "value_curve"]
 
 FloatArray = NDArray[np.float64]
 
+#: Probabilities below this are not propagated by :func:`value_curve`: they never
+#: change a sum of order 1e-30 or more in float64, and their products, subnormal
+#: numbers, would slow every step down ~2x (tag, a learned controller).
+_NEGLIGIBLE = 1e-280
+
 #: Largest chain (S·M·O states) solved densely; larger ones iteratively.
 DENSE_CHAIN = 3000
 
@@ -59,9 +64,18 @@ def value_curve(model: TabularPOMDP, probabilities: ArrayLike, horizon: int) -> 
     reward_sa = np.ascontiguousarray(model.expected_rewards().T)  # (S, A)
     to = model.transition_observation
     d0 = _initial(model, pi.shape[0])
+    # the (s, o) pairs the chain can ever occupy, as CSR over s: the forward pass
+    # visits those only (tag: 1.7 % of S·O), in the order of the full loop
+    reach = np.zeros(model.n_states * model.n_observations, dtype=bool)
+    reach[to.indices] = True
+    reach |= d0[:, 0, :].ravel() > 0
+    s_of, o_of = np.divmod(np.flatnonzero(reach), model.n_observations)
+    support_ptr = np.searchsorted(s_of, np.arange(model.n_states + 1)).astype(np.int64)
+    col_s, col_o = np.divmod(to.indices.astype(np.int64), model.n_observations)
     return _curve_kernel(
-        d0, np.ascontiguousarray(pi), reward_sa, to.indptr.astype(np.int64),
-        to.indices.astype(np.int64), to.data, model.discount, int(horizon),
+        d0, np.ascontiguousarray(pi), reward_sa, to.indptr.astype(np.int64), col_s, col_o,
+        to.data, support_ptr, o_of.astype(np.int64),
+        model.discount, int(horizon),
     )  # fmt: skip
 
 
@@ -71,27 +85,35 @@ def _curve_kernel(
     pi: FloatArray,
     reward_sa: FloatArray,
     indptr: NDArray[np.int64],
-    indices: NDArray[np.int64],
+    col_s: NDArray[np.int64],
+    col_o: NDArray[np.int64],
     data: FloatArray,
+    support_ptr: NDArray[np.int64],
+    support_o: NDArray[np.int64],
     discount: float,
     horizon: int,
 ) -> FloatArray:  # pragma: no cover - compiled
-    """Forward pass of the (s, m, o) chain; ``d0`` (S, M, O); TO as CSR (A·S, S·O)."""
-    n_s, n_m, n_o = d0.shape
+    """Forward pass of the (s, m, o) chain; ``d0`` (S, M, O); TO as CSR (A·S, S·O)
+    with each column split into its state ``col_s`` and observation ``col_o``.
+
+    ``support_o[support_ptr[s]:support_ptr[s + 1]]`` lists the observations
+    state ``s`` can be seen with; ``d`` is zero elsewhere.
+    """
+    n_s, n_m = d0.shape[0], d0.shape[1]
     n_a = pi.shape[2]
     d = d0.copy()
-    q = np.empty((n_s, n_a, n_m))
+    q = np.zeros((n_s, n_a, n_m))  # zero again after each step's scatter
     out = np.empty(horizon)
     total = 0.0
     scale = 1.0
     for t in range(horizon):
         # q[s, a, n] = P(state s, action a, next memory n) at step t
-        q[:] = 0.0
         for s in range(n_s):
             for m in range(n_m):
-                for o in range(n_o):
+                for j in range(support_ptr[s], support_ptr[s + 1]):
+                    o = support_o[j]
                     w = d[s, m, o]
-                    if w == 0.0:
+                    if w < _NEGLIGIBLE:
                         continue
                     for a in range(n_a):
                         for n in range(n_m):
@@ -105,17 +127,20 @@ def _curve_kernel(
                 step += acc * reward_sa[s, a]
         total += scale * step
         out[t] = total
-        d[:] = 0.0
+        for s in range(n_s):
+            for j in range(support_ptr[s], support_ptr[s + 1]):
+                for m in range(n_m):
+                    d[s, m, support_o[j]] = 0.0
         for s in range(n_s):
             for a in range(n_a):
                 row = a * n_s + s
                 for n in range(n_m):
                     w = q[s, a, n]
-                    if w == 0.0:
+                    q[s, a, n] = 0.0
+                    if w < _NEGLIGIBLE:
                         continue
                     for k in range(indptr[row], indptr[row + 1]):
-                        col = indices[k]
-                        d[col // n_o, n, col % n_o] += w * data[k]
+                        d[col_s[k], n, col_o[k]] += w * data[k]
         scale *= discount
     return out
 

@@ -34,7 +34,7 @@ from typing import Any, Protocol
 import gymnasium as gym
 import numpy as np
 from numpy.typing import NDArray
-from scipy.optimize import Bounds, minimize
+from scipy.optimize import minimize
 from threadpoolctl import threadpool_limits
 
 from scarce.envs.model import TabularPOMDP
@@ -516,7 +516,8 @@ class FullOptimizer:
             if np.all(np.isfinite(best)) and not np.array_equal(best, theta_star):
                 starts.append(np.clip(best, -b, b))
         starts += [np.clip(policy.random_params(rng), -b, b) for _ in range(self.restarts)]
-        bounds = Bounds(np.full(policy.n_params, -b), np.full(policy.n_params, b))
+        # the old (lo, hi) form: scipy converts a Bounds object to it element by element
+        bounds = [(-b, b)] * policy.n_params
 
         lam = self.lcb
 
@@ -795,6 +796,7 @@ def _loop(
     theta_star = policy.random_params(rng)
     if len(data):
         theta_star, _ = opt(data, theta_star, 0, rng)
+    known: tuple[bytes, float] | None = None  # θ* often survives a trial: value it once
     for i in range(1, int(n_samples) + 1):
         t0 = time.perf_counter()
         theta, exploit = pick(policy, data, theta_star, i, rng)
@@ -802,11 +804,13 @@ def _loop(
         data = add(data, theta, episode)
         theta_star, est = opt(data, theta_star, i, rng)
         due = i % exact_every == 0 or i == n_samples
-        exact = (
-            exact_value(model, policy.probabilities(theta_star), trial_horizon(model, horizon))
-            if model is not None and due
-            else None
-        )
+        exact = None
+        if model is not None and due:
+            key = theta_star.tobytes()
+            if known is None or known[0] != key:
+                steps = trial_horizon(model, horizon)
+                known = (key, exact_value(model, policy.probabilities(theta_star), steps))
+            exact = known[1]
         yield TrialRecord(
             i, theta, episode.ret, exploit, theta_star.copy(), est.value, est.ess, exact,
             time.perf_counter() - t0,

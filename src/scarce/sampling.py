@@ -7,6 +7,7 @@ episodes. Other Gymnasium environments are stepped through their API.
 
 from __future__ import annotations
 
+import weakref
 from typing import Any, NamedTuple
 
 import gymnasium as gym
@@ -133,6 +134,38 @@ def _check_policy(model_or_env_sizes: tuple[int, int], policy: FiniteStateContro
         )
 
 
+class _Tables(NamedTuple):
+    """A model's cumulative distributions, as the rollout kernel reads them."""
+
+    cdf_start: NDArray[np.float64]
+    cdf_init: NDArray[np.float64]
+    indptr: NDArray[np.int64]
+    indices: NDArray[np.int64]
+    cdf_trans: NDArray[np.float64]
+    cdf_obs: NDArray[np.float64]
+
+
+_TABLES: weakref.WeakKeyDictionary[TabularPOMDP, _Tables] = weakref.WeakKeyDictionary()
+
+
+def _tables(model: TabularPOMDP) -> _Tables:
+    """The cumulative tables of ``model``, built once per model (models are immutable)."""
+    tables = _TABLES.get(model)
+    if tables is None:
+        csr = model.transition_matrix
+        indptr, indices = csr.indptr.astype(np.int64), csr.indices.astype(np.int64)
+        tables = _Tables(
+            np.cumsum(model.start),
+            np.cumsum(model.initial_observations, axis=-1),
+            indptr,
+            indices,
+            row_cumsum(indptr, csr.data),
+            np.cumsum(model.observations, axis=-1),
+        )
+        _TABLES[model] = tables
+    return tables
+
+
 def _tabular_rollouts(
     model: TabularPOMDP,
     policy: FiniteStateController,
@@ -144,12 +177,7 @@ def _tabular_rollouts(
     _check_policy((model.n_observations, model.n_actions), policy)
     pi = policy.probabilities(theta).reshape(policy.shape)
     cdf_pi = np.cumsum(pi, axis=-1)
-    cdf_start = np.cumsum(model.start)
-    cdf_init = np.cumsum(model.initial_observations, axis=-1)
-    csr = model.transition_matrix
-    indptr, indices = csr.indptr.astype(np.int64), csr.indices.astype(np.int64)
-    cdf_trans = row_cumsum(indptr, csr.data)
-    cdf_obs = np.cumsum(model.observations, axis=-1)
+    cdf_start, cdf_init, indptr, indices, cdf_trans, cdf_obs = _tables(model)
     obs = np.empty((n, horizon), dtype=np.int64)
     act = np.empty((n, horizon), dtype=np.int64)
     rew = np.empty((n, horizon))

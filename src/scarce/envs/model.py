@@ -358,10 +358,19 @@ class TabularPOMDP:
         return self.transitions.toarray().reshape(self.n_actions, self.n_states, self.n_states)
 
     def expected_rewards(self) -> FloatArray:
-        r"""Expected reward of acting ``a`` in ``s``, shape ``(A, S)``.
+        r"""Expected reward of acting ``a`` in ``s``, shape ``(A, S)`` (computed once, read-only).
 
         :math:`\bar r(a, s) = \sum_{s', o} T(s'|s,a)\, O(o|a,s')\, R(a,s,s',o)`.
         """
+        return self._expected_rewards
+
+    @functools.cached_property
+    def _expected_rewards(self) -> FloatArray:
+        out = self._compute_expected_rewards()
+        out.setflags(write=False)
+        return out
+
+    def _compute_expected_rewards(self) -> FloatArray:
         if isinstance(self.transitions, np.ndarray):
             return np.einsum("ast,ato,asto->as", self.transitions, self.observations, self.rewards)
         csr = self.transition_matrix
