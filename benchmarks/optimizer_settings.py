@@ -41,7 +41,7 @@ def run(variant: Variant, memory: int, trials: int, seed: int) -> tuple[float, n
     from threadpoolctl import threadpool_limits
 
     import scarce
-    from scarce.learn import FullOptimizer
+    from scarce.learning import FullOptimizer
 
     with threadpool_limits(1):
         t0 = time.process_time()

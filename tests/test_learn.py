@@ -8,7 +8,7 @@ import pytest
 
 import scarce
 from scarce import FiniteStateController, ReactivePolicy
-from scarce.learn import (
+from scarce.learning import (
     FullOptimizer,
     GridSearch,
     LocalExplore,
@@ -305,7 +305,7 @@ def test_lcb_optimizer_prefers_well_supported_policies() -> None:
 
 
 def test_row_explore_changes_one_or_two_decision_rules() -> None:
-    from scarce.learn import RowExplore
+    from scarce.learning import RowExplore
 
     policy = FiniteStateController(5, 2, 2)
     rng = np.random.default_rng(2)
@@ -328,7 +328,7 @@ def test_row_explore_changes_one_or_two_decision_rules() -> None:
 
 
 def test_coordinate_explore_tries_each_one_rule_neighbour_once() -> None:
-    from scarce.learn import CoordinateExplore
+    from scarce.learning import CoordinateExplore
 
     env = short_env()
     policy = FiniteStateController(5, 2, 2)
@@ -357,3 +357,40 @@ def test_coordinate_explore_tries_each_one_rule_neighbour_once() -> None:
     assert not exploit and (th != star).any()
     changed = star + 1.0
     assert pick(policy, proxy, changed, 4, rng) == (pytest.approx(changed), True)
+
+
+def test_the_package_face_has_the_strategies_and_learn_is_the_function() -> None:
+    from scarce import CoordinateExplore, FullOptimizer, LearnConfig, keep_all  # noqa: F401
+
+    assert callable(scarce.learn) and scarce.learn is scarce.learning.learn
+    assert scarce.learning.FullOptimizer is FullOptimizer
+
+
+def test_learn_options_list_every_config_field() -> None:
+    from scarce.learning.config import CONFIG_FIELDS, LearnOptions
+
+    assert set(LearnOptions.__annotations__) == set(CONFIG_FIELDS)
+
+
+def test_config_or_keywords_give_the_same_run_and_typos_fail() -> None:
+    env, policy = short_env(), FiniteStateController(5, 2, 2)
+    config = scarce.LearnConfig(explore="uniform", p_star=0.3, restarts=1)
+    a = learn(env, policy, 6, config, seed=2)
+    b = learn(env, policy, 6, explore="uniform", p_star=0.3, restarts=1, seed=2)
+    assert np.array_equal(a.theta, b.theta) and a.estimate == b.estimate
+    with pytest.raises(TypeError, match="p_sta"):
+        learn(env, policy, 2, p_sta=0.5)  # type: ignore[call-arg]
+    with pytest.raises(ValueError, match="pass either config or keyword options, not both"):
+        learn(env, policy, 2, config, lcb=1.0)
+
+
+def test_a_stateful_routine_reused_across_runs_starts_afresh() -> None:
+    # GradientStep remembers the returns of its run (its baseline); the loop resets it
+    from scarce.learning import GradientStep
+
+    env, policy = short_env(), FiniteStateController(5, 2, 2)
+    shared = GradientStep(0.1)
+    learn(env, policy, 8, seed=1, optimize=shared, algorithm="reinforce")
+    again = learn(env, policy, 8, seed=5, optimize=shared, algorithm="reinforce")
+    new = learn(env, policy, 8, seed=5, optimize=GradientStep(0.1), algorithm="reinforce")
+    assert np.array_equal(again.theta, new.theta)

@@ -17,10 +17,17 @@ from rich.table import Table
 
 import scarce
 from scarce.envs import list_envs
-from scarce.estimators import ESTIMATORS
+from scarce.estimators import ESTIMATORS, check_estimator
 from scarce.exact import exact_value, trial_horizon
 from scarce.io import save_policy
-from scarce.learn import ALGORITHMS, DEFAULT_EXPLORE, EXPLORERS, TrialRecord, learn
+from scarce.learning import (
+    ALGORITHMS,
+    DEFAULT_EXPLORE,
+    EXPLORERS,
+    LearnConfig,
+    TrialRecord,
+    learn,
+)
 from scarce.policies import parse_policy
 from scarce.sampling import model_of
 
@@ -157,6 +164,10 @@ def learn_cmd(
     _choice("--estimator", estimator, ESTIMATORS)
     _choice("--algorithm", algorithm, ALGORITHMS)
     _choice("--explore", explore, EXPLORERS)
+    config = LearnConfig(
+        p_star=p_star, estimator=check_estimator(estimator), algorithm=algorithm,
+        restarts=restarts, lr=lr, explore=explore, explore_scale=explore_scale, lcb=lcb,
+    )  # fmt: skip
     options = {} if horizon is None else {"horizon": horizon}
     env = scarce.make(env_name, **options)
     n_obs, n_actions = _env_sizes(env)
@@ -189,11 +200,7 @@ def learn_cmd(
             value = "-" if r.exact_value is None else f"{r.exact_value:.4g}"
             progress.update(task, advance=1, estimate=r.estimate, ess=r.ess, value=value)
 
-        result = learn(
-            env, policy, samples, p_star=p_star, estimator=estimator, seed=seed,
-            algorithm=algorithm, restarts=restarts, lr=lr, callback=update, proxy=start,
-            explore=explore, explore_scale=explore_scale, lcb=lcb,
-        )  # fmt: skip
+        result = learn(env, policy, samples, config, seed=seed, callback=update, proxy=start)
     seconds = time.perf_counter() - t0
     model = model_of(env)
     steps = trial_horizon(model, horizon) if model is not None else horizon

@@ -18,7 +18,7 @@ log weight before exponentiating.
 
 from __future__ import annotations
 
-from typing import Literal, NamedTuple
+from typing import Literal, NamedTuple, cast
 
 import numpy as np
 from numba import njit
@@ -52,11 +52,11 @@ class EstimatorOutput(NamedTuple):
     ess: float
 
 
-def check_estimator(name: str) -> str:
+def check_estimator(name: str) -> EstimatorName:
     """``name`` if it is a known estimator, else a ``ValueError`` listing them."""
     if name not in ESTIMATORS:
         raise ValueError(f"unknown estimator {name!r}; choose one of {', '.join(ESTIMATORS)}")
-    return name
+    return cast(EstimatorName, name)
 
 
 def log_mixture_denominator(log_lik: ArrayLike) -> FloatArray:

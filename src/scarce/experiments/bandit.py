@@ -11,7 +11,7 @@ The WIS estimate of the policy with :math:`P(a_1) = p` is then
 
 from running sums only. :func:`bandit_curve` runs exactly the loop of
 :func:`scarce.learn` with its defaults for such problems (``UniformExplore``,
-keep every trial, :class:`scarce.learn.GridSearch`), drawing the same random
+keep every trial, :class:`scarce.learning.GridSearch`), drawing the same random
 numbers in the same order, in O(1) per trial instead of O(N). The tests
 check it against :func:`scarce.learn`.
 """
@@ -22,7 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from scarce.envs.model import TabularPOMDP
-from scarce.learn import first_near_max, is_one_dimensional
+from scarce.learning import first_near_max, is_one_dimensional
 from scarce.policies.fsc import FiniteStateController
 
 __all__ = ["bandit_curve", "supports_fast_bandit"]

@@ -32,8 +32,9 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from scarce.envs.registry import make
+from scarce.estimators import check_estimator
 from scarce.experiments.bandit import bandit_curve, supports_fast_bandit
-from scarce.learn import learn
+from scarce.learning import LearnConfig, learn
 from scarce.policies.fsc import parse_policy
 from scarce.sampling import model_of
 
@@ -67,7 +68,7 @@ class Row(NamedTuple):
 class Series:
     """One learning configuration on one problem (a line or a cell of a figure).
 
-    ``options`` are further :func:`scarce.learn` arguments; without an
+    ``options`` are further :class:`~scarce.LearnConfig` fields; without an
     ``explore`` entry a series uses the paper's uniform exploration.
     """
 
@@ -140,12 +141,12 @@ def run_one(series: Series, run: int, base_seed: int = 0) -> list[Row]:
     ):
         curve = bandit_curve(model, policy, series.samples, series.p_star, rng)
     else:
-        result = learn(
-            env, policy, series.samples, p_star=series.p_star, estimator=series.estimator,
-            seed=rng, algorithm=series.algorithm, restarts=series.restarts, lr=series.lr,
+        config = LearnConfig(
+            p_star=series.p_star, estimator=check_estimator(series.estimator),
+            algorithm=series.algorithm, restarts=series.restarts, lr=series.lr,
             exact_every=series.record_every, **options,
         )  # fmt: skip
-        curve = result.curve
+        curve = learn(env, policy, series.samples, config, seed=rng).curve
     return [
         Row(series.problem, series.series, series.p_star, run, int(n), float(curve[n - 1]))
         for n in ns

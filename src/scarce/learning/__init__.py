@@ -1,0 +1,66 @@
+r"""Learning from scarce experience: the ``learn`` loop and its three replaceable routines.
+
+* :mod:`~scarce.learning.pick_sample` — which policy to try next;
+* :mod:`~scarce.learning.add_data` — what to keep of each trial;
+* :mod:`~scarce.learning.optimize` — the new θ* from the stored trials;
+* :mod:`~scarce.learning.config` — :class:`LearnConfig`, every named option, validated;
+* :mod:`~scarce.learning.loop` — :func:`learn`, :func:`iter_learn` and their results.
+"""
+
+from scarce.learning.add_data import AddData, keep_all, keep_last
+from scarce.learning.config import ALGORITHMS, LearnConfig, LearnOptions, Routines
+from scarce.learning.loop import LearnResult, TrialRecord, iter_learn, learn
+from scarce.learning.optimize import (
+    FullOptimizer,
+    GradientStep,
+    GridSearch,
+    Optimize,
+    first_near_max,
+    is_one_dimensional,
+)
+from scarce.learning.pick_sample import (
+    DEFAULT_EXPLORE,
+    EXPLORERS,
+    CoordinateExplore,
+    LocalExplore,
+    MixedExplore,
+    MixtureExplore,
+    PickSample,
+    RowExplore,
+    ScheduledExplore,
+    Stateful,
+    UniformExplore,
+    explorer,
+)
+
+__all__ = [
+    "ALGORITHMS",
+    "DEFAULT_EXPLORE",
+    "EXPLORERS",
+    "AddData",
+    "CoordinateExplore",
+    "FullOptimizer",
+    "GradientStep",
+    "GridSearch",
+    "LearnConfig",
+    "LearnOptions",
+    "LearnResult",
+    "LocalExplore",
+    "MixedExplore",
+    "MixtureExplore",
+    "Optimize",
+    "PickSample",
+    "Routines",
+    "RowExplore",
+    "ScheduledExplore",
+    "Stateful",
+    "TrialRecord",
+    "UniformExplore",
+    "explorer",
+    "first_near_max",
+    "is_one_dimensional",
+    "iter_learn",
+    "keep_all",
+    "keep_last",
+    "learn",
+]

@@ -1,0 +1,138 @@
+r"""One validated configuration of the learn loop, shared by ``learn``, ``iter_learn``,
+the CLI and the sweeps.
+
+:class:`LearnConfig` holds every named option of :func:`scarce.learn` and
+checks them when it is built; :meth:`LearnConfig.routines` turns it into the
+loop's three routines (fresh instances for each run).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+from typing import NamedTuple, TypedDict
+
+from scarce._validate import check_positive, check_positive_int, check_probability
+from scarce.estimators import PER_DECISION, EstimatorName, check_estimator
+from scarce.learning.add_data import AddData, keep_all, keep_last
+from scarce.learning.optimize import (
+    FullOptimizer,
+    GradientStep,
+    GridSearch,
+    Optimize,
+    is_one_dimensional,
+)
+from scarce.learning.pick_sample import (
+    DEFAULT_EXPLORE,
+    MixtureExplore,
+    PickSample,
+    UniformExplore,
+    explorer,
+)
+from scarce.policies.fsc import FiniteStateController
+
+__all__ = ["ALGORITHMS", "LearnConfig", "LearnOptions", "Routines"]
+
+#: ``algorithm=`` names: the paper's proxy learner and two REINFORCE baselines.
+ALGORITHMS: tuple[str, ...] = ("proxy", "reinforce", "reinforce-explore")
+
+
+class Routines(NamedTuple):
+    """The loop's routines for one run, and the estimator the proxy uses."""
+
+    pick_sample: PickSample
+    add_data: AddData
+    optimize: Optimize
+    estimator: EstimatorName
+
+
+@dataclass(frozen=True)
+class LearnConfig:
+    r"""Every named option of the learn loop, validated on construction.
+
+    ``p_star``: probability of trying θ* (None: the strategy's default, see
+    :func:`scarce.learning.explorer`); ``estimator``: ``wis`` (the paper's),
+    ``is``, ``pdis`` or ``pdwis``; ``algorithm``: ``proxy`` (the paper's),
+    ``reinforce`` or ``reinforce-explore`` (these two use ``is``);
+    ``restarts``, ``max_iter``, ``tol``: random restarts, L-BFGS iterations and
+    relative tolerance of each optimisation; ``lr``, ``baseline``: REINFORCE's
+    step size and running-mean baseline; ``explore``, ``explore_scale``:
+    ``pick_sample`` by name and the logit noise of local trials; ``lcb``: λ of
+    the lower-confidence-bound optimiser (maximise WIS − λ·se); ``horizon``:
+    steps per trial (None: the model's); ``exact_every``: record θ*'s exact
+    value after every ``exact_every``-th trial (and the last).
+    """
+
+    p_star: float | None = None
+    estimator: EstimatorName = "wis"
+    algorithm: str = "proxy"
+    restarts: int = 2
+    max_iter: int = 60
+    tol: float = 1e-8
+    lr: float = 0.1
+    baseline: bool = True
+    explore: str = DEFAULT_EXPLORE
+    explore_scale: float = 1.0
+    lcb: float = 0.0
+    horizon: int | None = None
+    exact_every: int = 1
+
+    def __post_init__(self) -> None:
+        if self.p_star is not None:
+            check_probability("p_star", self.p_star)
+        check_estimator(self.estimator)
+        if self.algorithm not in ALGORITHMS:
+            raise ValueError(
+                f"unknown algorithm {self.algorithm!r}; choose one of {', '.join(ALGORITHMS)}"
+            )
+        if self.lcb and self.estimator in PER_DECISION:
+            raise ValueError(
+                f"lcb needs a full-history estimator ('is' or 'wis'), not {self.estimator!r}"
+            )
+        check_positive_int("exact_every", self.exact_every)
+        if self.horizon is not None:
+            check_positive_int("horizon", self.horizon)
+        check_positive("lr", self.lr)
+        # the routines check the rest (restarts, max_iter, tol, lcb, explore, scale)
+        self.routines(None)
+
+    def routines(self, policy: FiniteStateController | None) -> Routines:
+        """Fresh (pick_sample, add_data, optimize, estimator) for one run on ``policy``.
+
+        One-dimensional policy spaces (the bandits) are optimised by
+        :class:`~scarce.learning.GridSearch`.
+        """
+        if self.algorithm == "proxy":
+            optimizer: Optimize = FullOptimizer(
+                self.restarts, self.max_iter, tol=self.tol, lcb=self.lcb
+            )
+            if policy is not None and is_one_dimensional(policy):
+                optimizer = GridSearch()
+            pick = explorer(self.explore, p_star=self.p_star, scale=self.explore_scale)
+            return Routines(pick, keep_all, optimizer, self.estimator)
+        step = GradientStep(self.lr, self.baseline)
+        if self.algorithm == "reinforce":
+            return Routines(UniformExplore(1.0), keep_last, step, "is")
+        mix = MixtureExplore(0.5 if self.p_star is None else self.p_star)
+        return Routines(mix, keep_last, step, "is")
+
+
+class LearnOptions(TypedDict, total=False):
+    """The keyword arguments of :func:`scarce.learn` that make a :class:`LearnConfig`."""
+
+    p_star: float | None
+    estimator: EstimatorName
+    algorithm: str
+    restarts: int
+    max_iter: int
+    tol: float
+    lr: float
+    baseline: bool
+    explore: str
+    explore_scale: float
+    lcb: float
+    horizon: int | None
+    exact_every: int
+
+
+#: The names :class:`LearnOptions` must list (a test keeps the two in step).
+CONFIG_FIELDS: tuple[str, ...] = tuple(f.name for f in fields(LearnConfig))

@@ -1,0 +1,290 @@
+r"""The ``learn`` loop (paper §3, Table ``learn``; DESIGN §1) and its results.
+
+.. code-block:: text
+
+    learn(N):  D = (), θ* = random policy
+               for i in 1..N:
+                   θ  = pick_sample(D, θ*)
+                   R,h = sample(θ)
+                   D  = add_data(D, (θ, R, h))
+                   θ* = optimize(D, θ*)
+
+``algorithm="reinforce"`` is Williams' REINFORCE: pick θ*, keep the newest
+trial only, one IS-gradient step of decreasing size. ``"reinforce-explore"``
+is Meuleau et al.'s variant: the trial comes from a mixture of θ* and a random
+policy and the step is corrected by the likelihood ratio. Offline learning
+(no trials, a proxy of logged data) is the same loop stopped after its first
+optimisation.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from typing import Any, Unpack
+
+import gymnasium as gym
+import numpy as np
+from threadpoolctl import threadpool_limits
+
+from scarce._types import FloatArray
+from scarce._validate import check_non_negative_int
+from scarce.envs.model import TabularPOMDP
+from scarce.envs.registry import check_discrete
+from scarce.exact import exact_value, trial_horizon
+from scarce.learning.add_data import AddData
+from scarce.learning.config import LearnConfig, LearnOptions
+from scarce.learning.optimize import Optimize
+from scarce.learning.pick_sample import PickSample, Stateful
+from scarce.policies.fsc import FiniteStateController
+from scarce.proxy import Estimate, Proxy
+from scarce.sampling import model_of, sample
+
+__all__ = ["LearnResult", "TrialRecord", "iter_learn", "learn"]
+
+
+@dataclass(frozen=True)
+class TrialRecord:
+    """What happened at trial ``i`` (1-based) of a learn run.
+
+    ``theta``: parameters of the policy tried; ``ret``: its return;
+    ``exploit``: whether ``pick_sample`` chose θ*; ``theta_star``: the best
+    policy after optimising; ``estimate``/``ess``: the proxy's estimate of it;
+    ``exact_value``: its true value when the environment has a model, else
+    None — over the trials' horizon, the basis of ``estimate`` too.
+    """
+
+    i: int
+    theta: FloatArray
+    ret: float
+    exploit: bool
+    theta_star: FloatArray
+    estimate: float
+    ess: float
+    exact_value: float | None
+    seconds: float
+
+
+@dataclass(frozen=True)
+class LearnResult:
+    """Outcome of :func:`learn`: the final θ*, its estimate and value, and every trial."""
+
+    theta: FloatArray
+    estimate: float
+    ess: float
+    exact_value: float | None
+    records: tuple[TrialRecord, ...]
+    policy: FiniteStateController
+    algorithm: str
+    seconds: float
+
+    @property
+    def curve(self) -> FloatArray:
+        """Exact value of θ* after each trial, shape ``(N,)`` (NaN without a model)."""
+        return np.array([np.nan if r.exact_value is None else r.exact_value for r in self.records])
+
+    @property
+    def returns(self) -> FloatArray:
+        """Return of each trial, shape ``(N,)``."""
+        return np.array([r.ret for r in self.records])
+
+
+def check_sizes(
+    env: gym.Env[Any, Any] | TabularPOMDP, policy: FiniteStateController
+) -> TabularPOMDP | None:
+    """The model behind ``env`` (or None), after checking the policy's sizes against it."""
+    model = model_of(env)
+    if model is not None:
+        n_obs, n_act = model.n_observations, model.n_actions
+    else:
+        assert not isinstance(env, TabularPOMDP)
+        n_obs, n_act = check_discrete(env)
+    if (policy.n_obs, policy.n_actions) != (n_obs, n_act):
+        raise ValueError(
+            f"policy sizes (O={policy.n_obs}, A={policy.n_actions}) do not match the "
+            f"environment (O={n_obs}, A={n_act})"
+        )
+    return model
+
+
+class _Run:
+    """One run of the loop: its routines, data, θ* and generator."""
+
+    def __init__(
+        self,
+        env: gym.Env[Any, Any],
+        policy: FiniteStateController,
+        config: LearnConfig,
+        rng: np.random.Generator,
+        pick_sample: PickSample | None,
+        add_data: AddData | None,
+        optimize: Optimize | None,
+        proxy: Proxy | None,
+    ) -> None:
+        self.model = check_sizes(env, policy)
+        if proxy is not None and proxy.policy != policy:
+            raise ValueError("the proxy's policy class differs from the policy being learned")
+        routines = config.routines(policy)
+        self.pick = pick_sample or routines.pick_sample
+        self.add = add_data or routines.add_data
+        self.opt = optimize or routines.optimize
+        for routine in (self.pick, self.add, self.opt):
+            if isinstance(routine, Stateful):
+                routine.reset()
+        self.env, self.policy, self.config, self.rng = env, policy, config, rng
+        self.data = proxy if proxy is not None else Proxy(policy, routines.estimator)
+        self.theta_star = policy.random_params(rng)
+        self.estimate: Estimate | None = None
+        self._known: tuple[bytes, float] | None = None  # θ* often survives a trial
+
+    def start(self) -> None:
+        """Optimise on the stored trials, if any (offline learning stops here)."""
+        if len(self.data):
+            self.theta_star, self.estimate = self.opt(self.data, self.theta_star, 0, self.rng)
+
+    def exact(self, theta: FloatArray) -> float | None:
+        """Exact value of ``theta`` over the trials' horizon (None without a model)."""
+        if self.model is None:
+            return None
+        key = theta.tobytes()
+        if self._known is None or self._known[0] != key:
+            steps = trial_horizon(self.model, self.config.horizon)
+            value = exact_value(self.model, self.policy.probabilities(theta), steps)
+            self._known = (key, value)
+        return self._known[1]
+
+    def trial(self, i: int, last: bool) -> TrialRecord:
+        """Trial ``i``: pick, sample, add, optimise."""
+        t0 = time.perf_counter()
+        theta, exploit = self.pick(self.policy, self.data, self.theta_star, i, self.rng)
+        episode = sample(self.env, self.policy, theta, self.rng, horizon=self.config.horizon)
+        self.data = self.add(self.data, theta, episode)
+        self.theta_star, est = self.opt(self.data, self.theta_star, i, self.rng)
+        self.estimate = est
+        due = i % self.config.exact_every == 0 or last
+        exact = self.exact(self.theta_star) if due else None
+        return TrialRecord(
+            i, theta, episode.ret, exploit, self.theta_star.copy(), est.value, est.ess, exact,
+            time.perf_counter() - t0,
+        )  # fmt: skip
+
+
+def _make_run(
+    env: gym.Env[Any, Any],
+    policy: FiniteStateController,
+    n_samples: int,
+    config: LearnConfig | None,
+    options: LearnOptions,
+    seed: int | np.random.Generator,
+    pick_sample: PickSample | None,
+    add_data: AddData | None,
+    optimize: Optimize | None,
+    proxy: Proxy | None,
+) -> _Run:
+    check_non_negative_int("n_samples", n_samples)
+    if config is not None and options:
+        raise ValueError(
+            f"pass either config or keyword options, not both (got {', '.join(sorted(options))})"
+        )
+    cfg = config if config is not None else LearnConfig(**options)
+    rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+    return _Run(env, policy, cfg, rng, pick_sample, add_data, optimize, proxy)
+
+
+def _trials(run: _Run, n_samples: int) -> Iterator[TrialRecord]:
+    # The loop's matrix products are tiny: BLAS threads only add overhead and,
+    # in parallel sweeps, oversubscribe the cores.
+    with threadpool_limits(limits=1, user_api="blas"):
+        run.start()
+        for i in range(1, n_samples + 1):
+            yield run.trial(i, i == n_samples)
+
+
+def iter_learn(
+    env: gym.Env[Any, Any],
+    policy: FiniteStateController,
+    n_samples: int,
+    config: LearnConfig | None = None,
+    *,
+    seed: int | np.random.Generator = 0,
+    pick_sample: PickSample | None = None,
+    add_data: AddData | None = None,
+    optimize: Optimize | None = None,
+    proxy: Proxy | None = None,
+    **options: Unpack[LearnOptions],
+) -> Iterator[TrialRecord]:
+    r"""Run the learn loop, yielding a :class:`TrialRecord` after every trial.
+
+    Arguments are checked when it is called; the trials run as the returned
+    iterator is consumed.
+
+    Parameters
+    ----------
+    env:
+        A Gymnasium environment with ``Discrete`` spaces (tabular models run in
+        compiled code and report exact values of θ*).
+    policy:
+        The policy class searched.
+    n_samples:
+        Number of trials N in the environment.
+    config, options:
+        A :class:`~scarce.learning.LearnConfig`, or its fields as keywords
+        (``p_star``, ``estimator``, ``algorithm``, ``restarts``, ``max_iter``,
+        ``tol``, ``lr``, ``baseline``, ``explore``, ``explore_scale``, ``lcb``,
+        ``horizon``, ``exact_every``; see :class:`~scarce.learning.LearnConfig`).
+        An unknown keyword is a ``TypeError``.
+    seed:
+        Seed or generator; everything random is drawn from it.
+    pick_sample, add_data, optimize:
+        Replace the algorithm's routines (stateful ones are reset first).
+    proxy:
+        Start from stored trials (logged data); a new empty proxy by default.
+    """
+    run = _make_run(env, policy, n_samples, config, options, seed, pick_sample, add_data,
+                    optimize, proxy)  # fmt: skip
+    return _trials(run, int(n_samples))
+
+
+def learn(
+    env: gym.Env[Any, Any],
+    policy: FiniteStateController,
+    n_samples: int,
+    config: LearnConfig | None = None,
+    *,
+    seed: int | np.random.Generator = 0,
+    pick_sample: PickSample | None = None,
+    add_data: AddData | None = None,
+    optimize: Optimize | None = None,
+    proxy: Proxy | None = None,
+    callback: Callable[[TrialRecord], None] | None = None,
+    **options: Unpack[LearnOptions],
+) -> LearnResult:
+    """Run the learn loop to the end; see :func:`iter_learn` for the parameters.
+
+    ``callback`` is called with each :class:`TrialRecord` (for progress bars).
+    With ``n_samples=0`` and a ``proxy`` of logged trials, learning is purely
+    offline: the loop's first optimisation of the proxy, no new trials.
+    """
+    t0 = time.perf_counter()
+    run = _make_run(env, policy, n_samples, config, options, seed, pick_sample, add_data,
+                    optimize, proxy)  # fmt: skip
+    if n_samples == 0 and not len(run.data):
+        raise ValueError("n_samples must be >= 1 to learn anything (or pass logged trials)")
+    records = []
+    for record in _trials(run, int(n_samples)):
+        records.append(record)
+        if callback is not None:
+            callback(record)
+    if records:
+        last = records[-1]
+        theta, estimate, ess, exact = last.theta_star, last.estimate, last.ess, last.exact_value
+    else:
+        assert run.estimate is not None
+        theta, estimate, ess = run.theta_star, run.estimate.value, run.estimate.ess
+        with threadpool_limits(limits=1, user_api="blas"):
+            exact = run.exact(theta)
+    return LearnResult(
+        theta, estimate, ess, exact, tuple(records), policy, run.config.algorithm,
+        time.perf_counter() - t0,
+    )  # fmt: skip

@@ -1,0 +1,211 @@
+r"""``optimize``: the new θ* from the stored trials (paper §3, Table ``learn``).
+
+:class:`FullOptimizer` optimises the proxy estimate fully (L-BFGS-B from the
+previous θ*, the best trial's behaviour policy and random restarts), as the
+paper does; :class:`GridSearch` is exhaustive over one-dimensional policy
+spaces (the bandits); :class:`GradientStep` is REINFORCE's single step.
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+from scipy.optimize import minimize
+
+from scarce._types import FloatArray
+from scarce._validate import check_non_negative_int, check_positive, check_positive_int
+from scarce.policies.fsc import FiniteStateController
+from scarce.proxy import Estimate, Proxy
+
+__all__ = [
+    "FullOptimizer",
+    "GradientStep",
+    "GridSearch",
+    "Optimize",
+    "first_near_max",
+    "is_one_dimensional",
+]
+
+
+class Optimize(Protocol):
+    """``optimize``: the new θ* and the proxy's estimate of it."""
+
+    def __call__(
+        self, proxy: Proxy, theta_star: FloatArray, i: int, rng: np.random.Generator
+    ) -> tuple[FloatArray, Estimate]: ...
+
+
+@dataclass(frozen=True)
+class FullOptimizer:
+    r"""Full optimisation of the proxy estimate (paper §3): L-BFGS-B on the logits.
+
+    Starts from the previous θ*, from the behaviour policy of the best return
+    seen, and from ``restarts`` uniformly random policies; the best estimate
+    wins (the previous θ* is kept unless beaten). Each climb stops after
+    ``max_iter`` iterations or when an iteration gains less than ``tol``
+    relative to the estimate (scipy's ``ftol``). Logits are boxed to
+    ``[-logit_bound, logit_bound]`` so near-deterministic policies stay finite.
+
+    A candidate replaces θ* if its estimate is higher by more than
+    ``improvement × max(1, |estimate of θ*|)``, or, within that margin, if it
+    puts more absolute weight on the data (larger ``log_mean_weight``). The WIS
+    estimate has plateaus — every policy that reproduces the best stored
+    trajectories, however unlikely in absolute terms, scores their return —
+    and comparing raw estimates lets rounding noise walk θ* along them to
+    policies that are far worse in truth; the tie-break walks towards the
+    policies that reproduce those trajectories most reliably.
+
+    Two guards against the other failure mode of WIS, an estimate that rests
+    on one or two trajectories (paper §6):
+
+    * ``lcb`` = λ > 0 maximises the lower confidence bound
+      :math:`\hat V - \lambda\,\widehat{se}` instead of :math:`\hat V`
+      (:func:`scarce.estimators.standard_error`); λ = 0 is the paper's optimiser;
+    * ``min_ess`` (off by default): a candidate must also have an effective
+      sample size of at least ``min(min_ess, ESS of θ*)``.
+    """
+
+    restarts: int = 2
+    max_iter: int = 60
+    logit_bound: float = 10.0
+    tol: float = 1e-8
+    min_ess: float = 0.0
+    improvement: float = 1e-6
+    lcb: float = 0.0
+
+    def __post_init__(self) -> None:
+        check_non_negative_int("restarts", self.restarts)
+        check_positive_int("max_iter", self.max_iter)
+        check_positive("logit_bound", self.logit_bound)
+        if not 0 < self.tol < 1:
+            raise ValueError(f"tol must be in (0, 1), got {self.tol!r}")
+        if not self.lcb >= 0:
+            raise ValueError(f"lcb must be >= 0, got {self.lcb!r}")
+
+    def __call__(
+        self, proxy: Proxy, theta_star: FloatArray, i: int, rng: np.random.Generator
+    ) -> tuple[FloatArray, Estimate]:
+        policy = proxy.policy
+        b = self.logit_bound
+        starts = [np.clip(theta_star, -b, b)]
+        returns = proxy.experience.returns
+        if len(returns):
+            best = proxy.behaviour_thetas[int(np.argmax(returns))]
+            # logged trials (NaN rows) have no parameters to start from
+            if np.all(np.isfinite(best)) and not np.array_equal(best, theta_star):
+                starts.append(np.clip(best, -b, b))
+        starts += [np.clip(policy.random_params(rng), -b, b) for _ in range(self.restarts)]
+        # the old (lo, hi) form: scipy converts a Bounds object to it element by element
+        bounds = [(-b, b)] * policy.n_params
+
+        lam = self.lcb
+
+        def objective(x: FloatArray) -> tuple[float, FloatArray]:
+            est = proxy.evaluate(x, lcb=lam)
+            return -est.lower_bound(lam), -est.gradient
+
+        best_theta = starts[0]
+        best_est = proxy.evaluate(best_theta, gradient=False)
+        ess_floor = min(self.min_ess, best_est.ess)
+        for x0 in starts:
+            res = minimize(
+                objective, x0, jac=True, method="L-BFGS-B", bounds=bounds,
+                options={"maxiter": self.max_iter, "ftol": self.tol, "gtol": 1e-10},
+            )  # fmt: skip
+            theta = np.asarray(res.x, dtype=np.float64)
+            est = proxy.evaluate(theta, gradient=False)
+            top, new = best_est.lower_bound(lam), est.lower_bound(lam)
+            margin = self.improvement * max(1.0, abs(top))
+            better = new > top + margin or (
+                new >= top - margin and est.log_mean_weight > best_est.log_mean_weight + 1e-9
+            )
+            if better and est.ess >= ess_floor:
+                best_theta, best_est = theta, est
+        return best_theta, proxy.evaluate(best_theta)
+
+
+@dataclass(frozen=True)
+class GridSearch:
+    """Exhaustive optimisation for one-dimensional policy spaces (one observation, two actions).
+
+    The policy is then one number p = P(a1) in [ε/2, 1 − ε/2]; the proxy is
+    evaluated on ``points`` evenly spaced values including both ends, and the
+    first point within ``1e-9 × max(1, |best|)`` of the best value wins (so a
+    flat estimate gives the lowest p, not a point picked by rounding noise).
+    For horizon-1 problems (the paper's bandits) the WIS estimate is a ratio
+    of functions linear in p, so its maximum lies at an end and the search is
+    exact.
+    """
+
+    points: int = 101
+
+    def __call__(
+        self, proxy: Proxy, theta_star: FloatArray, i: int, rng: np.random.Generator
+    ) -> tuple[FloatArray, Estimate]:
+        policy = proxy.policy
+        if not is_one_dimensional(policy):
+            raise ValueError("GridSearch needs a one-observation, two-action reactive policy")
+        thetas = _grid(policy, self.points)
+        values = proxy.values(thetas)
+        best = first_near_max(values)
+        return thetas[best], proxy.evaluate(thetas[best])
+
+
+def first_near_max(values: FloatArray, rtol: float = 1e-9) -> int:
+    """Index of the first value within ``rtol × max(1, |max|)`` of the maximum."""
+    top = float(np.max(values))
+    return int(np.flatnonzero(values >= top - rtol * max(1.0, abs(top)))[0])
+
+
+@functools.lru_cache(maxsize=16)
+def _grid(policy: FiniteStateController, points: int) -> FloatArray:
+    lo = policy.min_probability
+    p = np.linspace(lo, 1 - lo, points)
+    grid = np.stack([policy.params(np.array([[q, 1 - q]])) for q in p])
+    grid.setflags(write=False)
+    return grid
+
+
+def is_one_dimensional(policy: FiniteStateController) -> bool:
+    """True for a reactive policy with one observation and two actions (the bandits)."""
+    return policy.n_memory == 1 and policy.n_obs == 1 and policy.n_actions == 2
+
+
+@dataclass
+class GradientStep:
+    r"""One step of gradient ascent on the IS estimate (REINFORCE's ``optimize``).
+
+    Step size :math:`\text{lr} / \sqrt{i}`. With ``baseline`` the returns are
+    centred on the running mean of all returns seen so far in the run, which
+    lowers the variance without biasing the gradient. The returns seen are
+    state: :func:`scarce.learn` calls :meth:`reset` at the start of every run.
+    """
+
+    lr: float = 0.1
+    baseline: bool = True
+    _history: list[float] = field(default_factory=list, init=False, compare=False, repr=False)
+
+    def __post_init__(self) -> None:
+        check_positive("lr", self.lr)
+
+    def reset(self) -> None:
+        """Forget the returns seen (a new run starts)."""
+        self._history = []
+
+    def __call__(
+        self, proxy: Proxy, theta_star: FloatArray, i: int, rng: np.random.Generator
+    ) -> tuple[FloatArray, Estimate]:
+        exp = proxy.experience
+        self._history.extend(float(r) for r in exp.returns[-1:])
+        b = float(np.mean(self._history[:-1])) if self.baseline and len(self._history) > 1 else 0.0
+        est = proxy.evaluate(theta_star)
+        # IS weight of each stored trial for θ*: Φ(h|θ*) / Φ'(h)
+        w = np.exp(proxy.log_weights(theta_star))
+        grad = proxy.score(theta_star, w * (exp.returns - b) / len(exp))
+        step = self.lr / np.sqrt(i)
+        return theta_star + step * grad, Estimate(
+            est.value, grad, est.ess, est.n, est.log_mean_weight
+        )
