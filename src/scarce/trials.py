@@ -1,0 +1,505 @@
+r"""Stored trials: buffers, de-duplication and the cached mixture denominators (paper §3).
+
+Every trial is kept with the parameters of the policy that produced it. The
+mixture (balance-heuristic) denominator
+:math:`\log\Phi'_i = \log \frac1N \sum_j \Phi(h_i|\theta_j)` does not depend on
+the policy being evaluated, so it is cached and updated when trials arrive:
+the new history under every stored policy and every stored history under the
+new policy — O(N) likelihood evaluations per added trial, never N × N.
+Identical behaviour parameters are stored once with a multiplicity, and so
+are identical histories (the likelihood of a history depends only on its
+observations and actions), so estimation costs one pass over the distinct
+histories. Exploitation trials of a near-deterministic policy in a
+deterministic problem repeat exactly, so this often saves a third or more.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from scarce._types import FloatArray
+from scarce.experience import PAD, Episode, Experience
+from scarce.policies.fsc import FiniteStateController
+from scarce.policies.likelihood import (
+    DistinctHistories,
+    EncodedHistories,
+    encode,
+    log_likelihood_matrix,
+    uses_counts,
+)
+
+__all__ = ["TrialStore"]
+
+
+class _Rows:
+    """A growable 2-D (or 1-D) array: amortised O(1) appends of row blocks."""
+
+    def __init__(self, width: int | None, dtype: type, fill: float) -> None:
+        self.width = width
+        self.dtype = dtype
+        self.fill = fill
+        shape = (8,) if width is None else (8, width)
+        self.buf: np.ndarray = np.full(shape, fill, dtype=dtype)
+        self.n = 0
+
+    def view(self) -> np.ndarray:
+        return self.buf[: self.n]
+
+    def widen(self, width: int) -> None:
+        assert self.width is not None
+        if width <= self.width:
+            return
+        new: np.ndarray = np.full((self.buf.shape[0], width), self.fill, dtype=self.dtype)
+        new[:, : self.width] = self.buf
+        self.buf, self.width = new, width
+
+    def append(self, rows: np.ndarray) -> None:
+        k = rows.shape[0]
+        if self.n + k > self.buf.shape[0]:
+            cap = max(2 * self.buf.shape[0], self.n + k)
+            shape = (cap,) if self.width is None else (cap, self.width)
+            new: np.ndarray = np.full(shape, self.fill, dtype=self.dtype)
+            new[: self.n] = self.buf[: self.n]
+            self.buf = new
+        if self.width is None:
+            self.buf[self.n : self.n + k] = rows
+        else:
+            self.buf[self.n : self.n + k, : rows.shape[1]] = rows
+        self.n += k
+
+
+class TrialStore:
+    r"""Every stored trial, de-duplicated, with the cached mixture denominators.
+
+    Parameters
+    ----------
+    policy:
+        The policy class that produced the trials (behaviour parameters live
+        in its parameter space) and whose likelihoods are cached.
+    per_decision:
+        Also keep per-prefix mixture denominators (for ``pdis``/``pdwis``);
+        otherwise identical histories are stored once.
+
+    The proxy (:class:`scarce.Proxy`) estimates from it; it is a separate
+    object so that what is stored and how it is weighed stay apart.
+    """
+
+    def __init__(self, policy: FiniteStateController, per_decision: bool = False) -> None:
+        if not isinstance(policy, FiniteStateController):
+            raise TypeError("policy must be a ReactivePolicy or FiniteStateController")
+        self.policy = policy
+        self._per_decision = bool(per_decision)
+        self._counts = uses_counts(policy)
+        self._discount: float | None = None
+        self._t = 0
+        self._obs = _Rows(0, np.int64, PAD)
+        self._act = _Rows(0, np.int64, PAD)
+        self._mem = _Rows(1, np.int64, PAD)
+        self._rew = _Rows(0, np.float64, 0.0)
+        self._disc_rew = _Rows(0, np.float64, 0.0)
+        self._index = _Rows(0, np.int64, -1)
+        self._block = _Rows(0, np.int64, -1)
+        width = policy.n_params if self._counts else policy.n_obs * policy.n_actions
+        self._counts_rows = _Rows(width, np.float64, 0.0)  # choice or (o, a) counts
+        self._lengths = _Rows(None, np.int64, 0)
+        self._returns = _Rows(None, np.float64, 0.0)
+        self._behaviour = _Rows(None, np.int64, 0)
+        self._log_sum = _Rows(None, np.float64, -np.inf)  # log sum_u n_u Phi(h_i|theta_u)
+        self._log_sum_prefix = _Rows(0, np.float64, -np.inf)
+        # logged trials: their own behaviour log-likelihoods (NaN for scarce's trials)
+        self._fixed_den = _Rows(None, np.float64, np.nan)
+        self._fixed_den_prefix = _Rows(0, np.float64, np.nan)
+        self._n_mix = 0
+        self._n_fixed = 0
+        self._thetas = _Rows(policy.n_params, np.float64, 0.0)
+        self._multiplicity: list[int] = []
+        self._lookup: dict[bytes, int] = {}
+        self._alpha_buf: FloatArray | None = None
+        # Distinct histories (marginal-memory, full-history estimators): the
+        # likelihood passes run over these and are scattered to the N trials.
+        self._dedup = not self._counts and not self._per_decision
+        self._ublock = _Rows(0, np.int64, -1)
+        self._ulengths = _Rows(None, np.int64, 0)
+        self._ucounts = _Rows(policy.n_obs * policy.n_actions, np.float64, 0.0)
+        self._hid = _Rows(None, np.int64, 0)
+        self._hkeys: dict[bytes, int] = {}
+
+    # ------------------------------------------------------------- queries
+    def __len__(self) -> int:
+        return self._lengths.n
+
+    def __repr__(self) -> str:
+        return (
+            f"TrialStore({self.policy.describe()}, n={len(self)}, "
+            f"distinct behaviour policies={self.n_behaviour_policies}, "
+            f"distinct histories={self.n_distinct_histories})"
+        )
+
+    @property
+    def per_decision(self) -> bool:
+        """Whether per-prefix denominators are kept (per-decision estimators)."""
+        return self._per_decision
+
+    @property
+    def uses_counts(self) -> bool:
+        """Whether likelihoods are linear in choice counts (reactive policies)."""
+        return self._counts
+
+    @property
+    def n_behaviour_policies(self) -> int:
+        """Number of distinct behaviour parameters stored."""
+        return len(self._multiplicity)
+
+    @property
+    def returns(self) -> FloatArray:
+        """Return of each stored trial, ``(N,)`` (a read-only view)."""
+        return _readonly(self._returns.view())
+
+    @property
+    def discounted_rewards(self) -> FloatArray:
+        r"""``γ^t r_t`` of each stored trial, ``(N, T)`` (a read-only view)."""
+        return _readonly(self._disc_rew.view())
+
+    @property
+    def experience(self) -> Experience:
+        """The stored trials as one :class:`Experience` (a copy)."""
+        if len(self) == 0:
+            return Experience.empty(self._discount or 1.0)
+        return Experience(
+            self._obs.view().copy(), self._act.view().copy(), self._rew.view().copy(),
+            self._mem.view().copy(), self._lengths.view().copy(), self._returns.view().copy(),
+            self._discount or 1.0,
+        )  # fmt: skip
+
+    @property
+    def behaviour_thetas(self) -> FloatArray:
+        """Parameters of the policy that produced each stored trial, shape ``(N, P)``.
+
+        Rows of logged trials (:meth:`extend_logged`) are NaN.
+        """
+        ids = self._behaviour.view()
+        out = np.full((len(ids), self.policy.n_params), np.nan)
+        mine = ids >= 0
+        out[mine] = self._thetas.view()[ids[mine]]
+        return out
+
+    @property
+    def n_distinct_histories(self) -> int:
+        """Number of histories the likelihood passes run over (distinct ones, when deduplicated)."""
+        return self._ulengths.n if self._dedup else len(self)
+
+    @property
+    def distinct_thetas(self) -> FloatArray:
+        """The distinct behaviour parameters, shape ``(U, P)``."""
+        return self._thetas.view().copy()
+
+    def workspace(self) -> FloatArray | None:
+        """A reusable (N, T+1, M) buffer for the forward pass (marginal path only)."""
+        if self._counts:
+            return None
+        rows = self._ulengths.n if self._dedup else len(self)
+        shape = (rows, self._t + 1, self.policy.n_memory)
+        buf = self._alpha_buf
+        if buf is None or buf.shape[1:] != shape[1:] or buf.shape[0] < shape[0]:
+            cap = max(shape[0], 2 * (buf.shape[0] if buf is not None else 0))
+            buf = np.empty((cap, *shape[1:]))
+            self._alpha_buf = buf
+        return buf[: shape[0]]
+
+    def encoded(self) -> EncodedHistories:
+        """The histories the likelihood passes run over (the distinct ones if deduplicated)."""
+        if self._dedup:
+            return EncodedHistories(
+                self._ublock.view(), self._ulengths.view(), None, self._ucounts.view()
+            )
+        return EncodedHistories(
+            self._block.view(), self._lengths.view(),
+            self._index.view() if self._counts else None, self._counts_rows.view(),
+        )  # fmt: skip
+
+    def distinct_histories(self) -> DistinctHistories:
+        """The distinct histories and each trial's row among them (marginal path, no prefix)."""
+        assert self._dedup
+        return DistinctHistories(
+            self._ublock.view(), self._ulengths.view(), self._ucounts.view(), self._hid.view()
+        )
+
+    def choice_counts(self) -> FloatArray:
+        """Choice counts of each trial, ``(N, P)`` (counts path)."""
+        return self._counts_rows.view()
+
+    def _history_index(self) -> np.ndarray | None:
+        """Row of :meth:`_encoded` holding each trial's history, ``(N,)``; None without dedup."""
+        return self._hid.view() if self._dedup else None
+
+    def scatter(self, per_row: FloatArray) -> FloatArray:
+        """Values per row of :meth:`_encoded` → values per trial."""
+        hid = self._history_index()
+        return per_row if hid is None else per_row[hid]
+
+    def gather(self, coef: FloatArray) -> FloatArray:
+        """Coefficients per trial → summed per row of :meth:`_encoded`."""
+        hid = self._history_index()
+        if hid is None:
+            return coef
+        return np.bincount(hid, weights=coef, minlength=self._ulengths.n).astype(np.float64)
+
+    # ------------------------------------------------------------- updates
+    def add(self, theta: ArrayLike, episode: Episode | Experience) -> None:
+        """Store one trial produced by the policy ``theta``."""
+        theta = self.policy.check_theta(theta)
+        if isinstance(episode, Episode):
+            exp = Experience.from_episodes([episode])
+        elif isinstance(episode, Experience):
+            exp = episode
+        else:
+            raise TypeError("episode must be an Episode (or an Experience of one trial)")
+        if len(exp) != 1:
+            raise ValueError(f"add takes one trial, got {len(exp)}; use extend for many")
+        self.extend(theta[None, :], exp)
+
+    def extend(self, thetas: ArrayLike, experience: Experience) -> None:
+        """Store trials ``experience`` produced by ``thetas``.
+
+        ``thetas`` has shape ``(K, P)`` (one row per trial) or ``(P,)`` (one
+        policy produced them all).
+
+        All input is checked before anything is stored: a rejected call leaves
+        the proxy unchanged.
+        """
+        if not isinstance(experience, Experience):
+            raise TypeError("experience must be a scarce.Experience")
+        k = len(experience)
+        th = np.asarray(thetas, dtype=np.float64)
+        if th.ndim == 1:
+            th = np.broadcast_to(th, (k, th.shape[0]))
+        if th.ndim != 2 or th.shape != (k, self.policy.n_params):
+            raise ValueError(
+                f"thetas must have shape ({k}, {self.policy.n_params}) (one row per trial) "
+                f"or ({self.policy.n_params},); got {np.shape(thetas)}"
+            )
+        for row in th:
+            self.policy.check_theta(row)
+        if self._discount is not None and k and experience.discount != self._discount:
+            raise ValueError(
+                f"experience has discount {experience.discount}, the proxy holds {self._discount}"
+            )
+        new = encode(self.policy, experience)  # validates sizes
+        if k == 0:
+            return
+        self._commit(th, experience, new)
+
+    def _commit(self, th: FloatArray, exp: Experience, new: EncodedHistories) -> None:
+        k = len(exp)
+        n_old = len(self)
+        # Distinct behaviour policies after the update, and the multiplicity of new ones.
+        ids = np.empty(k, dtype=np.int64)
+        added: list[np.ndarray] = []
+        mult = list(self._multiplicity)
+        lookup = dict(self._lookup)
+        for q in range(k):
+            key = np.ascontiguousarray(th[q]).tobytes()
+            u = lookup.get(key)
+            if u is None:
+                u = len(mult)
+                lookup[key] = u
+                mult.append(0)
+                added.append(th[q])
+            mult[u] += 1
+            ids[q] = u
+        all_thetas = np.concatenate([self._thetas.view(), np.array(added).reshape(-1, th.shape[1])])
+        log_mult = np.log(np.asarray(mult, dtype=np.float64))
+        # (1) new histories under every distinct policy.
+        t_new = max(new.horizon, self._t)
+        pd = self._per_decision
+        mat = log_likelihood_matrix(self.policy, all_thetas, new, prefix=pd)
+        if pd:
+            mat = _pad_prefix(mat, t_new)  # (K, U, T)
+            new_sum_prefix = _logsumexp(mat + log_mult[None, :, None], axis=1)
+            new_sum = new_sum_prefix[:, -1] if t_new else np.zeros(k)
+        else:
+            new_sum = _logsumexp(mat + log_mult[None, :], axis=1)
+        # (2) stored histories under the behaviour policies of the new trials.
+        if n_old:
+            uniq, per = np.unique(ids, return_counts=True)
+            old = self.encoded()
+            n_rows = len(old)
+            hist = np.repeat(np.arange(n_rows), uniq.size)
+            pol = np.tile(uniq, n_rows)
+            extra = log_likelihood_matrix(
+                self.policy, all_thetas, old, pairs=(hist, pol), prefix=pd
+            )
+            log_per = np.tile(np.log(per.astype(np.float64)), n_rows)
+            if pd:
+                extra = extra.reshape(n_rows, uniq.size, -1)
+                extra = extra + log_per.reshape(n_rows, -1)[:, :, None]
+                upd_prefix = _logsumexp(extra, axis=1)
+            else:
+                extra = extra.reshape(n_rows, uniq.size) + log_per.reshape(n_rows, -1)
+                upd = self.scatter(_logsumexp(extra, axis=1))
+        # --- everything computed: now mutate.
+        self._grow(t_new)
+        if n_old:
+            if pd:
+                self._log_sum_prefix.buf[:n_old] = np.logaddexp(
+                    self._log_sum_prefix.buf[:n_old], _pad_prefix(upd_prefix, self._t)
+                )
+                self._log_sum.buf[:n_old] = self._log_sum_prefix.buf[:n_old, -1]
+            else:
+                self._log_sum.buf[:n_old] = np.logaddexp(self._log_sum.buf[:n_old], upd)
+        self._append(exp, new, ids, new_sum, new_sum_prefix if pd else None)
+        self._fixed_den.append(np.full(k, np.nan))
+        if pd:
+            self._fixed_den_prefix.append(np.full((k, 1), np.nan))
+        self._n_mix += k
+        if added:
+            self._thetas.append(np.array(added))
+        self._multiplicity = mult
+        self._lookup = lookup
+
+    def _grow(self, t_new: int) -> None:
+        """Widen the step axis to ``t_new`` (prefix sums frozen at their last value)."""
+        if t_new <= self._t:
+            return
+        n_old = len(self)
+        for rows in (self._obs, self._act, self._rew, self._disc_rew, self._index, self._block,
+                     self._ublock):  # fmt: skip
+            rows.widen(t_new)
+        self._mem.widen(t_new + 1)
+        if self._per_decision:
+            for rows in (self._log_sum_prefix, self._fixed_den_prefix):
+                last = rows.buf[:n_old, self._t - 1 : self._t].copy() if self._t else None
+                rows.widen(t_new)
+                if last is not None and n_old:
+                    rows.buf[:n_old, self._t :] = last
+        self._t = t_new
+
+    def _append(
+        self,
+        exp: Experience,
+        new: EncodedHistories,
+        ids: np.ndarray,
+        log_sum: FloatArray,
+        log_sum_prefix: FloatArray | None,
+    ) -> None:
+        self._obs.append(exp.observations)
+        self._act.append(exp.actions)
+        self._rew.append(exp.rewards)
+        self._mem.append(exp.memories)
+        steps = np.arange(exp.horizon)
+        self._disc_rew.append(exp.rewards * exp.discount ** steps[None, :])
+        if self._dedup:  # the likelihood data live in the distinct-history rows only
+            self._hid.append(self._history_ids(new))
+        else:
+            self._block.append(new.block)
+            self._counts_rows.append(new.counts)
+        if new.index is not None:
+            self._index.append(new.index)
+        self._lengths.append(exp.lengths)
+        self._returns.append(exp.returns)
+        self._behaviour.append(ids)
+        self._log_sum.append(log_sum)
+        if log_sum_prefix is not None:
+            self._log_sum_prefix.append(_pad_prefix(log_sum_prefix, self._t))
+        self._discount = exp.discount
+
+    def _history_ids(self, new: EncodedHistories) -> np.ndarray:
+        """Distinct-history rows of new histories, storing the unseen ones."""
+        ids = np.empty(len(new), dtype=np.int64)
+        fresh: list[int] = []
+        for q in range(len(new)):
+            key = new.block[q, : new.lengths[q]].tobytes()
+            u = self._hkeys.get(key)
+            if u is None:
+                u = self._ulengths.n + len(fresh)
+                self._hkeys[key] = u
+                fresh.append(q)
+            ids[q] = u
+        if fresh:
+            self._ublock.append(new.block[fresh])
+            self._ulengths.append(new.lengths[fresh])
+            self._ucounts.append(new.counts[fresh])
+        return ids
+
+    def extend_logged(self, experience: Experience, log_behaviour: ArrayLike) -> None:
+        r"""Store trials logged by another system, with the probabilities it gave its actions.
+
+        ``log_behaviour[i, t]`` is :math:`\log \Pr(a_t \mid \text{history})` under the
+        logging policy (shape ``(K, T)``, 0 past each end). Such trials are weighted
+        by their own behaviour likelihood, :math:`\Phi(h|\theta)/\Phi_b(h)`, since the
+        logging policy cannot be evaluated on other histories; the trials of
+        scarce's own policies keep their mixture denominator over scarce's
+        policies. Both parts are unbiased, so their union is too.
+        """
+        if not isinstance(experience, Experience):
+            raise TypeError("experience must be a scarce.Experience")
+        k = len(experience)
+        lb = np.asarray(log_behaviour, dtype=np.float64)
+        if lb.shape != (k, experience.horizon):
+            raise ValueError(
+                f"log_behaviour must have shape ({k}, {experience.horizon}), got {lb.shape}"
+            )
+        valid = np.arange(experience.horizon)[None, :] < experience.lengths[:, None]
+        if np.any(valid & ~(lb <= 0.0)):
+            i, t = (int(x) for x in np.argwhere(valid & ~(lb <= 0.0))[0])
+            raise ValueError(f"episode {i}, step {t}: log behaviour probability {lb[i, t]} > 0")
+        if self._discount is not None and k and experience.discount != self._discount:
+            raise ValueError(
+                f"experience has discount {experience.discount}, the proxy holds {self._discount}"
+            )
+        new = encode(self.policy, experience)
+        if k == 0:
+            return
+        prefix = np.cumsum(np.where(valid, lb, 0.0), axis=1)
+        self._grow(max(new.horizon, self._t))
+        self._append(experience, new, np.full(k, -1, dtype=np.int64), np.full(k, -np.inf),
+                     np.full((k, 1), -np.inf) if self._per_decision else None)  # fmt: skip
+        self._fixed_den.append(prefix[:, -1] if prefix.shape[1] else np.zeros(k))
+        if self._per_decision:
+            self._fixed_den_prefix.append(_pad_prefix(prefix, self._t))
+        self._n_fixed += k
+
+    def log_denominators(self) -> FloatArray:
+        r"""Cached :math:`\log\Phi'_i = \log\frac1N\sum_j\Phi(h_i|\theta_j)`, shape ``(N,)``.
+
+        Logged trials (:meth:`extend_logged`) have their own behaviour likelihood.
+        """
+        den = self._log_sum.view() - np.log(max(self._n_mix, 1))
+        if self._n_fixed:
+            fixed = self._fixed_den.view()
+            den = np.where(np.isnan(fixed), den, fixed)
+        return den
+
+    def log_denominators_prefix(self) -> FloatArray:
+        """Per-prefix mixture denominators, shape ``(N, T)`` (``per_decision`` stores only)."""
+        if not self._per_decision:
+            raise AttributeError("prefix denominators are kept only for 'pdis' and 'pdwis'")
+        den = self._log_sum_prefix.view() - np.log(max(self._n_mix, 1))
+        if self._n_fixed:
+            fixed = self._fixed_den_prefix.view()
+            den = np.where(np.isnan(fixed), den, fixed)
+        return den
+
+
+def _readonly(a: np.ndarray) -> np.ndarray:
+    out = a.view()
+    out.setflags(write=False)
+    return out
+
+
+def _logsumexp(x: FloatArray, axis: int) -> FloatArray:
+    top = np.max(x, axis=axis, keepdims=True)
+    top = np.where(np.isfinite(top), top, 0.0)
+    with np.errstate(divide="ignore"):
+        return np.squeeze(top, axis=axis) + np.log(np.sum(np.exp(x - top), axis=axis))
+
+
+def _pad_prefix(x: FloatArray, t: int) -> FloatArray:
+    """Extend prefix log-likelihoods along the last axis to length ``t`` by freezing."""
+    if x.shape[-1] >= t:
+        return x
+    if x.shape[-1] == 0:
+        return np.zeros((*x.shape[:-1], t))
+    pad = np.repeat(x[..., -1:], t - x.shape[-1], axis=-1)
+    return np.concatenate([x, pad], axis=-1)
