@@ -3,8 +3,12 @@
 from __future__ import annotations
 
 import itertools
+from typing import Any
 
+import gymnasium as gym
 import numpy as np
+
+import scarce
 
 
 def direction_controller() -> np.ndarray:
@@ -33,3 +37,13 @@ def deterministic_reactive(n_obs: int, n_actions: int) -> list[np.ndarray]:
         p[np.arange(n_obs), list(choice)] = 1.0
         out.append(p)
     return out
+
+
+def add_random_trials(
+    proxy: scarce.Proxy, env: gym.Env[Any, Any], k: int, rng: np.random.Generator
+) -> None:
+    """Store ``k`` trials of uniformly random policies of ``proxy.policy`` (one draw each)."""
+    policy = proxy.policy
+    for _ in range(k):
+        theta = policy.random_params(rng)
+        proxy.add(theta, scarce.sample(env, policy, theta, rng))

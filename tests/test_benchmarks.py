@@ -11,7 +11,6 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 import pytest
-from env_contract import EnvContract
 from scipy import sparse
 from typer.testing import CliRunner
 
@@ -21,6 +20,7 @@ from scarce.cli import app
 from scarce.envs import pomdp_file
 from scarce.envs.registry import BENCHMARKS, benchmark_path
 from scarce.exact import Chain
+from tests.env_contract import EnvContract
 
 LARGE = ("tag", "fourth", "rocksample-5-6")
 SMALL = tuple(name for name in BENCHMARKS if name not in LARGE)

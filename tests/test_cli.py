@@ -30,7 +30,7 @@ def test_learn_json_has_the_documented_keys_and_nothing_else_on_stdout(tmp_path:
                 "ess", "theta", "seconds"):  # fmt: skip
         assert key in doc
     assert doc["policy"] == "fsc:2" and doc["samples"] == 4 and len(doc["theta"]) == 40
-    from scarce.io import load_policy
+    from scarce.policy_io import load_policy
 
     saved = load_policy(save)
     assert saved.policy.n_memory == 2 and saved.theta.tolist() == doc["theta"]

@@ -5,9 +5,9 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 import pytest
-from env_contract import EnvContract
 
 import scarce
+from tests.env_contract import EnvContract
 
 
 class TestLoadUnloadContract(EnvContract):

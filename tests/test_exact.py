@@ -2,10 +2,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from helpers import deterministic_reactive, direction_controller
 
 import scarce
 from scarce import FiniteStateController, ReactivePolicy, exact_value
+from tests.helpers import deterministic_reactive, direction_controller
 
 
 def test_direction_controller_reaches_13() -> None:

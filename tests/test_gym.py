@@ -5,10 +5,10 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 import pytest
-from env_contract import EnvContract
 
 import scarce
 from scarce import ReactivePolicy, monte_carlo_value
+from tests.env_contract import EnvContract
 
 
 class TestFrozenLakeContract(EnvContract):

@@ -21,27 +21,24 @@ from scarce.learning import (
     keep_last,
     learn,
 )
+from tests.helpers import add_random_trials
 
 
-def short_env() -> gym.Env[Any, Any]:
-    return scarce.make("load-unload", horizon=12)
-
-
-def test_same_seed_same_theta_bit_for_bit() -> None:
+def test_same_seed_same_theta_bit_for_bit(short_env: gym.Env[Any, Any]) -> None:
     policy = FiniteStateController(5, 2, 2)
-    a = learn(short_env(), policy, 12, seed=3)
-    b = learn(short_env(), policy, 12, seed=3)
+    a = learn(short_env, policy, 12, seed=3)
+    b = learn(short_env, policy, 12, seed=3)
     np.testing.assert_array_equal(a.theta, b.theta)
     np.testing.assert_array_equal(a.curve, b.curve)
-    c = learn(short_env(), policy, 12, seed=4)
+    c = learn(short_env, policy, 12, seed=4)
     assert not np.array_equal(a.theta, c.theta)
 
 
-def test_records_describe_every_trial() -> None:
+def test_records_describe_every_trial(short_env: gym.Env[Any, Any]) -> None:
     policy = FiniteStateController(5, 2, 2)
-    result = learn(short_env(), policy, 8, seed=0)
+    result = learn(short_env, policy, 8, seed=0)
     assert [r.i for r in result.records] == list(range(1, 9))
-    model = short_env().unwrapped.model  # type: ignore[attr-defined]
+    model = short_env.unwrapped.model  # type: ignore[attr-defined]
     for r in result.records:
         assert r.theta.shape == r.theta_star.shape == (policy.n_params,)
         assert r.exact_value == pytest.approx(
@@ -52,17 +49,17 @@ def test_records_describe_every_trial() -> None:
     assert result.curve.shape == (8,)
 
 
-def test_iter_learn_is_a_generator_that_can_stop_early() -> None:
+def test_iter_learn_is_a_generator_that_can_stop_early(short_env: gym.Env[Any, Any]) -> None:
     policy = ReactivePolicy(5, 2)
-    gen = iter_learn(short_env(), policy, 1000, seed=0)
+    gen = iter_learn(short_env, policy, 1000, seed=0)
     first = [next(gen) for _ in range(3)]
     gen.close()
     assert [r.i for r in first] == [1, 2, 3]
 
 
 @pytest.mark.parametrize(("p_star", "expected"), [(0.0, False), (1.0, True)])
-def test_p_star_extremes(p_star: float, expected: bool) -> None:
-    result = learn(short_env(), ReactivePolicy(5, 2), 6, p_star=p_star, seed=1, explore="uniform")
+def test_p_star_extremes(p_star: float, expected: bool, short_env: gym.Env[Any, Any]) -> None:
+    result = learn(short_env, ReactivePolicy(5, 2), 6, p_star=p_star, seed=1, explore="uniform")
     assert all(r.exploit is expected for r in result.records)
     if expected:  # pure exploitation: every trial tries the previous θ*
         for prev, rec in zip(result.records, result.records[1:], strict=False):
@@ -89,28 +86,28 @@ def test_mixture_explore_mixes_tables() -> None:
     assert not np.allclose(mixed, policy.probabilities(rand))
 
 
-def test_reinforce_keeps_only_the_newest_trial() -> None:
+def test_reinforce_keeps_only_the_newest_trial(short_env: gym.Env[Any, Any]) -> None:
     policy = FiniteStateController(5, 2, 2)
     proxy = scarce.Proxy(policy)
     rng = np.random.default_rng(0)
     for _ in range(3):
         th = policy.random_params(rng)
-        proxy = keep_last(proxy, th, scarce.sample(short_env(), policy, th, rng))
+        proxy = keep_last(proxy, th, scarce.sample(short_env, policy, th, rng))
     assert len(proxy) == 1
 
 
 @pytest.mark.parametrize("algorithm", ["reinforce", "reinforce-explore"])
-def test_reinforce_variants_move_theta(algorithm: str) -> None:
+def test_reinforce_variants_move_theta(algorithm: str, short_env: gym.Env[Any, Any]) -> None:
     policy = FiniteStateController(5, 2, 2)
-    result = learn(short_env(), policy, 10, algorithm=algorithm, lr=0.5, seed=0)
+    result = learn(short_env, policy, 10, algorithm=algorithm, lr=0.5, seed=0)
     assert len(result.records) == 10
     assert not np.array_equal(result.records[0].theta_star, result.theta)
 
 
-def test_reinforce_step_is_the_likelihood_ratio_gradient() -> None:
+def test_reinforce_step_is_the_likelihood_ratio_gradient(short_env: gym.Env[Any, Any]) -> None:
     # One REINFORCE step without baseline moves θ by lr * R * ∇log Φ(h|θ).
     policy = ReactivePolicy(5, 2)
-    env = short_env()
+    env = short_env
     rng = np.random.default_rng(5)
     records = list(iter_learn(env, policy, 1, algorithm="reinforce", lr=0.2, baseline=False,
                               seed=rng))  # fmt: skip
@@ -128,26 +125,22 @@ def test_reinforce_step_is_the_likelihood_ratio_gradient() -> None:
     np.testing.assert_allclose(r.theta_star, theta0 + 0.2 * grad, rtol=1e-12, atol=1e-12)
 
 
-def test_full_optimizer_never_returns_worse_than_warm_start() -> None:
+def test_full_optimizer_never_returns_worse_than_warm_start(short_env: gym.Env[Any, Any]) -> None:
     policy = FiniteStateController(5, 2, 2)
     rng = np.random.default_rng(0)
     proxy = scarce.Proxy(policy)
-    for _ in range(6):
-        th = policy.random_params(rng)
-        proxy.add(th, scarce.sample(short_env(), policy, th, rng))
+    add_random_trials(proxy, short_env, 6, rng)
     warm = policy.random_params(rng)
     theta, est = FullOptimizer(restarts=1)(proxy, warm, 6, rng)
     assert est.value >= proxy.value(warm) - 1e-12
     assert est.value == pytest.approx(proxy.value(theta))
 
 
-def test_min_ess_blocks_single_trajectory_jumps() -> None:
+def test_min_ess_blocks_single_trajectory_jumps(short_env: gym.Env[Any, Any]) -> None:
     policy = FiniteStateController(5, 2, 2)
     rng = np.random.default_rng(1)
     proxy = scarce.Proxy(policy)
-    for _ in range(10):
-        th = policy.random_params(rng)
-        proxy.add(th, scarce.sample(short_env(), policy, th, rng))
+    add_random_trials(proxy, short_env, 10, rng)
     warm = policy.uniform_params()
     base = proxy.evaluate(warm)
     _, guarded = FullOptimizer(restarts=2, min_ess=base.ess)(proxy, warm, 10, rng)
@@ -159,9 +152,7 @@ def test_grid_search_finds_the_bandit_endpoint() -> None:
     proxy = scarce.Proxy(policy)
     rng = np.random.default_rng(0)
     env = scarce.make("bandit-hf")
-    for _ in range(20):
-        th = policy.random_params(rng)
-        proxy.add(th, scarce.sample(env, policy, th, rng))
+    add_random_trials(proxy, env, 20, rng)
     theta, est = GridSearch()(proxy, policy.uniform_params(), 20, rng)
     p = policy.probabilities(theta)[0, 0, 0, 0]
     assert p == pytest.approx(0.1) or p == pytest.approx(0.9)
@@ -188,13 +179,13 @@ def test_hidden_treasure_blind_beats_greedy() -> None:
     assert diff > 3 * se, (values[0.0].mean(), values[1.0].mean(), se)
 
 
-def test_model_free_env_reports_no_exact_value() -> None:
+def test_model_free_env_reports_no_exact_value(short_env: gym.Env[Any, Any]) -> None:
     class Hidden(gym.Wrapper):  # type: ignore[type-arg]
         @property
         def unwrapped(self):  # type: ignore[no-untyped-def]
             return self
 
-    env = Hidden(short_env())
+    env = Hidden(short_env)
     result = learn(env, ReactivePolicy(5, 2), 3, seed=0)
     assert result.exact_value is None and np.all(np.isnan(result.curve))
 
@@ -216,18 +207,18 @@ def test_model_free_env_reports_no_exact_value() -> None:
         ({"policy": FiniteStateController(4, 2, 2)}, r"policy sizes \(O=4, A=2\) do not match"),
     ],
 )
-def test_bad_input(kwargs: dict[str, Any], message: str) -> None:
+def test_bad_input(kwargs: dict[str, Any], message: str, short_env: gym.Env[Any, Any]) -> None:
     args: dict[str, Any] = {"policy": ReactivePolicy(5, 2), "n_samples": 2}
     args.update(kwargs)
     policy = args.pop("policy")
     n = args.pop("n_samples")
     with pytest.raises(ValueError, match=message):
-        learn(short_env(), policy, n, **args)
+        learn(short_env, policy, n, **args)
 
 
-def test_iter_learn_checks_arguments_when_called() -> None:
+def test_iter_learn_checks_arguments_when_called(short_env: gym.Env[Any, Any]) -> None:
     with pytest.raises(ValueError, match=r"p_star must be in \[0, 1\]"):
-        iter_learn(short_env(), ReactivePolicy(5, 2), 3, p_star=-0.1)  # no next() needed
+        iter_learn(short_env, ReactivePolicy(5, 2), 3, p_star=-0.1)  # no next() needed
 
 
 def test_local_explore_perturbs_theta_star_by_the_stated_scale() -> None:
@@ -272,7 +263,9 @@ def test_schedule_rises_from_start_to_end() -> None:
 
 
 @pytest.mark.parametrize("explore", ["local", "rows", "coordinate", "mixture", "schedule"])
-def test_new_strategies_store_their_behaviour_policies_and_are_reproducible(explore: str) -> None:
+def test_new_strategies_store_their_behaviour_policies_and_are_reproducible(
+    explore: str, short_env: gym.Env[Any, Any]
+) -> None:
     policy = FiniteStateController(5, 2, 2)
     seen: list[np.ndarray] = []
 
@@ -281,19 +274,17 @@ def test_new_strategies_store_their_behaviour_policies_and_are_reproducible(expl
         proxy.add(theta, episode)
         return proxy
 
-    a = learn(short_env(), policy, 8, seed=3, explore=explore, lcb=1.0, add_data=remember)
-    b = learn(short_env(), policy, 8, seed=3, explore=explore, lcb=1.0)
+    a = learn(short_env, policy, 8, seed=3, explore=explore, lcb=1.0, add_data=remember)
+    b = learn(short_env, policy, 8, seed=3, explore=explore, lcb=1.0)
     np.testing.assert_array_equal(a.theta, b.theta)
     np.testing.assert_array_equal(np.array([r.theta for r in a.records]), np.array(seen))
 
 
-def test_lcb_optimizer_prefers_well_supported_policies() -> None:
+def test_lcb_optimizer_prefers_well_supported_policies(short_env: gym.Env[Any, Any]) -> None:
     policy = FiniteStateController(5, 2, 2)
     rng = np.random.default_rng(4)
     proxy = scarce.Proxy(policy)
-    for _ in range(12):
-        th = policy.random_params(rng)
-        proxy.add(th, scarce.sample(short_env(), policy, th, rng))
+    add_random_trials(proxy, short_env, 12, rng)
     warm = policy.uniform_params()
     plain_theta, plain = FullOptimizer(restarts=2)(proxy, warm, 12, np.random.default_rng(5))
     _, bounded = FullOptimizer(restarts=2, lcb=2.0)(proxy, warm, 12,
@@ -327,10 +318,12 @@ def test_row_explore_changes_one_or_two_decision_rules() -> None:
     assert explorer("rows", p_star=0.4) == RowExplore(0.4)
 
 
-def test_coordinate_explore_tries_each_one_rule_neighbour_once() -> None:
+def test_coordinate_explore_tries_each_one_rule_neighbour_once(
+    short_env: gym.Env[Any, Any],
+) -> None:
     from scarce.learning import CoordinateExplore
 
-    env = short_env()
+    env = short_env
     policy = FiniteStateController(5, 2, 2)
     rng = np.random.default_rng(7)
     star = policy.random_params(rng)
@@ -372,8 +365,8 @@ def test_learn_options_list_every_config_field() -> None:
     assert set(LearnOptions.__annotations__) == set(CONFIG_FIELDS)
 
 
-def test_config_or_keywords_give_the_same_run_and_typos_fail() -> None:
-    env, policy = short_env(), FiniteStateController(5, 2, 2)
+def test_config_or_keywords_give_the_same_run_and_typos_fail(short_env: gym.Env[Any, Any]) -> None:
+    env, policy = short_env, FiniteStateController(5, 2, 2)
     config = scarce.LearnConfig(explore="uniform", p_star=0.3, restarts=1)
     a = learn(env, policy, 6, config, seed=2)
     b = learn(env, policy, 6, explore="uniform", p_star=0.3, restarts=1, seed=2)
@@ -384,11 +377,11 @@ def test_config_or_keywords_give_the_same_run_and_typos_fail() -> None:
         learn(env, policy, 2, config, lcb=1.0)
 
 
-def test_a_stateful_routine_reused_across_runs_starts_afresh() -> None:
+def test_a_stateful_routine_reused_across_runs_starts_afresh(short_env: gym.Env[Any, Any]) -> None:
     # GradientStep remembers the returns of its run (its baseline); the loop resets it
     from scarce.learning import GradientStep
 
-    env, policy = short_env(), FiniteStateController(5, 2, 2)
+    env, policy = short_env, FiniteStateController(5, 2, 2)
     shared = GradientStep(0.1)
     learn(env, policy, 8, seed=1, optimize=shared, algorithm="reinforce")
     again = learn(env, policy, 8, seed=5, optimize=shared, algorithm="reinforce")

@@ -73,7 +73,7 @@ def table(**changes: object) -> dict[str, list[object]]:
 
 
 def test_from_table_builds_episodes() -> None:
-    logged = scarce.Experience.from_table(table())
+    logged = scarce.from_table(table())
     assert logged.episode_ids == ("a", "b")
     np.testing.assert_array_equal(logged.experience.lengths, [2, 1])
     np.testing.assert_array_equal(logged.experience.returns, [1.0, 0.0])
@@ -171,7 +171,7 @@ def test_cli_learn_offline_from_logs(tmp_path: Path) -> None:
 
 
 def test_behavior_column_names_a_saved_policy(tmp_path: Path) -> None:
-    from scarce.logged import add_to_proxy
+    from scarce.offpolicy import add_to_proxy
 
     policy, behaviour, exp, _ = logged_trials(20, seed=8)
     scarce.save_policy(tmp_path / "b.json", policy, behaviour)

@@ -2,12 +2,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from naive import naive_evaluate
 
 import scarce
 from scarce import FiniteStateController, Proxy, ReactivePolicy, exact_value, rollouts
 from scarce.estimators import log_mixture_denominator
 from scarce.policies.likelihood import encode, log_likelihood_matrix
+from tests.naive import naive_evaluate
 
 
 def make_data(

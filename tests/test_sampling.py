@@ -2,10 +2,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from helpers import direction_controller
 
 import scarce
 from scarce import FiniteStateController, exact_value, rollouts, sample
+from tests.helpers import direction_controller
 
 
 def test_same_seed_same_episodes() -> None:

@@ -18,7 +18,6 @@ from scarce.envs import (
 from scarce.estimators import effective_sample_size
 from scarce.exact import exact_value, value_curve
 from scarce.experience import Episode, Experience
-from scarce.io import load_policy, save_policy
 from scarce.learning import (
     ALGORITHMS,
     DEFAULT_EXPLORE,
@@ -42,10 +41,12 @@ from scarce.learning import (
     keep_last,
     learn,
 )
-from scarce.logged import LoggedExperience, read_experience, write_experience
+from scarce.logged import LoggedExperience, from_table, read_experience, write_experience
+from scarce.offpolicy import OffPolicyEstimate, add_to_proxy, evaluate_logged
 from scarce.planning import Optimum, exact_optimum, exact_value_and_gradient
 from scarce.policies import FiniteStateController, ReactivePolicy, parse_policy
 from scarce.policies.likelihood import log_likelihood, weighted_score
+from scarce.policy_io import load_policy, save_policy
 from scarce.proxy import Estimate, Proxy
 from scarce.sampling import MonteCarloEstimate, monte_carlo_value, rollouts, sample
 
@@ -71,6 +72,7 @@ __all__ = [
     "MixedExplore",
     "MixtureExplore",
     "MonteCarloEstimate",
+    "OffPolicyEstimate",
     "Optimum",
     "PomdpFileError",
     "Proxy",
@@ -82,11 +84,14 @@ __all__ = [
     "TrialRecord",
     "UniformExplore",
     "__version__",
+    "add_to_proxy",
     "effective_sample_size",
+    "evaluate_logged",
     "exact_optimum",
     "exact_value",
     "exact_value_and_gradient",
     "explorer",
+    "from_table",
     "get_model",
     "iter_learn",
     "keep_all",

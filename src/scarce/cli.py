@@ -17,9 +17,9 @@ from rich.table import Table
 
 import scarce
 from scarce.envs import list_envs
+from scarce.envs.registry import env_sizes, model_of
 from scarce.estimators import ESTIMATORS, check_estimator
 from scarce.exact import exact_value, trial_horizon
-from scarce.io import save_policy
 from scarce.learning import (
     ALGORITHMS,
     DEFAULT_EXPLORE,
@@ -29,7 +29,7 @@ from scarce.learning import (
     learn,
 )
 from scarce.policies import parse_policy
-from scarce.sampling import model_of
+from scarce.policy_io import save_policy
 
 app = typer.Typer(
     name="scarce",
@@ -43,13 +43,18 @@ F = TypeVar("F", bound=Callable[..., Any])
 
 
 def friendly_errors(func: F) -> F:
-    """Turn ValueError/TypeError/FileNotFoundError into a one-line message and exit code 2."""
+    """Turn the library's input errors into a one-line message and exit code 2.
+
+    Those are ``ValueError`` (bad values, files that do not parse) and
+    ``FileNotFoundError``; anything else — a ``TypeError`` included — is a bug
+    and keeps its traceback.
+    """
 
     @functools.wraps(func)
     def wrapper(*args: Any, **kwargs: Any) -> Any:
         try:
             return func(*args, **kwargs)
-        except (ValueError, TypeError, FileNotFoundError) as exc:
+        except (ValueError, FileNotFoundError) as exc:
             console.print(f"[bold red]error:[/] {exc}", highlight=False)
             raise typer.Exit(code=2) from None
 
@@ -101,13 +106,6 @@ def _choice(name: str, value: str, allowed: tuple[str, ...]) -> str:
     if value not in allowed:
         raise ValueError(f"{name} must be one of {', '.join(allowed)}; got {value!r}")
     return value
-
-
-def _env_sizes(env: Any) -> tuple[int, int]:
-    model = model_of(env)
-    if model is not None:
-        return model.n_observations, model.n_actions
-    return int(env.observation_space.n), int(env.action_space.n)
 
 
 @app.command("learn")
@@ -170,11 +168,12 @@ def learn_cmd(
     )  # fmt: skip
     options = {} if horizon is None else {"horizon": horizon}
     env = scarce.make(env_name, **options)
-    n_obs, n_actions = _env_sizes(env)
+    n_obs, n_actions = env_sizes(env)
     policy = parse_policy(policy_spec, n_obs, n_actions, floor=floor)
     start = None
     if data is not None:
-        from scarce.logged import add_to_proxy, read_experience
+        from scarce.logged import read_experience
+        from scarce.offpolicy import add_to_proxy
         from scarce.proxy import Proxy
 
         model = model_of(env)
@@ -397,9 +396,9 @@ def evaluate_cmd(
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object on stdout."),
 ) -> None:
     """Estimate a saved policy's value from logged trials (off-policy evaluation)."""
-    from scarce.io import load_policy
-    from scarce.logged import add_to_proxy, read_experience
-    from scarce.proxy import Proxy
+    from scarce.logged import read_experience
+    from scarce.offpolicy import evaluate_logged
+    from scarce.policy_io import load_policy
 
     _choice("--estimator", estimator, ESTIMATORS)
     if bootstrap < 0:
@@ -408,21 +407,13 @@ def evaluate_cmd(
     logged = read_experience(data, discount=discount)
     if len(logged) == 0:
         raise ValueError(f"{data} holds no trials")
-
-    def estimate_on(index: np.ndarray) -> Any:
-        proxy = Proxy(saved.policy, estimator)
-        add_to_proxy(proxy, logged, index)
-        return proxy.evaluate(saved.theta, gradient=False)
-
-    full = estimate_on(np.arange(len(logged)))
-    rng = np.random.default_rng(seed)
-    boots = [estimate_on(rng.integers(0, len(logged), len(logged))).value
-             for _ in range(bootstrap)]  # fmt: skip
-    lo, hi = np.quantile(boots, [0.025, 0.975]) if boots else (np.nan, np.nan)
+    full = evaluate_logged(
+        saved.policy, saved.theta, logged, estimator=estimator, bootstrap=bootstrap, seed=seed
+    )
     doc = {
         "policy": str(policy_file), "data": str(data), "episodes": len(logged),
         "estimator": estimator, "estimate": full.value, "ess": full.ess,
-        "ci95": [float(lo), float(hi)] if boots else None, "bootstrap": bootstrap,
+        "ci95": list(full.ci95) if full.ci95 is not None else None, "bootstrap": bootstrap,
     }  # fmt: skip
     if as_json:
         typer.echo(json.dumps(doc))
@@ -430,7 +421,7 @@ def evaluate_cmd(
     table = Table(title=f"{estimator} estimate of {policy_file.name} from {data.name}")
     for col in ("episodes", "estimate", "ESS", "95% bootstrap interval"):
         table.add_column(col, justify="right")
-    ci = f"[{lo:.4g}, {hi:.4g}]" if boots else "-"
+    ci = "-" if full.ci95 is None else f"[{full.ci95[0]:.4g}, {full.ci95[1]:.4g}]"
     table.add_row(str(len(logged)), f"{full.value:.4g}", f"{full.ess:.1f}", ci)
     Console().print(table)
 

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -180,17 +179,6 @@ class Experience:
             lengths[i] = k
             returns[i] = e.ret
         return cls(obs, act, rew, mem, lengths, returns, float(discount))
-
-    @classmethod
-    def from_table(cls, table: Any, *, discount: float = 1.0) -> Any:
-        """Logged trials from a long-format table: see :func:`scarce.logged.from_table`.
-
-        Returns a :class:`scarce.logged.LoggedExperience` (the trials plus the
-        logging policy's action probabilities).
-        """
-        from scarce.logged import from_table
-
-        return from_table(table, discount=discount)
 
     @classmethod
     def empty(cls, discount: float = 1.0) -> Experience:

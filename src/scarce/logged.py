@@ -26,7 +26,6 @@ from scarce.experience import PAD, Experience, discounted_return
 __all__ = [
     "COLUMNS",
     "LoggedExperience",
-    "add_to_proxy",
     "from_table",
     "read_experience",
     "write_experience",
@@ -144,41 +143,6 @@ def from_table(table: Any, *, discount: float = 1.0, base: Path | None = None) -
     if not has_prob:
         lb = np.full((n, t), np.nan)
     return LoggedExperience(exp, lb, ids, None if has_prob else tuple(names), base)
-
-
-def add_to_proxy(
-    proxy: Any, logged: LoggedExperience, index: NDArray[np.int64] | None = None
-) -> None:
-    """Store logged trials (or those at ``index``) in a :class:`scarce.Proxy`.
-
-    ``action_prob`` trials go in with their own logging probabilities
-    (:meth:`~scarce.Proxy.extend_logged`); ``behavior`` trials with the saved
-    policy's parameters (:meth:`~scarce.Proxy.extend`), so they join the mixture.
-    The saved policies must be of the proxy's policy class.
-    """
-    from scarce.io import load_policy
-
-    idx = np.arange(len(logged)) if index is None else np.asarray(index, dtype=np.int64)
-    exp = logged.experience.subset(idx)
-    if logged.behaviour is None:
-        proxy.extend_logged(exp, logged.log_behaviour[idx, : exp.horizon])
-        return
-    cache: dict[str, NDArray[np.float64]] = {}
-    thetas = []
-    for i in idx:
-        name = logged.behaviour[int(i)]
-        assert name is not None
-        if name not in cache:
-            path = Path(name) if logged.base is None else logged.base / name
-            saved = load_policy(path)
-            if saved.policy != proxy.policy:
-                raise ValueError(
-                    f"episode {logged.episode_ids[int(i)]}: behavior {name} is a "
-                    f"{saved.policy.describe()}, the proxy evaluates {proxy.policy.describe()}"
-                )
-            cache[name] = saved.theta
-        thetas.append(cache[name])
-    proxy.extend(np.array(thetas), exp)
 
 
 def read_experience(path: str | Path, *, discount: float = 1.0) -> LoggedExperience:

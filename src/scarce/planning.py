@@ -28,6 +28,7 @@ from scipy.optimize import Bounds, minimize
 from threadpoolctl import threadpool_limits
 
 from scarce.envs.model import TabularPOMDP
+from scarce.envs.registry import check_policy_fits
 from scarce.exact import Chain, _initial, exact_value
 from scarce.policies.fsc import FiniteStateController
 from scarce.policies.likelihood import _logits_gradient
@@ -83,11 +84,7 @@ def exact_value_and_gradient(
     ``horizon`` as in :func:`scarce.exact_value`: H steps if given, else the
     infinite-horizon discounted value (discount < 1) or ``model.horizon`` steps.
     """
-    if (policy.n_obs, policy.n_actions) != (model.n_observations, model.n_actions):
-        raise ValueError(
-            f"policy sizes (O={policy.n_obs}, A={policy.n_actions}) do not match the model "
-            f"(O={model.n_observations}, A={model.n_actions})"
-        )
+    check_policy_fits(policy, model, "the model")
     theta = policy.check_theta(theta)
     log_pi = policy._log_probabilities(theta)
     pi = np.exp(log_pi)  # (M, O, A, M')

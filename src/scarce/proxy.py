@@ -67,11 +67,9 @@ class Proxy:
     """
 
     def __init__(self, policy: FiniteStateController, estimator: str = "wis") -> None:
-        if not isinstance(policy, FiniteStateController):
-            raise TypeError("policy must be a ReactivePolicy or FiniteStateController")
-        self.policy = policy
         self.estimator = check_estimator(estimator)
         self._store = TrialStore(policy, per_decision=self.estimator in PER_DECISION)
+        self.policy = policy
 
     # ------------------------------------------------------------- queries
     def __len__(self) -> int:

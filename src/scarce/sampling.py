@@ -16,6 +16,7 @@ from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
 from scarce.envs.model import TabularPOMDP
+from scarce.envs.registry import check_policy_fits, model_of
 from scarce.experience import Episode, Experience, discounted_return
 from scarce.policies.fsc import FiniteStateController
 
@@ -23,14 +24,6 @@ __all__ = ["MonteCarloEstimate", "model_of", "monte_carlo_value", "rollouts", "s
 
 #: Episodes simulated per block (bounds the memory of pre-drawn uniforms).
 _BLOCK = 4096
-
-
-def model_of(env: gym.Env[Any, Any] | TabularPOMDP) -> TabularPOMDP | None:
-    """The tabular model behind ``env`` (``env.unwrapped.model``), or None."""
-    if isinstance(env, TabularPOMDP):
-        return env
-    model = getattr(env.unwrapped, "model", None)
-    return model if isinstance(model, TabularPOMDP) else None
 
 
 @njit(cache=True)
@@ -125,15 +118,6 @@ def _rollout_kernel(  # type: ignore[no-untyped-def]
         returns[i] = total
 
 
-def _check_policy(model_or_env_sizes: tuple[int, int], policy: FiniteStateController) -> None:
-    n_obs, n_actions = model_or_env_sizes
-    if policy.n_obs != n_obs or policy.n_actions != n_actions:
-        raise ValueError(
-            f"policy sizes (O={policy.n_obs}, A={policy.n_actions}) do not match the "
-            f"environment (O={n_obs}, A={n_actions})"
-        )
-
-
 class _Tables(NamedTuple):
     """A model's cumulative distributions, as the rollout kernel reads them."""
 
@@ -174,7 +158,7 @@ def _tabular_rollouts(
     rng: np.random.Generator,
     horizon: int,
 ) -> Experience:
-    _check_policy((model.n_observations, model.n_actions), policy)
+    check_policy_fits(policy, model)
     pi = policy.probabilities(theta).reshape(policy.shape)
     cdf_pi = np.cumsum(pi, axis=-1)
     cdf_start, cdf_init, indptr, indices, cdf_trans, cdf_obs = _tables(model)
@@ -282,7 +266,7 @@ def rollouts(
     if model is not None:
         return _tabular_rollouts(model, policy, theta, int(n), rng, _horizon_for(model, horizon))
     assert not isinstance(env, TabularPOMDP)
-    _check_gym_spaces(env, policy)
+    check_policy_fits(policy, env)
     episodes = [_gym_episode(env, policy, theta, rng, horizon, 1.0) for _ in range(int(n))]
     return Experience.from_episodes(episodes, discount=1.0)
 
@@ -297,12 +281,6 @@ def sample(
 ) -> Episode:
     """One trial of the policy ``theta`` (the paper's ``sample``): an :class:`Episode`."""
     return rollouts(env, policy, theta, 1, rng, horizon=horizon).episode(0)
-
-
-def _check_gym_spaces(env: gym.Env[Any, Any], policy: FiniteStateController) -> None:
-    from scarce.envs.registry import check_discrete
-
-    _check_policy(check_discrete(env), policy)
 
 
 class MonteCarloEstimate(NamedTuple):

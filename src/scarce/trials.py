@@ -21,8 +21,8 @@ from numpy.typing import ArrayLike
 from scarce._types import FloatArray
 from scarce.experience import PAD, Episode, Experience
 from scarce.policies.fsc import FiniteStateController
+from scarce.policies.kernels import DistinctHistories
 from scarce.policies.likelihood import (
-    DistinctHistories,
     EncodedHistories,
     encode,
     log_likelihood_matrix,

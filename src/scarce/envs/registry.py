@@ -8,7 +8,7 @@ import math
 from collections.abc import Callable
 from importlib import resources
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import Any, NamedTuple, Protocol
 
 import gymnasium as gym
 
@@ -16,7 +16,18 @@ from scarce.envs.builtin import bandit_hf, bandit_ht, load_unload
 from scarce.envs.gym_env import TabularPOMDPEnv
 from scarce.envs.model import TabularPOMDP
 
-__all__ = ["BENCHMARKS", "BUILTINS", "Benchmark", "EnvInfo", "get_model", "list_envs", "make"]
+__all__ = [
+    "BENCHMARKS",
+    "BUILTINS",
+    "Benchmark",
+    "EnvInfo",
+    "check_policy_fits",
+    "env_sizes",
+    "get_model",
+    "list_envs",
+    "make",
+    "model_of",
+]
 
 
 class EnvInfo(NamedTuple):
@@ -225,6 +236,43 @@ def check_discrete(env: gym.Env[Any, Any]) -> tuple[int, int]:
         if int(space.start) != 0:
             raise ValueError(f"the {kind} space {space} must start at 0")
     return int(env.observation_space.n), int(env.action_space.n)  # type: ignore[attr-defined]
+
+
+def model_of(env: gym.Env[Any, Any] | TabularPOMDP) -> TabularPOMDP | None:
+    """The tabular model behind ``env`` (``env.unwrapped.model``), or None."""
+    if isinstance(env, TabularPOMDP):
+        return env
+    model = getattr(env.unwrapped, "model", None)
+    return model if isinstance(model, TabularPOMDP) else None
+
+
+def env_sizes(env: gym.Env[Any, Any] | TabularPOMDP) -> tuple[int, int]:
+    """``(n_observations, n_actions)`` of a model or of an env with ``Discrete`` spaces."""
+    model = model_of(env)
+    if model is not None:
+        return model.n_observations, model.n_actions
+    assert not isinstance(env, TabularPOMDP)
+    return check_discrete(env)
+
+
+class _Sized(Protocol):
+    @property
+    def n_obs(self) -> int: ...
+
+    @property
+    def n_actions(self) -> int: ...
+
+
+def check_policy_fits(
+    policy: _Sized, env: gym.Env[Any, Any] | TabularPOMDP, where: str = "the environment"
+) -> None:
+    """Unless ``policy`` has ``env``'s observations and actions, a ``ValueError`` naming both."""
+    n_obs, n_actions = env_sizes(env)
+    if (policy.n_obs, policy.n_actions) != (n_obs, n_actions):
+        raise ValueError(
+            f"policy sizes (O={policy.n_obs}, A={policy.n_actions}) do not match {where} "
+            f"(O={n_obs}, A={n_actions})"
+        )
 
 
 def _make_gym(env_id: str, options: dict[str, Any]) -> gym.Env[Any, Any]:

@@ -25,12 +25,11 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from scarce.envs.registry import make
+from scarce.envs.registry import make, model_of
 from scarce.exact import exact_value, trial_horizon
 from scarce.experiments.sweep import Row, Series
 from scarce.planning import exact_optimum
 from scarce.policies.fsc import parse_policy
-from scarce.sampling import model_of
 
 __all__ = [
     "CONFIGS",

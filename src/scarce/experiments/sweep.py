@@ -31,12 +31,11 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from scarce.envs.registry import make
+from scarce.envs.registry import make, model_of
 from scarce.estimators import check_estimator
 from scarce.experiments.bandit import bandit_curve, supports_fast_bandit
 from scarce.learning import LearnConfig, learn
 from scarce.policies.fsc import parse_policy
-from scarce.sampling import model_of
 
 __all__ = [
     "COLUMNS",

@@ -30,8 +30,7 @@ from threadpoolctl import threadpool_limits
 
 from scarce._types import FloatArray
 from scarce._validate import check_non_negative_int
-from scarce.envs.model import TabularPOMDP
-from scarce.envs.registry import check_discrete
+from scarce.envs.registry import check_policy_fits, model_of
 from scarce.exact import exact_value, trial_horizon
 from scarce.learning.add_data import AddData
 from scarce.learning.config import LearnConfig, LearnOptions
@@ -39,7 +38,7 @@ from scarce.learning.optimize import Optimize
 from scarce.learning.pick_sample import PickSample, Stateful
 from scarce.policies.fsc import FiniteStateController
 from scarce.proxy import Estimate, Proxy
-from scarce.sampling import model_of, sample
+from scarce.sampling import sample
 
 __all__ = ["LearnResult", "TrialRecord", "iter_learn", "learn"]
 
@@ -90,24 +89,6 @@ class LearnResult:
         return np.array([r.ret for r in self.records])
 
 
-def check_sizes(
-    env: gym.Env[Any, Any] | TabularPOMDP, policy: FiniteStateController
-) -> TabularPOMDP | None:
-    """The model behind ``env`` (or None), after checking the policy's sizes against it."""
-    model = model_of(env)
-    if model is not None:
-        n_obs, n_act = model.n_observations, model.n_actions
-    else:
-        assert not isinstance(env, TabularPOMDP)
-        n_obs, n_act = check_discrete(env)
-    if (policy.n_obs, policy.n_actions) != (n_obs, n_act):
-        raise ValueError(
-            f"policy sizes (O={policy.n_obs}, A={policy.n_actions}) do not match the "
-            f"environment (O={n_obs}, A={n_act})"
-        )
-    return model
-
-
 class _Run:
     """One run of the loop: its routines, data, θ* and generator."""
 
@@ -122,7 +103,8 @@ class _Run:
         optimize: Optimize | None,
         proxy: Proxy | None,
     ) -> None:
-        self.model = check_sizes(env, policy)
+        check_policy_fits(policy, env)
+        self.model = model_of(env)
         if proxy is not None and proxy.policy != policy:
             raise ValueError("the proxy's policy class differs from the policy being learned")
         routines = config.routines(policy)

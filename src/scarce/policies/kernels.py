@@ -22,19 +22,19 @@ Arrays: ``block`` ``(N, T)`` int64 (``-1`` past each length), ``btilde``
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 from numba import njit
 
-from scarce._types import FloatArray
+from scarce._types import FloatArray, IntArray
 from scarce.estimators import full_history_kernel
 
 if TYPE_CHECKING:
     from scarce.policies.fsc import FiniteStateController
-    from scarce.policies.likelihood import DistinctHistories
 
 __all__ = [
+    "DistinctHistories",
     "counts_objective",
     "marginal_adjoint",
     "marginal_adjoint_full",
@@ -44,6 +44,20 @@ __all__ = [
     "marginal_objective",
     "theta_index",
 ]
+
+
+class DistinctHistories(NamedTuple):
+    """The U distinct stored histories and the row of each of the N trials.
+
+    ``block`` ``(U, T)`` (o, a) codes, ``lengths`` ``(U,)``, ``counts`` ``(U, O·A)``
+    (o, a) counts, ``history_id`` ``(N,)``.
+    """
+
+    block: IntArray
+    lengths: IntArray
+    counts: FloatArray
+    history_id: IntArray
+
 
 #: Lazily rescaled recursions renormalise when their sum leaves [_SMALL, _LARGE].
 _SMALL = 1e-150

@@ -21,7 +21,6 @@ to the probabilities is :math:`\xi = \pi \odot \partial L/\partial\pi` has
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -37,7 +36,6 @@ from scarce.policies.kernels import (
 )
 
 __all__ = [
-    "DistinctHistories",
     "EncodedHistories",
     "ForwardPass",
     "encode",
@@ -50,19 +48,6 @@ __all__ = [
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
-
-
-class DistinctHistories(NamedTuple):
-    """The U distinct stored histories and the row of each of the N trials.
-
-    ``block`` ``(U, T)`` (o, a) codes, ``lengths`` ``(U,)``, ``counts`` ``(U, O·A)``
-    (o, a) counts, ``history_id`` ``(N,)``.
-    """
-
-    block: NDArray[np.int64]
-    lengths: NDArray[np.int64]
-    counts: NDArray[np.float64]
-    history_id: NDArray[np.int64]
 
 
 @dataclass(frozen=True, eq=False)
