@@ -46,10 +46,14 @@ def run(variant: Variant, memory: int, trials: int, seed: int) -> tuple[float, n
     with threadpool_limits(1):
         t0 = time.process_time()
         result = scarce.learn(
-            scarce.make("load-unload"), scarce.FiniteStateController(5, 2, memory), trials,
-            seed=seed, explore="uniform", p_star=0.5,
+            scarce.make("load-unload"),
+            scarce.FiniteStateController(5, 2, memory),
+            trials,
+            seed=seed,
+            explore="uniform",
+            p_star=0.5,
             optimize=FullOptimizer(restarts=variant.restarts, tol=variant.tol),
-        )  # fmt: skip
+        )
         return time.process_time() - t0, result.curve
 
 

@@ -67,15 +67,23 @@ def main(argv: list[str] | None = None) -> str:
     scale = scales(problems, cache=args.out / "scales.json")
     t_plan = time.perf_counter() - t0
     series = race_series(problems, configs, args.trials)
-    progress = Progress(TextColumn("[bold]race[/]"), BarColumn(),
-                        TextColumn("{task.completed}/{task.total} runs"),
-                        TimeElapsedColumn(), TimeRemainingColumn())  # fmt: skip
+    progress = Progress(
+        TextColumn("[bold]race[/]"),
+        BarColumn(),
+        TextColumn("{task.completed}/{task.total} runs"),
+        TimeElapsedColumn(),
+        TimeRemainingColumn(),
+    )
     with progress:
         task = progress.add_task("race", total=len(series) * args.seeds)
         result = run_sweep(
-            series, args.seeds, args.out, jobs=args.jobs, backend=args.backend,
+            series,
+            args.seeds,
+            args.out,
+            jobs=args.jobs,
+            backend=args.backend,
             on_run=lambda done, total: progress.update(task, completed=done),
-        )  # fmt: skip
+        )
     seconds = time.perf_counter() - t0
     lines = analyse(result.rows, scale)
     order = {c.name: k for k, c in enumerate(configs)}
@@ -83,15 +91,19 @@ def main(argv: list[str] | None = None) -> str:
     lines.sort(key=lambda ln: (labels.index(ln.problem), order[ln.config]))
     table = format_table(lines, scale)
     print(table)
-    print(f"\n{len(series) * args.seeds} runs ({result.ran} now) in {seconds:.0f} s "
-          f"(planning {t_plan:.0f} s), {args.jobs} jobs")  # fmt: skip
+    print(
+        f"\n{len(series) * args.seeds} runs ({result.ran} now) in {seconds:.0f} s "
+        f"(planning {t_plan:.0f} s), {args.jobs} jobs"
+    )
     (args.out / "race.md").write_text(table + "\n")
     doc = {
-        "seeds": args.seeds, "trials": args.trials, "jobs": args.jobs, "seconds": seconds,
+        "seeds": args.seeds,
+        "trials": args.trials,
+        "jobs": args.jobs,
+        "seconds": seconds,
         "scales": {k: v._asdict() for k, v in scale.items()},
-        "lines": [{**ln._asdict(), "mean_curve": ln.mean_curve.round(4).tolist()}
-                  for ln in lines],
-    }  # fmt: skip
+        "lines": [{**ln._asdict(), "mean_curve": ln.mean_curve.round(4).tolist()} for ln in lines],
+    }
     (args.out / "race.json").write_text(json.dumps(doc, indent=1) + "\n")
     if not args.no_plot:
         plots.plot_race(args.out / "race.png", lines)

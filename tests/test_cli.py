@@ -21,13 +21,33 @@ def test_envs_lists_builtins() -> None:
 def test_learn_json_has_the_documented_keys_and_nothing_else_on_stdout(tmp_path: Path) -> None:
     save = tmp_path / "policy.json"
     result = runner.invoke(
-        app, ["learn", "load-unload", "--samples", "4", "--horizon", "20", "--json",
-              "--save", str(save)],
-    )  # fmt: skip
+        app,
+        [
+            "learn",
+            "load-unload",
+            "--samples",
+            "4",
+            "--horizon",
+            "20",
+            "--json",
+            "--save",
+            str(save),
+        ],
+    )
     assert result.exit_code == 0, result.output
     doc = json.loads(result.stdout)
-    for key in ("env", "policy", "algorithm", "samples", "seed", "estimate", "exact_value",
-                "ess", "theta", "seconds"):  # fmt: skip
+    for key in (
+        "env",
+        "policy",
+        "algorithm",
+        "samples",
+        "seed",
+        "estimate",
+        "exact_value",
+        "ess",
+        "theta",
+        "seconds",
+    ):
         assert key in doc
     assert doc["policy"] == "fsc:2" and doc["samples"] == 4 and len(doc["theta"]) == 40
     from scarce.policy_io import load_policy
@@ -38,9 +58,19 @@ def test_learn_json_has_the_documented_keys_and_nothing_else_on_stdout(tmp_path:
 
 def test_learn_reinforce_runs() -> None:
     result = runner.invoke(
-        app, ["learn", "load-unload", "--samples", "3", "--algorithm", "reinforce", "--json",
-              "--policy", "reactive"],
-    )  # fmt: skip
+        app,
+        [
+            "learn",
+            "load-unload",
+            "--samples",
+            "3",
+            "--algorithm",
+            "reinforce",
+            "--json",
+            "--policy",
+            "reactive",
+        ],
+    )
     assert result.exit_code == 0, result.output
     assert json.loads(result.stdout)["algorithm"] == "reinforce"
 
@@ -79,9 +109,20 @@ def test_bad_input_exits_nonzero_without_traceback(args: list[str], message: str
 def test_bound_json_and_plot(tmp_path: Path) -> None:
     png = tmp_path / "bounds.png"
     result = runner.invoke(
-        app, ["bound", "--horizon", "5", "--epsilon", "0.1", "--delta", "0.05", "--json",
-              "--plot", str(png)],
-    )  # fmt: skip
+        app,
+        [
+            "bound",
+            "--horizon",
+            "5",
+            "--epsilon",
+            "0.1",
+            "--delta",
+            "0.05",
+            "--json",
+            "--plot",
+            str(png),
+        ],
+    )
     assert result.exit_code == 0, result.output
     doc = json.loads(result.stdout)
     assert {"likelihood_ratio", "reusable_trajectories", "wis_pac_samples"} <= set(doc)
@@ -101,9 +142,20 @@ def test_reproduce_quick_writes_every_file(
 ) -> None:
     out = tmp_path / experiment
     result = runner.invoke(
-        app, ["reproduce", experiment, "--quick", "--jobs", "1", "--backend", "serial",
-              "--out", str(out), *args],
-    )  # fmt: skip
+        app,
+        [
+            "reproduce",
+            experiment,
+            "--quick",
+            "--jobs",
+            "1",
+            "--backend",
+            "serial",
+            "--out",
+            str(out),
+            *args,
+        ],
+    )
     assert result.exit_code == 0, result.output
     header = (out / "results.csv").read_text().splitlines()[0]
     assert header == "problem,series,p_star,run,n,value"

@@ -39,14 +39,16 @@ def test_frozen_lake_learns_above_the_uniform_policy() -> None:
     # policy's by > 3 standard errors, and at least 3 of the 4 seeds beat it.
     env = scarce.make("gym:FrozenLake-v1")
     policy = ReactivePolicy(16, 4, floor=0.2)
-    uniform = monte_carlo_value(env, policy, policy.uniform_params(), 4000,
-                                np.random.default_rng(1))  # fmt: skip
+    uniform = monte_carlo_value(
+        env, policy, policy.uniform_params(), 4000, np.random.default_rng(1)
+    )
     learned = []
     for seed in range(4):
         result = scarce.learn(env, policy, 200, p_star=0.8, seed=seed, explore="uniform")
         assert result.exact_value is None
-        learned.append(monte_carlo_value(env, policy, result.theta, 2000,
-                                         np.random.default_rng(100 + seed)))  # fmt: skip
+        learned.append(
+            monte_carlo_value(env, policy, result.theta, 2000, np.random.default_rng(100 + seed))
+        )
     means = np.array([m.mean for m in learned])
     se = np.sqrt(np.sum([m.se**2 for m in learned])) / len(learned)
     assert means.mean() - uniform.mean > 3 * np.hypot(se, uniform.se), (means, uniform)
@@ -61,9 +63,19 @@ def test_cli_reports_null_exact_value_and_a_monte_carlo_estimate() -> None:
     from scarce.cli import app
 
     result = CliRunner().invoke(
-        app, ["learn", "gym:FrozenLake-v1", "--policy", "reactive", "--samples", "3",
-              "--mc-episodes", "50", "--json"],
-    )  # fmt: skip
+        app,
+        [
+            "learn",
+            "gym:FrozenLake-v1",
+            "--policy",
+            "reactive",
+            "--samples",
+            "3",
+            "--mc-episodes",
+            "50",
+            "--json",
+        ],
+    )
     assert result.exit_code == 0, result.output
     doc = json.loads(result.stdout)
     assert doc["exact_value"] is None and doc["mc_episodes"] == 50

@@ -109,8 +109,9 @@ def test_reinforce_step_is_the_likelihood_ratio_gradient(short_env: gym.Env[Any,
     policy = ReactivePolicy(5, 2)
     env = short_env
     rng = np.random.default_rng(5)
-    records = list(iter_learn(env, policy, 1, algorithm="reinforce", lr=0.2, baseline=False,
-                              seed=rng))  # fmt: skip
+    records = list(
+        iter_learn(env, policy, 1, algorithm="reinforce", lr=0.2, baseline=False, seed=rng)
+    )
     r = records[0]
     # replay the trial from the same generator stream: θ0, pick_sample's draw, the episode
     rng2 = np.random.default_rng(5)
@@ -171,9 +172,11 @@ def test_hidden_treasure_blind_beats_greedy() -> None:
     values = {}
     for p_star in (0.0, 1.0):
         values[p_star] = np.array(
-            [bandit_curve(model, policy, 100, p_star, np.random.default_rng(s))[-1]
-             for s in range(200)]
-        )  # fmt: skip
+            [
+                bandit_curve(model, policy, 100, p_star, np.random.default_rng(s))[-1]
+                for s in range(200)
+            ]
+        )
     diff = values[0.0].mean() - values[1.0].mean()
     se = np.sqrt(values[0.0].var(ddof=1) / 200 + values[1.0].var(ddof=1) / 200)
     assert diff > 3 * se, (values[0.0].mean(), values[1.0].mean(), se)
@@ -287,8 +290,7 @@ def test_lcb_optimizer_prefers_well_supported_policies(short_env: gym.Env[Any, A
     add_random_trials(proxy, short_env, 12, rng)
     warm = policy.uniform_params()
     plain_theta, plain = FullOptimizer(restarts=2)(proxy, warm, 12, np.random.default_rng(5))
-    _, bounded = FullOptimizer(restarts=2, lcb=2.0)(proxy, warm, 12,
-                                                            np.random.default_rng(5))  # fmt: skip
+    _, bounded = FullOptimizer(restarts=2, lcb=2.0)(proxy, warm, 12, np.random.default_rng(5))
     # the plain optimiser maximises V; the LCB one trades some V for a larger ESS
     assert plain.value >= bounded.value - 1e-9
     assert bounded.lower_bound(2.0) >= proxy.evaluate(plain_theta).lower_bound(2.0) - 1e-9

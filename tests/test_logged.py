@@ -58,16 +58,19 @@ def test_logged_and_own_trials_combine() -> None:
     est = proxy.evaluate(policy.random_params(rng))
     assert np.isfinite(est.value) and np.all(np.isfinite(est.gradient))
     # the learn loop can start from logged trials
-    result = scarce.learn(scarce.make("load-unload", horizon=20), policy, 2, seed=0,
-                          proxy=proxy)  # fmt: skip
+    result = scarce.learn(scarce.make("load-unload", horizon=20), policy, 2, seed=0, proxy=proxy)
     assert len(result.records) == 2
 
 
 def table(**changes: object) -> dict[str, list[object]]:
     t: dict[str, list[object]] = {
-        "episode": ["a", "a", "b"], "step": [0, 1, 0], "observation": [0, 1, 0],
-        "action": [1, 1, 0], "reward": [0.0, 1.0, 0.0], "action_prob": [0.5, 0.5, 0.25],
-    }  # fmt: skip
+        "episode": ["a", "a", "b"],
+        "step": [0, 1, 0],
+        "observation": [0, 1, 0],
+        "action": [1, 1, 0],
+        "reward": [0.0, 1.0, 0.0],
+        "action_prob": [0.5, 0.5, 0.25],
+    }
     t.update(changes)  # type: ignore[arg-type]
     return t
 
@@ -158,8 +161,17 @@ def test_cli_learn_offline_from_logs(tmp_path: Path) -> None:
 
     _, _, exp, prob = logged_trials(50, seed=7)
     data = write_experience(exp, tmp_path / "log.parquet", action_prob=prob)
-    args = ["learn", "load-unload", "--horizon", "20", "--floor", "0.3", "--data", str(data),
-            "--json"]  # fmt: skip
+    args = [
+        "learn",
+        "load-unload",
+        "--horizon",
+        "20",
+        "--floor",
+        "0.3",
+        "--data",
+        str(data),
+        "--json",
+    ]
     offline = CliRunner().invoke(app, [*args, "--samples", "0"])
     assert offline.exit_code == 0, offline.output
     doc = json.loads(offline.stdout)
@@ -175,15 +187,19 @@ def test_behavior_column_names_a_saved_policy(tmp_path: Path) -> None:
 
     policy, behaviour, exp, _ = logged_trials(20, seed=8)
     scarce.save_policy(tmp_path / "b.json", policy, behaviour)
-    rows: dict[str, list[object]] = {c: [] for c in
-                                     ("episode", "step", "observation", "action", "reward",
-                                      "behavior")}  # fmt: skip
+    rows: dict[str, list[object]] = {
+        c: [] for c in ("episode", "step", "observation", "action", "reward", "behavior")
+    }
     for i in range(len(exp)):
         for t in range(int(exp.lengths[i])):
-            for key, value in (("episode", f"e{i}"), ("step", t),
-                               ("observation", exp.observations[i, t]),
-                               ("action", exp.actions[i, t]), ("reward", exp.rewards[i, t]),
-                               ("behavior", "b.json")):  # fmt: skip
+            for key, value in (
+                ("episode", f"e{i}"),
+                ("step", t),
+                ("observation", exp.observations[i, t]),
+                ("action", exp.actions[i, t]),
+                ("reward", exp.rewards[i, t]),
+                ("behavior", "b.json"),
+            ):
                 rows[key].append(value)
     logged = from_table(rows, base=tmp_path)
     assert logged.behaviour == ("b.json",) * 20

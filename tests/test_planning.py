@@ -57,11 +57,16 @@ def test_gradient_matches_finite_differences_finite_and_infinite_horizon() -> No
         value, grad = exact_value_and_gradient(model, policy, theta, horizon)
         assert value == pytest.approx(exact_value(model, policy.probabilities(theta), horizon))
         h = 1e-6
-        fd = np.array([
-            (exact_value(model, policy.probabilities(theta + h * e), horizon)
-             - exact_value(model, policy.probabilities(theta - h * e), horizon)) / (2 * h)
-            for e in np.eye(policy.n_params)
-        ])  # fmt: skip
+        fd = np.array(
+            [
+                (
+                    exact_value(model, policy.probabilities(theta + h * e), horizon)
+                    - exact_value(model, policy.probabilities(theta - h * e), horizon)
+                )
+                / (2 * h)
+                for e in np.eye(policy.n_params)
+            ]
+        )
         np.testing.assert_allclose(grad, fd, rtol=1e-5, atol=1e-7 * np.abs(fd).max())
 
 

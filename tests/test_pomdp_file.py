@@ -170,12 +170,35 @@ _VALID = path("tiger.95").read_text()
 @settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(
     edits=st.lists(
-        st.tuples(st.integers(0, len(_VALID) - 1), st.integers(0, 6),
-                  st.sampled_from(["", " ", "\n", ":", "*", "0", "1.5", "-", "x", "uniform",
-                                   "reset", "T:", "#", ".", "1e999", "identity", "start:"])),
-        min_size=1, max_size=4,
+        st.tuples(
+            st.integers(0, len(_VALID) - 1),
+            st.integers(0, 6),
+            st.sampled_from(
+                [
+                    "",
+                    " ",
+                    "\n",
+                    ":",
+                    "*",
+                    "0",
+                    "1.5",
+                    "-",
+                    "x",
+                    "uniform",
+                    "reset",
+                    "T:",
+                    "#",
+                    ".",
+                    "1e999",
+                    "identity",
+                    "start:",
+                ]
+            ),
+        ),
+        min_size=1,
+        max_size=4,
     )
-)  # fmt: skip
+)
 def test_fuzzed_files_give_a_model_or_the_documented_error(
     edits: list[tuple[int, int, str]], limit: int
 ) -> None:

@@ -391,8 +391,9 @@ def test_lower_bound_gradient_matches_finite_differences(
         return proxy.evaluate(x, gradient=False).lower_bound(lam)
 
     h = 1e-5
-    fd = np.array([(bound(theta + h * e) - bound(theta - h * e)) / (2 * h)
-                   for e in np.eye(policy.n_params)])  # fmt: skip
+    fd = np.array(
+        [(bound(theta + h * e) - bound(theta - h * e)) / (2 * h) for e in np.eye(policy.n_params)]
+    )
     np.testing.assert_allclose(est.gradient, fd, rtol=1e-5, atol=1e-7 * np.abs(fd).max())
 
 

@@ -75,8 +75,14 @@ def test_parallel_backends_give_the_same_rows(tmp_path: Path) -> None:
 def test_chunked_runs_give_the_same_rows_and_files(tmp_path: Path) -> None:
     serial = run_sweep(SMALL, 3, tmp_path / "serial", backend="serial")
     seen: list[tuple[int, int]] = []
-    chunked = run_sweep(SMALL, 3, tmp_path / "chunked", jobs=2, chunk=2,
-                        on_run=lambda done, total: seen.append((done, total)))  # fmt: skip
+    chunked = run_sweep(
+        SMALL,
+        3,
+        tmp_path / "chunked",
+        jobs=2,
+        chunk=2,
+        on_run=lambda done, total: seen.append((done, total)),
+    )
     assert read(serial.results) == read(chunked.results)
     assert chunked.ran == 3 * len(SMALL)
     assert pending_runs(tmp_path / "chunked", SMALL, 3) == []  # one file per run
@@ -132,8 +138,9 @@ def test_fast_bandit_matches_learn() -> None:
         for seed in range(6):
             for p_star in (0.0, 0.5, 1.0):
                 fast = bandit_curve(model, policy, 40, p_star, np.random.default_rng(seed))
-                slow = scarce.learn(env, policy, 40, p_star=p_star, seed=seed,
-                                    explore="uniform").curve  # fmt: skip
+                slow = scarce.learn(
+                    env, policy, 40, p_star=p_star, seed=seed, explore="uniform"
+                ).curve
                 np.testing.assert_allclose(fast, slow, atol=1e-9)
 
 

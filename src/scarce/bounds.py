@@ -265,7 +265,10 @@ def reusable_trajectories_bound(
             f"T + log(V_max/epsilon) + log(1/delta) = {inner:.3g} <= 0: the bound is undefined"
         )
     log_value = (
-        2 * math.log(v / eps) + 2 * t * math.log(2.0) + math.log(vc) + math.log(inner)
+        2 * math.log(v / eps)
+        + 2 * t * math.log(2.0)
+        + math.log(vc)
+        + math.log(inner)
         + math.log(math.log(t))
-    )  # fmt: skip
+    )
     return _finite_exp(log_value)

@@ -18,11 +18,13 @@ log weight before exponentiating.
 
 from __future__ import annotations
 
-from typing import Literal, NamedTuple, cast
+from typing import Literal, NamedTuple
 
 import numpy as np
 from numba import njit
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
+
+from scarce._types import FloatArray
 
 __all__ = [
     "ESTIMATORS",
@@ -38,10 +40,27 @@ __all__ = [
     "weighted_per_decision_importance_sampling",
 ]
 
-FloatArray = NDArray[np.float64]
 EstimatorName = Literal["is", "wis", "pdis", "pdwis"]
-ESTIMATORS: tuple[str, ...] = ("is", "wis", "pdis", "pdwis")
-PER_DECISION: frozenset[str] = frozenset({"pdis", "pdwis"})
+
+
+class EstimatorSpec(NamedTuple):
+    """What an estimator is: its ``name``, whether it normalises its weights
+    (``weighted``) and whether it weights each reward by its prefix (``per_decision``)."""
+
+    name: EstimatorName
+    weighted: bool
+    per_decision: bool
+
+
+#: Every estimator by name: the one place that says what each is.
+SPECS: dict[str, EstimatorSpec] = {
+    "is": EstimatorSpec("is", weighted=False, per_decision=False),
+    "wis": EstimatorSpec("wis", weighted=True, per_decision=False),
+    "pdis": EstimatorSpec("pdis", weighted=False, per_decision=True),
+    "pdwis": EstimatorSpec("pdwis", weighted=True, per_decision=True),
+}
+ESTIMATORS: tuple[str, ...] = tuple(SPECS)
+PER_DECISION: frozenset[str] = frozenset(k for k, s in SPECS.items() if s.per_decision)
 
 
 class EstimatorOutput(NamedTuple):
@@ -52,11 +71,17 @@ class EstimatorOutput(NamedTuple):
     ess: float
 
 
+def spec(name: str) -> EstimatorSpec:
+    """The :class:`EstimatorSpec` of ``name``, else a ``ValueError`` listing the estimators."""
+    found = SPECS.get(name)
+    if found is None:
+        raise ValueError(f"unknown estimator {name!r}; choose one of {', '.join(ESTIMATORS)}")
+    return found
+
+
 def check_estimator(name: str) -> EstimatorName:
     """``name`` if it is a known estimator, else a ``ValueError`` listing them."""
-    if name not in ESTIMATORS:
-        raise ValueError(f"unknown estimator {name!r}; choose one of {', '.join(ESTIMATORS)}")
-    return cast(EstimatorName, name)
+    return spec(name).name
 
 
 def log_mixture_denominator(log_lik: ArrayLike) -> FloatArray:
@@ -257,12 +282,13 @@ def standard_error(name: str, log_w: ArrayLike, returns: ArrayLike) -> float:
     :math:`\sigma_0/\sqrt2`, not zero (paper §6: use the proxy's variance).
     """
     lw, r = _check(log_w, returns, 1)
-    if name not in ("is", "wis"):
+    kind = spec(name)
+    if kind.per_decision:
         raise ValueError(f"standard errors are for 'is' and 'wis', got {name!r}")
     if lw.shape[0] == 0:
         return float("inf")
     coef = np.empty(lw.shape[0])
-    return float(full_history_kernel(lw, np.zeros_like(lw), r, name == "wis", 0.0, coef)[3])
+    return float(full_history_kernel(lw, np.zeros_like(lw), r, kind.weighted, 0.0, coef)[3])
 
 
 def full_history_estimate(
@@ -276,7 +302,7 @@ def full_history_estimate(
     """
     coef = np.empty(loglik.shape[0])
     value, ess, log_mean, _ = full_history_kernel(
-        loglik, log_den, returns, name == "wis", 0.0, coef
+        loglik, log_den, returns, spec(name).weighted, 0.0, coef
     )
     return EstimatorOutput(float(value), coef, float(ess)), float(log_mean)
 

@@ -16,11 +16,12 @@ from numpy.typing import ArrayLike, NDArray
 from scipy import sparse
 from scipy.sparse import linalg as splinalg
 
+from scarce._types import FloatArray
+from scarce._validate import check_positive_int
 from scarce.envs.model import TabularPOMDP, check_distribution
 
 __all__ = ["Chain", "exact_value", "trial_horizon", "value_curve"]
 
-FloatArray = NDArray[np.float64]
 
 #: Probabilities below this are not propagated by :func:`value_curve`: they never
 #: change a sum of order 1e-30 or more in float64, and their products, subnormal
@@ -59,8 +60,7 @@ def value_curve(model: TabularPOMDP, probabilities: ArrayLike, horizon: int) -> 
     the ``horizon``-step value.
     """
     pi = _check_table(model, probabilities)
-    if int(horizon) != horizon or horizon < 1:
-        raise ValueError(f"horizon must be a positive integer, got {horizon!r}")
+    check_positive_int("horizon", horizon)
     reward_sa = np.ascontiguousarray(model.expected_rewards().T)  # (S, A)
     to = model.transition_observation
     d0 = _initial(model, pi.shape[0])
@@ -73,10 +73,18 @@ def value_curve(model: TabularPOMDP, probabilities: ArrayLike, horizon: int) -> 
     support_ptr = np.searchsorted(s_of, np.arange(model.n_states + 1)).astype(np.int64)
     col_s, col_o = np.divmod(to.indices.astype(np.int64), model.n_observations)
     return _curve_kernel(
-        d0, np.ascontiguousarray(pi), reward_sa, to.indptr.astype(np.int64), col_s, col_o,
-        to.data, support_ptr, o_of.astype(np.int64),
-        model.discount, int(horizon),
-    )  # fmt: skip
+        d0,
+        np.ascontiguousarray(pi),
+        reward_sa,
+        to.indptr.astype(np.int64),
+        col_s,
+        col_o,
+        to.data,
+        support_ptr,
+        o_of.astype(np.int64),
+        model.discount,
+        int(horizon),
+    )
 
 
 @njit(cache=True)

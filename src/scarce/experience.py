@@ -13,12 +13,12 @@ from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
+
+from scarce._types import FloatArray, IntArray
 
 __all__ = ["Episode", "Experience", "discounted_return"]
 
-IntArray = NDArray[np.int64]
-FloatArray = NDArray[np.float64]
 
 PAD = -1
 

@@ -27,6 +27,8 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import Bounds, minimize
 from threadpoolctl import threadpool_limits
 
+from scarce._types import FloatArray
+from scarce._validate import check_non_negative_int, check_positive, check_positive_int
 from scarce.envs.model import TabularPOMDP
 from scarce.envs.registry import check_policy_fits
 from scarce.exact import Chain, _initial, exact_value
@@ -34,8 +36,6 @@ from scarce.policies.fsc import FiniteStateController
 from scarce.policies.likelihood import _logits_gradient
 
 __all__ = ["Optimum", "exact_optimum", "exact_value_and_gradient", "local_search"]
-
-FloatArray = NDArray[np.float64]
 
 
 class Optimum(NamedTuple):
@@ -61,8 +61,7 @@ class Optimum(NamedTuple):
 def _check_horizon(model: TabularPOMDP, horizon: int | None) -> int | None:
     """The finite horizon to plan for, or None for the infinite-horizon discounted value."""
     if horizon is not None:
-        if int(horizon) != horizon or horizon < 1:
-            raise ValueError(f"horizon must be a positive integer, got {horizon!r}")
+        check_positive_int("horizon", horizon)
         return int(horizon)
     if model.discount < 1.0:
         return None
@@ -193,15 +192,11 @@ def exact_optimum(
     (:attr:`Optimum.agreed`), the likelier the global optimum, never certain.
     ``horizon`` as in :func:`scarce.exact_value`.
     """
-    if int(restarts) != restarts or restarts < 1:
-        raise ValueError(f"restarts must be a positive integer, got {restarts!r}")
+    check_positive_int("restarts", restarts)
     n_local = max(1, restarts // 2) if local_starts is None else local_starts
-    if int(n_local) != n_local or n_local < 0:
-        raise ValueError(f"local_starts must be a non-negative integer, got {local_starts!r}")
-    if int(max_iter) != max_iter or max_iter < 1:
-        raise ValueError(f"max_iter must be a positive integer, got {max_iter!r}")
-    if not logit_bound > 0:
-        raise ValueError(f"logit_bound must be > 0, got {logit_bound!r}")
+    check_non_negative_int("local_starts", n_local)
+    check_positive_int("max_iter", max_iter)
+    check_positive("logit_bound", logit_bound)
     h = _check_horizon(model, horizon)
     rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
     # BLAS threads make each small solve and L-BFGS step ~10x slower (measured on 4x3)
@@ -245,8 +240,14 @@ def _optimum(
     values = np.empty(len(starts))
     for k, x0 in enumerate(starts):
         x0 = np.clip(x0, -logit_bound, logit_bound)
-        res = minimize(objective, x0, jac=True, method="L-BFGS-B", bounds=bounds,
-                       options={"maxiter": int(max_iter), "ftol": 1e-12, "gtol": 1e-9})  # fmt: skip
+        res = minimize(
+            objective,
+            x0,
+            jac=True,
+            method="L-BFGS-B",
+            bounds=bounds,
+            options={"maxiter": int(max_iter), "ftol": 1e-12, "gtol": 1e-9},
+        )
         values[k] = -float(res.fun)
         if values[k] > best_value:
             best_theta, best_value = np.asarray(res.x, dtype=np.float64), values[k]

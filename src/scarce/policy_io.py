@@ -34,9 +34,12 @@ def policy_from_dict(spec: dict[str, Any]) -> FiniteStateController:
             return ReactivePolicy(n_obs, n_actions, floor=floor)
         if cls == "FiniteStateController":
             return FiniteStateController(
-                n_obs, n_actions, int(spec["n_memory"]), floor=floor,
+                n_obs,
+                n_actions,
+                int(spec["n_memory"]),
+                floor=floor,
                 memory=spec.get("memory", "marginal"),
-            )  # fmt: skip
+            )
     except KeyError as exc:
         raise ValueError(f"policy description lacks the field {exc}") from None
     raise ValueError(

@@ -15,7 +15,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from scarce._types import FloatArray
-from scarce.estimators import PER_DECISION, check_estimator, estimate
+from scarce.estimators import estimate, spec
 from scarce.experience import Episode, Experience
 from scarce.policies.fsc import FiniteStateController
 from scarce.policies.kernels import counts_objective, marginal_objective
@@ -67,8 +67,9 @@ class Proxy:
     """
 
     def __init__(self, policy: FiniteStateController, estimator: str = "wis") -> None:
-        self.estimator = check_estimator(estimator)
-        self._store = TrialStore(policy, per_decision=self.estimator in PER_DECISION)
+        self.spec = spec(estimator)
+        self.estimator = self.spec.name
+        self._store = TrialStore(policy, per_decision=self.spec.per_decision)
         self.policy = policy
 
     # ------------------------------------------------------------- queries
@@ -168,7 +169,7 @@ class Proxy:
         policy = self.policy
         theta = policy.check_theta(theta)
         grad = np.zeros(policy.n_params)
-        weighted = self.estimator == "wis"
+        weighted = self.spec.weighted
         args = (self._store.log_denominators(), self._store.returns, weighted, float(lcb), gradient)
         if self._store.uses_counts:
             value, ess, log_mean, se = counts_objective(
@@ -184,9 +185,13 @@ class Proxy:
                 grad,
             )
         return Estimate(
-            float(value), grad if gradient else np.zeros(0), float(ess), n, float(log_mean),
+            float(value),
+            grad if gradient else np.zeros(0),
+            float(ess),
+            n,
+            float(log_mean),
             float(se),
-        )  # fmt: skip
+        )
 
     def _evaluate_prefix(self, theta: ArrayLike, gradient: bool) -> Estimate:
         """Per-decision estimators: prefix likelihoods and per-step coefficients."""
@@ -243,7 +248,7 @@ class Proxy:
         top = np.where(np.isfinite(top), top, 0.0)
         w = np.exp(log_w - top)
         r = self._store.returns
-        if self.estimator == "is":
+        if not self.spec.weighted:
             return (r @ w) * np.exp(top[0]) / len(self)
         total = w.sum(axis=0)
         return np.divide(r @ w, total, out=np.zeros_like(total), where=total > 0)

@@ -15,6 +15,7 @@ import numpy as np
 from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
+from scarce._validate import check_non_negative_int, check_positive_int
 from scarce.envs.model import TabularPOMDP
 from scarce.envs.registry import check_policy_fits, model_of
 from scarce.experience import Episode, Experience, discounted_return
@@ -236,8 +237,7 @@ def _horizon_for(model: TabularPOMDP, horizon: int | None) -> int:
         raise ValueError(
             f"model {model.name!r} has no horizon; pass horizon=H or make(..., horizon=H)"
         )
-    if int(h) != h or h < 1:
-        raise ValueError(f"horizon must be a positive integer, got {h!r}")
+    check_positive_int("horizon", h)
     return int(h)
 
 
@@ -259,8 +259,7 @@ def rollouts(
     """
     if not isinstance(rng, np.random.Generator):
         raise TypeError("rng must be a numpy.random.Generator (np.random.default_rng(seed))")
-    if int(n) != n or n < 0:
-        raise ValueError(f"n must be a non-negative integer, got {n!r}")
+    check_non_negative_int("n", n)
     theta = policy.check_theta(theta)
     model = model_of(env)
     if model is not None:

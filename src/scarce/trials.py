@@ -18,6 +18,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
+from scarce._buffers import Rows as _Rows
 from scarce._types import FloatArray
 from scarce.experience import PAD, Episode, Experience
 from scarce.policies.fsc import FiniteStateController
@@ -30,43 +31,6 @@ from scarce.policies.likelihood import (
 )
 
 __all__ = ["TrialStore"]
-
-
-class _Rows:
-    """A growable 2-D (or 1-D) array: amortised O(1) appends of row blocks."""
-
-    def __init__(self, width: int | None, dtype: type, fill: float) -> None:
-        self.width = width
-        self.dtype = dtype
-        self.fill = fill
-        shape = (8,) if width is None else (8, width)
-        self.buf: np.ndarray = np.full(shape, fill, dtype=dtype)
-        self.n = 0
-
-    def view(self) -> np.ndarray:
-        return self.buf[: self.n]
-
-    def widen(self, width: int) -> None:
-        assert self.width is not None
-        if width <= self.width:
-            return
-        new: np.ndarray = np.full((self.buf.shape[0], width), self.fill, dtype=self.dtype)
-        new[:, : self.width] = self.buf
-        self.buf, self.width = new, width
-
-    def append(self, rows: np.ndarray) -> None:
-        k = rows.shape[0]
-        if self.n + k > self.buf.shape[0]:
-            cap = max(2 * self.buf.shape[0], self.n + k)
-            shape = (cap,) if self.width is None else (cap, self.width)
-            new: np.ndarray = np.full(shape, self.fill, dtype=self.dtype)
-            new[: self.n] = self.buf[: self.n]
-            self.buf = new
-        if self.width is None:
-            self.buf[self.n : self.n + k] = rows
-        else:
-            self.buf[self.n : self.n + k, : rows.shape[1]] = rows
-        self.n += k
 
 
 class TrialStore:
@@ -167,10 +131,14 @@ class TrialStore:
         if len(self) == 0:
             return Experience.empty(self._discount or 1.0)
         return Experience(
-            self._obs.view().copy(), self._act.view().copy(), self._rew.view().copy(),
-            self._mem.view().copy(), self._lengths.view().copy(), self._returns.view().copy(),
+            self._obs.view().copy(),
+            self._act.view().copy(),
+            self._rew.view().copy(),
+            self._mem.view().copy(),
+            self._lengths.view().copy(),
+            self._returns.view().copy(),
             self._discount or 1.0,
-        )  # fmt: skip
+        )
 
     @property
     def behaviour_thetas(self) -> FloatArray:
@@ -214,9 +182,11 @@ class TrialStore:
                 self._ublock.view(), self._ulengths.view(), None, self._ucounts.view()
             )
         return EncodedHistories(
-            self._block.view(), self._lengths.view(),
-            self._index.view() if self._counts else None, self._counts_rows.view(),
-        )  # fmt: skip
+            self._block.view(),
+            self._lengths.view(),
+            self._index.view() if self._counts else None,
+            self._counts_rows.view(),
+        )
 
     def distinct_histories(self) -> DistinctHistories:
         """The distinct histories and each trial's row among them (marginal path, no prefix)."""
@@ -363,8 +333,15 @@ class TrialStore:
         if t_new <= self._t:
             return
         n_old = len(self)
-        for rows in (self._obs, self._act, self._rew, self._disc_rew, self._index, self._block,
-                     self._ublock):  # fmt: skip
+        for rows in (
+            self._obs,
+            self._act,
+            self._rew,
+            self._disc_rew,
+            self._index,
+            self._block,
+            self._ublock,
+        ):
             rows.widen(t_new)
         self._mem.widen(t_new + 1)
         if self._per_decision:
@@ -453,8 +430,13 @@ class TrialStore:
             return
         prefix = np.cumsum(np.where(valid, lb, 0.0), axis=1)
         self._grow(max(new.horizon, self._t))
-        self._append(experience, new, np.full(k, -1, dtype=np.int64), np.full(k, -np.inf),
-                     np.full((k, 1), -np.inf) if self._per_decision else None)  # fmt: skip
+        self._append(
+            experience,
+            new,
+            np.full(k, -1, dtype=np.int64),
+            np.full(k, -np.inf),
+            np.full((k, 1), -np.inf) if self._per_decision else None,
+        )
         self._fixed_den.append(prefix[:, -1] if prefix.shape[1] else np.zeros(k))
         if self._per_decision:
             self._fixed_den_prefix.append(_pad_prefix(prefix, self._t))

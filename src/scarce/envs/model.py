@@ -11,10 +11,10 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import sparse
 
+from scarce._types import FloatArray, IntArray
+
 __all__ = ["TabularPOMDP", "check_distribution"]
 
-FloatArray = NDArray[np.float64]
-IntArray = NDArray[np.int64]
 
 #: Tolerance on the sum of a probability row built in code.
 ROW_TOLERANCE = 1e-9
@@ -246,10 +246,13 @@ class TabularPOMDP:
         if values.ndim == 1:
             values = np.repeat(values[:, None], n_o, axis=1)
         return cls(
-            start=np.asarray(start, dtype=np.float64), transitions=csr, observations=obs,
-            rewards=values, initial_observations=np.asarray(initial_observations, np.float64),
+            start=np.asarray(start, dtype=np.float64),
+            transitions=csr,
+            observations=obs,
+            rewards=values,
+            initial_observations=np.asarray(initial_observations, np.float64),
             **fields,
-        )  # fmt: skip
+        )
 
     @property
     def is_sparse(self) -> bool:

@@ -56,8 +56,11 @@ _PROB = re.compile(r"([0-9]+\.[0-9]*|\.[0-9]+|[0-9]+)([eE][+-]?[0-9]+)?\Z")
 _NUMBER = re.compile(r"[+-]?([0-9]+\.[0-9]*|\.[0-9]+|[0-9]+)([eE][+-]?[0-9]+)?\Z")
 _PREAMBLE = ("discount", "values", "states", "actions", "observations")
 _KEYWORDS = frozenset({*_PREAMBLE, "start", "T", "O", "R"})
-_KINDS = {"T": ("actions", "states", "states"), "O": ("actions", "states", "observations"),
-          "R": ("actions", "states", "states", "observations")}  # fmt: skip
+_KINDS = {
+    "T": ("actions", "states", "states"),
+    "O": ("actions", "states", "observations"),
+    "R": ("actions", "states", "states", "observations"),
+}
 
 Index = slice | int
 
@@ -440,10 +443,12 @@ class _Reader:
             idx = divmod(flat, self.n_s) if where else ()
             desc = ", ".join(f"{w} {self._name(w, i)}" for w, i in zip(where, idx, strict=True))
             raise PomdpFileError(
-                self.source, None, None,
+                self.source,
+                None,
+                None,
                 f"{label} row ({desc or 'start'}) sums to {float(totals[flat]):.6g}, not 1 "
                 f"(tolerance 1e-5), or holds a negative entry",
-            )  # fmt: skip
+            )
 
     def dense_rewards(self) -> NDArray[np.float64]:
         r = np.zeros((self.n_a, self.n_s, self.n_s, self.n_o))
@@ -463,8 +468,10 @@ class _Reader:
                 if isinstance(s, slice):
                     spans = [(0, csr.nnz)]
                 else:
-                    spans = [(csr.indptr[x * n_s + s], csr.indptr[x * n_s + s + 1])
-                             for x in range(self.n_a)]  # fmt: skip
+                    spans = [
+                        (csr.indptr[x * n_s + s], csr.indptr[x * n_s + s + 1])
+                        for x in range(self.n_a)
+                    ]
             elif isinstance(s, slice):
                 spans = [(csr.indptr[a * n_s], csr.indptr[(a + 1) * n_s])]
             else:
@@ -503,13 +510,19 @@ class _Reader:
             rewards = sign * rewards
         try:
             return TabularPOMDP(
-                start=self.start, transitions=transitions, observations=observations,
-                rewards=rewards, initial_observations=initial, discount=self.discount,
-                horizon=horizon, state_names=tuple(self.names["states"]),
+                start=self.start,
+                transitions=transitions,
+                observations=observations,
+                rewards=rewards,
+                initial_observations=initial,
+                discount=self.discount,
+                horizon=horizon,
+                state_names=tuple(self.names["states"]),
                 action_names=tuple(self.names["actions"]),
                 observation_names=(*self.names["observations"], START_OBSERVATION),
-                name=name, row_tolerance=FILE_ROW_TOLERANCE,
-            )  # fmt: skip
+                name=name,
+                row_tolerance=FILE_ROW_TOLERANCE,
+            )
         except ValueError as exc:
             raise PomdpFileError(self.source, None, None, str(exc)) from None
 
@@ -575,11 +588,15 @@ def _iter_lines(model: TabularPOMDP) -> Iterator[str]:
     yield f"# written by scarce: {model.name}"
     yield f"discount: {model.discount!r}"
     yield "values: reward"
-    for key, names in (("states", model.state_names), ("actions", model.action_names),
-                       ("observations", model.observation_names[:n_o])):  # fmt: skip
+    for key, names in (
+        ("states", model.state_names),
+        ("actions", model.action_names),
+        ("observations", model.observation_names[:n_o]),
+    ):
         safe = all(_NAME.match(n) and n not in _KEYWORDS for n in names)
-        yield f"{key}: " + (" ".join(names) if safe and len(set(names)) == len(names)
-                            else str(len(names)))  # fmt: skip
+        yield f"{key}: " + (
+            " ".join(names) if safe and len(set(names)) == len(names) else str(len(names))
+        )
     yield "start: " + " ".join(_fmt(x) for x in model.start)
     csr = model.transition_matrix
     for a in range(model.n_actions):

@@ -21,6 +21,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
+from scarce._validate import check_probability
 from scarce.envs.model import TabularPOMDP
 from scarce.learning import first_near_max, is_one_dimensional
 from scarce.policies.fsc import FiniteStateController
@@ -31,9 +32,12 @@ __all__ = ["bandit_curve", "supports_fast_bandit"]
 def supports_fast_bandit(model: TabularPOMDP, policy: FiniteStateController) -> bool:
     """True when :func:`bandit_curve` applies: one step, one observation, two actions."""
     return (
-        model.horizon == 1 and model.n_observations == 1 and model.n_actions == 2
-        and is_one_dimensional(policy) and policy.memory == "marginal"
-    )  # fmt: skip
+        model.horizon == 1
+        and model.n_observations == 1
+        and model.n_actions == 2
+        and is_one_dimensional(policy)
+        and policy.memory == "marginal"
+    )
 
 
 def _pick(cdf: NDArray[np.float64], u: float) -> int:
@@ -55,8 +59,7 @@ def bandit_curve(
     """Exact value of θ* after each of ``n_samples`` trials, shape ``(n_samples,)``."""
     if not supports_fast_bandit(model, policy):
         raise ValueError("bandit_curve needs a one-step, one-observation, two-action problem")
-    if not 0.0 <= p_star <= 1.0:
-        raise ValueError(f"p_star must be in [0, 1], got {p_star!r}")
+    check_probability("p_star", p_star)
     lo = policy.min_probability
     grid = np.linspace(lo, 1 - lo, points)  # P(a1) of GridSearch's candidates
     mean_reward = model.expected_rewards()[:, 0]  # (A,) from the start state

@@ -31,11 +31,18 @@ LOAD_UNLOAD_OPTIMUM = 13.0
 def bandit_series(samples: int, p_star_grid: list[float], record_every: int = 10) -> list[Series]:
     """HT and HF, the paper's P(a1) ∈ [0.1, 0.9] policy, one series per p*."""
     return [
-        Series(problem, problem, policy="reactive", floor=0.2, p_star=p, samples=samples,
-               record_every=record_every)
+        Series(
+            problem,
+            problem,
+            policy="reactive",
+            floor=0.2,
+            p_star=p,
+            samples=samples,
+            record_every=record_every,
+        )
         for problem in ("bandit-ht", "bandit-hf")
         for p in p_star_grid
-    ]  # fmt: skip
+    ]
 
 
 def load_unload_series(
@@ -52,16 +59,33 @@ def load_unload_series(
     # the paper's configuration, pinned: uniform exploration, plain WIS maximisation
     paper = (("explore", "uniform"), ("lcb", 0.0), ("tol", tol))
     out = [
-        Series("load-unload", name, policy=spec, samples=samples, record_every=record_every,
-               restarts=restarts, options=paper)
-        for name, spec in (
-            ("reactive", "reactive"), ("fsc-2", "fsc:2"), ("fsc-3", "fsc:3"), ("fsc-4", "fsc:4"),
+        Series(
+            "load-unload",
+            name,
+            policy=spec,
+            samples=samples,
+            record_every=record_every,
+            restarts=restarts,
+            options=paper,
         )
-    ]  # fmt: skip
+        for name, spec in (
+            ("reactive", "reactive"),
+            ("fsc-2", "fsc:2"),
+            ("fsc-3", "fsc:3"),
+            ("fsc-4", "fsc:4"),
+        )
+    ]
     out.append(
-        Series("load-unload", "reinforce fsc-2", policy="fsc:2", algorithm="reinforce",
-               samples=samples, record_every=record_every, lr=0.1)
-    )  # fmt: skip
+        Series(
+            "load-unload",
+            "reinforce fsc-2",
+            policy="fsc:2",
+            algorithm="reinforce",
+            samples=samples,
+            record_every=record_every,
+            lr=0.1,
+        )
+    )
     return out
 
 
@@ -122,15 +146,17 @@ def headline(experiment: str, summary: list[SummaryRow]) -> dict[str, Any]:
             last_n = max(s.n for s in summary if s.problem == problem)
             out[problem] = {
                 f"p*={s.p_star:g}": round(s.mean, 4)
-                for s in summary if s.problem == problem and s.n == last_n
-            }  # fmt: skip
+                for s in summary
+                if s.problem == problem and s.n == last_n
+            }
             out[problem]["n"] = last_n
         return out
     out = {}
     for name in sorted({s.series for s in summary}):
         curve = {s.n: s.mean for s in summary if s.series == name}
-        out[name] = {f"n={n}": round(curve[n], 3) for n in (10, 25, 50, 100, 150, 200, 300)
-                     if n in curve}  # fmt: skip
+        out[name] = {
+            f"n={n}": round(curve[n], 3) for n in (10, 25, 50, 100, 150, 200, 300) if n in curve
+        }
     return out
 
 
@@ -184,9 +210,16 @@ def reproduce(
     t0 = time.perf_counter()
     cpu0 = _cpu_times()
     result = run_sweep(
-        series, runs, root, base_seed=base_seed, jobs=jobs, backend=backend,
-        scheduler=scheduler, on_run=on_run, chunk=chunk,
-    )  # fmt: skip
+        series,
+        runs,
+        root,
+        base_seed=base_seed,
+        jobs=jobs,
+        backend=backend,
+        scheduler=scheduler,
+        on_run=on_run,
+        chunk=chunk,
+    )
     seconds = time.perf_counter() - t0
     summary = summarise(result.rows)
     write_summary(root / "summary.csv", summary)

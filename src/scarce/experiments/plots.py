@@ -28,17 +28,25 @@ def plot_bounds(
 ) -> Path:
     """Both Table-1 bounds (log scale) against the horizon T = 1..``max_horizon``; a PNG."""
     horizons = np.arange(1, max_horizon + 1)
-    lr = [bounds.likelihood_ratio_bound(epsilon, delta, int(t), c_low, v_max, metric_entropy)
-          for t in horizons]  # fmt: skip
-    rt = [bounds.reusable_trajectories_bound(epsilon, delta, int(t), v_max, vc_dim)
-          for t in horizons]  # fmt: skip
+    lr = [
+        bounds.likelihood_ratio_bound(epsilon, delta, int(t), c_low, v_max, metric_entropy)
+        for t in horizons
+    ]
+    rt = [
+        bounds.reusable_trajectories_bound(epsilon, delta, int(t), v_max, vc_dim) for t in horizons
+    ]
     fig, ax = plt.subplots(figsize=(6.4, 4.2), constrained_layout=True)
     ax.semilogy(
         horizons, lr, marker="o", ms=3, label=r"likelihood ratio: $2^{4T}(1-\underline{c})^{4T}$"
     )
     mask = np.array(rt) > 0
-    ax.semilogy(horizons[mask], np.array(rt)[mask], marker="s", ms=3,
-                label=r"reusable trajectories: $2^{2T}$ VC $\log T$")  # fmt: skip
+    ax.semilogy(
+        horizons[mask],
+        np.array(rt)[mask],
+        marker="s",
+        ms=3,
+        label=r"reusable trajectories: $2^{2T}$ VC $\log T$",
+    )
     ax.set_xlabel("horizon T (steps)")
     ax.set_ylabel("sample size N (trials)")
     ax.set_title(
@@ -69,8 +77,15 @@ def plot_bandit(path: str | Path, summary: list) -> Path:
         grid = np.full((len(ps), len(ns)), np.nan)
         for s in rows:
             grid[ps.index(s.p_star), ns.index(s.n)] = s.mean
-        im = ax.imshow(grid, origin="lower", aspect="auto", cmap="viridis", vmin=0.1, vmax=0.9,
-                       extent=(ns[0] - 0.5, ns[-1] + 0.5, -0.5, len(ps) - 0.5))  # fmt: skip
+        im = ax.imshow(
+            grid,
+            origin="lower",
+            aspect="auto",
+            cmap="viridis",
+            vmin=0.1,
+            vmax=0.9,
+            extent=(ns[0] - 0.5, ns[-1] + 0.5, -0.5, len(ps) - 0.5),
+        )
         ax.set_yticks(range(len(ps)), [f"{p:g}" for p in ps])
         ax.set_xlabel("number of trials N")
         ax.set_ylabel("p* (probability of exploiting θ*)")
@@ -117,8 +132,9 @@ def plot_race(path: str | Path, lines: list, threshold: float = 0.9) -> Path:
     problems = list(dict.fromkeys(ln.problem for ln in lines))
     cols = min(3, len(problems))
     rows = -(-len(problems) // cols)
-    fig, axes = plt.subplots(rows, cols, figsize=(4.6 * cols, 3.4 * rows), squeeze=False,
-                             constrained_layout=True)  # fmt: skip
+    fig, axes = plt.subplots(
+        rows, cols, figsize=(4.6 * cols, 3.4 * rows), squeeze=False, constrained_layout=True
+    )
     for ax, problem in zip(axes.flat, problems, strict=False):
         for ln in (x for x in lines if x.problem == problem):
             n = np.arange(1, ln.mean_curve.size + 1)

@@ -91,12 +91,20 @@ def race_series(
 ) -> list[Series]:
     """One sweep series per (problem, configuration); ``series`` is ``label/config``."""
     return [
-        Series(p.env, f"{p.label}/{c.name}", policy=p.policy, algorithm=c.algorithm,
-               p_star=c.p_star, samples=trials, lr=c.lr, restarts=c.restarts,
-               options=c.options)
+        Series(
+            p.env,
+            f"{p.label}/{c.name}",
+            policy=p.policy,
+            algorithm=c.algorithm,
+            p_star=c.p_star,
+            samples=trials,
+            lr=c.lr,
+            restarts=c.restarts,
+            options=c.options,
+        )
         for p in problems
         for c in configs
-    ]  # fmt: skip
+    ]
 
 
 class Scale(NamedTuple):
@@ -189,9 +197,17 @@ def analyse(
                 worst = low if worst is None else min(worst, low)
                 collapses += int(low < collapse)
         out.append(
-            RaceLine(label, config, score.shape[0], int(ns[hit[0]]) if hit.size else None,
-                     worst, collapses, float(mean[-1]), mean)
-        )  # fmt: skip
+            RaceLine(
+                label,
+                config,
+                score.shape[0],
+                int(ns[hit[0]]) if hit.size else None,
+                worst,
+                collapses,
+                float(mean[-1]),
+                mean,
+            )
+        )
     return out
 
 

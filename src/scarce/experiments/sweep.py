@@ -31,6 +31,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from scarce._validate import check_probability
 from scarce.envs.registry import make, model_of
 from scarce.estimators import check_estimator
 from scarce.experiments.bandit import bandit_curve, supports_fast_bandit
@@ -86,8 +87,7 @@ class Series:
     options: tuple[tuple[str, Any], ...] = field(default=())
 
     def __post_init__(self) -> None:
-        if not 0.0 <= self.p_star <= 1.0:
-            raise ValueError(f"p_star must be in [0, 1], got {self.p_star!r}")
+        check_probability("p_star", self.p_star)
         if self.samples < 1:
             raise ValueError(f"samples must be >= 1, got {self.samples!r}")
         if self.record_every < 1:
@@ -141,10 +141,14 @@ def run_one(series: Series, run: int, base_seed: int = 0) -> list[Row]:
         curve = bandit_curve(model, policy, series.samples, series.p_star, rng)
     else:
         config = LearnConfig(
-            p_star=series.p_star, estimator=check_estimator(series.estimator),
-            algorithm=series.algorithm, restarts=series.restarts, lr=series.lr,
-            exact_every=series.record_every, **options,
-        )  # fmt: skip
+            p_star=series.p_star,
+            estimator=check_estimator(series.estimator),
+            algorithm=series.algorithm,
+            restarts=series.restarts,
+            lr=series.lr,
+            exact_every=series.record_every,
+            **options,
+        )
         curve = learn(env, policy, series.samples, config, seed=rng).curve
     return [
         Row(series.problem, series.series, series.p_star, run, int(n), float(curve[n - 1]))
@@ -185,10 +189,16 @@ def _read_rows(path: Path) -> list[Row]:
     with path.open(newline="") as fh:
         reader = csv.DictReader(fh)
         return [
-            Row(d["problem"], d["series"], float(d["p_star"]), int(d["run"]), int(d["n"]),
-                float(d["value"]))
+            Row(
+                d["problem"],
+                d["series"],
+                float(d["p_star"]),
+                int(d["run"]),
+                int(d["n"]),
+                float(d["value"]),
+            )
             for d in reader
-        ]  # fmt: skip
+        ]
 
 
 def pending_runs(out: Path, series: Iterable[Series], runs: int) -> list[tuple[Series, int]]:
@@ -252,9 +262,11 @@ def _execute(
     cluster = None
     if scheduler is None:
         cluster = LocalCluster(
-            n_workers=max(1, jobs), threads_per_worker=1, processes=True,
+            n_workers=max(1, jobs),
+            threads_per_worker=1,
+            processes=True,
             dashboard_address=None,
-        )  # fmt: skip
+        )
         client = Client(cluster)
     else:
         client = Client(scheduler)

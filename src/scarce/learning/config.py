@@ -12,7 +12,7 @@ from dataclasses import dataclass, fields
 from typing import NamedTuple, TypedDict
 
 from scarce._validate import check_positive, check_positive_int, check_probability
-from scarce.estimators import PER_DECISION, EstimatorName, check_estimator
+from scarce.estimators import EstimatorName, check_estimator, spec
 from scarce.learning.add_data import AddData, keep_all, keep_last
 from scarce.learning.optimize import (
     FullOptimizer,
@@ -84,7 +84,7 @@ class LearnConfig:
             raise ValueError(
                 f"unknown algorithm {self.algorithm!r}; choose one of {', '.join(ALGORITHMS)}"
             )
-        if self.lcb and self.estimator in PER_DECISION:
+        if self.lcb and spec(self.estimator).per_decision:
             raise ValueError(
                 f"lcb needs a full-history estimator ('is' or 'wis'), not {self.estimator!r}"
             )
@@ -94,6 +94,11 @@ class LearnConfig:
         check_positive("lr", self.lr)
         # the routines check the rest (restarts, max_iter, tol, lcb, explore, scale)
         self.routines(None)
+
+    @property
+    def effective_estimator(self) -> EstimatorName:
+        """The estimator the proxy uses (REINFORCE's variants use ``is``)."""
+        return self.routines(None).estimator
 
     def routines(self, policy: FiniteStateController | None) -> Routines:
         """Fresh (pick_sample, add_data, optimize, estimator) for one run on ``policy``.

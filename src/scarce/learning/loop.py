@@ -147,9 +147,16 @@ class _Run:
         due = i % self.config.exact_every == 0 or last
         exact = self.exact(self.theta_star) if due else None
         return TrialRecord(
-            i, theta, episode.ret, exploit, self.theta_star.copy(), est.value, est.ess, exact,
+            i,
+            theta,
+            episode.ret,
+            exploit,
+            self.theta_star.copy(),
+            est.value,
+            est.ess,
+            exact,
             time.perf_counter() - t0,
-        )  # fmt: skip
+        )
 
 
 def _make_run(
@@ -223,8 +230,9 @@ def iter_learn(
     proxy:
         Start from stored trials (logged data); a new empty proxy by default.
     """
-    run = _make_run(env, policy, n_samples, config, options, seed, pick_sample, add_data,
-                    optimize, proxy)  # fmt: skip
+    run = _make_run(
+        env, policy, n_samples, config, options, seed, pick_sample, add_data, optimize, proxy
+    )
     return _trials(run, int(n_samples))
 
 
@@ -249,8 +257,9 @@ def learn(
     offline: the loop's first optimisation of the proxy, no new trials.
     """
     t0 = time.perf_counter()
-    run = _make_run(env, policy, n_samples, config, options, seed, pick_sample, add_data,
-                    optimize, proxy)  # fmt: skip
+    run = _make_run(
+        env, policy, n_samples, config, options, seed, pick_sample, add_data, optimize, proxy
+    )
     if n_samples == 0 and not len(run.data):
         raise ValueError("n_samples must be >= 1 to learn anything (or pass logged trials)")
     records = []
@@ -267,6 +276,12 @@ def learn(
         with threadpool_limits(limits=1, user_api="blas"):
             exact = run.exact(theta)
     return LearnResult(
-        theta, estimate, ess, exact, tuple(records), policy, run.config.algorithm,
+        theta,
+        estimate,
+        ess,
+        exact,
+        tuple(records),
+        policy,
+        run.config.algorithm,
         time.perf_counter() - t0,
-    )  # fmt: skip
+    )

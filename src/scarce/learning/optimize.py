@@ -112,9 +112,13 @@ class FullOptimizer:
         ess_floor = min(self.min_ess, best_est.ess)
         for x0 in starts:
             res = minimize(
-                objective, x0, jac=True, method="L-BFGS-B", bounds=bounds,
+                objective,
+                x0,
+                jac=True,
+                method="L-BFGS-B",
+                bounds=bounds,
                 options={"maxiter": self.max_iter, "ftol": self.tol, "gtol": 1e-10},
-            )  # fmt: skip
+            )
             theta = np.asarray(res.x, dtype=np.float64)
             est = proxy.evaluate(theta, gradient=False)
             top, new = best_est.lower_bound(lam), est.lower_bound(lam)

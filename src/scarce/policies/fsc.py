@@ -18,13 +18,13 @@ from dataclasses import dataclass, field
 from typing import Any, Literal
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
+from scarce._types import FloatArray
 from scarce.envs.model import check_distribution
 
 __all__ = ["FiniteStateController", "MemoryMode", "ReactivePolicy", "parse_policy"]
 
-FloatArray = NDArray[np.float64]
 MemoryMode = Literal["marginal", "observed"]
 
 #: Logit gap that puts a zero probability below 1e-12 after the softmax.

@@ -466,9 +466,22 @@ def _make_marginal(n_mem: int):  # type: ignore[no-untyped-def]
     # functions inlined here), so numba can cache it on disk.
     @njit(cache=True)
     def objective(  # type: ignore[no-untyped-def]
-        theta, n_obs, n_act, floor, block, lengths, oa_counts, hid, log_den, returns,
-        weighted, lam, want_grad, alpha, grad,
-    ):  # fmt: skip
+        theta,
+        n_obs,
+        n_act,
+        floor,
+        block,
+        lengths,
+        oa_counts,
+        hid,
+        log_den,
+        returns,
+        weighted,
+        lam,
+        want_grad,
+        alpha,
+        grad,
+    ):
         n_choices = n_act * n_mem
         n_rows = n_mem * n_obs
         n_oa = n_obs * n_act
@@ -555,9 +568,18 @@ def counts_objective(
     """
     rows = policy.n_memory * policy.n_obs
     return _counts_objective(
-        theta, rows, policy.n_choices, policy.floor, counts, log_den, returns, weighted, lam,
-        want_grad, grad,
-    )  # fmt: skip
+        theta,
+        rows,
+        policy.n_choices,
+        policy.floor,
+        counts,
+        log_den,
+        returns,
+        weighted,
+        lam,
+        want_grad,
+        grad,
+    )
 
 
 def marginal_objective(
@@ -580,6 +602,19 @@ def marginal_objective(
     fn = _marginal_objective(policy.n_memory)
     h = histories
     return fn(
-        theta, policy.n_obs, policy.n_actions, policy.floor, h.block, h.lengths, h.counts,
-        h.history_id, log_den, returns, weighted, lam, want_grad, alpha, grad,
-    )  # fmt: skip
+        theta,
+        policy.n_obs,
+        policy.n_actions,
+        policy.floor,
+        h.block,
+        h.lengths,
+        h.counts,
+        h.history_id,
+        log_den,
+        returns,
+        weighted,
+        lam,
+        want_grad,
+        alpha,
+        grad,
+    )

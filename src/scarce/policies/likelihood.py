@@ -23,8 +23,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
+from scarce._types import FloatArray, IntArray
 from scarce.experience import Experience
 from scarce.policies.fsc import FiniteStateController
 from scarce.policies.kernels import (
@@ -45,9 +46,6 @@ __all__ = [
     "score",
     "weighted_score",
 ]
-
-FloatArray = NDArray[np.float64]
-IntArray = NDArray[np.int64]
 
 
 @dataclass(frozen=True, eq=False)
@@ -251,9 +249,15 @@ def score(fwd: ForwardPass, coef: ArrayLike) -> FloatArray:
     else:
         per_step = np.broadcast_to(c[:, None], (n, t)) if c.ndim == 1 else _suffix_sums(c)
         marginal_adjoint(
-            data.block, data.lengths, fwd.btilde, fwd.alpha, fwd.ztilde, fwd.loglik, per_step,
+            data.block,
+            data.lengths,
+            fwd.btilde,
+            fwd.alpha,
+            fwd.ztilde,
+            fwd.loglik,
+            per_step,
             xi_blocks,
-        )  # fmt: skip
+        )
     n_mem = policy.n_memory
     xi_oamk = xi_blocks.reshape(policy.n_obs, policy.n_actions, n_mem, n_mem)
     xi = np.moveaxis(xi_oamk, -2, -4)  # (O, A, M, M') -> (M, O, A, M')
