@@ -40,6 +40,7 @@ __all__ = [
     "weighted_per_decision_importance_sampling",
 ]
 
+#: The estimators by name (see :data:`SPECS`).
 EstimatorName = Literal["is", "wis", "pdis", "pdwis"]
 
 

@@ -14,6 +14,7 @@ from scarce.proxy import Proxy
 
 __all__ = ["AddData", "keep_all", "keep_last"]
 
+#: ``add_data(proxy, theta, episode) -> proxy``: store (or forget) trials after each trial.
 AddData = Callable[[Proxy, FloatArray, Episode], Proxy]
 
 

@@ -25,6 +25,7 @@ from scarce.envs.model import check_distribution
 
 __all__ = ["FiniteStateController", "MemoryMode", "ReactivePolicy", "parse_policy"]
 
+#: How FSC likelihoods treat memory: marginalised (DESIGN §3) or as observed (ablation).
 MemoryMode = Literal["marginal", "observed"]
 
 #: Logit gap that puts a zero probability below 1e-12 after the softmax.
