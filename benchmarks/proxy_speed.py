@@ -6,7 +6,9 @@ Load-unload, FSC-2 (marginal memory), T = 100. Prints:
   pass over the same data (target at N = 10^4: <= 3x);
 * the paper's naive double loop (Table `evaluate`, plain numpy) at N = 500 and
   the speed-up of the cached proxy (target >= 100x);
-* the time of one `add` at N and at 2N (target: ratio <= 2.3).
+* the time of one `add` at N and at 2N (target: ratio <= 2.3);
+* per-decision estimators (pdwis, pdis) against wis on the same N trials
+  (target: <= 1.5x), with and without the lower-bound gradient.
 
     python benchmarks/proxy_speed.py [--max-n 10000]
 """
@@ -154,6 +156,21 @@ def main() -> None:
         print(f"  N = {n:>6}: {1e3 * times[n]:.2f} ms")
     lo, hi = sorted(times)
     print(f"  ratio add(2N)/add(N) = {times[hi] / times[lo]:.2f} (target <= 2.3)")
+
+    n = args.max_n
+    print(f"\nper-decision vs full-history estimators at N = {n} (the same trials)")
+    wis, _ = build(n, 100, rng)
+    exp, thetas_all = wis.experience, wis.behaviour_thetas
+    t_wis = best_time(lambda: wis.evaluate(target))
+    for name in ("pdwis", "pdis"):
+        pd = scarce.Proxy(POLICY, name)
+        pd.extend(thetas_all, exp)
+        t_pd = best_time(lambda pd=pd: pd.evaluate(target))  # type: ignore[misc]
+        t_lcb = best_time(lambda pd=pd: pd.evaluate(target, lcb=1.0))  # type: ignore[misc]
+        print(
+            f"  {name}: {1e3 * t_pd:.2f} ms ({t_pd / t_wis:.2f}x wis, {1e3 * t_wis:.2f} ms; "
+            f"target <= 1.5x); with lcb {1e3 * t_lcb:.2f} ms"
+        )
 
 
 if __name__ == "__main__":

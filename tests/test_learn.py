@@ -206,7 +206,6 @@ def test_model_free_env_reports_no_exact_value(short_env: gym.Env[Any, Any]) -> 
         ({"lcb": -1.0}, r"lcb must be >= 0, got -1.0"),
         ({"tol": 0.0}, r"tol must be in \(0, 1\), got 0.0"),
         ({"restarts": -1}, r"restarts must be a non-negative integer, got -1"),
-        ({"lcb": 1.0, "estimator": "pdwis"}, r"lcb needs a full-history estimator"),
         ({"policy": FiniteStateController(4, 2, 2)}, r"policy sizes \(O=4, A=2\) do not match"),
     ],
 )
@@ -389,3 +388,10 @@ def test_a_stateful_routine_reused_across_runs_starts_afresh(short_env: gym.Env[
     again = learn(env, policy, 8, seed=5, optimize=shared, algorithm="reinforce")
     new = learn(env, policy, 8, seed=5, optimize=GradientStep(0.1), algorithm="reinforce")
     assert np.array_equal(again.theta, new.theta)
+
+
+def test_per_decision_learning_with_a_lower_bound(short_env: gym.Env[Any, Any]) -> None:
+    policy = FiniteStateController(5, 2, 2)
+    result = learn(short_env, policy, 12, estimator="pdwis", lcb=1.0, seed=3)
+    assert len(result.records) == 12 and np.isfinite(result.estimate)
+    assert all(r.ess > 0 for r in result.records)

@@ -421,11 +421,55 @@ def test_standard_error_matches_its_formula() -> None:
 
 
 def test_lcb_is_rejected_where_it_is_undefined() -> None:
-    policy = FiniteStateController(5, 2, 2)
+    policy = ReactivePolicy(5, 2)
     thetas, exp = make_data(policy, 2, 2, 5, seed=1)
     proxy = Proxy(policy, "pdwis")
     proxy.extend(np.array(thetas), exp)
-    with pytest.raises(ValueError, match=r"lcb needs a full-history estimator \('is' or 'wis'\)"):
+    with pytest.raises(ValueError, match=r"lcb with a per-decision estimator needs a finite-state"):
         proxy.evaluate(thetas[0], lcb=1.0)
     with pytest.raises(ValueError, match=r"lcb must be >= 0, got -1\.0"):
         proxy.evaluate(thetas[0], lcb=-1.0)
+
+
+@pytest.mark.parametrize("estimator", ["pdis", "pdwis"])
+@pytest.mark.parametrize("lam", [0.0, 1.5])
+def test_per_decision_lower_bound_gradient_matches_finite_differences(
+    estimator: str, lam: float
+) -> None:
+    policy = FiniteStateController(5, 2, 2, floor=0.1)
+    thetas, exp = make_data(policy, 8, 3, 25, seed=11)
+    proxy = Proxy(policy, estimator)
+    proxy.extend(np.array(thetas), exp)
+    theta = policy.random_params(np.random.default_rng(12))
+    est = proxy.evaluate(theta, lcb=lam)
+    assert est.se > 0 and np.isfinite(est.se)
+    assert est.ess_steps is not None and est.ess_steps.shape == (exp.horizon,)
+    assert est.ess == pytest.approx(est.ess_steps[-1])
+
+    def bound(x: np.ndarray) -> float:
+        e = proxy.evaluate(x, gradient=False)
+        return e.value - lam * e.se
+
+    h = 1e-5
+    fd = np.array(
+        [(bound(theta + h * e) - bound(theta - h * e)) / (2 * h) for e in np.eye(policy.n_params)]
+    )
+    np.testing.assert_allclose(est.gradient, fd, rtol=1e-5, atol=1e-7 * np.abs(fd).max())
+
+
+def test_per_decision_standard_error_tracks_the_spread_of_repeated_estimates() -> None:
+    # on-policy PDWIS over 60 trials, 40 times: the reported se is the spread of the estimates
+    policy = FiniteStateController(5, 2, 2, floor=0.2)
+    env = scarce.make("load-unload", horizon=20)
+    rng = np.random.default_rng(21)
+    behaviour = policy.random_params(rng)
+    target = behaviour + 0.3 * rng.standard_normal(policy.n_params)
+    values, ses = [], []
+    for _ in range(40):
+        proxy = Proxy(policy, "pdwis")
+        proxy.extend(behaviour, rollouts(env, policy, behaviour, 60, rng))
+        est = proxy.evaluate(target, gradient=False)
+        values.append(est.value)
+        ses.append(est.se)
+    spread = float(np.std(values, ddof=1))
+    assert 0.5 * spread < float(np.mean(ses)) < 2.0 * spread

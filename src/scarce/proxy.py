@@ -18,7 +18,7 @@ from scarce._types import FloatArray
 from scarce.estimators import estimate, spec
 from scarce.experience import Episode, Experience
 from scarce.policies.fsc import FiniteStateController
-from scarce.policies.kernels import counts_objective, marginal_objective
+from scarce.policies.kernels import counts_objective, marginal_objective, per_decision_objective
 from scarce.policies.likelihood import forward, log_likelihood_matrix, score
 from scarce.trials import TrialStore
 
@@ -36,7 +36,10 @@ class Estimate:
     estimate of 1 — near 0 when the stored trials cover ``theta`` well, very
     negative when ``theta`` lies far from all of them (WIS hides this);
     ``se``: estimated standard error of ``value``
-    (:func:`scarce.estimators.standard_error`; NaN for per-decision estimators).
+    (:func:`scarce.estimators.standard_error`; per-decision estimators: the
+    delta-method error of :func:`scarce.policies.kernels.per_decision_objective`,
+    NaN for reactive policies); ``ess_steps``: per-decision estimators' effective
+    sample size of each step's weights, shape ``(T,)`` (None otherwise).
     """
 
     value: float
@@ -45,6 +48,7 @@ class Estimate:
     n: int
     log_mean_weight: float = 0.0
     se: float = float("nan")
+    ess_steps: FloatArray | None = None
 
     def lower_bound(self, lam: float) -> float:
         r""":math:`\hat V - \lambda\,\widehat{se}` (the plain value for λ = 0)."""
@@ -71,6 +75,7 @@ class Proxy:
         self.estimator = self.spec.name
         self._store = TrialStore(policy, per_decision=self.spec.per_decision)
         self.policy = policy
+        self._pd_work: FloatArray | None = None  # per-decision workspace, (4, N, T)
 
     # ------------------------------------------------------------- queries
     def __len__(self) -> int:
@@ -163,9 +168,7 @@ class Proxy:
         if not lcb >= 0.0:
             raise ValueError(f"lcb must be >= 0, got {lcb!r}")
         if self._store.per_decision:
-            if lcb:
-                raise ValueError("lcb needs a full-history estimator ('is' or 'wis')")
-            return self._evaluate_prefix(theta, gradient)
+            return self._evaluate_prefix(theta, gradient, float(lcb))
         policy = self.policy
         theta = policy.check_theta(theta)
         grad = np.zeros(policy.n_params)
@@ -193,9 +196,44 @@ class Proxy:
             float(se),
         )
 
-    def _evaluate_prefix(self, theta: ArrayLike, gradient: bool) -> Estimate:
-        """Per-decision estimators: prefix likelihoods and per-step coefficients."""
+    def _evaluate_prefix(self, theta: ArrayLike, gradient: bool, lcb: float) -> Estimate:
+        """Per-decision estimators: prefix likelihoods and per-step coefficients.
+
+        Controllers with marginalised memory run in one compiled call over the
+        distinct histories; likelihoods linear in counts (reactive policies)
+        compose the numpy pieces and have no standard error.
+        """
         store = self._store
+        policy = self.policy
+        if not store.uses_counts:
+            theta = policy.check_theta(theta)
+            grad = np.zeros(policy.n_params)
+            n, t = store.discounted_rewards.shape
+            ess_steps = np.empty(t)
+            alpha = store.workspace()
+            assert alpha is not None
+            work = self._pd_work
+            if work is None or work.shape[1] < n or work.shape[2] != t:
+                cap = max(n, 2 * (work.shape[1] if work is not None else 0))
+                work = self._pd_work = np.empty((4, cap, t))
+            value, ess, log_mean, se = per_decision_objective(
+                theta,
+                policy,
+                store.distinct_histories(),
+                store.log_denominators_prefix(),
+                store.discounted_rewards,
+                self.spec.weighted,
+                lcb,
+                gradient,
+                alpha,
+                grad,
+                ess_steps,
+                work,
+            )
+            g = grad if gradient else np.zeros(0)
+            return Estimate(value, g, ess, len(self), log_mean, se, ess_steps)
+        if lcb:
+            raise ValueError("lcb with a per-decision estimator needs a finite-state controller")
         fwd = forward(self.policy, theta, store.encoded(), prefix=True, workspace=store.workspace())
         assert fwd.prefix is not None
         log_den = self._store.log_denominators_prefix()

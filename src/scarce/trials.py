@@ -82,7 +82,7 @@ class TrialStore:
         self._alpha_buf: FloatArray | None = None
         # Distinct histories (marginal-memory, full-history estimators): the
         # likelihood passes run over these and are scattered to the N trials.
-        self._dedup = not self._counts and not self._per_decision
+        self._dedup = not self._counts
         self._ublock = _Rows(0, np.int64, -1)
         self._ulengths = _Rows(None, np.int64, 0)
         self._ucounts = _Rows(policy.n_obs * policy.n_actions, np.float64, 0.0)
@@ -304,7 +304,7 @@ class TrialStore:
             if pd:
                 extra = extra.reshape(n_rows, uniq.size, -1)
                 extra = extra + log_per.reshape(n_rows, -1)[:, :, None]
-                upd_prefix = _logsumexp(extra, axis=1)
+                upd_prefix = self.scatter(_logsumexp(extra, axis=1))
             else:
                 extra = extra.reshape(n_rows, uniq.size) + log_per.reshape(n_rows, -1)
                 upd = self.scatter(_logsumexp(extra, axis=1))

@@ -12,7 +12,7 @@ from dataclasses import dataclass, fields
 from typing import NamedTuple, TypedDict
 
 from scarce._validate import check_positive, check_positive_int, check_probability
-from scarce.estimators import EstimatorName, check_estimator, spec
+from scarce.estimators import EstimatorName, check_estimator
 from scarce.learning.add_data import AddData, keep_all, keep_last
 from scarce.learning.optimize import (
     FullOptimizer,
@@ -83,10 +83,6 @@ class LearnConfig:
         if self.algorithm not in ALGORITHMS:
             raise ValueError(
                 f"unknown algorithm {self.algorithm!r}; choose one of {', '.join(ALGORITHMS)}"
-            )
-        if self.lcb and spec(self.estimator).per_decision:
-            raise ValueError(
-                f"lcb needs a full-history estimator ('is' or 'wis'), not {self.estimator!r}"
             )
         check_positive_int("exact_every", self.exact_every)
         if self.horizon is not None:

@@ -42,6 +42,7 @@ __all__ = [
     "marginal_forward_full",
     "marginal_loglik_pairs",
     "marginal_objective",
+    "per_decision_objective",
     "theta_index",
 ]
 
@@ -188,6 +189,91 @@ def _adjoint_full_2(block, lengths, btilde, alpha, loglik, coef, xi):  # type: i
                 n1 *= inv
             b0 = n0
             b1 = n1
+
+
+@njit(cache=True)
+def _forward_prefix_2(block, lengths, btilde, logmax, alpha, zinv, logz):  # type: ignore[no-untyped-def]
+    """:func:`marginal_forward` written out for two memory states (the same floats).
+
+    ``zinv`` receives :math:`1/\tilde z` (what the adjoint multiplies by) instead of
+    :math:`\tilde z`.
+    """
+    n, t_max = block.shape
+    for i in range(n):
+        a0 = 1.0
+        a1 = 0.0
+        alpha[i, 0, 0] = 1.0
+        alpha[i, 0, 1] = 0.0
+        dead = False
+        for s in range(lengths[i]):
+            if dead:
+                logz[i, s] = -np.inf
+                continue
+            j = block[i, s]
+            u0 = 0.0
+            u0 += a0 * btilde[j, 0, 0]
+            u0 += a1 * btilde[j, 1, 0]
+            u1 = 0.0
+            u1 += a0 * btilde[j, 0, 1]
+            u1 += a1 * btilde[j, 1, 1]
+            z = 0.0
+            z += u0
+            z += u1
+            if z > 0.0:
+                inv = 1.0 / z
+                zinv[i, s] = inv
+                a0 = u0 * inv
+                a1 = u1 * inv
+                alpha[i, s + 1, 0] = a0
+                alpha[i, s + 1, 1] = a1
+                logz[i, s] = np.log(z) + logmax[j]
+            else:
+                dead = True
+                logz[i, s] = -np.inf
+        for s in range(lengths[i], t_max):
+            logz[i, s] = 0.0
+
+
+@njit(cache=True)
+def _adjoint_prefix_2(block, lengths, btilde, alpha, zinv, loglik, coef, xi):  # type: ignore[no-untyped-def]
+    """:func:`marginal_adjoint` written out for two memory states (the same floats).
+
+    ``zinv`` is :math:`1/\tilde z` from :func:`_forward_prefix_2`.
+    """
+    n = block.shape[0]
+    for i in range(n):
+        length = lengths[i]
+        if length == 0 or loglik[i] == -np.inf:
+            continue
+        g0 = 0.0
+        g1 = 0.0
+        for s in range(length - 1, -1, -1):
+            j = block[i, s]
+            ga = 0.0
+            ga += g0 * alpha[i, s + 1, 0]
+            ga += g1 * alpha[i, s + 1, 1]
+            d = coef[i, s]
+            inv = zinv[i, s]
+            v0 = (d + g0 - ga) * inv
+            v1 = (d + g1 - ga) * inv
+            am0 = alpha[i, s, 0]
+            am1 = alpha[i, s, 1]
+            bv00 = btilde[j, 0, 0] * v0
+            bv01 = btilde[j, 0, 1] * v1
+            bv10 = btilde[j, 1, 0] * v0
+            bv11 = btilde[j, 1, 1] * v1
+            xi[j, 0, 0] += am0 * bv00
+            xi[j, 0, 1] += am0 * bv01
+            xi[j, 1, 0] += am1 * bv10
+            xi[j, 1, 1] += am1 * bv11
+            acc0 = 0.0
+            acc0 += bv00
+            acc0 += bv01
+            acc1 = 0.0
+            acc1 += bv10
+            acc1 += bv11
+            g0 = acc0
+            g1 = acc1
 
 
 _FULL_KERNELS: dict[int, tuple] = {}
@@ -618,3 +704,293 @@ def marginal_objective(
         alpha,
         grad,
     )
+
+
+# ----------------------------------------------------------------------------
+# Per-decision estimators in one compiled call: θ → PDIS/PDWIS value, gradient
+# and standard error over the distinct histories (prefix likelihoods), with the
+# lower-confidence-bound gradient. log w_{i,t} = log Φ_t(h_i|θ) − log Φ'_{i,t}
+# (prefix mixture denominators); weights stay at their last value after a
+# history ends, where its discounted reward is 0.
+
+
+@njit(cache=True)
+def _pd_estimate(pre, hid, log_den, rew, weighted, lam, w, coef, ess_t):  # type: ignore[no-untyped-def]
+    r"""PDIS/PDWIS from prefix log-likelihoods ``pre`` (U, T) of the distinct histories.
+
+    Returns ``(value, ess, log_mean, se)``; fills ``coef[i, t]`` =
+    :math:`\partial(\hat V - \lambda\,\widehat{se})/\partial \ell_{i,t}` and
+    ``ess_t[t]`` (the effective sample size of each step's weights; ``ess`` is
+    the last step's). ``w`` (N, T) is a workspace. Every pass runs over trials,
+    then steps, in memory order.
+
+    The standard error is the delta-method one, :math:`\widehat{se}^2 =
+    \frac{E}{E+1}\sum_i \phi_i^2 + \frac{\sigma_0^2}{(E+1)E}`, with
+    :math:`\phi_i` trial i's influence on the estimate (PDWIS: :math:`\sum_t
+    p_{i,t}(\tilde r_{i,t} - \hat v_t)`; PDIS: :math:`(y_i - \hat V)/N`), E the
+    last step's effective sample size and :math:`\sigma_0^2` the spread of the
+    stored returns: as for WIS, an estimate resting on one trajectory is not
+    given a zero error.
+    """
+    n, t_max = log_den.shape
+    top_t = np.full(t_max, -np.inf)
+    totals = np.zeros(n)
+    for i in range(n):  # A: log weights, their maxima, the returns
+        u = hid[i]
+        acc = 0.0
+        for t in range(t_max):
+            lw = pre[u, t] - log_den[i, t]
+            if not lw > -np.inf:  # -inf or NaN (a dead prefix): no weight
+                lw = -np.inf
+            w[i, t] = lw
+            if lw > top_t[t]:
+                top_t[t] = lw
+            acc += rew[i, t]
+        totals[i] = acc
+    top_all = -np.inf
+    for t in range(t_max):
+        top_all = max(top_all, top_t[t])
+    if top_all == -np.inf or t_max == 0:
+        coef[:] = 0.0
+        ess_t[:] = 0.0
+        return 0.0, 0.0, -np.inf, np.inf
+    last = t_max - 1
+    last_top = top_t[last]
+    if not weighted:
+        for t in range(t_max):
+            top_t[t] = top_all
+    s_t = np.zeros(t_max)
+    s2_t = np.zeros(t_max)
+    num_t = np.zeros(t_max)
+    y = np.zeros(n)
+    for i in range(n):  # B: shifted weights and their sums
+        acc = 0.0
+        for t in range(t_max):
+            top = top_t[t]
+            x = np.exp(w[i, t] - top) if top > -np.inf else 0.0
+            w[i, t] = x
+            s_t[t] += x
+            s2_t[t] += x * x
+            xr = x * rew[i, t]
+            num_t[t] += xr
+            acc += xr
+        y[i] = acc
+    for t in range(t_max):
+        ess_t[t] = s_t[t] * s_t[t] / s2_t[t] if s2_t[t] > 0.0 else 0.0
+    ess = ess_t[last]
+    log_mean = top_t[last] + np.log(s_t[last] / n) if s_t[last] > 0.0 else -np.inf
+    if last_top == -np.inf:
+        log_mean = -np.inf
+    mean_r = 0.0
+    for i in range(n):
+        mean_r += totals[i]
+    mean_r /= n
+    pooled = 0.0
+    for i in range(n):
+        pooled += (totals[i] - mean_r) ** 2
+    pooled /= n
+    scale = np.exp(top_all)
+    phi = np.zeros(n)
+    v_t = np.zeros(t_max)
+    inv_s = np.zeros(t_max)
+    value = 0.0
+    if weighted:
+        for t in range(t_max):
+            inv_s[t] = 1.0 / s_t[t] if s_t[t] > 0.0 else 0.0
+            v_t[t] = num_t[t] * inv_s[t]
+            value += v_t[t]
+        for i in range(n):  # C: normalised weights, influences, coefficients
+            acc = 0.0
+            for t in range(t_max):
+                p = w[i, t] * inv_s[t]
+                w[i, t] = p
+                c = p * (rew[i, t] - v_t[t])
+                coef[i, t] = c
+                acc += c
+            phi[i] = acc
+    else:
+        k = scale / n
+        for i in range(n):
+            phi[i] = y[i] * k
+            value += phi[i]
+            for t in range(t_max):
+                coef[i, t] = rew[i, t] * w[i, t] * k
+        for i in range(n):
+            phi[i] -= value / n
+    sphi = 0.0
+    for i in range(n):
+        sphi += phi[i] * phi[i]
+    prior = pooled / ((ess + 1.0) * ess) if ess > 0.0 else 0.0
+    var = ess / (ess + 1.0) * sphi + prior
+    se = np.sqrt(var)
+    if lam == 0.0 or not var > 0.0:
+        return value, ess, log_mean, se
+    # the lower bound: d(V − λ se)/dℓ = dV/dℓ − λ/(2 se) · d(var)/dℓ
+    a_t = np.zeros(t_max)
+    b_t = np.zeros(t_max)
+    if weighted:
+        for i in range(n):
+            f = phi[i]
+            for t in range(t_max):
+                a_t[t] += f * coef[i, t]
+                b_t[t] += f * w[i, t]
+    s_last = 0.0
+    s2_last = 0.0
+    for i in range(n):
+        s_last += w[i, last]
+        s2_last += w[i, last] * w[i, last]
+    f_ess = sphi / (ess + 1.0) ** 2 - pooled * (2.0 * ess + 1.0) / ((ess + 1.0) * ess) ** 2
+    k_phi = ess / (ess + 1.0)
+    g = lam / (2.0 * se)
+    for i in range(n):  # D: the bound's coefficients
+        f = phi[i]
+        for t in range(t_max):
+            x = w[i, t]
+            if weighted:
+                d_sphi = 2.0 * x * ((f - b_t[t]) * (rew[i, t] - v_t[t]) - a_t[t])
+            else:
+                d_sphi = 2.0 * f * coef[i, t]
+            d_var = k_phi * d_sphi
+            if t == last and s2_last > 0.0:
+                # the last step's ESS (Σw)²/Σw²: d/dℓ_i = 2 E (w_i/Σw − w_i²/Σw²)
+                d_var += f_ess * 2.0 * ess * (x / s_last - x * x / s2_last)
+            coef[i, t] -= g * d_var
+    return value, ess, log_mean, se
+
+
+@njit(cache=True)
+def _suffix_in_place(c):  # type: ignore[no-untyped-def]
+    """``c[u, s] ← Σ_{t ≥ s} c[u, t]`` row by row."""
+    n, t_max = c.shape
+    for u in range(n):
+        acc = 0.0
+        for s in range(t_max - 1, -1, -1):
+            acc += c[u, s]
+            c[u, s] = acc
+
+
+@njit(cache=True)
+def _pd_objective(  # type: ignore[no-untyped-def]
+    theta,
+    n_obs,
+    n_act,
+    n_mem,
+    floor,
+    block,
+    lengths,
+    hid,
+    log_den,
+    rew,
+    weighted,
+    lam,
+    want_grad,
+    alpha,
+    work,
+    grad,
+    ess_t,
+):
+    n_choices = n_act * n_mem
+    n_rows = n_mem * n_obs
+    n_oa = n_obs * n_act
+    log_pi = _log_policy(theta, n_rows, n_choices, floor)
+    btilde = np.empty((n_oa, n_mem, n_mem))
+    logmax = np.empty(n_oa)
+    for o in range(n_obs):
+        for a in range(n_act):
+            j = o * n_act + a
+            top = -np.inf
+            for m in range(n_mem):
+                for m2 in range(n_mem):
+                    top = max(top, log_pi[theta_index(m, o, a, m2, n_obs, n_act, n_mem)])
+            logmax[j] = top
+            for m in range(n_mem):
+                for m2 in range(n_mem):
+                    lp = log_pi[theta_index(m, o, a, m2, n_obs, n_act, n_mem)]
+                    btilde[j, m, m2] = np.exp(lp - top)
+    n_hist, t_max = block.shape
+    n = hid.shape[0]
+    ztilde = work[0, :n_hist]
+    pre = work[1, :n_hist]  # log z per step, then its running sum in place
+    w = work[2, :n]
+    coef = work[3, :n]
+    if n_mem == 2:
+        _forward_prefix_2(block, lengths, btilde, logmax, alpha, ztilde, pre)
+    else:
+        marginal_forward(block, lengths, btilde, logmax, alpha, ztilde, pre)
+    loglik = np.empty(n_hist)
+    for u in range(n_hist):
+        acc = 0.0
+        for t in range(t_max):
+            acc += pre[u, t]
+            pre[u, t] = acc
+        loglik[u] = acc
+    value, ess, log_mean, se = _pd_estimate(pre, hid, log_den, rew, weighted, lam, w, coef, ess_t)
+    if want_grad:
+        per_step = work[1, :n_hist]  # the coefficients per history, then their suffix sums
+        per_step[:] = 0.0
+        for i in range(n):
+            u = hid[i]
+            for t in range(t_max):
+                per_step[u, t] += coef[i, t]
+        _suffix_in_place(per_step)
+        xi_blocks = np.zeros((n_oa, n_mem, n_mem))
+        if n_mem == 2:
+            _adjoint_prefix_2(block, lengths, btilde, alpha, ztilde, loglik, per_step, xi_blocks)
+        else:
+            marginal_adjoint(block, lengths, btilde, alpha, ztilde, loglik, per_step, xi_blocks)
+        xi = np.empty(theta.shape[0])
+        for m in range(n_mem):
+            for o in range(n_obs):
+                for a in range(n_act):
+                    for m2 in range(n_mem):
+                        k = theta_index(m, o, a, m2, n_obs, n_act, n_mem)
+                        xi[k] = xi_blocks[o * n_act + a, m, m2]
+        _logits_chain(log_pi, xi, n_rows, n_choices, floor, grad)
+    return value, ess, log_mean, se
+
+
+def per_decision_objective(
+    theta: FloatArray,
+    policy: FiniteStateController,
+    histories: DistinctHistories,
+    log_den_prefix: FloatArray,
+    discounted_rewards: FloatArray,
+    weighted: bool,
+    lam: float,
+    want_grad: bool,
+    alpha: FloatArray,
+    grad: FloatArray,
+    ess_steps: FloatArray,
+    work: FloatArray | None = None,
+) -> tuple[float, float, float, float]:
+    """PDIS/PDWIS ``(value, ess, log_mean, se)`` with memory marginalised, in one compiled call.
+
+    ``log_den_prefix`` and ``discounted_rewards`` are ``(N, T)``; ``alpha`` a
+    ``(U, T+1, M)`` workspace and ``work`` a ``(4, N, T)`` one (allocated if
+    None); fills ``grad`` ``(P,)`` (when ``want_grad``) and ``ess_steps`` ``(T,)``,
+    the effective sample size of each step's weights.
+    """
+    h = histories
+    n, t = discounted_rewards.shape
+    if work is None or work.shape[0] < 4 or work.shape[1] < n or work.shape[2] != t:
+        work = np.empty((4, n, t))
+    value, ess, log_mean, se = _pd_objective(
+        theta,
+        policy.n_obs,
+        policy.n_actions,
+        policy.n_memory,
+        policy.floor,
+        h.block,
+        h.lengths,
+        h.history_id,
+        log_den_prefix,
+        discounted_rewards,
+        weighted,
+        lam,
+        want_grad,
+        alpha,
+        work,
+        grad,
+        ess_steps,
+    )
+    return float(value), float(ess), float(log_mean), float(se)
