@@ -167,3 +167,29 @@ def test_reproduce_quick_writes_every_file(
         machine["busy_cpu_seconds"] >= 0 and 0 <= machine["steal_share"] <= 1
     )
     assert (out / f"{experiment}.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_learn_warns_when_the_estimate_rests_on_one_trajectory() -> None:
+    noisy = CliRunner().invoke(
+        app, ["learn", "tiger", "--policy", "fsc:2", "--samples", "50", "--json"]
+    )
+    assert noisy.exit_code == 0, noisy.output
+    doc = json.loads(noisy.stdout)
+    assert doc["ess"] < 5 and len(doc["warnings"]) == 1 and "--lcb" in doc["warnings"][0]
+    assert doc["estimate_se"] > 10  # the estimate says how little it knows
+    calm = CliRunner().invoke(app, ["learn", "load-unload", "--json"])
+    assert calm.exit_code == 0, calm.output
+    assert json.loads(calm.stdout)["warnings"] == []
+
+
+def test_a_cold_kernel_cache_is_announced(tmp_path: Path) -> None:
+    import os
+    import subprocess
+    import sys
+
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "numba")}
+    cmd = [sys.executable, "-m", "scarce.cli", "learn", "load-unload", "--samples", "2", "--json"]
+    cold = subprocess.run(cmd, env=env, capture_output=True, text=True, check=True)
+    assert "compiling kernels (first run only" in cold.stderr
+    warm = subprocess.run(cmd, env=env, capture_output=True, text=True, check=True)
+    assert "compiling kernels" not in warm.stderr

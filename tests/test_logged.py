@@ -176,6 +176,8 @@ def test_cli_learn_offline_from_logs(tmp_path: Path) -> None:
     assert offline.exit_code == 0, offline.output
     doc = json.loads(offline.stdout)
     assert doc["samples"] == 0 and doc["exact_value"] is not None
+    assert doc["trials_used"] == 50  # offline learning says what it learned from
+    assert "read 50 logged trials" in " ".join(offline.output.split())
     online = CliRunner().invoke(app, [*args, "--samples", "2"])
     assert online.exit_code == 0, online.output
     no_data = CliRunner().invoke(app, ["learn", "load-unload", "--samples", "0"])
@@ -213,3 +215,37 @@ def test_behavior_column_names_a_saved_policy(tmp_path: Path) -> None:
     other = Proxy(FiniteStateController(5, 2, 3))
     with pytest.raises(ValueError, match=r"episode e0: behavior b.json is a 2-memory FSC"):
         add_to_proxy(other, logged)
+
+
+def test_evaluate_refuses_a_bootstrap_over_one_effective_trial(tmp_path: Path) -> None:
+    from typer.testing import CliRunner
+
+    from scarce.cli import app
+
+    policy, _, exp, prob = logged_trials(1, seed=5)
+    data = write_experience(exp, tmp_path / "one.csv", action_prob=prob)
+    saved = scarce.save_policy(tmp_path / "p.json", policy, policy.uniform_params())
+    result = CliRunner().invoke(app, ["evaluate", str(saved), "--data", str(data), "--json"])
+    assert result.exit_code == 0, result.output
+    doc = json.loads(result.stdout)
+    assert doc["ess"] < 5 and doc["ci95"] is None and doc["bootstrap"] == 0
+    assert any("no bootstrap interval" in w for w in doc["warnings"])
+    assert "warning:" in result.output
+
+
+def test_a_well_sampled_estimate_has_no_warning() -> None:
+    policy, behaviour, exp, prob = logged_trials(200, seed=8)
+    logged = scarce.from_table(
+        {
+            "episode": np.repeat(np.arange(200), exp.lengths),
+            "step": np.concatenate([np.arange(k) for k in exp.lengths]),
+            "observation": np.concatenate(
+                [exp.observations[i, :k] for i, k in enumerate(exp.lengths)]
+            ),
+            "action": np.concatenate([exp.actions[i, :k] for i, k in enumerate(exp.lengths)]),
+            "reward": np.concatenate([exp.rewards[i, :k] for i, k in enumerate(exp.lengths)]),
+            "action_prob": np.concatenate([prob[i, :k] for i, k in enumerate(exp.lengths)]),
+        }
+    )
+    est = scarce.evaluate_logged(policy, behaviour, logged, bootstrap=20)
+    assert est.ess > 50 and est.warnings == () and est.ci95 is not None

@@ -28,6 +28,7 @@ from scarce._types import FloatArray
 
 __all__ = [
     "ESTIMATORS",
+    "MIN_RELIABLE_ESS",
     "EstimatorName",
     "EstimatorOutput",
     "effective_sample_size",
@@ -35,6 +36,7 @@ __all__ = [
     "importance_sampling",
     "log_mixture_denominator",
     "per_decision_importance_sampling",
+    "reliability_warnings",
     "standard_error",
     "weighted_importance_sampling",
     "weighted_per_decision_importance_sampling",
@@ -83,6 +85,26 @@ def spec(name: str) -> EstimatorSpec:
 def check_estimator(name: str) -> EstimatorName:
     """``name`` if it is a known estimator, else a ``ValueError`` listing them."""
     return spec(name).name
+
+
+#: Below this effective sample size an estimate is flagged as unreliable.
+MIN_RELIABLE_ESS = 5.0
+
+
+def reliability_warnings(ess: float, *, min_ess: float = MIN_RELIABLE_ESS) -> tuple[str, ...]:
+    """Warnings for an estimate whose importance weights rest on too few effective trials.
+
+    Empty when ``ess >= min_ess``; otherwise one message with the remedy
+    (paper §6: the estimate's variance is the open problem; WIS is then close
+    to the return of the one or two trajectories the policy reproduces).
+    """
+    if ess >= min_ess:
+        return ()
+    return (
+        f"the estimate rests on ESS {ess:.1f} < {min_ess:g} effective trials: it is close to "
+        "the return of the few trajectories this policy reproduces and may be far from its "
+        "value; sample more, use --lcb, or a per-decision estimator",
+    )
 
 
 def log_mixture_denominator(log_lik: ArrayLike) -> FloatArray:

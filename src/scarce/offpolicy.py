@@ -16,7 +16,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from scarce._validate import check_non_negative_int
-from scarce.estimators import check_estimator
+from scarce.estimators import MIN_RELIABLE_ESS, check_estimator, reliability_warnings
 from scarce.logged import LoggedExperience
 from scarce.policies.fsc import FiniteStateController
 from scarce.policy_io import load_policy
@@ -30,7 +30,9 @@ class OffPolicyEstimate(NamedTuple):
 
     ``value``, ``ess`` and ``se`` as in :class:`~scarce.Estimate`; ``episodes``:
     trials used; ``ci95``: the 2.5 % and 97.5 % quantiles of the estimate over
-    ``bootstrap`` resamples of the episodes (None without resamples).
+    ``bootstrap`` resamples of the episodes (None without resamples, or when
+    the estimate rests on too few effective trials for resampling to mean
+    anything); ``warnings``: what makes the estimate unreliable, with remedies.
     """
 
     value: float
@@ -39,6 +41,7 @@ class OffPolicyEstimate(NamedTuple):
     episodes: int
     ci95: tuple[float, float] | None
     bootstrap: int
+    warnings: tuple[str, ...] = ()
 
 
 def add_to_proxy(
@@ -86,7 +89,10 @@ def evaluate_logged(
     """The ``estimator`` estimate of ``theta`` from ``logged``, with a bootstrap interval.
 
     Each of the ``bootstrap`` resamples draws the episodes with replacement
-    (from ``seed``) and re-estimates; 0 gives no interval.
+    (from ``seed``) and re-estimates; 0 gives no interval. Below
+    :data:`~scarce.estimators.MIN_RELIABLE_ESS` effective trials no interval is
+    computed (resampling one effective trial gives a spread of zero, not an
+    interval) and ``warnings`` says so.
     """
     estimator = check_estimator(estimator)
     check_non_negative_int("bootstrap", bootstrap)
@@ -101,10 +107,14 @@ def evaluate_logged(
 
     n = len(logged)
     value, ess, se = estimate_on(np.arange(n))
+    warnings = reliability_warnings(ess)
+    if warnings and bootstrap:
+        warnings += (f"no bootstrap interval: it needs ESS >= {MIN_RELIABLE_ESS:g}, got {ess:.1f}",)
+        return OffPolicyEstimate(value, ess, se, n, None, 0, warnings)
     rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
     boots = [estimate_on(rng.integers(0, n, n))[0] for _ in range(int(bootstrap))]
     ci = None
     if boots:
         lo, hi = np.quantile(boots, [0.025, 0.975])
         ci = (float(lo), float(hi))
-    return OffPolicyEstimate(value, ess, se, n, ci, int(bootstrap))
+    return OffPolicyEstimate(value, ess, se, n, ci, int(bootstrap), warnings)

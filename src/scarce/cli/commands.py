@@ -13,10 +13,11 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, Ti
 from rich.table import Table
 
 import scarce
+from scarce._compile import kernels_cached
 from scarce.cli._app import app, choice, console, friendly_errors
 from scarce.envs import list_envs
 from scarce.envs.registry import env_sizes, model_of
-from scarce.estimators import ESTIMATORS, check_estimator
+from scarce.estimators import ESTIMATORS, check_estimator, reliability_warnings
 from scarce.exact import exact_value, trial_horizon
 from scarce.learning import (
     ALGORITHMS,
@@ -144,6 +145,11 @@ def learn_cmd(
         logged = read_experience(data, discount=model.discount if model is not None else 1.0)
         start = Proxy(policy, estimator)
         add_to_proxy(start, logged)
+        console.print(f"read {len(logged)} logged trials from {data}", highlight=False)
+    if save is not None and not save.parent.exists():
+        raise ValueError(f"--save: the folder {save.parent} does not exist; create it first")
+    if not kernels_cached(policy.n_memory):
+        console.print("compiling kernels (first run only, about 10 s) ...", highlight=False)
     t0 = time.perf_counter()
     progress = Progress(
         TextColumn("[bold]learn[/]"),
@@ -167,6 +173,9 @@ def learn_cmd(
     seconds = time.perf_counter() - t0
     model = model_of(env)
     steps = trial_horizon(model, horizon) if model is not None else horizon
+    warnings = list(reliability_warnings(result.ess)) if algorithm == "proxy" else []
+    for text in warnings:
+        console.print(f"[bold yellow]warning:[/] {text}", highlight=False)
     value_infinite = None
     if infinite:
         if model is None or model.discount >= 1.0:
@@ -201,9 +210,12 @@ def learn_cmd(
         "explore": explore,
         "lcb": lcb,
         "samples": samples,
+        "trials_used": result.n_trials,
         "seed": seed,
         "horizon": steps,
         "estimate": result.estimate,
+        "estimate_se": None if np.isnan(result.se) else result.se,
+        "estimate_is": "lower bound" if lcb else "estimate",
         "exact_value": result.exact_value,
         "exact_value_infinite": value_infinite,
         "ess": result.ess,
@@ -213,13 +225,14 @@ def learn_cmd(
         "mc_value": None if mc is None else mc.mean,
         "mc_se": None if mc is None else mc.se,
         "mc_episodes": mc_episodes,
+        "warnings": warnings,
     }
     if as_json:
         typer.echo(json.dumps(doc))
         return
     basis = "per trial" if steps is None else f"over {steps} steps"
-    table = Table(title=f"{algorithm} on {env_name}, {policy.describe()}; values {basis}")
-    columns = ["samples", "estimate", "exact value", "ESS", "seconds"]
+    table = Table(title=f"{algorithm}, {policy.spec} on {env_name}", caption=f"values {basis}")
+    columns = ["trials", "estimate ± se", "exact value", "ESS", "seconds"]
     if value_infinite is not None:
         columns.insert(3, "exact value, infinite horizon")
     for col in columns:
@@ -227,7 +240,13 @@ def learn_cmd(
     exact = "n/a" if result.exact_value is None else f"{result.exact_value:.4f}"
     if mc is not None:
         exact += f" (MC {mc.mean:.4f} ± {mc.se:.4f})"
-    cells = [str(samples), f"{result.estimate:.4f}", exact, f"{result.ess:.1f}", f"{seconds:.1f}"]
+    shown = f"{result.estimate:.4f}" + ("" if np.isnan(result.se) else f" ± {result.se:.3g}")
+    if lcb:
+        shown += f" (bound {result.estimate - lcb * result.se:.4f})"
+    used = (
+        str(samples) if result.n_trials == samples else f"{samples} new, {result.n_trials} in all"
+    )
+    cells = [used, shown, exact, f"{result.ess:.1f}", f"{seconds:.1f}"]
     if value_infinite is not None:
         cells.insert(3, f"{value_infinite:.4f}")
     table.add_row(*cells)
@@ -322,14 +341,19 @@ def evaluate_cmd(
         "estimate": full.value,
         "ess": full.ess,
         "ci95": list(full.ci95) if full.ci95 is not None else None,
-        "bootstrap": bootstrap,
+        "bootstrap": full.bootstrap,
+        "estimate_se": None if np.isnan(full.se) else full.se,
+        "warnings": list(full.warnings),
     }
+    for text in full.warnings:
+        console.print(f"[bold yellow]warning:[/] {text}", highlight=False)
     if as_json:
         typer.echo(json.dumps(doc))
         return
     table = Table(title=f"{estimator} estimate of {policy_file.name} from {data.name}")
-    for col in ("episodes", "estimate", "ESS", "95% bootstrap interval"):
+    for col in ("episodes", "estimate ± se", "ESS", "95% bootstrap interval"):
         table.add_column(col, justify="right")
     ci = "-" if full.ci95 is None else f"[{full.ci95[0]:.4g}, {full.ci95[1]:.4g}]"
-    table.add_row(str(len(logged)), f"{full.value:.4g}", f"{full.ess:.1f}", ci)
+    shown = f"{full.value:.4g}" + ("" if np.isnan(full.se) else f" ± {full.se:.3g}")
+    table.add_row(str(len(logged)), shown, f"{full.ess:.1f}", ci)
     Console().print(table)

@@ -230,7 +230,3 @@ def reproduce_load_unload(
         raise ValueError(f"--tol must be in (0, 1), got {tol}")
     series = load_unload_series(samples, record_every, restarts, tol)
     _run_reproduce("load-unload", series, runs, out, jobs, backend, scheduler, seed)
-
-
-if __name__ == "__main__":  # pragma: no cover
-    app()

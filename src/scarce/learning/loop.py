@@ -51,7 +51,8 @@ class TrialRecord:
     ``exploit``: whether ``pick_sample`` chose θ*; ``theta_star``: the best
     policy after optimising; ``estimate``/``ess``: the proxy's estimate of it;
     ``exact_value``: its true value when the environment has a model, else
-    None — over the trials' horizon, the basis of ``estimate`` too.
+    None — over the trials' horizon, the basis of ``estimate`` too; ``se``: the
+    estimate's standard error (NaN where the estimator has none).
     """
 
     i: int
@@ -63,11 +64,16 @@ class TrialRecord:
     ess: float
     exact_value: float | None
     seconds: float
+    se: float = float("nan")
 
 
 @dataclass(frozen=True)
 class LearnResult:
-    """Outcome of :func:`learn`: the final θ*, its estimate and value, and every trial."""
+    """Outcome of :func:`learn`: the final θ*, its estimate and value, and every trial.
+
+    ``se`` is the final estimate's standard error; ``n_trials`` how many stored
+    trials it rests on (the new ones and any logged ones passed in).
+    """
 
     theta: FloatArray
     estimate: float
@@ -77,6 +83,8 @@ class LearnResult:
     policy: FiniteStateController
     algorithm: str
     seconds: float
+    se: float = float("nan")
+    n_trials: int = 0
 
     @property
     def curve(self) -> FloatArray:
@@ -156,6 +164,7 @@ class _Run:
             est.ess,
             exact,
             time.perf_counter() - t0,
+            est.se,
         )
 
 
@@ -267,21 +276,24 @@ def learn(
         records.append(record)
         if callback is not None:
             callback(record)
+    assert run.estimate is not None
     if records:
         last = records[-1]
-        theta, estimate, ess, exact = last.theta_star, last.estimate, last.ess, last.exact_value
+        theta, exact = last.theta_star, last.exact_value
     else:
-        assert run.estimate is not None
-        theta, estimate, ess = run.theta_star, run.estimate.value, run.estimate.ess
+        theta = run.theta_star
         with threadpool_limits(limits=1, user_api="blas"):
             exact = run.exact(theta)
+    est = run.estimate
     return LearnResult(
         theta,
-        estimate,
-        ess,
+        est.value,
+        est.ess,
         exact,
         tuple(records),
         policy,
         run.config.algorithm,
         time.perf_counter() - t0,
+        est.se,
+        len(run.data),
     )

@@ -1,0 +1,28 @@
+"""Whether numba's on-disk cache holds the compiled kernels (so the CLI can say it compiles)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+__all__ = ["kernels_cached"]
+
+
+def _cached(dispatcher: object) -> bool:
+    try:
+        index = dispatcher._cache._cache_file._index_path  # type: ignore[attr-defined]
+    except AttributeError:  # another numba's internals: assume a warm cache, say nothing
+        return True
+    return Path(index).exists()
+
+
+def kernels_cached(n_memory: int = 2) -> bool:
+    """True when the rollout, exact-value and proxy kernels are already compiled on disk.
+
+    A cold cache (a fresh install, a new ``NUMBA_CACHE_DIR``) costs several
+    seconds of compilation at the first call.
+    """
+    from scarce.exact import _curve_kernel
+    from scarce.policies.kernels import _marginal_objective
+    from scarce.sampling import _rollout_kernel
+
+    return all(_cached(d) for d in (_rollout_kernel, _curve_kernel, _marginal_objective(n_memory)))
