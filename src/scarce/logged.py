@@ -13,7 +13,7 @@ returned: a bad table loads nothing.
 from __future__ import annotations
 
 import csv
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -170,21 +170,44 @@ def write_experience(
     path: str | Path,
     *,
     action_prob: NDArray[np.float64] | None = None,
+    behavior: str | Sequence[str] | None = None,
 ) -> Path:
     """Write trials in the long format (``.csv`` or ``.parquet``).
 
-    ``action_prob`` ``(N, T)`` gives the logging probabilities for a plain
-    :class:`Experience`; a :class:`LoggedExperience` carries its own.
+    A plain :class:`Experience` needs one of: ``action_prob`` ``(N, T)``, the
+    logging probability of each action (reactive policies, other systems), or
+    ``behavior``, the saved policy (a path relative to the data file) that
+    produced every trial, or one such name per trial — a controller's per-step
+    action probability is not defined without its memory, so its trials are
+    written by name and join the mixture denominator when read back. A
+    :class:`LoggedExperience` carries its own.
     """
     ids: list[str]
+    names: list[str] | None = None
+    prob: NDArray[np.float64] | None = None
     if isinstance(data, LoggedExperience):
-        exp, prob, ids = data.experience, np.exp(data.log_behaviour), list(data.episode_ids)
+        exp, ids = data.experience, list(data.episode_ids)
+        if data.behaviour is None:
+            prob = np.exp(data.log_behaviour)
+        else:
+            names = [str(b) for b in data.behaviour]
     else:
-        if action_prob is None:
-            raise ValueError("writing a plain Experience needs action_prob (N, T)")
-        exp, prob = data, np.asarray(action_prob, dtype=np.float64)
+        exp = data
         ids = [str(i) for i in range(len(exp))]
-    columns: dict[str, list[Any]] = {c: [] for c in (*COLUMNS, PROB)}
+        if (action_prob is None) == (behavior is None):
+            raise ValueError(
+                "writing a plain Experience needs either action_prob (N, T) — reactive "
+                "policies and other loggers — or behavior, the saved policy file that "
+                "produced the trials (finite-state controllers)"
+            )
+        if action_prob is not None:
+            prob = np.asarray(action_prob, dtype=np.float64)
+        else:
+            names = [behavior] * len(exp) if isinstance(behavior, str) else list(behavior or [])
+            if len(names) != len(exp):
+                raise ValueError(f"behavior names {len(names)} trials, the data hold {len(exp)}")
+    last = PROB if names is None else BEHAVIOR
+    columns: dict[str, list[Any]] = {c: [] for c in (*COLUMNS, last)}
     for i in range(len(exp)):
         for t in range(int(exp.lengths[i])):
             columns["episode"].append(ids[i])
@@ -192,7 +215,11 @@ def write_experience(
             columns["observation"].append(int(exp.observations[i, t]))
             columns["action"].append(int(exp.actions[i, t]))
             columns["reward"].append(float(exp.rewards[i, t]))
-            columns[PROB].append(float(prob[i, t]))
+            if names is None:
+                assert prob is not None
+                columns[PROB].append(float(prob[i, t]))
+            else:
+                columns[BEHAVIOR].append(names[i])
     out = Path(path)
     suffix = out.suffix.lower()
     if suffix == ".parquet":

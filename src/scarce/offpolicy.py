@@ -22,7 +22,7 @@ from scarce.policies.fsc import FiniteStateController
 from scarce.policy_io import load_policy
 from scarce.proxy import Proxy
 
-__all__ = ["OffPolicyEstimate", "add_to_proxy", "evaluate_logged"]
+__all__ = ["OffPolicyEstimate", "add_to_proxy", "check_policy_fits_data", "evaluate_logged"]
 
 
 class OffPolicyEstimate(NamedTuple):
@@ -75,6 +75,28 @@ def add_to_proxy(
             cache[name] = saved.theta
         thetas.append(cache[name])
     proxy.extend(np.array(thetas), exp)
+
+
+def check_policy_fits_data(
+    policy: FiniteStateController,
+    logged: LoggedExperience,
+    *,
+    policy_from: str = "the policy",
+    data_from: str = "the data",
+) -> None:
+    """One error naming both sizes, and where each came from, if the data do not fit the policy."""
+    exp = logged.experience
+    valid = exp.observations >= 0
+    if not valid.any():
+        return
+    o_max, a_max = int(exp.observations[valid].max()), int(exp.actions[valid].max())
+    if o_max >= policy.n_obs or a_max >= policy.n_actions:
+        raise ValueError(
+            f"the policy and the data come from different problems: {policy_from} has "
+            f"O={policy.n_obs} observations and A={policy.n_actions} actions, {data_from} "
+            f"has observations up to {o_max} and actions up to {a_max} "
+            f"(O >= {o_max + 1}, A >= {a_max + 1})"
+        )
 
 
 def evaluate_logged(

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import time
 from pathlib import Path
 
@@ -16,7 +17,7 @@ import scarce
 from scarce._compile import kernels_cached
 from scarce.cli._app import app, choice, console, friendly_errors
 from scarce.envs import list_envs
-from scarce.envs.registry import env_sizes, model_of
+from scarce.envs.registry import check_policy_fits, env_sizes, model_of
 from scarce.estimators import ESTIMATORS, check_estimator, reliability_warnings
 from scarce.exact import exact_value, trial_horizon
 from scarce.learning import (
@@ -138,11 +139,14 @@ def learn_cmd(
     start = None
     if data is not None:
         from scarce.logged import read_experience
-        from scarce.offpolicy import add_to_proxy
+        from scarce.offpolicy import add_to_proxy, check_policy_fits_data
         from scarce.proxy import Proxy
 
         model = model_of(env)
         logged = read_experience(data, discount=model.discount if model is not None else 1.0)
+        check_policy_fits_data(
+            policy, logged, policy_from=f"a {policy.spec} policy on {env_name}", data_from=str(data)
+        )
         start = Proxy(policy, estimator)
         add_to_proxy(start, logged)
         console.print(f"read {len(logged)} logged trials from {data}", highlight=False)
@@ -320,7 +324,7 @@ def evaluate_cmd(
 ) -> None:
     """Estimate a saved policy's value from logged trials (off-policy evaluation)."""
     from scarce.logged import read_experience
-    from scarce.offpolicy import evaluate_logged
+    from scarce.offpolicy import check_policy_fits_data, evaluate_logged
     from scarce.policy_io import load_policy
 
     choice("--estimator", estimator, ESTIMATORS)
@@ -330,6 +334,7 @@ def evaluate_cmd(
     logged = read_experience(data, discount=discount)
     if len(logged) == 0:
         raise ValueError(f"{data} holds no trials")
+    check_policy_fits_data(saved.policy, logged, policy_from=str(policy_file), data_from=str(data))
     full = evaluate_logged(
         saved.policy, saved.theta, logged, estimator=estimator, bootstrap=bootstrap, seed=seed
     )
@@ -357,3 +362,65 @@ def evaluate_cmd(
     shown = f"{full.value:.4g}" + ("" if np.isnan(full.se) else f" ± {full.se:.3g}")
     table.add_row(str(len(logged)), shown, f"{full.ess:.1f}", ci)
     Console().print(table)
+
+
+@app.command("sample")
+@friendly_errors
+def sample_cmd(
+    env_name: str = typer.Argument(..., metavar="ENV", help="Environment (see `scarce envs`)."),
+    out: Path = typer.Option(..., "--out", help="Logged trials to write (.csv or .parquet)."),
+    episodes: int = typer.Option(100, "--episodes", help="Number of trials."),
+    params: Path | None = typer.Option(
+        None, "--params", help="A saved policy (scarce learn --save) to run."
+    ),
+    random: bool = typer.Option(False, "--random", help="Run a random policy of --policy."),
+    policy_spec: str = typer.Option("fsc:2", "--policy", help="reactive or fsc:M (--random)."),
+    floor: float = typer.Option(0.0, "--floor", help="Probability floor ε (--random)."),
+    horizon: int | None = typer.Option(None, "--horizon", help="Steps per trial."),
+    seed: int = typer.Option(0, "--seed", help="Random seed."),
+) -> None:
+    """Run a policy in an environment and log its trials in the logged-data format.
+
+    Reactive policies log each action's probability (action_prob); controllers
+    log the saved policy that produced the trials (behavior), so that `scarce
+    evaluate` and `scarce learn --data` put them in the mixture denominator.
+    """
+    from scarce.logged import write_experience
+    from scarce.policy_io import load_policy
+    from scarce.sampling import rollouts
+
+    if (params is None) == (not random):
+        raise ValueError("give either --params POLICY.json or --random")
+    if episodes < 1:
+        raise ValueError(f"--episodes must be >= 1, got {episodes}")
+    if not out.parent.exists():
+        raise ValueError(f"--out: the folder {out.parent} does not exist; create it first")
+    if out.suffix.lower() not in (".csv", ".parquet"):
+        raise ValueError(f"--out must end in .csv or .parquet, got {out.name!r}")
+    env = scarce.make(env_name, **({} if horizon is None else {"horizon": horizon}))
+    rng = np.random.default_rng(seed)
+    if params is not None:
+        saved = load_policy(params)
+        policy, theta, source = saved.policy, saved.theta, params
+        check_policy_fits(policy, env, f"the environment {env_name!r}")
+    else:
+        n_obs, n_actions = env_sizes(env)
+        policy = parse_policy(policy_spec, n_obs, n_actions, floor=floor)
+        theta = policy.random_params(rng)
+        source = out.with_name(out.stem + ".policy.json")
+        scarce.save_policy(source, policy, theta, env=env_name, seed=seed, random=True)
+    exp = rollouts(env, policy, theta, episodes, rng, horizon=horizon)
+    if policy.n_memory == 1 and policy.memory == "marginal":
+        table = policy.probabilities(theta)[0, :, :, 0]  # π(a | o)
+        prob = np.where(exp.actions >= 0, table[exp.observations, exp.actions], 1.0)
+        write_experience(exp, out, action_prob=prob)
+        kind = "action_prob"
+    else:
+        name = os.path.relpath(Path(source).resolve(), out.parent.resolve())
+        write_experience(exp, out, behavior=name)
+        kind = f"behavior {name}"
+    console.print(
+        f"wrote {episodes} trials of {policy.describe()} on {env_name} to {out} ({kind}); "
+        f"mean return {exp.returns.mean():.4g}",
+        highlight=False,
+    )
