@@ -193,3 +193,22 @@ def test_a_cold_kernel_cache_is_announced(tmp_path: Path) -> None:
     assert "compiling kernels (first run only" in cold.stderr
     warm = subprocess.run(cmd, env=env, capture_output=True, text=True, check=True)
     assert "compiling kernels" not in warm.stderr
+
+
+def test_bad_options_fail_before_any_trial_with_command_line_names() -> None:
+    for args, message in (
+        (["--lr", "-1"], "lr must be > 0, got -1.0"),
+        (["--restarts", "-1"], "restarts must be a non-negative integer"),
+        (["--horizon", "0"], "--horizon must be a positive integer, got 0"),
+        (["--save", "no/such/folder/p.json"], "the folder no/such/folder does not exist"),
+    ):
+        result = CliRunner().invoke(app, ["learn", "load-unload", *args])
+        assert result.exit_code == 2, args
+        text = " ".join(result.output.split())
+        assert message in text and "trials" not in text, (args, text)
+
+
+def test_flags_show_no_type_in_help() -> None:
+    result = CliRunner().invoke(app, ["learn", "--help"], env={"COLUMNS": "150"})
+    line = next(ln for ln in result.output.splitlines() if "--json" in ln)
+    assert "<bool>" not in line and "Print one JSON object" in line

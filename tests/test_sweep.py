@@ -64,6 +64,12 @@ def test_sweep_writes_results_and_resumes_without_duplicates(tmp_path: Path) -> 
     assert read(third.results) == before
     keys = [(r.series, r.run, r.n) for r in collect(tmp_path, SMALL, 3)]
     assert len(keys) == len(set(keys))
+    # results.csv gets an ordinary file's mode, like its siblings (mkstemp made it 0600)
+    import os
+
+    mask = os.umask(0)
+    os.umask(mask)
+    assert first.results.stat().st_mode & 0o777 == 0o666 & ~mask
 
 
 def test_parallel_backends_give_the_same_rows(tmp_path: Path) -> None:

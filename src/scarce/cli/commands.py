@@ -41,7 +41,9 @@ def version() -> None:
 @app.command("envs")
 @friendly_errors
 def envs(
-    as_json: bool = typer.Option(False, "--json", help="Print JSON instead of a table."),
+    as_json: bool = typer.Option(
+        False, "--json", help="Print JSON instead of a table.", metavar=""
+    ),
 ) -> None:
     """List the built-in problems and shipped benchmarks: sizes, default horizon, source."""
     rows = list_envs()
@@ -96,7 +98,9 @@ def learn_cmd(
     floor: float = typer.Option(0.0, "--floor", help="Probability floor ε (each ≥ ε/K)."),
     horizon: int | None = typer.Option(None, "--horizon", help="Steps per trial."),
     seed: int = typer.Option(0, "--seed", help="Random seed."),
-    as_json: bool = typer.Option(False, "--json", help="Print one JSON object on stdout."),
+    as_json: bool = typer.Option(
+        False, "--json", help="Print one JSON object on stdout.", metavar=""
+    ),
     save: Path | None = typer.Option(None, "--save", help="Write the learned policy (JSON)."),
     data: Path | None = typer.Option(
         None, "--data", help="Start from logged trials (.csv/.parquet); --samples 0: offline."
@@ -105,7 +109,7 @@ def learn_cmd(
         0, "--mc-episodes", help="Also estimate θ*'s value from K fresh episodes (no model)."
     ),
     infinite: bool = typer.Option(
-        False, "--infinite", help="Also give θ*'s infinite-horizon discounted value."
+        False, "--infinite", help="Also give θ*'s infinite-horizon discounted value.", metavar=""
     ),
 ) -> None:
     """Learn a policy from scarce trials (the paper's `learn`, or a REINFORCE baseline).
@@ -113,6 +117,8 @@ def learn_cmd(
     The estimate and the exact value are both over the trials' horizon (shown);
     --infinite adds the infinite-horizon value of θ* for a discounted model.
     """
+    if horizon is not None and horizon < 1:
+        raise ValueError(f"--horizon must be a positive integer, got {horizon}")
     if samples < (0 if data is not None else 1):
         raise ValueError(
             f"--samples must be >= 1 (or 0 with --data for offline learning), got {samples}"
@@ -272,7 +278,9 @@ def optimum_cmd(
         30, "--restarts", help="Random starts (as many near-uniform, half as many local-search)."
     ),
     seed: int = typer.Option(0, "--seed", help="Random seed of the starts."),
-    as_json: bool = typer.Option(False, "--json", help="Print one JSON object on stdout."),
+    as_json: bool = typer.Option(
+        False, "--json", help="Print one JSON object on stdout.", metavar=""
+    ),
 ) -> None:
     """The best controller of a class by gradient ascent on the exact value (the ceiling)."""
     from scarce.planning import exact_optimum
@@ -320,7 +328,9 @@ def evaluate_cmd(
     bootstrap: int = typer.Option(200, "--bootstrap", help="Bootstrap resamples (0: none)."),
     discount: float = typer.Option(1.0, "--discount", help="Discount of the returns."),
     seed: int = typer.Option(0, "--seed", help="Seed of the bootstrap."),
-    as_json: bool = typer.Option(False, "--json", help="Print one JSON object on stdout."),
+    as_json: bool = typer.Option(
+        False, "--json", help="Print one JSON object on stdout.", metavar=""
+    ),
 ) -> None:
     """Estimate a saved policy's value from logged trials (off-policy evaluation)."""
     from scarce.logged import read_experience
@@ -373,7 +383,9 @@ def sample_cmd(
     params: Path | None = typer.Option(
         None, "--params", help="A saved policy (scarce learn --save) to run."
     ),
-    random: bool = typer.Option(False, "--random", help="Run a random policy of --policy."),
+    random: bool = typer.Option(
+        False, "--random", help="Run a random policy of --policy.", metavar=""
+    ),
     policy_spec: str = typer.Option("fsc:2", "--policy", help="reactive or fsc:M (--random)."),
     floor: float = typer.Option(0.0, "--floor", help="Probability floor ε (--random)."),
     horizon: int | None = typer.Option(None, "--horizon", help="Steps per trial."),

@@ -30,7 +30,9 @@ def bound_cmd(
     ),
     vc_dim: float = typer.Option(1.0, "--vc-dim", help="VC(Θ), for Table 1."),
     eta: str = typer.Option("paper", "--eta", help="paper | uniform-two-action | a number."),
-    as_json: bool = typer.Option(False, "--json", help="Print one JSON object on stdout."),
+    as_json: bool = typer.Option(
+        False, "--json", help="Print one JSON object on stdout.", metavar=""
+    ),
     plot: Path | None = typer.Option(None, "--plot", help="Draw both Table-1 bounds vs T (PNG)."),
 ) -> None:
     """How much to sample: the paper's §5 bounds (Table 1 and the WIS PAC bound)."""
@@ -185,7 +187,9 @@ def reproduce_bandit(
     backend: str = typer.Option("loky", "--backend", help="loky (local), dask or serial."),
     scheduler: str | None = typer.Option(None, "--scheduler", help="Dask scheduler address."),
     seed: int = typer.Option(0, "--seed", help="Base seed of the sweep."),
-    quick: bool = typer.Option(False, "--quick", help="A few runs and trials: a figure fast."),
+    quick: bool = typer.Option(
+        False, "--quick", help="A few runs and trials: a figure fast.", metavar=""
+    ),
 ) -> None:
     """Paper §4.1: HT and HF bandits, mean value of θ* over (N, p*) — Figure 3."""
     from scarce.experiments.paper import bandit_series
@@ -215,7 +219,9 @@ def reproduce_load_unload(
     backend: str = typer.Option("loky", "--backend", help="loky (local), dask or serial."),
     scheduler: str | None = typer.Option(None, "--scheduler", help="Dask scheduler address."),
     seed: int = typer.Option(0, "--seed", help="Base seed of the sweep."),
-    quick: bool = typer.Option(False, "--quick", help="A few runs and trials: a figure fast."),
+    quick: bool = typer.Option(
+        False, "--quick", help="A few runs and trials: a figure fast.", metavar=""
+    ),
 ) -> None:
     """Paper §5.2: reactive, FSC-2/3/4 and REINFORCE on load-unload — Figure 5."""
     from scarce.experiments.paper import load_unload_series

@@ -161,9 +161,17 @@ def _run_path(out: Path, series: Series, run: int) -> Path:
     return out / "runs" / series.slug() / f"{run:05d}.csv"
 
 
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
 def _write_atomic(path: Path, text: str) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-", suffix=".csv")
+    # mkstemp makes the file 0600; give it the mode an ordinary write would (0666 & ~umask)
+    os.chmod(tmp, 0o666 & ~_umask())
     try:
         with os.fdopen(fd, "w", newline="") as fh:
             fh.write(text)
