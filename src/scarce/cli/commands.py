@@ -172,14 +172,21 @@ def learn_cmd(
         console=console,
         transient=as_json,
     )
-    with progress:
-        task = progress.add_task("learn", total=samples, estimate=float("nan"), ess=0.0, value="-")
+    if samples == 0:  # offline: one optimisation of the logged trials, nothing to count
+        assert start is not None
+        with console.status(f"optimising on {len(start)} logged trials"):
+            result = learn(env, policy, 0, config, seed=seed, proxy=start)
+    else:
+        with progress:
+            task = progress.add_task(
+                "learn", total=samples, estimate=float("nan"), ess=0.0, value="-"
+            )
 
-        def update(r: TrialRecord) -> None:
-            value = "-" if r.exact_value is None else f"{r.exact_value:.4g}"
-            progress.update(task, advance=1, estimate=r.estimate, ess=r.ess, value=value)
+            def update(r: TrialRecord) -> None:
+                value = "-" if r.exact_value is None else f"{r.exact_value:.4g}"
+                progress.update(task, advance=1, estimate=r.estimate, ess=r.ess, value=value)
 
-        result = learn(env, policy, samples, config, seed=seed, callback=update, proxy=start)
+            result = learn(env, policy, samples, config, seed=seed, callback=update, proxy=start)
     seconds = time.perf_counter() - t0
     model = model_of(env)
     steps = trial_horizon(model, horizon) if model is not None else horizon

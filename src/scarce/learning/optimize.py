@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 from typing import Protocol
 
 import numpy as np
-from scipy.optimize import minimize
+from scipy.optimize import Bounds, minimize
 
 from scarce._types import FloatArray
 from scarce._validate import check_non_negative_int, check_positive, check_positive_int
@@ -98,8 +98,7 @@ class FullOptimizer:
             if np.all(np.isfinite(best)) and not np.array_equal(best, theta_star):
                 starts.append(np.clip(best, -b, b))
         starts += [np.clip(policy.random_params(rng), -b, b) for _ in range(self.restarts)]
-        # the old (lo, hi) form: scipy converts a Bounds object to it element by element
-        bounds = [(-b, b)] * policy.n_params
+        bounds = Bounds(np.full(policy.n_params, -b), np.full(policy.n_params, b))
 
         lam = self.lcb
 
