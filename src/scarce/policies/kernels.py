@@ -529,6 +529,47 @@ def _counts_objective(  # type: ignore[no-untyped-def]
     return value, ess, log_mean, se
 
 
+@njit(cache=True)
+def _policy_blocks(theta, n_obs, n_act, n_mem, floor):  # type: ignore[no-untyped-def]
+    r"""``(log π, B̃, log max)``: the floored log-policy and its (o, a) block matrices.
+
+    ``btilde[o·A + a, m, m'] = π(a, m' | m, o) / max`` with ``logmax[o·A + a]``
+    the log of that block's largest entry (see the module docstring).
+    """
+    n_choices = n_act * n_mem
+    n_oa = n_obs * n_act
+    log_pi = _log_policy(theta, n_mem * n_obs, n_choices, floor)
+    btilde = np.empty((n_oa, n_mem, n_mem))
+    logmax = np.empty(n_oa)
+    for o in range(n_obs):
+        for a in range(n_act):
+            j = o * n_act + a
+            top = -np.inf
+            for m in range(n_mem):
+                for m2 in range(n_mem):
+                    top = max(top, log_pi[theta_index(m, o, a, m2, n_obs, n_act, n_mem)])
+            logmax[j] = top
+            for m in range(n_mem):
+                for m2 in range(n_mem):
+                    lp = log_pi[theta_index(m, o, a, m2, n_obs, n_act, n_mem)]
+                    btilde[j, m, m2] = np.exp(lp - top)
+    return log_pi, btilde, logmax
+
+
+@njit(cache=True)
+def _theta_layout(xi_blocks, n_obs, n_act, n_mem):  # type: ignore[no-untyped-def]
+    """Block-shaped ``(O·A, M, M)`` values → a flat vector in θ's layout."""
+    out = np.empty(n_mem * n_obs * n_act * n_mem)
+    for m in range(n_mem):
+        for o in range(n_obs):
+            for a in range(n_act):
+                for m2 in range(n_mem):
+                    out[theta_index(m, o, a, m2, n_obs, n_act, n_mem)] = xi_blocks[
+                        o * n_act + a, m, m2
+                    ]
+    return out
+
+
 _MARGINAL: dict[int, object] = {}
 
 
@@ -571,21 +612,7 @@ def _make_marginal(n_mem: int):  # type: ignore[no-untyped-def]
         n_choices = n_act * n_mem
         n_rows = n_mem * n_obs
         n_oa = n_obs * n_act
-        log_pi = _log_policy(theta, n_rows, n_choices, floor)
-        btilde = np.empty((n_oa, n_mem, n_mem))
-        logmax = np.empty(n_oa)
-        for o in range(n_obs):
-            for a in range(n_act):
-                j = o * n_act + a
-                top = -np.inf
-                for m in range(n_mem):
-                    for m2 in range(n_mem):
-                        top = max(top, log_pi[theta_index(m, o, a, m2, n_obs, n_act, n_mem)])
-                logmax[j] = top
-                for m in range(n_mem):
-                    for m2 in range(n_mem):
-                        lp = log_pi[theta_index(m, o, a, m2, n_obs, n_act, n_mem)]
-                        btilde[j, m, m2] = np.exp(lp - top)
+        log_pi, btilde, logmax = _policy_blocks(theta, n_obs, n_act, n_mem, floor)
         n_hist = block.shape[0]
         ll_hist = np.empty(n_hist)
         _forward_full_body(block, lengths, btilde, alpha, ll_hist, n_mem)
@@ -613,13 +640,7 @@ def _make_marginal(n_mem: int):  # type: ignore[no-untyped-def]
                 _adjoint_full_body(
                     block, lengths, btilde, alpha, ll_hist, coef_hist, xi_blocks, n_mem
                 )
-            xi = np.empty(theta.shape[0])
-            for m in range(n_mem):
-                for o in range(n_obs):
-                    for a in range(n_act):
-                        for m2 in range(n_mem):
-                            k = theta_index(m, o, a, m2, n_obs, n_act, n_mem)
-                            xi[k] = xi_blocks[o * n_act + a, m, m2]
+            xi = _theta_layout(xi_blocks, n_obs, n_act, n_mem)
             _logits_chain(log_pi, xi, n_rows, n_choices, floor, grad)
         return value, ess, log_mean, se
 
@@ -892,21 +913,7 @@ def _pd_objective(  # type: ignore[no-untyped-def]
     n_choices = n_act * n_mem
     n_rows = n_mem * n_obs
     n_oa = n_obs * n_act
-    log_pi = _log_policy(theta, n_rows, n_choices, floor)
-    btilde = np.empty((n_oa, n_mem, n_mem))
-    logmax = np.empty(n_oa)
-    for o in range(n_obs):
-        for a in range(n_act):
-            j = o * n_act + a
-            top = -np.inf
-            for m in range(n_mem):
-                for m2 in range(n_mem):
-                    top = max(top, log_pi[theta_index(m, o, a, m2, n_obs, n_act, n_mem)])
-            logmax[j] = top
-            for m in range(n_mem):
-                for m2 in range(n_mem):
-                    lp = log_pi[theta_index(m, o, a, m2, n_obs, n_act, n_mem)]
-                    btilde[j, m, m2] = np.exp(lp - top)
+    log_pi, btilde, logmax = _policy_blocks(theta, n_obs, n_act, n_mem, floor)
     n_hist, t_max = block.shape
     n = hid.shape[0]
     ztilde = work[0, :n_hist]
@@ -938,13 +945,7 @@ def _pd_objective(  # type: ignore[no-untyped-def]
             _adjoint_prefix_2(block, lengths, btilde, alpha, ztilde, loglik, per_step, xi_blocks)
         else:
             marginal_adjoint(block, lengths, btilde, alpha, ztilde, loglik, per_step, xi_blocks)
-        xi = np.empty(theta.shape[0])
-        for m in range(n_mem):
-            for o in range(n_obs):
-                for a in range(n_act):
-                    for m2 in range(n_mem):
-                        k = theta_index(m, o, a, m2, n_obs, n_act, n_mem)
-                        xi[k] = xi_blocks[o * n_act + a, m, m2]
+        xi = _theta_layout(xi_blocks, n_obs, n_act, n_mem)
         _logits_chain(log_pi, xi, n_rows, n_choices, floor, grad)
     return value, ess, log_mean, se
 
