@@ -253,3 +253,15 @@ def test_learn_reports_estimate_and_exact_value_on_the_trials_horizon() -> None:
     assert table.exit_code == 0 and "values over 90 steps" in table.stdout
     bad = CliRunner().invoke(app, ["learn", "load-unload", "--samples", "2", "--infinite"])
     assert bad.exit_code != 0 and "--infinite needs a model with a discount below 1" in bad.output
+
+
+@pytest.mark.parametrize("name", ["hallway", "tag"])
+def test_learn_runs_on_large_benchmarks(name: str) -> None:
+    result = CliRunner().invoke(app, ["learn", name, "--samples", "12", "--json"])
+    assert result.exit_code == 0, result.output
+    out = json.loads(result.stdout)
+    m = scarce.get_model(name)
+    policy = FiniteStateController(m.n_observations, m.n_actions, 2)
+    pi = policy.probabilities(np.array(out["theta"]))
+    # on tag θ* is valued every 10th trial during the run, and always at the end
+    assert out["exact_value"] == pytest.approx(exact_value(m, pi, m.horizon), abs=1e-9)

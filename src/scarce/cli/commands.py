@@ -70,6 +70,10 @@ def envs(
     Console().print(table)
 
 
+#: Above this many (state, observation) pairs `scarce learn` values θ* every 10th trial.
+LARGE_MODEL = 5000
+
+
 @app.command("learn")
 @friendly_errors
 def learn_cmd(
@@ -108,6 +112,11 @@ def learn_cmd(
     mc_episodes: int = typer.Option(
         0, "--mc-episodes", help="Also estimate θ*'s value from K fresh episodes (no model)."
     ),
+    exact_every: int | None = typer.Option(
+        None,
+        "--exact-every",
+        help="Exact value of θ* every K trials (default 1; 10 above 5000 state-observation pairs).",
+    ),
     infinite: bool = typer.Option(
         False, "--infinite", help="Also give θ*'s infinite-horizon discounted value.", metavar=""
     ),
@@ -128,6 +137,12 @@ def learn_cmd(
     choice("--estimator", estimator, ESTIMATORS)
     choice("--algorithm", algorithm, ALGORITHMS)
     choice("--explore", explore, EXPLORERS)
+    options = {} if horizon is None else {"horizon": horizon}
+    env = scarce.make(env_name, **options)
+    sized = model_of(env)
+    if exact_every is None:  # the value of θ* is a report: on large models, not every trial
+        large = sized is not None and sized.n_states * sized.n_observations > LARGE_MODEL
+        exact_every = 10 if large else 1
     config = LearnConfig(
         p_star=p_star,
         estimator=check_estimator(estimator),
@@ -137,9 +152,8 @@ def learn_cmd(
         explore=explore,
         explore_scale=explore_scale,
         lcb=lcb,
+        exact_every=exact_every,
     )
-    options = {} if horizon is None else {"horizon": horizon}
-    env = scarce.make(env_name, **options)
     n_obs, n_actions = env_sizes(env)
     policy = parse_policy(policy_spec, n_obs, n_actions, floor=floor)
     start = None
@@ -182,9 +196,12 @@ def learn_cmd(
                 "learn", total=samples, estimate=float("nan"), ess=0.0, value="-"
             )
 
+            shown = ["-"]  # the last exact value computed (every --exact-every trials)
+
             def update(r: TrialRecord) -> None:
-                value = "-" if r.exact_value is None else f"{r.exact_value:.4g}"
-                progress.update(task, advance=1, estimate=r.estimate, ess=r.ess, value=value)
+                if r.exact_value is not None:
+                    shown[0] = f"{r.exact_value:.4g}"
+                progress.update(task, advance=1, estimate=r.estimate, ess=r.ess, value=shown[0])
 
             result = learn(env, policy, samples, config, seed=seed, callback=update, proxy=start)
     seconds = time.perf_counter() - t0
