@@ -196,12 +196,14 @@ def learn_cmd(
                 "learn", total=samples, estimate=float("nan"), ess=0.0, value="-"
             )
 
-            shown = ["-"]  # the last exact value computed (every --exact-every trials)
+            last_value = ["-"]  # the last exact value computed (every --exact-every trials)
 
             def update(r: TrialRecord) -> None:
                 if r.exact_value is not None:
-                    shown[0] = f"{r.exact_value:.4g}"
-                progress.update(task, advance=1, estimate=r.estimate, ess=r.ess, value=shown[0])
+                    last_value[0] = f"{r.exact_value:.4g}"
+                progress.update(
+                    task, advance=1, estimate=r.estimate, ess=r.ess, value=last_value[0]
+                )
 
             result = learn(env, policy, samples, config, seed=seed, callback=update, proxy=start)
     seconds = time.perf_counter() - t0
