@@ -9,7 +9,13 @@ is recorded after every trial and scored 0 (uniform controller) .. 1
 ``OUT/race.md``, ``OUT/race.png``, ``OUT/results.csv`` and ``OUT/race.json``.
 Resumable: rerunning the same command skips finished runs.
 
-    python benchmarks/race.py [--seeds 20] [--trials 100] [--jobs 2] [--out DIR]
+    python benchmarks/race.py [--seeds 20] [--trials 100] [--pomdp-trials 300]
+                              [--base-seed 0] [--jobs 2] [--out DIR]
+
+Settings are chosen on one seed set (``--base-seed 0``) and reported on another
+(``--base-seed 1``): the runs of different base seeds are independent.
+Besides the score, the table gives the fraction of the gap from the best
+memoryless (reactive) policy to the optimum that θ* closes.
         [--problems load-unload,tiger.95] [--configs paper,rows]
 """
 
@@ -52,8 +58,20 @@ def _select(
 def main(argv: list[str] | None = None) -> str:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, default=20)
-    parser.add_argument("--trials", type=int, default=100)
+    parser.add_argument("--trials", type=int, default=100, help="trials on load-unload")
+    parser.add_argument(
+        "--pomdp-trials", type=int, default=300, help="trials on the shipped .POMDP benchmarks"
+    )
+    parser.add_argument(
+        "--base-seed",
+        type=int,
+        default=0,
+        help="seed set: choose settings on one (e.g. 0), report on another (e.g. 1)",
+    )
     parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument(
+        "--plan-restarts", type=int, default=30, help="random starts of the exact optima (scales)"
+    )
     parser.add_argument("--backend", default="loky")
     parser.add_argument("--out", type=Path, default=Path("results/race"))
     parser.add_argument("--problems", default="", help="comma-separated labels (default: all)")
@@ -64,9 +82,9 @@ def main(argv: list[str] | None = None) -> str:
     problems = _select(parser, "problems", args.problems, all_problems)
     configs = _select(parser, "configurations", args.configs, {c.name: c for c in CONFIGS})
     t0 = time.perf_counter()
-    scale = scales(problems, cache=args.out / "scales.json")
+    scale = scales(problems, cache=args.out / "scales.json", restarts=args.plan_restarts)
     t_plan = time.perf_counter() - t0
-    series = race_series(problems, configs, args.trials)
+    series = race_series(problems, configs, args.trials, args.pomdp_trials)
     progress = Progress(
         TextColumn("[bold]race[/]"),
         BarColumn(),
@@ -80,6 +98,7 @@ def main(argv: list[str] | None = None) -> str:
             series,
             args.seeds,
             args.out,
+            base_seed=args.base_seed,
             jobs=args.jobs,
             backend=args.backend,
             on_run=lambda done, total: progress.update(task, completed=done),
@@ -98,7 +117,9 @@ def main(argv: list[str] | None = None) -> str:
     (args.out / "race.md").write_text(table + "\n")
     doc = {
         "seeds": args.seeds,
+        "base_seed": args.base_seed,
         "trials": args.trials,
+        "pomdp_trials": args.pomdp_trials,
         "jobs": args.jobs,
         "seconds": seconds,
         "scales": {k: v._asdict() for k, v in scale.items()},

@@ -23,7 +23,7 @@ def rows_of(label: str, config: str, curves: list[list[float]]) -> list[Row]:
 
 
 def test_analyse_reach_worst_drop_and_collapses() -> None:
-    scale = {"p": Scale(uniform=-1.0, optimum=9.0)}  # score = (v + 1) / 10
+    scale = {"p": Scale(uniform=-1.0, optimum=9.0, memoryless=4.0)}  # score = (v + 1) / 10
     curves = [
         [0.0, 8.0, 9.0, 3.0, 9.0],  # passes 0.9 at n=3, falls to 0.4 (a collapse)
         [8.0, 8.0, 8.0, 9.0, 9.0],  # passes at n=4, stays
@@ -34,11 +34,14 @@ def test_analyse_reach_worst_drop_and_collapses() -> None:
     assert line.reach == 2 and line.seeds == 2
     assert line.worst_after == pytest.approx(0.4) and line.collapses == 1
     assert line.final == pytest.approx(1.0)
+    assert line.gap_final == pytest.approx(1.0)  # both seeds end at 9: the whole gap 4 → 9
     never = analyse(rows_of("p", "d", [[0.0, 1.0], [2.0, 3.0]]), scale)[0]
     assert never.reach is None and never.worst_after is None and never.collapses == 0
+    assert never.gap_final == pytest.approx(((1.0 - 4.0) + (3.0 - 4.0)) / 2 / 5.0)
     table = format_table([line, never], scale)
-    assert "| p | -1 → 9 | c | 2 | 2 | 0.40 | 1 | 1.00 |" in table
-    assert "| p | -1 → 9 | d | 2 | not reached | — | 0 |" in table
+    assert "| p | -1 → 9 (4) | c | 2 | 2 | 0.40 | 1 | 1.00 | 1.00 |" in table
+    assert "| p | -1 → 9 (4) | d | 2 | not reached | — | 0 | 0.30 | -0.40 |" in table
+    assert analyse(rows_of("p", "c", curves), {"p": Scale(-1.0, 9.0)})[0].gap_final is None
     with pytest.raises(ValueError, match=r"optimum 1\.0 is not above uniform 1\.0"):
         analyse(rows_of("p", "c", curves), {"p": Scale(1.0, 1.0)})
 
@@ -47,8 +50,10 @@ def test_series_are_distinct_and_name_problem_and_config() -> None:
     from scarce.experiments.race import CONFIGS
 
     problems = default_problems()
-    series = race_series(problems, CONFIGS, 10)
+    series = race_series(problems, CONFIGS, 10, pomdp_trials=30)
     assert len({s.key() for s in series}) == len(problems) * len(CONFIGS)
+    assert {s.samples for s in series if s.problem == "load-unload"} == {10}
+    assert {s.samples for s in series if s.problem != "load-unload"} == {30}
     assert {s.series.split("/")[0] for s in series} == {p.label for p in problems}
     assert all(s.problem in {e.name for e in scarce.list_envs()} for s in series)
 
@@ -59,12 +64,26 @@ def test_benchmark_script_runs_a_tiny_race(tmp_path: Path) -> None:
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     out = tmp_path / "race"
-    argv = ["--seeds", "2", "--trials", "4", "--jobs", "1", "--out", str(out)]
-    argv += ["--problems", "tiger", "--configs", "paper,rows"]
+    argv = [
+        "--seeds",
+        "2",
+        "--trials",
+        "4",
+        "--jobs",
+        "1",
+        "--out",
+        str(out),
+        "--plan-restarts",
+        "3",
+    ]
+    argv += ["--pomdp-trials", "5", "--problems", "tiger", "--configs", "paper,rows"]
     table = module.main(argv)
     assert table.count("| tiger |") == 2
     doc = json.loads((out / "race.json").read_text())
-    assert doc["scales"]["tiger"]["optimum"] > doc["scales"]["tiger"]["uniform"]
+    tiger = doc["scales"]["tiger"]
+    assert tiger["optimum"] > tiger["memoryless"] > tiger["uniform"]  # memory pays on tiger
+    assert tiger["memoryless"] == pytest.approx(-19.8, abs=0.2)  # always listen, 90 steps
+    assert len(doc["lines"][0]["mean_curve"]) == 5  # --pomdp-trials
     assert (out / "race.png").stat().st_size > 10_000
     # rerunning resumes: nothing left to run, the same table
     assert module.main(argv) == table

@@ -25,11 +25,11 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from scarce.envs.registry import make, model_of
+from scarce.envs.registry import BENCHMARKS, make, model_of
 from scarce.exact import exact_value, trial_horizon
 from scarce.experiments.sweep import Row, Series
 from scarce.planning import exact_optimum
-from scarce.policies.fsc import parse_policy
+from scarce.policies.fsc import ReactivePolicy, parse_policy
 
 __all__ = [
     "CONFIGS",
@@ -87,9 +87,20 @@ def default_problems() -> tuple[Problem, ...]:
 
 
 def race_series(
-    problems: Iterable[Problem], configs: Iterable[Config], trials: int
+    problems: Iterable[Problem],
+    configs: Iterable[Config],
+    trials: int,
+    pomdp_trials: int | None = None,
 ) -> list[Series]:
-    """One sweep series per (problem, configuration); ``series`` is ``label/config``."""
+    """One sweep series per (problem, configuration); ``series`` is ``label/config``.
+
+    ``pomdp_trials`` (if given) is the number of trials on the shipped ``.POMDP``
+    benchmarks, ``trials`` on the others (the paper's load-unload).
+    """
+
+    def n_trials(p: Problem) -> int:
+        return pomdp_trials if pomdp_trials is not None and p.env in BENCHMARKS else trials
+
     return [
         Series(
             p.env,
@@ -97,7 +108,7 @@ def race_series(
             policy=p.policy,
             algorithm=c.algorithm,
             p_star=c.p_star,
-            samples=trials,
+            samples=n_trials(p),
             lr=c.lr,
             restarts=c.restarts,
             options=c.options,
@@ -108,10 +119,16 @@ def race_series(
 
 
 class Scale(NamedTuple):
-    """Exact values that fix a problem's score scale: uniform controller and optimum."""
+    """Exact values that fix a problem's scales: uniform controller, optimum, best memoryless.
+
+    ``memoryless`` is the best reactive policy's value (NaN if not computed): the
+    second yardstick measures the fraction of the gap from it to ``optimum`` that
+    θ* closes — what learning to use memory, the paper's point, is worth.
+    """
 
     uniform: float
     optimum: float
+    memoryless: float = float("nan")
 
 
 def scales(
@@ -128,7 +145,7 @@ def scales(
         known = json.loads(cache.read_text())
     out: dict[str, Scale] = {}
     for p in problems:
-        key = f"{p.label}|{p.policy}|{restarts}|trial-horizon"
+        key = f"{p.label}|{p.policy}|{restarts}|trial-horizon|memoryless"
         if key not in known:
             model = model_of(make(p.env))
             if model is None:
@@ -137,7 +154,9 @@ def scales(
             h = trial_horizon(model)
             uniform = exact_value(model, policy.probabilities(policy.uniform_params()), h)
             opt = exact_optimum(model, policy, horizon=h, restarts=restarts, seed=0)
-            known[key] = [uniform, opt.value]
+            reactive = ReactivePolicy(model.n_observations, model.n_actions)
+            memoryless = exact_optimum(model, reactive, horizon=h, restarts=restarts, seed=0)
+            known[key] = [uniform, opt.value, memoryless.value]
         out[p.label] = Scale(*known[key])
     if cache is not None:
         cache.parent.mkdir(parents=True, exist_ok=True)
@@ -152,7 +171,9 @@ class RaceLine(NamedTuple):
     (None: not reached); ``worst_after``: the lowest score any seed has after
     first reaching the threshold (None: no seed reached it); ``collapses``:
     seeds that fell below ``collapse`` after reaching it; ``final``: mean
-    score after the last trial; ``mean_curve``: mean score per trial.
+    score after the last trial; ``mean_curve``: mean score per trial;
+    ``gap_final``: mean fraction of the memoryless → optimum gap closed after
+    the last trial (None without a memoryless value or gap).
     """
 
     problem: str
@@ -163,6 +184,7 @@ class RaceLine(NamedTuple):
     collapses: int
     final: float
     mean_curve: np.ndarray
+    gap_final: float | None = None
 
 
 def analyse(
@@ -196,6 +218,8 @@ def analyse(
                 low = float(seed_curve[first[0] :].min())
                 worst = low if worst is None else min(worst, low)
                 collapses += int(low < collapse)
+        gap = s.optimum - s.memoryless
+        gap_final = float(np.mean((values[:, -1] - s.memoryless) / gap)) if gap > 0 else None
         out.append(
             RaceLine(
                 label,
@@ -206,25 +230,29 @@ def analyse(
                 collapses,
                 float(mean[-1]),
                 mean,
+                gap_final,
             )
         )
     return out
 
 
 def format_table(lines: Iterable[RaceLine], scale: Mapping[str, Scale]) -> str:
-    """A Markdown table: problem, optimum, configuration, trials to 90 %, worst after, final."""
+    """A Markdown table: problem, scales, configuration, trials to 90 %, worst after, final
+    score, and the fraction of the memoryless → optimum gap closed at the end."""
     head = (
-        "| problem | V uniform → optimum | configuration | seeds | trials to 90 % "
-        "| worst after 90 % | collapses (< 50 %) | final score |\n"
-        "|---|---|---|---:|---:|---:|---:|---:|"
+        "| problem | V uniform → optimum (memoryless) | configuration | seeds | trials to 90 % "
+        "| worst after 90 % | collapses (< 50 %) | final score | memory gap closed |\n"
+        "|---|---|---|---:|---:|---:|---:|---:|---:|"
     )
     body = []
     for ln in lines:
         s = scale[ln.problem]
         reach = "not reached" if ln.reach is None else str(ln.reach)
         worst = "—" if ln.worst_after is None else f"{ln.worst_after:.2f}"
+        memoryless = "" if np.isnan(s.memoryless) else f" ({s.memoryless:.4g})"
+        gap = "—" if ln.gap_final is None else f"{ln.gap_final:.2f}"
         body.append(
-            f"| {ln.problem} | {s.uniform:.3g} → {s.optimum:.4g} | {ln.config} | {ln.seeds} "
-            f"| {reach} | {worst} | {ln.collapses} | {ln.final:.2f} |"
+            f"| {ln.problem} | {s.uniform:.3g} → {s.optimum:.4g}{memoryless} | {ln.config} "
+            f"| {ln.seeds} | {reach} | {worst} | {ln.collapses} | {ln.final:.2f} | {gap} |"
         )
     return "\n".join([head, *body])
