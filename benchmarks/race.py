@@ -32,9 +32,11 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, Ti
 from scarce.experiments import plots
 from scarce.experiments.race import (
     CONFIGS,
+    Problem,
     analyse,
     default_problems,
     format_table,
+    ppo_comparison,
     race_series,
     scales,
 )
@@ -53,6 +55,37 @@ def _select(
     if unknown:
         parser.error(f"unknown {kind} {sorted(unknown)}")
     return tuple(item for name, item in named.items() if name in text.split(","))
+
+
+def run_ppo(problems: tuple[Problem, ...], args: argparse.Namespace) -> dict[str, list]:
+    """Recurrent-PPO curves per problem and seed, in parallel; each cached as a JSON file."""
+    from joblib import Parallel, delayed
+
+    from scarce.experiments.baselines import recurrent_ppo_curve
+
+    folder = args.out / "ppo"
+    folder.mkdir(parents=True, exist_ok=True)
+    jobs = [(p.env, s) for p in problems for s in range(args.ppo_seeds)]
+
+    def one(env: str, seed: int) -> list:
+        path = folder / f"{env}-{seed + 1000 * args.base_seed}-{args.ppo_episodes}.json"
+        if path.exists():
+            return json.loads(path.read_text())
+        points = recurrent_ppo_curve(
+            env,
+            seed=seed + 1000 * args.base_seed,
+            episodes=args.ppo_episodes,
+            every=args.ppo_every,
+        )
+        curve = [[p.episodes, p.value] for p in points]
+        path.write_text(json.dumps(curve) + "\n")
+        return curve
+
+    curves = Parallel(n_jobs=args.jobs)(delayed(one)(env, s) for env, s in jobs)
+    out: dict[str, list] = {}
+    for (env, _), curve in zip(jobs, curves, strict=True):
+        out.setdefault(env, []).append(curve)
+    return out
 
 
 def main(argv: list[str] | None = None) -> str:
@@ -77,6 +110,13 @@ def main(argv: list[str] | None = None) -> str:
     parser.add_argument("--problems", default="", help="comma-separated labels (default: all)")
     parser.add_argument("--configs", default="", help="comma-separated names (default: all)")
     parser.add_argument("--no-plot", action="store_true")
+    parser.add_argument(
+        "--ppo-seeds", type=int, default=0, help="recurrent-PPO seeds per problem (0: no baseline)"
+    )
+    parser.add_argument("--ppo-episodes", type=int, default=1000)
+    parser.add_argument(
+        "--ppo-every", type=int, default=50, help="episodes between PPO checkpoints"
+    )
     args = parser.parse_args(argv)
     all_problems = {p.label: p for p in default_problems()}
     problems = _select(parser, "problems", args.problems, all_problems)
@@ -114,6 +154,11 @@ def main(argv: list[str] | None = None) -> str:
         f"\n{len(series) * args.seeds} runs ({result.ran} now) in {seconds:.0f} s "
         f"(planning {t_plan:.0f} s), {args.jobs} jobs"
     )
+    ppo = run_ppo(problems, args) if args.ppo_seeds else {}
+    if ppo:
+        comparison = ppo_comparison(lines, scale, ppo)
+        print("\n" + comparison)
+        table += "\n\n" + comparison
     (args.out / "race.md").write_text(table + "\n")
     doc = {
         "seeds": args.seeds,
@@ -123,6 +168,7 @@ def main(argv: list[str] | None = None) -> str:
         "jobs": args.jobs,
         "seconds": seconds,
         "scales": {k: v._asdict() for k, v in scale.items()},
+        "ppo": ppo,
         "lines": [{**ln._asdict(), "mean_curve": ln.mean_curve.round(4).tolist()} for ln in lines],
     }
     (args.out / "race.json").write_text(json.dumps(doc, indent=1) + "\n")

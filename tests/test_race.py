@@ -87,3 +87,33 @@ def test_benchmark_script_runs_a_tiny_race(tmp_path: Path) -> None:
     assert (out / "race.png").stat().st_size > 10_000
     # rerunning resumes: nothing left to run, the same table
     assert module.main(argv) == table
+
+
+def test_ppo_comparison_finds_the_episodes_the_baseline_needs() -> None:
+    from scarce.experiments.race import RaceLine, ppo_comparison
+
+    scale = {"p": Scale(uniform=0.0, optimum=10.0)}
+    line = RaceLine("p", "c", 2, None, None, 0, 0.6, np.array([0.2, 0.6]))  # final value 6
+    ppo = {"p": [[(50, 2.0), (100, 5.0), (150, 7.0)], [(50, 4.0), (100, 8.0), (150, 9.0)]]}
+    table = ppo_comparison([line], scale, ppo)
+    assert "| p | c | 2 | 6 | 8 | 100 |" in table  # mean 3, 6.5, 8: reached at 100
+    slow = {"p": [[(50, 1.0), (100, 2.0)]]}
+    assert "not within 100" in ppo_comparison([line], scale, slow)
+
+
+def test_the_ppo_baseline_says_how_to_install_it(monkeypatch: pytest.MonkeyPatch) -> None:
+    from scarce.experiments import baselines
+
+    monkeypatch.setattr(baselines, "baselines_available", lambda: False)
+    with pytest.raises(ImportError, match=r'pip install -e "\.\[baselines\]"'):
+        baselines.recurrent_ppo_curve("tiger", seed=0)
+
+
+def test_the_ppo_baseline_learns_and_is_valued_by_monte_carlo() -> None:
+    pytest.importorskip("sb3_contrib")
+    from scarce.experiments.baselines import recurrent_ppo_curve
+
+    points = recurrent_ppo_curve("tiger", seed=0, episodes=20, every=10, eval_episodes=20)
+    assert [p.episodes for p in points] == [10, 20]
+    # a random-ish tiger policy opens doors: far below always-listen's -19.8, above -100/(1-γ)
+    assert all(-2000.0 < p.value < 0.0 and p.se > 0 for p in points)

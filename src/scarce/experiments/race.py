@@ -40,6 +40,7 @@ __all__ = [
     "analyse",
     "default_problems",
     "format_table",
+    "ppo_comparison",
     "race_series",
     "scales",
 ]
@@ -254,5 +255,37 @@ def format_table(lines: Iterable[RaceLine], scale: Mapping[str, Scale]) -> str:
         body.append(
             f"| {ln.problem} | {s.uniform:.3g} → {s.optimum:.4g}{memoryless} | {ln.config} "
             f"| {ln.seeds} | {reach} | {worst} | {ln.collapses} | {ln.final:.2f} | {gap} |"
+        )
+    return "\n".join([head, *body])
+
+
+def ppo_comparison(
+    lines: Iterable[RaceLine],
+    scale: Mapping[str, Scale],
+    ppo: Mapping[str, list[list[tuple[int, float]]]],
+) -> str:
+    """A Markdown table: each line's final mean value, and the training episodes recurrent
+    PPO needed (mean over its seeds, per checkpoint) to reach it — "not within N" otherwise.
+
+    ``ppo[problem]`` holds one curve per seed: ``(episodes, value)`` checkpoints.
+    """
+    head = (
+        "| problem | configuration | trials | final mean value | PPO mean value at the end "
+        "| PPO episodes to that value |\n|---|---|---:|---:|---:|---:|"
+    )
+    body = []
+    for ln in lines:
+        curves = ppo.get(ln.problem)
+        if not curves:
+            continue
+        s = scale[ln.problem]
+        final = s.uniform + ln.final * (s.optimum - s.uniform)
+        episodes = [e for e, _ in curves[0]]
+        mean = np.mean([[v for _, v in c] for c in curves], axis=0)
+        hit = np.flatnonzero(mean >= final)
+        reach = str(episodes[hit[0]]) if hit.size else f"not within {episodes[-1]}"
+        body.append(
+            f"| {ln.problem} | {ln.config} | {ln.mean_curve.size} | {final:.4g} "
+            f"| {mean[-1]:.4g} | {reach} |"
         )
     return "\n".join([head, *body])

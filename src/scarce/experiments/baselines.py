@@ -1,0 +1,112 @@
+r"""A recurrent PPO baseline for the race (sb3-contrib's ``RecurrentPPO``), as an optional extra.
+
+Install it with ``pip install -e ".[baselines]"`` (a CPU build of torch is
+enough). The agent sees the observation one-hot encoded, uses the model's
+discount, collects ``rollout_episodes`` episodes per update and runs on one
+torch thread. After every ``every`` training episodes its policy (sampling
+actions, with its LSTM state) is valued by Monte Carlo over ``eval_episodes``
+fresh episodes of a separately seeded environment, so the curve is of the same
+quantity as scarce's exact values: the expected discounted return over the
+trials' horizon.
+"""
+
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import gymnasium as gym
+import numpy as np
+
+from scarce.envs.registry import make, model_of
+
+__all__ = ["PPOPoint", "baselines_available", "recurrent_ppo_curve"]
+
+
+class PPOPoint(NamedTuple):
+    """The baseline's value after ``episodes`` training episodes: mean ± se over fresh ones."""
+
+    episodes: int
+    value: float
+    se: float
+
+
+def baselines_available() -> bool:
+    """Whether sb3-contrib (and torch) are installed."""
+    try:
+        import sb3_contrib  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+class _OneHot(gym.ObservationWrapper[Any, Any, Any]):
+    """Discrete observations as one-hot float vectors (what an MLP/LSTM policy takes)."""
+
+    def __init__(self, env: gym.Env[Any, Any]) -> None:
+        super().__init__(env)
+        n = int(env.observation_space.n)  # type: ignore[attr-defined]
+        self.observation_space = gym.spaces.Box(0.0, 1.0, shape=(n,), dtype=np.float32)
+        self._eye = np.eye(n, dtype=np.float32)
+
+    def observation(self, observation: Any) -> Any:
+        return self._eye[int(observation)]
+
+
+def _mc_value(
+    agent: Any, env: gym.Env[Any, Any], episodes: int, discount: float, seed: int
+) -> tuple[float, float]:
+    returns = np.empty(episodes)
+    for k in range(episodes):
+        obs, _ = env.reset(seed=seed + k)
+        state, start = None, np.ones((1,), dtype=bool)
+        total, scale, done = 0.0, 1.0, False
+        while not done:
+            action, state = agent.predict(obs, state=state, episode_start=start)
+            obs, reward, terminated, truncated, _ = env.step(int(action))
+            start = np.zeros((1,), dtype=bool)
+            total += scale * float(reward)
+            scale *= discount
+            done = terminated or truncated
+        returns[k] = total
+    return float(returns.mean()), float(returns.std(ddof=1) / np.sqrt(episodes))
+
+
+def recurrent_ppo_curve(
+    env_name: str,
+    *,
+    seed: int,
+    episodes: int = 1000,
+    every: int = 50,
+    eval_episodes: int = 100,
+    rollout_episodes: int = 5,
+) -> list[PPOPoint]:
+    """Train ``RecurrentPPO`` (``MlpLstmPolicy``) on ``env_name`` and value it every ``every``
+    episodes; returns one :class:`PPOPoint` per checkpoint (``every``, ``2·every``, …)."""
+    if not baselines_available():
+        raise ImportError('the PPO baseline needs sb3-contrib: pip install -e ".[baselines]"')
+    import torch
+    from sb3_contrib import RecurrentPPO
+
+    torch.set_num_threads(1)
+    train = make(env_name)
+    model = model_of(train)
+    if model is None or model.horizon is None:
+        raise ValueError(f"{env_name!r} needs a model with a horizon for the baseline")
+    horizon, discount = model.horizon, model.discount
+    agent = RecurrentPPO(
+        "MlpLstmPolicy",
+        _OneHot(train),
+        n_steps=rollout_episodes * horizon,
+        batch_size=rollout_episodes * horizon,
+        gamma=discount,
+        seed=seed,
+        device="cpu",
+        verbose=0,
+    )
+    test = _OneHot(make(env_name))
+    points = []
+    for done in range(every, episodes + 1, every):
+        agent.learn(total_timesteps=every * horizon, reset_num_timesteps=False)
+        value, se = _mc_value(agent, test, eval_episodes, discount, seed=10_000 * (seed + 1))
+        points.append(PPOPoint(done, value, se))
+    return points
