@@ -191,91 +191,6 @@ def _adjoint_full_2(block, lengths, btilde, alpha, loglik, coef, xi):  # type: i
             b1 = n1
 
 
-@njit(cache=True)
-def _forward_prefix_2(block, lengths, btilde, logmax, alpha, zinv, logz):  # type: ignore[no-untyped-def]
-    """:func:`marginal_forward` written out for two memory states (the same floats).
-
-    ``zinv`` receives :math:`1/\tilde z` (what the adjoint multiplies by) instead of
-    :math:`\tilde z`.
-    """
-    n, t_max = block.shape
-    for i in range(n):
-        a0 = 1.0
-        a1 = 0.0
-        alpha[i, 0, 0] = 1.0
-        alpha[i, 0, 1] = 0.0
-        dead = False
-        for s in range(lengths[i]):
-            if dead:
-                logz[i, s] = -np.inf
-                continue
-            j = block[i, s]
-            u0 = 0.0
-            u0 += a0 * btilde[j, 0, 0]
-            u0 += a1 * btilde[j, 1, 0]
-            u1 = 0.0
-            u1 += a0 * btilde[j, 0, 1]
-            u1 += a1 * btilde[j, 1, 1]
-            z = 0.0
-            z += u0
-            z += u1
-            if z > 0.0:
-                inv = 1.0 / z
-                zinv[i, s] = inv
-                a0 = u0 * inv
-                a1 = u1 * inv
-                alpha[i, s + 1, 0] = a0
-                alpha[i, s + 1, 1] = a1
-                logz[i, s] = np.log(z) + logmax[j]
-            else:
-                dead = True
-                logz[i, s] = -np.inf
-        for s in range(lengths[i], t_max):
-            logz[i, s] = 0.0
-
-
-@njit(cache=True)
-def _adjoint_prefix_2(block, lengths, btilde, alpha, zinv, loglik, coef, xi):  # type: ignore[no-untyped-def]
-    """:func:`marginal_adjoint` written out for two memory states (the same floats).
-
-    ``zinv`` is :math:`1/\tilde z` from :func:`_forward_prefix_2`.
-    """
-    n = block.shape[0]
-    for i in range(n):
-        length = lengths[i]
-        if length == 0 or loglik[i] == -np.inf:
-            continue
-        g0 = 0.0
-        g1 = 0.0
-        for s in range(length - 1, -1, -1):
-            j = block[i, s]
-            ga = 0.0
-            ga += g0 * alpha[i, s + 1, 0]
-            ga += g1 * alpha[i, s + 1, 1]
-            d = coef[i, s]
-            inv = zinv[i, s]
-            v0 = (d + g0 - ga) * inv
-            v1 = (d + g1 - ga) * inv
-            am0 = alpha[i, s, 0]
-            am1 = alpha[i, s, 1]
-            bv00 = btilde[j, 0, 0] * v0
-            bv01 = btilde[j, 0, 1] * v1
-            bv10 = btilde[j, 1, 0] * v0
-            bv11 = btilde[j, 1, 1] * v1
-            xi[j, 0, 0] += am0 * bv00
-            xi[j, 0, 1] += am0 * bv01
-            xi[j, 1, 0] += am1 * bv10
-            xi[j, 1, 1] += am1 * bv11
-            acc0 = 0.0
-            acc0 += bv00
-            acc0 += bv01
-            acc1 = 0.0
-            acc1 += bv10
-            acc1 += bv11
-            g0 = acc0
-            g1 = acc1
-
-
 _FULL_KERNELS: dict[int, tuple] = {}
 
 
@@ -920,10 +835,7 @@ def _pd_objective(  # type: ignore[no-untyped-def]
     pre = work[1, :n_hist]  # log z per step, then its running sum in place
     w = work[2, :n]
     coef = work[3, :n]
-    if n_mem == 2:
-        _forward_prefix_2(block, lengths, btilde, logmax, alpha, ztilde, pre)
-    else:
-        marginal_forward(block, lengths, btilde, logmax, alpha, ztilde, pre)
+    marginal_forward(block, lengths, btilde, logmax, alpha, ztilde, pre)
     loglik = np.empty(n_hist)
     for u in range(n_hist):
         acc = 0.0
@@ -941,10 +853,7 @@ def _pd_objective(  # type: ignore[no-untyped-def]
                 per_step[u, t] += coef[i, t]
         _suffix_in_place(per_step)
         xi_blocks = np.zeros((n_oa, n_mem, n_mem))
-        if n_mem == 2:
-            _adjoint_prefix_2(block, lengths, btilde, alpha, ztilde, loglik, per_step, xi_blocks)
-        else:
-            marginal_adjoint(block, lengths, btilde, alpha, ztilde, loglik, per_step, xi_blocks)
+        marginal_adjoint(block, lengths, btilde, alpha, ztilde, loglik, per_step, xi_blocks)
         xi = _theta_layout(xi_blocks, n_obs, n_act, n_mem)
         _logits_chain(log_pi, xi, n_rows, n_choices, floor, grad)
     return value, ess, log_mean, se
