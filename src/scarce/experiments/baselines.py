@@ -2,8 +2,8 @@ r"""A recurrent PPO baseline for the race (sb3-contrib's ``RecurrentPPO``), as a
 
 Install it with ``pip install -e ".[baselines]"`` (a CPU build of torch is
 enough). The agent sees the observation one-hot encoded, uses the model's
-discount, collects ``rollout_episodes`` episodes per update and runs on one
-torch thread. After every ``every`` training episodes its policy (sampling
+discount, collects ``rollout_episodes`` episodes per update (sb3's other
+defaults: minibatches of 128 steps, 10 epochs) and runs on one torch thread. After every ``every`` training episodes its policy (sampling
 actions, with its LSTM state) is valued by Monte Carlo over ``eval_episodes``
 fresh episodes of a separately seeded environment, so the curve is of the same
 quantity as scarce's exact values: the expected discounted return over the
@@ -97,7 +97,6 @@ def recurrent_ppo_curve(
         "MlpLstmPolicy",
         _OneHot(train),
         n_steps=rollout_episodes * horizon,
-        batch_size=rollout_episodes * horizon,
         gamma=discount,
         seed=seed,
         device="cpu",

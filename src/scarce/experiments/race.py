@@ -65,6 +65,7 @@ class Config:
     lr: float = 0.1
     restarts: int = 2
     options: tuple[tuple[str, Any], ...] = ()
+    estimator: str = "wis"
 
 
 #: The configurations raced by ``benchmarks/race.py`` (``paper`` is the paper's).
@@ -78,6 +79,12 @@ CONFIGS: tuple[Config, ...] = (
     Config("rows", options=(("explore", "rows"), ("lcb", 0.0))),
     Config("coordinate", options=(("explore", "coordinate"), ("lcb", 0.0))),
     Config("coordinate+lcb", options=(("explore", "coordinate"), ("lcb", 1.0))),
+    Config("coordinate+pdwis", estimator="pdwis", options=(("explore", "coordinate"),)),
+    Config(
+        "coordinate+pdwis+lcb",
+        estimator="pdwis",
+        options=(("explore", "coordinate"), ("lcb", 1.0)),
+    ),
 )
 
 
@@ -108,6 +115,7 @@ def race_series(
             f"{p.label}/{c.name}",
             policy=p.policy,
             algorithm=c.algorithm,
+            estimator=c.estimator,
             p_star=c.p_star,
             samples=n_trials(p),
             lr=c.lr,
