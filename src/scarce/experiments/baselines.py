@@ -3,11 +3,11 @@ r"""A recurrent PPO baseline for the race (sb3-contrib's ``RecurrentPPO``), as a
 Install it with ``pip install -e ".[baselines]"`` (a CPU build of torch is
 enough). The agent sees the observation one-hot encoded, uses the model's
 discount, collects ``rollout_episodes`` episodes per update (sb3's other
-defaults: minibatches of 128 steps, 10 epochs) and runs on one torch thread. After every ``every`` training episodes its policy (sampling
-actions, with its LSTM state) is valued by Monte Carlo over ``eval_episodes``
-fresh episodes of a separately seeded environment, so the curve is of the same
-quantity as scarce's exact values: the expected discounted return over the
-trials' horizon.
+defaults: minibatches of 128 steps, 10 epochs) and runs on one torch thread.
+After every ``every`` training episodes its policy (sampling actions, with its
+LSTM state) is valued by Monte Carlo over ``eval_episodes`` fresh episodes of a
+separately seeded environment, so the curve is of the same quantity as
+scarce's exact values: the expected discounted return over the trials' horizon.
 """
 
 from __future__ import annotations
