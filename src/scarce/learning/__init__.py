@@ -4,10 +4,13 @@ r"""Learning from scarce experience: the ``learn`` loop and its three replaceabl
 * :mod:`~scarce.learning.add_data` — what to keep of each trial;
 * :mod:`~scarce.learning.optimize` — the new θ* from the stored trials;
 * :mod:`~scarce.learning.config` — :class:`LearnConfig`, every named option, validated;
+* :mod:`~scarce.learning.ask_tell` — :class:`Learner`: the loop as ask/tell, for trials run
+  elsewhere;
 * :mod:`~scarce.learning.loop` — :func:`learn`, :func:`iter_learn` and their results.
 """
 
 from scarce.learning.add_data import AddData, keep_all, keep_last
+from scarce.learning.ask_tell import Best, Learner, Suggestion
 from scarce.learning.config import ALGORITHMS, LearnConfig, LearnOptions, Routines
 from scarce.learning.loop import LearnResult, TrialRecord, iter_learn, learn
 from scarce.learning.optimize import (
@@ -38,6 +41,7 @@ __all__ = [
     "DEFAULT_EXPLORE",
     "EXPLORERS",
     "AddData",
+    "Best",
     "CoordinateExplore",
     "FullOptimizer",
     "GradientStep",
@@ -45,6 +49,7 @@ __all__ = [
     "LearnConfig",
     "LearnOptions",
     "LearnResult",
+    "Learner",
     "LocalExplore",
     "MixedExplore",
     "MixtureExplore",
@@ -54,6 +59,7 @@ __all__ = [
     "RowExplore",
     "ScheduledExplore",
     "Stateful",
+    "Suggestion",
     "TrialRecord",
     "UniformExplore",
     "explorer",

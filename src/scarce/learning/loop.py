@@ -33,9 +33,10 @@ from scarce._validate import check_non_negative_int
 from scarce.envs.registry import check_policy_fits, model_of
 from scarce.exact import exact_value, trial_horizon
 from scarce.learning.add_data import AddData
+from scarce.learning.ask_tell import Learner
 from scarce.learning.config import LearnConfig, LearnOptions
 from scarce.learning.optimize import Optimize
-from scarce.learning.pick_sample import PickSample, Stateful
+from scarce.learning.pick_sample import PickSample
 from scarce.policies.fsc import FiniteStateController
 from scarce.proxy import Estimate, Proxy
 from scarce.sampling import sample
@@ -98,7 +99,7 @@ class LearnResult:
 
 
 class _Run:
-    """One run of the loop: its routines, data, θ* and generator."""
+    """One run of the loop: a :class:`~scarce.learning.Learner` and the environment it tries."""
 
     def __init__(
         self,
@@ -113,25 +114,33 @@ class _Run:
     ) -> None:
         check_policy_fits(policy, env)
         self.model = model_of(env)
-        if proxy is not None and proxy.policy != policy:
-            raise ValueError("the proxy's policy class differs from the policy being learned")
-        routines = config.routines(policy)
-        self.pick = pick_sample or routines.pick_sample
-        self.add = add_data or routines.add_data
-        self.opt = optimize or routines.optimize
-        for routine in (self.pick, self.add, self.opt):
-            if isinstance(routine, Stateful):
-                routine.reset()
+        self.learner = Learner(
+            policy,
+            config,
+            seed=rng,
+            pick_sample=pick_sample,
+            add_data=add_data,
+            optimize=optimize,
+            proxy=proxy,
+        )
         self.env, self.policy, self.config, self.rng = env, policy, config, rng
-        self.data = proxy if proxy is not None else Proxy(policy, routines.estimator)
-        self.theta_star = policy.random_params(rng)
-        self.estimate: Estimate | None = None
         self._known: tuple[bytes, float] | None = None  # θ* often survives a trial
+
+    @property
+    def data(self) -> Proxy:
+        return self.learner.data
+
+    @property
+    def theta_star(self) -> FloatArray:
+        return self.learner.theta_star
+
+    @property
+    def estimate(self) -> Estimate | None:
+        return self.learner.estimate
 
     def start(self) -> None:
         """Optimise on the stored trials, if any (offline learning stops here)."""
-        if len(self.data):
-            self.theta_star, self.estimate = self.opt(self.data, self.theta_star, 0, self.rng)
+        self.learner.start()
 
     def exact(self, theta: FloatArray) -> float | None:
         """Exact value of ``theta`` over the trials' horizon (None without a model)."""
@@ -145,21 +154,22 @@ class _Run:
         return self._known[1]
 
     def trial(self, i: int, last: bool) -> TrialRecord:
-        """Trial ``i``: pick, sample, add, optimise."""
+        """Trial ``i``: ask, run the suggestion in the environment, tell."""
         t0 = time.perf_counter()
-        theta, exploit = self.pick(self.policy, self.data, self.theta_star, i, self.rng)
-        episode = sample(self.env, self.policy, theta, self.rng, horizon=self.config.horizon)
-        self.data = self.add(self.data, theta, episode)
-        self.theta_star, est = self.opt(self.data, self.theta_star, i, self.rng)
-        self.estimate = est
+        suggestion = self.learner.ask()
+        episode = sample(
+            self.env, self.policy, suggestion.theta, self.rng, horizon=self.config.horizon
+        )
+        est = self.learner.tell(suggestion.id, episode)
+        theta_star = self.learner.theta_star
         due = i % self.config.exact_every == 0 or last
-        exact = self.exact(self.theta_star) if due else None
+        exact = self.exact(theta_star) if due else None
         return TrialRecord(
             i,
-            theta,
+            suggestion.theta,
             episode.ret,
-            exploit,
-            self.theta_star.copy(),
+            suggestion.exploit,
+            theta_star.copy(),
             est.value,
             est.ess,
             exact,

@@ -1,0 +1,162 @@
+r"""Ask/tell: the learn loop without the environment, for trials run elsewhere.
+
+A :class:`Learner` holds the loop's state (stored trials, θ*, the routines and
+the generator). :meth:`Learner.ask` returns the next policy to try; the caller
+runs it — a robot, a clinic, a slow simulator — and hands the trial back with
+:meth:`Learner.tell`, which stores it and optimises the proxy fully (paper §3).
+Suggestions may be asked ahead and told in any order; one that is never told
+never enters the data. :func:`scarce.learn` is a loop over ask, run, tell, so
+for the same seed the two give the same numbers, bit for bit.
+
+.. code-block:: python
+
+    learner = scarce.Learner(policy, seed=0)
+    for _ in range(50):
+        s = learner.ask()
+        episode = run_on_the_real_system(s.theta)   # observations, actions, rewards
+        learner.tell(s.id, episode)
+    print(learner.best())
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple, Unpack
+
+import numpy as np
+from threadpoolctl import threadpool_limits
+
+from scarce._types import FloatArray
+from scarce.experience import Episode, Experience
+from scarce.learning.add_data import AddData
+from scarce.learning.config import LearnConfig, LearnOptions
+from scarce.learning.optimize import Optimize
+from scarce.learning.pick_sample import PickSample, Stateful
+from scarce.policies.fsc import FiniteStateController
+from scarce.proxy import Estimate, Proxy
+
+__all__ = ["Best", "Learner", "Suggestion"]
+
+
+class Suggestion(NamedTuple):
+    """The next policy to try: ``id`` (to tell its trial back), its parameters ``theta``
+    (shape ``(P,)``) and whether it is θ* (``exploit``)."""
+
+    id: int
+    theta: FloatArray
+    exploit: bool
+
+
+class Best(NamedTuple):
+    """The learner's current θ* and the proxy's estimate of it.
+
+    ``estimate`` ± ``se`` with effective sample size ``ess`` over ``n_trials``
+    stored trials (NaN and 0 before any trial).
+    """
+
+    theta: FloatArray
+    estimate: float
+    se: float
+    ess: float
+    n_trials: int
+
+
+class Learner:
+    r"""The learn loop as ask/tell (see the module docstring).
+
+    Parameters as for :func:`scarce.learn`, without the environment: the
+    policy class, a :class:`~scarce.learning.LearnConfig` or its fields as
+    keywords, the ``seed`` (or a generator, which the caller may share), and
+    optional replacement routines and a proxy of stored trials to start from.
+    """
+
+    def __init__(
+        self,
+        policy: FiniteStateController,
+        config: LearnConfig | None = None,
+        *,
+        seed: int | np.random.Generator = 0,
+        pick_sample: PickSample | None = None,
+        add_data: AddData | None = None,
+        optimize: Optimize | None = None,
+        proxy: Proxy | None = None,
+        **options: Unpack[LearnOptions],
+    ) -> None:
+        if config is not None and options:
+            raise ValueError(
+                "pass either config or keyword options, not both "
+                f"(got {', '.join(sorted(options))})"
+            )
+        self.config = config if config is not None else LearnConfig(**options)
+        if proxy is not None and proxy.policy != policy:
+            raise ValueError("the proxy's policy class differs from the policy being learned")
+        routines = self.config.routines(policy)
+        self.pick = pick_sample or routines.pick_sample
+        self.add = add_data or routines.add_data
+        self.opt = optimize or routines.optimize
+        for routine in (self.pick, self.add, self.opt):
+            if isinstance(routine, Stateful):
+                routine.reset()
+        self.policy = policy
+        self.rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+        self.data = proxy if proxy is not None else Proxy(policy, routines.estimator)
+        self.theta_star = policy.random_params(self.rng)
+        self.estimate: Estimate | None = None
+        self._started = False
+        self._asked = 0
+        self._told = 0
+        self._pending: dict[int, Suggestion] = {}
+
+    def start(self) -> None:
+        """Optimise on the stored trials, if any (once; ask and tell call it first)."""
+        if self._started:
+            return
+        self._started = True
+        if len(self.data):
+            with threadpool_limits(limits=1, user_api="blas"):
+                self.theta_star, self.estimate = self.opt(self.data, self.theta_star, 0, self.rng)
+
+    @property
+    def pending(self) -> tuple[int, ...]:
+        """Ids of the suggestions asked and not yet told."""
+        return tuple(self._pending)
+
+    def ask(self) -> Suggestion:
+        """The next policy to try (``pick_sample`` of the paper)."""
+        self.start()
+        self._asked += 1
+        theta, exploit = self.pick(self.policy, self.data, self.theta_star, self._asked, self.rng)
+        suggestion = Suggestion(self._asked, np.asarray(theta, dtype=np.float64), bool(exploit))
+        self._pending[suggestion.id] = suggestion
+        return suggestion
+
+    def tell(self, suggestion_id: int, episode: Episode | Experience) -> Estimate:
+        """Store the trial of suggestion ``suggestion_id`` and optimise: returns θ*'s estimate.
+
+        ``episode`` holds the observations, actions and rewards of the trial as
+        run, in the environment's own terms (memories may be unknown, -1).
+        """
+        self.start()
+        suggestion = self._pending.pop(int(suggestion_id), None)
+        if suggestion is None:
+            raise ValueError(
+                f"suggestion {suggestion_id} was never asked or is already told; "
+                f"pending: {list(self._pending) or 'none'}"
+            )
+        try:
+            self.data = self.add(self.data, suggestion.theta, episode)  # type: ignore[arg-type]
+        except Exception:
+            self._pending[suggestion.id] = suggestion  # a rejected trial can be told again
+            raise
+        self._told += 1
+        with threadpool_limits(limits=1, user_api="blas"):
+            self.theta_star, est = self.opt(self.data, self.theta_star, self._told, self.rng)
+        self.estimate = est
+        return est
+
+    def best(self) -> Best:
+        """θ* now, with its estimate, standard error and effective sample size."""
+        self.start()
+        est = self.estimate
+        if est is None:
+            return Best(self.theta_star.copy(), float("nan"), float("nan"), 0.0, len(self.data))
+        return Best(self.theta_star.copy(), est.value, est.se, est.ess, len(self.data))
