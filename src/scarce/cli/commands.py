@@ -279,9 +279,12 @@ def learn_cmd(
     shown = f"{result.estimate:.4f}" + ("" if np.isnan(result.se) else f" ± {result.se:.3g}")
     if lcb:
         shown += f" (bound {result.estimate - lcb * result.se:.4f})"
-    used = (
-        str(samples) if result.n_trials == samples else f"{samples} new, {result.n_trials} in all"
-    )
+    if result.n_trials == samples:
+        used = str(samples)
+    elif result.n_trials > samples:  # logged trials too
+        used = f"{samples} new, {result.n_trials} in all"
+    else:  # REINFORCE keeps only the newest trial
+        used = f"{samples} (keeps {result.n_trials})"
     cells = [used, shown, exact, f"{result.ess:.1f}", f"{seconds:.1f}"]
     if value_infinite is not None:
         cells.insert(3, f"{value_infinite:.4f}")
