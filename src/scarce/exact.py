@@ -13,7 +13,6 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 from numpy.typing import ArrayLike, NDArray
-from scipy import sparse
 from scipy.sparse import linalg as splinalg
 
 from scarce._types import FloatArray
@@ -203,18 +202,6 @@ class Chain:
         return self.average(
             np.broadcast_to(self.reward.T[:, :, None], (self.n_s, self.n_a, self.n_m))
         )
-
-    def matrix(self) -> sparse.csr_array:
-        """The chain matrix ``P`` as CSR ``(S·M·O, S·M·O)`` (for small chains)."""
-        to = self.to.tocoo()
-        n_s, n_o, n_m = self.n_s, self.n_o, self.n_m
-        a, s = np.divmod(to.row, n_s)
-        s2, o2 = np.divmod(to.col, n_o)
-        w = self.pi.transpose(2, 0, 1, 3)[a] * to.data[:, None, None, None]  # (nnz, M, O, M')
-        k, m, o, m2 = np.nonzero(w)
-        rows = (s[k] * n_m + m) * n_o + o
-        cols = (s2[k] * n_m + m2) * n_o + o2[k]
-        return sparse.csr_array((w[k, m, o, m2], (rows, cols)), shape=(self.size, self.size))
 
     def _dense_system(self) -> FloatArray:
         r""":math:`I - \gamma P` as a dense array (small chains; built once per chain)."""

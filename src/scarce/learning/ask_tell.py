@@ -28,7 +28,7 @@ from threadpoolctl import threadpool_limits
 from scarce._types import FloatArray
 from scarce.experience import Episode, Experience
 from scarce.learning.add_data import AddData
-from scarce.learning.config import LearnConfig, LearnOptions
+from scarce.learning.config import LearnConfig, LearnOptions, resolve_config
 from scarce.learning.optimize import Optimize
 from scarce.learning.pick_sample import PickSample, Stateful
 from scarce.policies.fsc import FiniteStateController
@@ -81,12 +81,7 @@ class Learner:
         proxy: Proxy | None = None,
         **options: Unpack[LearnOptions],
     ) -> None:
-        if config is not None and options:
-            raise ValueError(
-                "pass either config or keyword options, not both "
-                f"(got {', '.join(sorted(options))})"
-            )
-        self.config = config if config is not None else LearnConfig(**options)
+        self.config = resolve_config(config, options)
         if proxy is not None and proxy.policy != policy:
             raise ValueError("the proxy's policy class differs from the policy being learned")
         routines = self.config.routines(policy)

@@ -30,7 +30,7 @@ from scarce.learning.pick_sample import (
 )
 from scarce.policies.fsc import FiniteStateController
 
-__all__ = ["ALGORITHMS", "LearnConfig", "LearnOptions", "Routines"]
+__all__ = ["ALGORITHMS", "LearnConfig", "LearnOptions", "Routines", "resolve_config"]
 
 #: ``algorithm=`` names: the paper's proxy learner and two REINFORCE baselines.
 ALGORITHMS: tuple[str, ...] = ("proxy", "reinforce", "reinforce-explore")
@@ -115,6 +115,15 @@ class LearnConfig:
             return Routines(UniformExplore(1.0), keep_last, step, "is")
         mix = MixtureExplore(0.5 if self.p_star is None else self.p_star)
         return Routines(mix, keep_last, step, "is")
+
+
+def resolve_config(config: LearnConfig | None, options: LearnOptions) -> LearnConfig:
+    """``config``, or a :class:`LearnConfig` of the keyword ``options`` (not both)."""
+    if config is not None and options:
+        raise ValueError(
+            f"pass either config or keyword options, not both (got {', '.join(sorted(options))})"
+        )
+    return config if config is not None else LearnConfig(**options)
 
 
 class LearnOptions(TypedDict, total=False):

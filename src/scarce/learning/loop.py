@@ -34,7 +34,7 @@ from scarce.envs.registry import check_policy_fits, model_of
 from scarce.exact import exact_value, trial_horizon
 from scarce.learning.add_data import AddData
 from scarce.learning.ask_tell import Learner
-from scarce.learning.config import LearnConfig, LearnOptions
+from scarce.learning.config import LearnConfig, LearnOptions, resolve_config
 from scarce.learning.optimize import Optimize
 from scarce.learning.pick_sample import PickSample
 from scarce.policies.fsc import FiniteStateController
@@ -123,7 +123,8 @@ class _Run:
             optimize=optimize,
             proxy=proxy,
         )
-        self.env, self.policy, self.config, self.rng = env, policy, config, rng
+        self.env, self.policy = env, policy
+        self.config, self.rng = self.learner.config, self.learner.rng
         self._known: tuple[bytes, float] | None = None  # θ* often survives a trial
 
     @property
@@ -191,11 +192,7 @@ def _make_run(
     proxy: Proxy | None,
 ) -> _Run:
     check_non_negative_int("n_samples", n_samples)
-    if config is not None and options:
-        raise ValueError(
-            f"pass either config or keyword options, not both (got {', '.join(sorted(options))})"
-        )
-    cfg = config if config is not None else LearnConfig(**options)
+    cfg = resolve_config(config, options)
     rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
     return _Run(env, policy, cfg, rng, pick_sample, add_data, optimize, proxy)
 
