@@ -3,6 +3,7 @@ r"""Learning from scarce experience: the ``learn`` loop and its three replaceabl
 * :mod:`~scarce.learning.pick_sample` — which policy to try next;
 * :mod:`~scarce.learning.add_data` — what to keep of each trial;
 * :mod:`~scarce.learning.optimize` — the new θ* from the stored trials;
+* :mod:`~scarce.learning.evidence` — adopt a new θ* only on evidence, and gather it;
 * :mod:`~scarce.learning.config` — :class:`LearnConfig`, every named option, validated;
 * :mod:`~scarce.learning.ask_tell` — :class:`Learner`: the loop as ask/tell, for trials run
   elsewhere;
@@ -12,6 +13,7 @@ r"""Learning from scarce experience: the ``learn`` loop and its three replaceabl
 from scarce.learning.add_data import AddData, keep_all, keep_last
 from scarce.learning.ask_tell import Best, Learner, Suggestion
 from scarce.learning.config import ALGORITHMS, LearnConfig, LearnOptions, Routines
+from scarce.learning.evidence import ChallengeExplore, EvidenceGate, trial_noise
 from scarce.learning.loop import LearnResult, TrialRecord, iter_learn, learn
 from scarce.learning.optimize import (
     FullOptimizer,
@@ -42,7 +44,9 @@ __all__ = [
     "EXPLORERS",
     "AddData",
     "Best",
+    "ChallengeExplore",
     "CoordinateExplore",
+    "EvidenceGate",
     "FullOptimizer",
     "GradientStep",
     "GridSearch",
@@ -69,4 +73,5 @@ __all__ = [
     "keep_all",
     "keep_last",
     "learn",
+    "trial_noise",
 ]

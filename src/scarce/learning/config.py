@@ -14,6 +14,7 @@ from typing import NamedTuple, TypedDict
 from scarce._validate import check_positive, check_positive_int, check_probability
 from scarce.estimators import EstimatorName, check_estimator
 from scarce.learning.add_data import AddData, keep_all, keep_last
+from scarce.learning.evidence import ChallengeExplore, EvidenceGate
 from scarce.learning.optimize import (
     FullOptimizer,
     GradientStep,
@@ -59,7 +60,10 @@ class LearnConfig:
     ``pick_sample`` by name and the logit noise of local trials; ``lcb``: λ of
     the lower-confidence-bound optimiser (maximise WIS − λ·se); ``horizon``:
     steps per trial (None: the model's); ``exact_every``: record θ*'s exact
-    value after every ``exact_every``-th trial (and the last).
+    value after every ``exact_every``-th trial (and the last); ``gate``: z of
+    the :class:`~scarce.learning.EvidenceGate` (0: off, the paper's — every
+    improvement of the estimate is adopted); ``p_challenge``: probability of
+    trying the gate's challenger (:class:`~scarce.learning.ChallengeExplore`).
     """
 
     p_star: float | None = None
@@ -75,6 +79,8 @@ class LearnConfig:
     lcb: float = 0.0
     horizon: int | None = None
     exact_every: int = 1
+    gate: float = 0.0
+    p_challenge: float = 0.5
 
     def __post_init__(self) -> None:
         if self.p_star is not None:
@@ -88,6 +94,9 @@ class LearnConfig:
         if self.horizon is not None:
             check_positive_int("horizon", self.horizon)
         check_positive("lr", self.lr)
+        check_probability("p_challenge", self.p_challenge)
+        if not self.gate >= 0:
+            raise ValueError(f"gate must be >= 0 (a number of standard errors), got {self.gate!r}")
         # the routines check the rest (restarts, max_iter, tol, lcb, explore, scale)
         self.routines(None)
 
@@ -109,6 +118,11 @@ class LearnConfig:
             if policy is not None and is_one_dimensional(policy):
                 optimizer = GridSearch()
             pick = explorer(self.explore, p_star=self.p_star, scale=self.explore_scale)
+            if self.gate > 0:
+                gate = EvidenceGate(optimizer, self.gate)
+                return Routines(
+                    ChallengeExplore(pick, gate, self.p_challenge), keep_all, gate, self.estimator
+                )
             return Routines(pick, keep_all, optimizer, self.estimator)
         step = GradientStep(self.lr, self.baseline)
         if self.algorithm == "reinforce":
@@ -142,6 +156,8 @@ class LearnOptions(TypedDict, total=False):
     lcb: float
     horizon: int | None
     exact_every: int
+    gate: float
+    p_challenge: float
 
 
 #: The names :class:`LearnOptions` must list (a test keeps the two in step).

@@ -1,0 +1,124 @@
+"""The evidence gate and challenger trials (issue 15, part 2)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import scarce
+from scarce import FiniteStateController
+from scarce.learning import (
+    ChallengeExplore,
+    CoordinateExplore,
+    EvidenceGate,
+    FullOptimizer,
+    LearnConfig,
+    trial_noise,
+)
+
+
+def _naive_noise(thetas: np.ndarray, returns: np.ndarray) -> float:
+    groups: dict[bytes, list[float]] = {}
+    for t, r in zip(thetas, returns, strict=True):
+        if np.all(np.isfinite(t)):
+            groups.setdefault(t.tobytes(), []).append(float(r))
+    ss = sum(sum((x - np.mean(g)) ** 2 for x in g) for g in groups.values())
+    dof = sum(len(g) - 1 for g in groups.values())
+    return float(np.sqrt(ss / dof))
+
+
+def test_trial_noise_pools_repeated_policies(rng: np.random.Generator) -> None:
+    base = rng.normal(size=(4, 3))
+    pick = rng.integers(0, 4, size=30)
+    thetas = base[pick]
+    thetas[5] = np.nan  # a logged trial: no parameters
+    returns = 10 * pick + rng.normal(scale=2.0, size=30)
+    assert trial_noise(thetas, returns) == pytest.approx(_naive_noise(thetas, returns), rel=1e-12)
+    # between-policy differences do not count: the spread of all returns is far larger
+    assert trial_noise(thetas, returns) < 0.3 * np.std(returns)
+
+
+def test_trial_noise_without_repeats_and_bad_shapes(rng: np.random.Generator) -> None:
+    thetas, returns = rng.normal(size=(5, 2)), rng.normal(size=5)
+    assert trial_noise(thetas, returns) == pytest.approx(np.std(returns, ddof=1))
+    assert trial_noise(thetas[:1], returns[:1]) == float("inf")
+    with pytest.raises(ValueError, match=r"thetas must be \(N, P\) and returns \(N,\)"):
+        trial_noise(thetas, returns[:3])
+
+
+def test_gate_zero_is_the_inner_optimiser(
+    short_env: gym.Env[Any, Any], fsc2: FiniteStateController
+) -> None:
+    plain = scarce.learn(short_env, fsc2, 10, seed=0)
+    same = scarce.learn(
+        short_env,
+        fsc2,
+        10,
+        seed=0,
+        optimize=EvidenceGate(FullOptimizer(), z=0.0),
+        pick_sample=ChallengeExplore(CoordinateExplore(), EvidenceGate(FullOptimizer(), 0.0)),
+    )
+    for a, b in zip(plain.records, same.records, strict=True):
+        assert np.array_equal(a.theta_star, b.theta_star) and a.ret == b.ret
+
+
+def test_gate_keeps_theta_star_on_one_lucky_return() -> None:
+    """Tiger: a policy that reproduces one good trial (ESS 1) must not replace θ* at z = 2.
+
+    θ* was tried four times (returns spread ≈ 245 about their mean); the best
+    trial beats θ*'s estimate by ≈ 330 < 2·245·√(1 + 1/4).
+    """
+    env = scarce.make("tiger")
+    policy = FiniteStateController(env.observation_space.n, env.action_space.n, 2)
+    rng = np.random.default_rng(0)
+    proxy = scarce.Proxy(policy, "wis")
+    star = policy.random_params(rng)
+    for _ in range(4):  # θ* tried four times: tiger's returns are noisy
+        proxy.add(star, scarce.sample(env, policy, star, rng))
+    other = policy.random_params(rng)
+    episodes = [scarce.sample(env, policy, other, rng) for _ in range(40)]
+    lucky = max(episodes, key=lambda e: e.ret)
+    proxy.add(other, lucky)
+    inner = FullOptimizer(restarts=0)
+    moved, _ = inner(proxy, star, 5, np.random.default_rng(1))
+    assert not np.array_equal(moved, star)  # the plain optimiser adopts the lucky trial
+    gate = EvidenceGate(FullOptimizer(restarts=0), z=2.0)
+    kept, est = gate(proxy, star, 5, np.random.default_rng(1))
+    assert np.array_equal(kept, star)
+    assert gate.challenger is not None and np.array_equal(gate.challenger, moved)
+    assert est.value == proxy.evaluate(star).value
+    # the challenger (or θ*, whichever has fewer effective trials) is tried next
+    pick = ChallengeExplore(CoordinateExplore(), gate, p_challenge=1.0)
+    theta, exploit = pick(policy, proxy, star, 6, np.random.default_rng(2))
+    ess_challenger, ess_star = gate.duel_ess
+    assert np.array_equal(theta, star if ess_star < ess_challenger else moved)
+    assert exploit == (ess_star < ess_challenger)
+    gate.reset()
+    assert gate.challenger is None
+
+
+def test_gate_opens_on_a_deterministic_problem(
+    short_env: gym.Env[Any, Any], fsc2: FiniteStateController
+) -> None:
+    """Load-unload's returns do not vary for a fixed policy: the gate must not stall learning."""
+    plain = scarce.learn(short_env, fsc2, 40, seed=1)
+    gated = scarce.learn(short_env, fsc2, 40, seed=1, gate=1.0)
+    assert gated.exact_value is not None and plain.exact_value is not None
+    assert gated.exact_value >= plain.exact_value - 1.0
+
+
+@pytest.mark.parametrize(
+    ("options", "message"),
+    [
+        ({"gate": -1.0}, "gate must be >= 0"),
+        ({"p_challenge": 1.5}, "p_challenge must be in"),
+    ],
+)
+def test_bad_gate_options(options: dict[str, float], message: str) -> None:
+    with pytest.raises(ValueError, match=message):
+        LearnConfig(**options)  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="z must be >= 0"):
+        EvidenceGate(FullOptimizer(), z=-0.5)
