@@ -3,7 +3,7 @@
 Commands register themselves on :data:`app` when their modules are imported.
 """
 
-from scarce.cli import commands, experiments
+from scarce.cli import commands, experiments, study
 from scarce.cli._app import app
 
-__all__ = ["app", "commands", "experiments"]
+__all__ = ["app", "commands", "experiments", "study"]

@@ -28,6 +28,7 @@ from scarce.learning import (
     TrialRecord,
     learn,
 )
+from scarce.learning.storage import TrialLog
 from scarce.policies import parse_policy
 from scarce.policy_io import save_policy
 
@@ -99,6 +100,9 @@ def learn_cmd(
         1.0, "--explore-scale", help="Logit noise of local exploration trials."
     ),
     lcb: float = typer.Option(0.0, "--lcb", help="λ: maximise WIS − λ·se (0: the paper's)."),
+    gate: float = typer.Option(
+        0.0, "--gate", help="z: adopt a new θ* only z standard errors ahead (0: off)."
+    ),
     floor: float = typer.Option(0.0, "--floor", help="Probability floor ε (each ≥ ε/K)."),
     horizon: int | None = typer.Option(None, "--horizon", help="Steps per trial."),
     seed: int = typer.Option(0, "--seed", help="Random seed."),
@@ -106,6 +110,9 @@ def learn_cmd(
         False, "--json", help="Print one JSON object on stdout.", metavar=""
     ),
     save: Path | None = typer.Option(None, "--save", help="Write the learned policy (JSON)."),
+    out: Path | None = typer.Option(
+        None, "--out", help="Study folder logging every trial; rerun to resume after a crash."
+    ),
     data: Path | None = typer.Option(
         None, "--data", help="Start from logged trials (.csv/.parquet); --samples 0: offline."
     ),
@@ -153,6 +160,7 @@ def learn_cmd(
         explore_scale=explore_scale,
         lcb=lcb,
         exact_every=exact_every,
+        gate=gate,
     )
     n_obs, n_actions = env_sizes(env)
     policy = parse_policy(policy_spec, n_obs, n_actions, floor=floor)
@@ -172,6 +180,15 @@ def learn_cmd(
         console.print(f"read {len(logged)} logged trials from {data}", highlight=False)
     if save is not None and not save.parent.exists():
         raise ValueError(f"--save: the folder {save.parent} does not exist; create it first")
+    if out is not None:
+        if start is not None:
+            raise ValueError("--out cannot be combined with --data (a study logs its own trials)")
+        log = TrialLog(out)
+        if not log.exists():
+            meta = {"env": env_name, "discount": sized.discount if sized else 1.0, "seed": seed}
+            log.create(policy, config, np.random.default_rng(seed), meta)
+        elif log.read_meta()["metadata"].get("env") != env_name:
+            raise ValueError(f"the study at {out} is not on {env_name}; choose a new folder")
     if not kernels_cached(policy.n_memory):
         console.print("compiling kernels (first run only, about 10 s) ...", highlight=False)
     t0 = time.perf_counter()
@@ -205,7 +222,16 @@ def learn_cmd(
                     task, advance=1, estimate=r.estimate, ess=r.ess, value=last_value[0]
                 )
 
-            result = learn(env, policy, samples, config, seed=seed, callback=update, proxy=start)
+            result = learn(
+                env,
+                policy,
+                samples,
+                config,
+                seed=seed,
+                callback=update,
+                proxy=start,
+                storage=out,
+            )
     seconds = time.perf_counter() - t0
     model = model_of(env)
     steps = trial_horizon(model, horizon) if model is not None else horizon

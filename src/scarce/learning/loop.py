@@ -22,6 +22,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Unpack
 
 import gymnasium as gym
@@ -32,8 +33,9 @@ from scarce._types import FloatArray
 from scarce._validate import check_non_negative_int
 from scarce.envs.registry import check_policy_fits, model_of
 from scarce.exact import exact_value, trial_horizon
+from scarce.experience import Episode
 from scarce.learning.add_data import AddData
-from scarce.learning.ask_tell import Learner
+from scarce.learning.ask_tell import Learner, Suggestion
 from scarce.learning.config import LearnConfig, LearnOptions, resolve_config
 from scarce.learning.optimize import Optimize
 from scarce.learning.pick_sample import PickSample
@@ -111,6 +113,7 @@ class _Run:
         add_data: AddData | None,
         optimize: Optimize | None,
         proxy: Proxy | None,
+        storage: str | Path | None = None,
     ) -> None:
         check_policy_fits(policy, env)
         self.model = model_of(env)
@@ -122,6 +125,7 @@ class _Run:
             add_data=add_data,
             optimize=optimize,
             proxy=proxy,
+            storage=storage,
         )
         self.env, self.policy = env, policy
         self.config, self.rng = self.learner.config, self.learner.rng
@@ -155,14 +159,41 @@ class _Run:
         return self._known[1]
 
     def trial(self, i: int, last: bool) -> TrialRecord:
-        """Trial ``i``: ask, run the suggestion in the environment, tell."""
+        """Trial ``i``: ask (or take the suggestion a resumed log left pending), run, tell."""
         t0 = time.perf_counter()
-        suggestion = self.learner.ask()
+        pending = self.learner.pending
+        suggestion = self.learner.suggestion(pending[0]) if pending else self.learner.ask()
         episode = sample(
             self.env, self.policy, suggestion.theta, self.rng, horizon=self.config.horizon
         )
         est = self.learner.tell(suggestion.id, episode)
-        theta_star = self.learner.theta_star
+        return self.record(i, last, suggestion, episode, est, time.perf_counter() - t0)
+
+    def resumed(self, n_samples: int) -> list[TrialRecord]:
+        """Records of the trials a resumed study already held (none without storage)."""
+        told = self.learner.resumed
+        if len(told) > n_samples:
+            raise ValueError(
+                f"the study already holds {len(told)} trials, more than the {n_samples} asked for"
+            )
+        return [
+            self.record(k, k == n_samples, t.suggestion, t.episode, t.estimate, 0.0, t.theta_star)
+            for k, t in enumerate(told, 1)
+        ]
+
+    def record(
+        self,
+        i: int,
+        last: bool,
+        suggestion: Suggestion,
+        episode: Episode,
+        est: Estimate,
+        seconds: float,
+        theta_star: FloatArray | None = None,
+    ) -> TrialRecord:
+        """The :class:`TrialRecord` of trial ``i`` (θ*: the learner's now, unless given)."""
+        if theta_star is None:
+            theta_star = self.learner.theta_star
         due = i % self.config.exact_every == 0 or last
         exact = self.exact(theta_star) if due else None
         return TrialRecord(
@@ -174,7 +205,7 @@ class _Run:
             est.value,
             est.ess,
             exact,
-            time.perf_counter() - t0,
+            seconds,
             est.se,
         )
 
@@ -190,11 +221,12 @@ def _make_run(
     add_data: AddData | None,
     optimize: Optimize | None,
     proxy: Proxy | None,
+    storage: str | Path | None = None,
 ) -> _Run:
     check_non_negative_int("n_samples", n_samples)
     cfg = resolve_config(config, options)
     rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
-    return _Run(env, policy, cfg, rng, pick_sample, add_data, optimize, proxy)
+    return _Run(env, policy, cfg, rng, pick_sample, add_data, optimize, proxy, storage)
 
 
 def _trials(run: _Run, n_samples: int) -> Iterator[TrialRecord]:
@@ -202,7 +234,9 @@ def _trials(run: _Run, n_samples: int) -> Iterator[TrialRecord]:
     # in parallel sweeps, oversubscribe the cores.
     with threadpool_limits(limits=1, user_api="blas"):
         run.start()
-        for i in range(1, n_samples + 1):
+        done = run.resumed(n_samples)
+        yield from done
+        for i in range(len(done) + 1, n_samples + 1):
             yield run.trial(i, i == n_samples)
 
 
@@ -217,6 +251,7 @@ def iter_learn(
     add_data: AddData | None = None,
     optimize: Optimize | None = None,
     proxy: Proxy | None = None,
+    storage: str | Path | None = None,
     **options: Unpack[LearnOptions],
 ) -> Iterator[TrialRecord]:
     r"""Run the learn loop, yielding a :class:`TrialRecord` after every trial.
@@ -245,9 +280,25 @@ def iter_learn(
         Replace the algorithm's routines (stateful ones are reset first).
     proxy:
         Start from stored trials (logged data); a new empty proxy by default.
+    storage:
+        A study folder that logs every trial as it is told
+        (:mod:`scarce.learning.storage`). If it already holds a study made with
+        the same policy, configuration and seed, the run resumes it: the
+        trials it holds are replayed (and yielded first), a trial left running
+        is run again, and the run ends where an uninterrupted one would.
     """
     run = _make_run(
-        env, policy, n_samples, config, options, seed, pick_sample, add_data, optimize, proxy
+        env,
+        policy,
+        n_samples,
+        config,
+        options,
+        seed,
+        pick_sample,
+        add_data,
+        optimize,
+        proxy,
+        storage,
     )
     return _trials(run, int(n_samples))
 
@@ -264,6 +315,7 @@ def learn(
     optimize: Optimize | None = None,
     proxy: Proxy | None = None,
     callback: Callable[[TrialRecord], None] | None = None,
+    storage: str | Path | None = None,
     **options: Unpack[LearnOptions],
 ) -> LearnResult:
     """Run the learn loop to the end; see :func:`iter_learn` for the parameters.
@@ -274,7 +326,17 @@ def learn(
     """
     t0 = time.perf_counter()
     run = _make_run(
-        env, policy, n_samples, config, options, seed, pick_sample, add_data, optimize, proxy
+        env,
+        policy,
+        n_samples,
+        config,
+        options,
+        seed,
+        pick_sample,
+        add_data,
+        optimize,
+        proxy,
+        storage,
     )
     if n_samples == 0 and not len(run.data):
         raise ValueError("n_samples must be >= 1 to learn anything (or pass logged trials)")

@@ -1,0 +1,155 @@
+"""The durable trial log: resume after a crash with no trial lost or duplicated (issue 17)."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import scarce
+from scarce import FiniteStateController
+from scarce.learning import Learner
+from scarce.learning.storage import TrialLog, TruncatedLogWarning, read_events
+
+CONFIGS: list[dict[str, Any]] = [
+    {},
+    {"explore": "uniform", "p_star": 0.5},
+    {"estimator": "pdwis", "gate": 1.0},
+    {"algorithm": "reinforce"},
+]
+
+
+def _drive(learner: Learner, env: gym.Env[Any, Any], k: int, rng: np.random.Generator) -> None:
+    for _ in range(k):
+        s = learner.ask()
+        learner.tell(s.id, scarce.sample(env, learner.policy, s.theta, rng))
+
+
+@pytest.mark.parametrize(
+    "options", CONFIGS, ids=lambda o: ",".join(map(str, o.values())) or "default"
+)
+def test_a_resumed_learner_continues_as_if_never_stopped(
+    tmp_path: Path, short_env: gym.Env[Any, Any], fsc2: FiniteStateController, options: dict
+) -> None:
+    whole = Learner(fsc2, seed=3, storage=tmp_path / "whole", **options)
+    _drive(whole, short_env, 9, np.random.default_rng(5))
+    env_rng = np.random.default_rng(5)
+    first = Learner(fsc2, seed=3, storage=tmp_path / "cut", **options)
+    _drive(first, short_env, 4, env_rng)
+    first.ask()  # asked, never told: the process "dies" here
+    again = Learner(fsc2, seed=3, storage=tmp_path / "cut", **options)
+    assert len(again.resumed) == 4 and len(again.pending) == 1
+    s = again.suggestion(again.pending[0])
+    again.tell(s.id, scarce.sample(short_env, fsc2, s.theta, env_rng))
+    _drive(again, short_env, 4, env_rng)
+    assert np.array_equal(again.best().theta, whole.best().theta)
+    assert again.best().estimate == whole.best().estimate
+    cut = (tmp_path / "cut" / "trials.jsonl").read_bytes()
+    assert cut == (tmp_path / "whole" / "trials.jsonl").read_bytes()
+
+
+def test_learn_with_storage_resumes_to_the_same_records(
+    tmp_path: Path, short_env: gym.Env[Any, Any], fsc2: FiniteStateController
+) -> None:
+    plain = scarce.learn(short_env, fsc2, 12, seed=2)
+    scarce.learn(short_env, fsc2, 5, seed=2, storage=tmp_path)
+    resumed = scarce.learn(short_env, fsc2, 12, seed=2, storage=tmp_path)
+    assert len(resumed.records) == 12
+    for a, b in zip(plain.records, resumed.records, strict=True):
+        assert np.array_equal(a.theta, b.theta) and a.ret == b.ret
+        assert np.array_equal(a.theta_star, b.theta_star) and a.estimate == b.estimate
+    assert resumed.exact_value == plain.exact_value
+    with pytest.raises(ValueError, match="already holds 12 trials, more than the 6"):
+        scarce.learn(short_env, fsc2, 6, seed=2, storage=tmp_path)
+
+
+def test_a_torn_last_record_is_ignored_with_a_warning(
+    tmp_path: Path, short_env: gym.Env[Any, Any], fsc2: FiniteStateController
+) -> None:
+    scarce.learn(short_env, fsc2, 6, seed=1, storage=tmp_path / "whole")
+    scarce.learn(short_env, fsc2, 3, seed=1, storage=tmp_path / "cut")
+    log = tmp_path / "cut" / "trials.jsonl"
+    intact = log.read_bytes()
+    with open(log, "ab") as f:
+        f.write(b'{"event":"ask","id":4,"theta":[0.1,')  # a crash mid-write
+    with pytest.warns(TruncatedLogWarning, match="has no newline"):
+        scarce.learn(short_env, fsc2, 6, seed=1, storage=tmp_path / "cut")
+    assert log.read_bytes().startswith(intact)
+    assert log.read_bytes() == (tmp_path / "whole" / "trials.jsonl").read_bytes()
+
+
+def test_a_damaged_record_before_the_last_is_an_error(tmp_path: Path) -> None:
+    path = tmp_path / "trials.jsonl"
+    path.write_text('{"event":"ask","id":1}\nnot json\n{"event":"tell","id":1}\n')
+    with pytest.raises(ValueError, match="line 2: damaged record"):
+        read_events(path)
+    path.write_text('{"event":"ask","id":1}\n{"event": "ask", "id"\n')
+    with pytest.warns(TruncatedLogWarning, match="is not valid JSON"):
+        events, good = read_events(path)
+    assert len(events) == 1 and good == len('{"event":"ask","id":1}\n')
+
+
+def test_a_study_refuses_other_settings(tmp_path: Path, fsc2: FiniteStateController) -> None:
+    Learner(fsc2, seed=0, storage=tmp_path)
+    with pytest.raises(ValueError, match=r"another config p_star=None \(now 0.3\)"):
+        Learner(fsc2, seed=0, storage=tmp_path, p_star=0.3)
+    with pytest.raises(ValueError, match="another seed"):
+        Learner(fsc2, seed=1, storage=tmp_path)
+    with pytest.raises(ValueError, match="another policy"):
+        Learner(FiniteStateController(5, 2, 3), seed=0, storage=tmp_path)
+    with pytest.raises(ValueError, match="configuration's routines"):
+        Learner(fsc2, seed=0, storage=tmp_path / "b", optimize=scarce.FullOptimizer())
+    with pytest.raises(FileNotFoundError, match="no study"):
+        TrialLog(tmp_path / "none").read_meta()
+
+
+def _events(path: Path) -> list[dict[str, Any]]:
+    return [json.loads(line) for line in path.read_text().splitlines()]
+
+
+def test_kill_and_resume_the_cli_gives_the_uninterrupted_log(tmp_path: Path) -> None:
+    """SIGKILL `scarce learn --out` at several points, rerun it, compare with one whole run."""
+    args = [sys.executable, "-m", "scarce.cli", "learn", "load-unload", "--samples", "14"]
+    args += ["--horizon", "20", "--seed", "4", "--json"]
+    env = {**os.environ, "COLUMNS": "100"}
+    whole = tmp_path / "whole"
+    subprocess.run([*args, "--out", str(whole)], check=True, capture_output=True, env=env)
+    n_events = len(_events(whole / "trials.jsonl"))
+    assert n_events == 28
+    cut = tmp_path / "cut"
+    log = cut / "trials.jsonl"
+    rng = np.random.default_rng(0)
+    kills = 0
+    for _ in range(4):
+        done = len(_events(log)) if log.exists() else 0
+        stop_at = done + int(rng.integers(1, 6))  # events to wait for before the kill
+        proc = subprocess.Popen(
+            [*args, "--out", str(cut)],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+            env=env,
+        )
+        deadline = time.monotonic() + 60
+        while proc.poll() is None and time.monotonic() < deadline:
+            if log.exists() and log.read_bytes().count(b"\n") >= stop_at:
+                proc.send_signal(signal.SIGKILL)
+                kills += 1
+                break
+            time.sleep(0.002)
+        proc.wait()
+    assert kills >= 3
+    result = subprocess.run([*args, "--out", str(cut)], capture_output=True, env=env, text=True)
+    assert result.returncode == 0, result.stderr
+    assert _events(log) == _events(whole / "trials.jsonl")
+    final = json.loads(result.stdout)
+    reference = subprocess.run([*args], check=True, capture_output=True, env=env, text=True)
+    assert final["theta"] == json.loads(reference.stdout)["theta"]
