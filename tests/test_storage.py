@@ -153,3 +153,29 @@ def test_kill_and_resume_the_cli_gives_the_uninterrupted_log(tmp_path: Path) -> 
     final = json.loads(result.stdout)
     reference = subprocess.run([*args], check=True, capture_output=True, env=env, text=True)
     assert final["theta"] == json.loads(reference.stdout)["theta"]
+
+
+def test_the_readme_study_example_runs(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import shlex
+
+    from typer.testing import CliRunner
+
+    from scarce.cli import app
+
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    block = readme.split("<!-- study-example -->", 1)[1].split("```console", 1)[1]
+    lines = [ln for ln in block.split("```", 1)[0].splitlines() if ln.startswith("$ scarce ")]
+    assert len(lines) == 5
+    monkeypatch.chdir(tmp_path)
+    outputs = []
+    for line in lines:
+        result = CliRunner().invoke(app, shlex.split(line.split("#", 1)[0])[2:])
+        assert result.exit_code == 0, f"{line}\n{result.output}"
+        outputs.append(result.output)
+    assert outputs[1].strip().splitlines()[-1] == "1"
+    assert (tmp_path / "study" / "suggestions" / "1.json").exists()
+    events = _events(tmp_path / "study" / "trials.jsonl")
+    assert [e["event"] for e in events] == ["ask", "tell"]
+    assert "none" in outputs[4] and "±" in outputs[4]  # no suggestion left pending
+    learner = Learner.open(tmp_path / "study")
+    assert learner.best().n_trials == 1 and learner.metadata["env"] == "tiger"
