@@ -10,7 +10,7 @@ r"""Learning from scarce experience: the ``learn`` loop and its three replaceabl
 * :mod:`~scarce.learning.loop` — :func:`learn`, :func:`iter_learn` and their results.
 """
 
-from scarce.learning.add_data import AddData, keep_all, keep_last
+from scarce.learning.add_data import AddData, KeepRelevant, keep_all, keep_last
 from scarce.learning.ask_tell import Best, Learner, Suggestion
 from scarce.learning.config import ALGORITHMS, LearnConfig, LearnOptions, Routines
 from scarce.learning.evidence import ChallengeExplore, EvidenceGate, trial_noise
@@ -50,6 +50,7 @@ __all__ = [
     "FullOptimizer",
     "GradientStep",
     "GridSearch",
+    "KeepRelevant",
     "LearnConfig",
     "LearnOptions",
     "LearnResult",

@@ -1,18 +1,24 @@
 """``add_data``: what the learner keeps of each trial (paper §3).
 
 The paper's algorithm keeps every trial (:func:`keep_all`); REINFORCE keeps
-only the newest (:func:`keep_last`).
+only the newest (:func:`keep_last`); :class:`KeepRelevant` keeps at most a cap,
+forgetting the trials that weigh least under the recent policies (paper §6:
+what to forget, so that long runs cost a bounded amount per trial).
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
 
 from scarce._types import FloatArray
+from scarce._validate import check_positive, check_positive_int
 from scarce.experience import Episode
 from scarce.proxy import Proxy
 
-__all__ = ["AddData", "keep_all", "keep_last"]
+__all__ = ["AddData", "KeepRelevant", "keep_all", "keep_last"]
 
 #: ``add_data(proxy, theta, episode) -> proxy``: store (or forget) trials after each trial.
 AddData = Callable[[Proxy, FloatArray, Episode], Proxy]
@@ -29,3 +35,53 @@ def keep_last(proxy: Proxy, theta: FloatArray, episode: Episode) -> Proxy:
     fresh = Proxy(proxy.policy, proxy.estimator)
     fresh.add(theta, episode)
     return fresh
+
+
+@dataclass
+class KeepRelevant:
+    r"""``add_data`` with a cap: forget the trials that weigh least under recent policies (§6).
+
+    Every trial is stored; when more than ``cap × (1 + slack)`` are held, the
+    store is cut back to ``cap``. A trial's relevance is its largest log
+    importance weight :math:`\log\Phi(h_i|\theta) - \log\Phi'_i` under the
+    last ``recent`` distinct policies tried (θ* and the trials near it — the
+    policies the optimiser is about to compare); the least relevant go, the
+    newest trial always stays. The kept trials are re-stored, so the mixture
+    denominator is over the behaviour policies of exactly the trials kept and
+    the estimators stay what they were, on fewer trials. Cutting in batches
+    (``slack``) makes the re-storing, O(cap²) likelihoods, cost O(cap) per
+    trial on average: the cost per trial stays bounded as trials accumulate.
+    Trials read from logs (no behaviour parameters) cannot be re-stored and are
+    refused.
+    """
+
+    cap: int
+    slack: float = 0.25
+    recent: int = 20
+    _recent: list[FloatArray] = field(default_factory=list, init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        check_positive_int("cap", self.cap)
+        check_positive_int("recent", self.recent)
+        check_positive("slack", self.slack)
+
+    def reset(self) -> None:
+        """Forget the recent policies (a new run starts)."""
+        self._recent = []
+
+    def __call__(self, proxy: Proxy, theta: FloatArray, episode: Episode) -> Proxy:
+        proxy.add(theta, episode)
+        theta = np.asarray(theta, dtype=np.float64)
+        if not any(np.array_equal(theta, t) for t in self._recent):
+            self._recent = [*self._recent, theta.copy()][-self.recent :]
+        if len(proxy) <= self.cap * (1 + self.slack):
+            return proxy
+        thetas = proxy.behaviour_thetas
+        if not np.all(np.isfinite(thetas)):
+            raise ValueError("KeepRelevant cannot drop logged trials; keep them all (keep_all)")
+        relevance = np.max([proxy.log_weights(t) for t in self._recent], axis=0)
+        relevance[-1] = np.inf  # the newest trial stays
+        keep = np.sort(np.argsort(-relevance, kind="stable")[: self.cap])
+        fresh = Proxy(proxy.policy, proxy.estimator)
+        fresh.extend(thetas[keep], proxy.experience.subset(keep))
+        return fresh

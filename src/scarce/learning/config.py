@@ -13,7 +13,7 @@ from typing import NamedTuple, TypedDict
 
 from scarce._validate import check_positive, check_positive_int, check_probability
 from scarce.estimators import EstimatorName, check_estimator
-from scarce.learning.add_data import AddData, keep_all, keep_last
+from scarce.learning.add_data import AddData, KeepRelevant, keep_all, keep_last
 from scarce.learning.evidence import ChallengeExplore, EvidenceGate
 from scarce.learning.optimize import (
     FullOptimizer,
@@ -63,7 +63,9 @@ class LearnConfig:
     value after every ``exact_every``-th trial (and the last); ``gate``: z of
     the :class:`~scarce.learning.EvidenceGate` (0: off, the paper's — every
     improvement of the estimate is adopted); ``p_challenge``: probability of
-    trying the gate's challenger (:class:`~scarce.learning.ChallengeExplore`).
+    trying the gate's challenger (:class:`~scarce.learning.ChallengeExplore`);
+    ``max_trials``: keep at most this many trials
+    (:class:`~scarce.learning.KeepRelevant`; None: all, the paper's).
     """
 
     p_star: float | None = None
@@ -81,6 +83,7 @@ class LearnConfig:
     exact_every: int = 1
     gate: float = 0.0
     p_challenge: float = 0.5
+    max_trials: int | None = None
 
     def __post_init__(self) -> None:
         if self.p_star is not None:
@@ -95,6 +98,8 @@ class LearnConfig:
             check_positive_int("horizon", self.horizon)
         check_positive("lr", self.lr)
         check_probability("p_challenge", self.p_challenge)
+        if self.max_trials is not None:
+            check_positive_int("max_trials", self.max_trials)
         if not self.gate >= 0:
             raise ValueError(f"gate must be >= 0 (a number of standard errors), got {self.gate!r}")
         # the routines check the rest (restarts, max_iter, tol, lcb, explore, scale)
@@ -118,12 +123,13 @@ class LearnConfig:
             if policy is not None and is_one_dimensional(policy):
                 optimizer = GridSearch()
             pick = explorer(self.explore, p_star=self.p_star, scale=self.explore_scale)
+            add: AddData = keep_all if self.max_trials is None else KeepRelevant(self.max_trials)
             if self.gate > 0:
                 gate = EvidenceGate(optimizer, self.gate)
                 return Routines(
-                    ChallengeExplore(pick, gate, self.p_challenge), keep_all, gate, self.estimator
+                    ChallengeExplore(pick, gate, self.p_challenge), add, gate, self.estimator
                 )
-            return Routines(pick, keep_all, optimizer, self.estimator)
+            return Routines(pick, add, optimizer, self.estimator)
         step = GradientStep(self.lr, self.baseline)
         if self.algorithm == "reinforce":
             return Routines(UniformExplore(1.0), keep_last, step, "is")
@@ -158,6 +164,7 @@ class LearnOptions(TypedDict, total=False):
     exact_every: int
     gate: float
     p_challenge: float
+    max_trials: int | None
 
 
 #: The names :class:`LearnOptions` must list (a test keeps the two in step).

@@ -1,0 +1,120 @@
+"""Long runs in bounded memory (issue 17, part 3): cost per trial and value with a cap.
+
+Two measurements, each in one run (ratios, not absolute times, are the point):
+
+* ``timing``: CPU seconds per trial in blocks of ``--block`` trials of one
+  run of ``--trials`` trials with ``max_trials=--cap``, against the same run
+  without a cap up to ``--full-trials``. Target: the block at 4000–5000
+  within 2x of the block at 400–500.
+* ``value``: the exact value of θ* after ``--value-trials`` trials on each
+  problem, mean ± standard error over ``--seeds`` seeds, with and without the
+  cap. Target: the capped mean within the full proxy's standard error.
+
+The learner is the paper's (``explore="uniform"``, p* = 0.5), as in the issue.
+
+    python benchmarks/long_runs.py timing [--trials 5000] [--cap 500] [--full-trials 1000]
+    python benchmarks/long_runs.py value [--seeds 20] [--value-trials 1000] [--jobs 2]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+from joblib import Parallel, delayed
+
+import scarce
+
+SETTINGS = {"explore": "uniform", "p_star": 0.5}
+
+
+def block_times(
+    problem: str, trials: int, cap: int | None, block: int, seed: int = 3
+) -> dict[int, float]:
+    """CPU seconds per trial in each block of ``block`` trials, keyed by the block's end."""
+    env = scarce.make(problem)
+    policy = scarce.FiniteStateController(env.observation_space.n, env.action_space.n, 2)
+    out: dict[int, float] = {}
+    last = time.process_time()
+    runs = scarce.iter_learn(
+        env, policy, trials, seed=seed, max_trials=cap, exact_every=block, **SETTINGS
+    )
+    for record in runs:
+        if record.i % block == 0:
+            now = time.process_time()
+            out[record.i] = (now - last) / block
+            last = now
+    return out
+
+
+def final_value(problem: str, trials: int, cap: int | None, seed: int) -> float:
+    """Exact value of θ* after ``trials`` trials (seed ``seed``)."""
+    env = scarce.make(problem)
+    policy = scarce.FiniteStateController(env.observation_space.n, env.action_space.n, 2)
+    result = scarce.learn(
+        env, policy, trials, seed=seed, max_trials=cap, exact_every=trials, **SETTINGS
+    )
+    assert result.exact_value is not None
+    return result.exact_value
+
+
+def timing(args: argparse.Namespace) -> None:
+    capped = block_times(args.problem, args.trials, args.cap, args.block)
+    full = block_times(args.problem, args.full_trials, None, args.block)
+    print(f"{args.problem}, CPU ms per trial by block of {args.block} (seed 3)")
+    print("| trials | full proxy | cap " + str(args.cap) + " |")
+    print("|---:|---:|---:|")
+    for end in sorted(set(capped) | set(full)):
+        f = f"{1000 * full[end]:.1f}" if end in full else ""
+        c = f"{1000 * capped[end]:.1f}" if end in capped else ""
+        print(f"| {end - args.block + 1}–{end} | {f} | {c} |")
+    early, late = 500, args.trials
+    if early in capped and late in capped:
+        ratio = capped[late] / capped[early]
+        print(
+            f"cap {args.cap}: block ending {late} / block ending {early} = {ratio:.2f} "
+            "(target: at most 2)"
+        )
+
+
+def value(args: argparse.Namespace) -> None:
+    seeds = range(args.base_seed, args.base_seed + args.seeds)
+    print(f"exact value after {args.value_trials} trials, seeds {seeds.start}–{seeds.stop - 1}")
+    print(f"| problem | full proxy | cap {args.cap} | difference / se(full) |")
+    print("|---|---:|---:|---:|")
+    for problem in args.problems.split(","):
+        jobs = [(cap, s) for cap in (None, args.cap) for s in seeds]
+        values = Parallel(n_jobs=args.jobs)(
+            delayed(final_value)(problem, args.value_trials, cap, s) for cap, s in jobs
+        )
+        full = np.array(values[: args.seeds])
+        capped = np.array(values[args.seeds :])
+        se = full.std(ddof=1) / np.sqrt(len(full))
+        se_c = capped.std(ddof=1) / np.sqrt(len(capped))
+        diff = (capped.mean() - full.mean()) / se if se > 0 else float("nan")
+        print(
+            f"| {problem} | {full.mean():.3f} ± {se:.3f} | {capped.mean():.3f} ± {se_c:.3f} "
+            f"| {diff:+.2f} |"
+        )
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("what", choices=("timing", "value"))
+    parser.add_argument("--problem", default="load-unload")
+    parser.add_argument("--problems", default="load-unload,tiger")
+    parser.add_argument("--trials", type=int, default=5000)
+    parser.add_argument("--full-trials", type=int, default=1000)
+    parser.add_argument("--block", type=int, default=100)
+    parser.add_argument("--cap", type=int, default=500)
+    parser.add_argument("--seeds", type=int, default=20)
+    parser.add_argument("--base-seed", type=int, default=100)
+    parser.add_argument("--value-trials", type=int, default=1000)
+    parser.add_argument("--jobs", type=int, default=2)
+    args = parser.parse_args(argv)
+    (timing if args.what == "timing" else value)(args)
+
+
+if __name__ == "__main__":
+    main()
