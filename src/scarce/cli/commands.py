@@ -103,6 +103,9 @@ def learn_cmd(
     gate: float = typer.Option(
         0.0, "--gate", help="z: adopt a new θ* only z standard errors ahead (0: off)."
     ),
+    max_trials: int | None = typer.Option(
+        None, "--max-trials", help="Keep at most K trials, forgetting the least relevant."
+    ),
     floor: float = typer.Option(0.0, "--floor", help="Probability floor ε (each ≥ ε/K)."),
     horizon: int | None = typer.Option(None, "--horizon", help="Steps per trial."),
     seed: int = typer.Option(0, "--seed", help="Random seed."),
@@ -161,6 +164,7 @@ def learn_cmd(
         lcb=lcb,
         exact_every=exact_every,
         gate=gate,
+        max_trials=max_trials,
     )
     n_obs, n_actions = env_sizes(env)
     policy = parse_policy(policy_spec, n_obs, n_actions, floor=floor)
