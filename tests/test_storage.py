@@ -179,3 +179,27 @@ def test_the_readme_study_example_runs(tmp_path: Path, monkeypatch: pytest.Monke
     assert "none" in outputs[4] and "±" in outputs[4]  # no suggestion left pending
     learner = Learner.open(tmp_path / "study")
     assert learner.best().n_trials == 1 and learner.metadata["env"] == "tiger"
+
+
+def test_asked_ahead_and_told_out_of_order_survives_a_restart(
+    tmp_path: Path, short_env: gym.Env[Any, Any], fsc2: FiniteStateController
+) -> None:
+    def run(stop: bool) -> Learner:
+        rng = np.random.default_rng(8)
+        folder = tmp_path / ("cut" if stop else "whole")
+        learner = Learner(fsc2, seed=6, storage=folder)
+        a, b = learner.ask(), learner.ask()
+        learner.tell(b.id, scarce.sample(short_env, fsc2, b.theta, rng))
+        ep_a = scarce.sample(short_env, fsc2, a.theta, rng)
+        if stop:  # the process dies with suggestion a still out
+            learner = Learner(fsc2, seed=6, storage=folder)
+            assert learner.pending == (a.id,)
+        learner.tell(a.id, ep_a)
+        learner.ask()
+        return learner
+
+    whole, cut = run(False), run(True)
+    assert np.array_equal(whole.best().theta, cut.best().theta)
+    assert (tmp_path / "cut" / "trials.jsonl").read_bytes() == (
+        tmp_path / "whole" / "trials.jsonl"
+    ).read_bytes()
