@@ -89,8 +89,8 @@ CONFIGS: tuple[Config, ...] = (
 
 
 def default_problems() -> tuple[Problem, ...]:
-    """load-unload (the paper's) and five standard benchmarks shipped with scarce."""
-    names = ("load-unload", "tiger", "shuttle", "cheese", "4x3", "loadunload")
+    """load-unload (the paper's) and seven standard benchmarks shipped with scarce."""
+    names = ("load-unload", "tiger", "shuttle", "cheese", "4x3", "loadunload", "network", "paint")
     return tuple(Problem(name, name) for name in names)
 
 
