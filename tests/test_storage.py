@@ -203,3 +203,16 @@ def test_asked_ahead_and_told_out_of_order_survives_a_restart(
     assert (tmp_path / "cut" / "trials.jsonl").read_bytes() == (
         tmp_path / "whole" / "trials.jsonl"
     ).read_bytes()
+
+
+def test_one_writer_at_a_time(tmp_path: Path) -> None:
+    from typer.testing import CliRunner
+
+    from scarce.cli import app
+
+    runner = CliRunner()
+    assert runner.invoke(app, ["new", str(tmp_path / "s"), "--env", "tiger"]).exit_code == 0
+    with TrialLog(tmp_path / "s").locked():  # another process is driving the study
+        result = runner.invoke(app, ["ask", str(tmp_path / "s")])
+    assert result.exit_code == 2 and "in use by another process" in result.output
+    assert runner.invoke(app, ["ask", str(tmp_path / "s")]).exit_code == 0

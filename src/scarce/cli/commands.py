@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import time
@@ -226,16 +227,17 @@ def learn_cmd(
                     task, advance=1, estimate=r.estimate, ess=r.ess, value=last_value[0]
                 )
 
-            result = learn(
-                env,
-                policy,
-                samples,
-                config,
-                seed=seed,
-                callback=update,
-                proxy=start,
-                storage=out,
-            )
+            with TrialLog(out).locked() if out is not None else contextlib.nullcontext():
+                result = learn(
+                    env,
+                    policy,
+                    samples,
+                    config,
+                    seed=seed,
+                    callback=update,
+                    proxy=start,
+                    storage=out,
+                )
     seconds = time.perf_counter() - t0
     model = model_of(env)
     steps = trial_horizon(model, horizon) if model is not None else horizon

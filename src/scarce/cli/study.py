@@ -52,6 +52,7 @@ def new_cmd(
     log = TrialLog(study)
     if log.exists():
         raise ValueError(f"{study} already holds a study; choose a new folder")
+    study.mkdir(parents=True, exist_ok=True)
     if env_name is not None:
         if n_obs is not None or n_actions is not None:
             raise ValueError("give either --env or --obs and --actions, not both")
@@ -83,11 +84,16 @@ def ask_cmd(
     as_json: bool = typer.Option(False, "--json", help="Print JSON.", metavar=""),
 ) -> None:
     """The next policy to try: written to STUDY/suggestions/ID.json, its id printed."""
-    learner = _open(study)
-    s = learner.ask()
-    path = save_policy(
-        study / "suggestions" / f"{s.id}.json", learner.policy, s.theta, id=s.id, exploit=s.exploit
-    )
+    with TrialLog(study).locked():
+        learner = _open(study)
+        s = learner.ask()
+        path = save_policy(
+            study / "suggestions" / f"{s.id}.json",
+            learner.policy,
+            s.theta,
+            id=s.id,
+            exploit=s.exploit,
+        )
     doc = {"id": s.id, "exploit": s.exploit, "policy_file": str(path), "theta": s.theta.tolist()}
     if as_json:
         typer.echo(json.dumps(doc))
@@ -108,10 +114,10 @@ def tell_cmd(
     as_json: bool = typer.Option(False, "--json", help="Print JSON.", metavar=""),
 ) -> None:
     """Hand back the trial of suggestion ID; prints the new θ*'s estimate."""
-    learner = _open(study)
-    discount = float(learner.metadata.get("discount", 1.0))
-    episode = read_episode(episode_file, discount)
-    learner.tell(suggestion_id, episode)
+    with TrialLog(study).locked():
+        learner = _open(study)
+        discount = float(learner.metadata.get("discount", 1.0))
+        learner.tell(suggestion_id, read_episode(episode_file, discount))
     _show_best(learner, as_json)
 
 
@@ -123,7 +129,8 @@ def best_cmd(
     save: Path | None = typer.Option(None, "--save", help="Write θ* as a saved policy."),
 ) -> None:
     """θ* of the study: estimate ± se, effective sample size, trials."""
-    learner = _open(study)
+    with TrialLog(study).locked():
+        learner = _open(study)
     if save is not None:
         save_policy(save, learner.policy, learner.best().theta, study=str(study))
     _show_best(learner, as_json)

@@ -26,15 +26,21 @@ SQLite would add nothing the two rules above do not give.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import warnings
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+try:
+    import fcntl
+except ImportError:  # pragma: no cover - not POSIX (Windows): studies are not locked
+    fcntl = None  # type: ignore[assignment]
 
 from scarce._types import FloatArray
 from scarce.experience import Episode
@@ -117,6 +123,30 @@ class TrialLog:
         self.folder = Path(folder)
         self.meta_path = self.folder / META
         self.log_path = self.folder / LOG
+
+    @contextlib.contextmanager
+    def locked(self) -> Iterator[None]:
+        """Hold the study's lock (``.lock``, an OS file lock freed when the process dies).
+
+        One writer at a time: a second process that asks for it gets a
+        ValueError instead of interleaving its events with the first's.
+        """
+        self.folder.mkdir(parents=True, exist_ok=True)
+        if fcntl is None:
+            yield
+            return
+        with open(self.folder / ".lock", "w") as f:
+            try:
+                fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                raise ValueError(
+                    f"the study at {self.folder} is in use by another process; "
+                    "wait for it to finish"
+                ) from None
+            try:
+                yield
+            finally:
+                fcntl.flock(f, fcntl.LOCK_UN)
 
     def exists(self) -> bool:
         """Whether the folder holds a study (its ``study.json``)."""
