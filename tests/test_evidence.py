@@ -122,3 +122,16 @@ def test_bad_gate_options(options: dict[str, float], message: str) -> None:
         LearnConfig(**options)  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="z must be >= 0"):
         EvidenceGate(FullOptimizer(), z=-0.5)
+
+
+def test_trial_noise_groups_near_deterministic_policies_by_skeleton() -> None:
+    """Two versions of a saturated θ* (rounding apart) are one policy; soft ones are not."""
+    sure = np.array([9.0, -9.0, -9.0, 9.0])  # two rules, two choices each, p ≈ 1 − 1.5e-8
+    nudged = sure + np.array([0.3, 0.0, -0.2, 0.1])
+    soft = np.array([0.5, -0.5, 0.2, 0.0])
+    thetas = np.stack([sure, nudged, soft, soft + 0.01])
+    returns = np.array([1.0, 3.0, 10.0, 20.0])
+    # skeleton groups {sure, nudged}; the soft two differ: one group of two, dof 1
+    assert trial_noise(thetas, returns, n_choices=2) == pytest.approx(np.sqrt(2.0))
+    # exact parameters only: no repeats, the spread of all returns
+    assert trial_noise(thetas, returns) == pytest.approx(np.std(returns, ddof=1))

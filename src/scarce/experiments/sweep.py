@@ -69,7 +69,8 @@ class Series:
     """One learning configuration on one problem (a line or a cell of a figure).
 
     ``options`` are further :class:`~scarce.LearnConfig` fields; without an
-    ``explore`` entry a series uses the paper's uniform exploration.
+    ``explore`` (``gate``) entry a series uses the paper's uniform exploration
+    (no evidence gate), whatever :func:`scarce.learn`'s defaults are.
     """
 
     problem: str
@@ -131,6 +132,7 @@ def run_one(series: Series, run: int, base_seed: int = 0) -> list[Row]:
     # a series means the paper's exploration unless it says otherwise, whatever
     # learn's default is (so a series' numbers never change with that default)
     options.setdefault("explore", "uniform")
+    options.setdefault("gate", 0.0)  # and plain maximisation: no evidence gate
     if (
         series.algorithm == "proxy"
         and series.estimator == "wis"

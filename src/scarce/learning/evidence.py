@@ -37,15 +37,22 @@ from scarce.proxy import Estimate, Proxy
 __all__ = ["ChallengeExplore", "EvidenceGate", "trial_noise"]
 
 
-def trial_noise(thetas: FloatArray, returns: FloatArray) -> float:
+def trial_noise(
+    thetas: FloatArray, returns: FloatArray, n_choices: int | None = None, sure: float = 0.95
+) -> float:
     r"""Standard deviation of one trial's return about its policy's mean.
 
-    Pooled over the groups of trials run with identical parameters (rows of
+    Pooled over the groups of trials run with the same policy (rows of
     ``thetas``, shape ``(N, P)``; ``returns`` shape ``(N,)``):
     :math:`\sqrt{\sum_g \sum_{i\in g} (R_i - \bar R_g)^2 / \sum_g (n_g - 1)}`.
-    Rows with NaN (logged trials) are left out. Without any repeated policy it
-    falls back to the spread of all returns (an upper bound, since it also
-    holds the differences between policies), and to ``inf`` below two trials.
+    The same policy means identical parameters; with ``n_choices`` (logits per
+    decision rule), also the same deterministic skeleton for policies whose
+    every rule gives its preferred choice probability ≥ ``sure`` — maximising
+    an estimate makes θ* near-deterministic, and its successive versions differ
+    in rounding only. Rows with NaN (logged trials) are left out. Without any
+    repeated policy it falls back to the spread of all returns (an upper
+    bound: it also holds the differences between policies), and to ``inf``
+    below two trials.
     """
     thetas = np.asarray(thetas, dtype=np.float64)
     returns = np.asarray(returns, dtype=np.float64)
@@ -56,7 +63,22 @@ def trial_noise(thetas: FloatArray, returns: FloatArray) -> float:
     if len(returns) < 2:
         return float("inf")
     known = np.all(np.isfinite(thetas), axis=1)
-    _, group = np.unique(thetas[known], axis=0, return_inverse=True)
+    keys = thetas[known]
+    if n_choices is not None and len(keys):
+        rows = keys.reshape(len(keys), -1, n_choices)
+        z = rows - rows.max(axis=2, keepdims=True)
+        top = 1.0 / np.exp(z).sum(axis=2)  # probability of each rule's preferred choice
+        skeleton = rows.argmax(axis=2).astype(np.float64)
+        sure_rows = np.all(top >= sure, axis=1)
+        width = keys.shape[1]
+        padded = np.full((len(keys), width + 1), np.nan)
+        padded[:, 0] = sure_rows
+        padded[:, 1:] = keys
+        padded[sure_rows, 1 : 1 + skeleton.shape[1]] = skeleton[sure_rows]
+        padded[sure_rows, 1 + skeleton.shape[1] :] = 0.0
+        keys = padded
+    _, group = np.unique(keys, axis=0, return_inverse=True)
+    group = group.reshape(-1)
     r = returns[known]
     counts = np.bincount(group)
     dof = int(np.sum(counts - 1))
@@ -72,7 +94,8 @@ class EvidenceGate:
 
     With :math:`\hat V_c, \hat V_*` the estimates of the candidate and of θ*,
     :math:`n_c, n_*` their effective sample sizes and σ the noise of one trial
-    (:func:`trial_noise` of the stored trials), the candidate becomes θ* iff
+    (:func:`trial_noise` of the stored trials, near-deterministic policies
+    grouped by their skeleton), the candidate becomes θ* iff
 
     .. math:: \hat V_c - \hat V_* > z\,\sigma\,\sqrt{1/n_c + 1/n_*}.
 
@@ -104,7 +127,7 @@ class EvidenceGate:
             return theta, est
         star = proxy.evaluate(theta_star)
         exp = proxy.experience
-        sigma = trial_noise(proxy.behaviour_thetas, exp.returns)
+        sigma = trial_noise(proxy.behaviour_thetas, exp.returns, proxy.policy.n_choices)
         tiny = 1e-12
         margin = self.z * sigma * np.sqrt(1 / max(est.ess, tiny) + 1 / max(star.ess, tiny))
         if self.z == 0 or est.value - star.value > margin:
