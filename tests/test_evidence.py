@@ -135,3 +135,50 @@ def test_trial_noise_groups_near_deterministic_policies_by_skeleton() -> None:
     assert trial_noise(thetas, returns, n_choices=2) == pytest.approx(np.sqrt(2.0))
     # exact parameters only: no repeats, the spread of all returns
     assert trial_noise(thetas, returns) == pytest.approx(np.std(returns, ddof=1))
+
+
+def test_a_per_decision_proxy_switches_estimators_exactly(rng: np.random.Generator) -> None:
+    env = scarce.make("tiger")
+    policy = FiniteStateController(3, 3, 2)
+    wis, pd = scarce.Proxy(policy, "wis"), scarce.Proxy(policy, "pdwis")
+    for _ in range(12):
+        theta = policy.random_params(rng)
+        episode = scarce.sample(env, policy, theta, rng)
+        wis.add(theta, episode)
+        pd.add(theta, episode)
+    theta = policy.random_params(rng)
+    before = pd.evaluate(theta)
+    pd.use("wis")
+    a, b = wis.evaluate(theta), pd.evaluate(theta)
+    assert a.value == pytest.approx(b.value, rel=1e-12) and a.ess == pytest.approx(b.ess)
+    assert np.allclose(a.gradient, b.gradient, rtol=1e-10, atol=1e-12)
+    pd.use("pdwis")
+    assert pd.evaluate(theta).value == before.value
+    with pytest.raises(ValueError, match="keeps no prefix denominators"):
+        wis.use("pdwis")
+
+
+def test_noise_switch_picks_wis_on_deterministic_returns(
+    short_env: gym.Env[Any, Any], fsc2: FiniteStateController
+) -> None:
+    from scarce.learning import NoiseSwitch
+
+    rng = np.random.default_rng(3)
+    proxy = scarce.Proxy(fsc2, "pdwis")
+    theta = fsc2.random_params(rng)
+    episode = scarce.sample(short_env, fsc2, theta, rng)
+    proxy.add(theta, episode)
+    proxy.add(theta, episode)  # the same policy, the same return: no noise
+    switch = NoiseSwitch(FullOptimizer(restarts=0))
+    switch(proxy, theta, 2, np.random.default_rng(0))
+    assert proxy.estimator == "wis"
+    other = scarce.Episode.from_arrays(
+        episode.observations, episode.actions, episode.rewards + 1.0, episode.memories
+    )
+    proxy.add(theta, other)  # now one policy returned two different values
+    switch(proxy, theta, 3, np.random.default_rng(0))
+    assert proxy.estimator == "pdwis"
+    auto = scarce.learn(short_env, fsc2, 15, seed=0, estimator="auto", gate=1.0)
+    assert len(auto.records) == 15
+    with pytest.raises(ValueError, match=r"unknown estimator 'pd'; choose one of .*auto"):
+        LearnConfig(estimator="pd")  # type: ignore[arg-type]

@@ -77,6 +77,21 @@ class Proxy:
         self.policy = policy
         self._pd_work: FloatArray | None = None  # per-decision workspace, (4, N, T)
 
+    def use(self, estimator: str) -> None:
+        """Estimate with ``estimator`` from now on (the stored trials stay).
+
+        A proxy made for a per-decision estimator keeps the prefix
+        denominators too, so it can switch between all four; one made for
+        ``is``/``wis`` cannot switch to ``pdis``/``pdwis``.
+        """
+        new = spec(estimator)
+        if new.per_decision and not self._store.per_decision:
+            raise ValueError(
+                f"this proxy keeps no prefix denominators, so it cannot use {estimator!r}; "
+                "make it with a per-decision estimator (pdis or pdwis)"
+            )
+        self.spec, self.estimator = new, new.name
+
     # ------------------------------------------------------------- queries
     def __len__(self) -> int:
         return len(self._store)
@@ -167,7 +182,7 @@ class Proxy:
             )
         if not lcb >= 0.0:
             raise ValueError(f"lcb must be >= 0, got {lcb!r}")
-        if self._store.per_decision:
+        if self.spec.per_decision:
             return self._evaluate_prefix(theta, gradient, float(lcb))
         policy = self.policy
         theta = policy.check_theta(theta)
@@ -277,7 +292,7 @@ class Proxy:
             raise ValueError(
                 "the proxy holds no trials yet; add some with proxy.add(theta, episode)"
             )
-        if self._store.per_decision:
+        if self.spec.per_decision:
             return np.array([self.value(x) for x in th])
         store = self._store
         ll = store.scatter(log_likelihood_matrix(self.policy, th, store.encoded()))  # (N, G)

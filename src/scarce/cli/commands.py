@@ -19,12 +19,13 @@ from scarce._compile import kernels_cached
 from scarce.cli._app import app, choice, console, friendly_errors
 from scarce.envs import list_envs
 from scarce.envs.registry import check_policy_fits, env_sizes, model_of
-from scarce.estimators import ESTIMATORS, check_estimator, reliability_warnings
+from scarce.estimators import ESTIMATORS, reliability_warnings
 from scarce.exact import exact_value, trial_horizon
 from scarce.learning import (
     ALGORITHMS,
     DEFAULT_EXPLORE,
     EXPLORERS,
+    LEARN_ESTIMATORS,
     LearnConfig,
     TrialRecord,
     learn,
@@ -85,7 +86,9 @@ def learn_cmd(
     p_star: float | None = typer.Option(
         None, "--p-star", help="Probability of trying θ* (0..1; default: the strategy's)."
     ),
-    estimator: str = typer.Option("wis", "--estimator", help="is, wis, pdis or pdwis."),
+    estimator: str = typer.Option(
+        LearnConfig.estimator, "--estimator", help="is, wis, pdis, pdwis or auto."
+    ),
     algorithm: str = typer.Option(
         "proxy", "--algorithm", help="proxy, reinforce or reinforce-explore."
     ),
@@ -102,7 +105,7 @@ def learn_cmd(
     ),
     lcb: float = typer.Option(0.0, "--lcb", help="λ: maximise WIS − λ·se (0: the paper's)."),
     gate: float = typer.Option(
-        0.0, "--gate", help="z: adopt a new θ* only z standard errors ahead (0: off)."
+        LearnConfig.gate, "--gate", help="z: adopt a new θ* only z standard errors ahead (0: off)."
     ),
     max_trials: int | None = typer.Option(
         None, "--max-trials", help="Keep at most K trials, forgetting the least relevant."
@@ -145,7 +148,7 @@ def learn_cmd(
         )
     if p_star is not None and not 0.0 <= p_star <= 1.0:
         raise ValueError(f"--p-star must be in [0, 1], got {p_star}")
-    choice("--estimator", estimator, ESTIMATORS)
+    choice("--estimator", estimator, LEARN_ESTIMATORS)
     choice("--algorithm", algorithm, ALGORITHMS)
     choice("--explore", explore, EXPLORERS)
     options = {} if horizon is None else {"horizon": horizon}
@@ -156,7 +159,7 @@ def learn_cmd(
         exact_every = 10 if large else 1
     config = LearnConfig(
         p_star=p_star,
-        estimator=check_estimator(estimator),
+        estimator=estimator,  # type: ignore[arg-type]
         algorithm=algorithm,
         restarts=restarts,
         lr=lr,

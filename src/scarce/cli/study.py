@@ -21,9 +21,8 @@ from rich.table import Table
 import scarce
 from scarce.cli._app import app, choice, console, friendly_errors
 from scarce.envs.registry import env_sizes, model_of
-from scarce.estimators import ESTIMATORS, check_estimator
 from scarce.experience import Episode
-from scarce.learning import DEFAULT_EXPLORE, EXPLORERS, LearnConfig, Learner
+from scarce.learning import DEFAULT_EXPLORE, EXPLORERS, LEARN_ESTIMATORS, LearnConfig, Learner
 from scarce.learning.storage import TrialLog
 from scarce.policies import parse_policy
 from scarce.policy_io import save_policy
@@ -42,10 +41,12 @@ def new_cmd(
     n_actions: int | None = typer.Option(None, "--actions", help="Number of actions (no --env)."),
     discount: float | None = typer.Option(None, "--discount", help="Discount (default 1)."),
     policy_spec: str = typer.Option("fsc:2", "--policy", help="reactive or fsc:M."),
-    estimator: str = typer.Option("wis", "--estimator", help="is, wis, pdis or pdwis."),
+    estimator: str = typer.Option(
+        LearnConfig.estimator, "--estimator", help="is, wis, pdis, pdwis or auto."
+    ),
     explore: str = typer.Option(DEFAULT_EXPLORE, "--explore", help="pick_sample strategy."),
     p_star: float | None = typer.Option(None, "--p-star", help="Probability of trying θ*."),
-    gate: float = typer.Option(0.0, "--gate", help="z of the evidence gate (0: off)."),
+    gate: float = typer.Option(LearnConfig.gate, "--gate", help="z of the evidence gate (0: off)."),
     seed: int = typer.Option(0, "--seed", help="Random seed."),
 ) -> None:
     """Start a study: the policy class and learning settings, for trials run elsewhere."""
@@ -66,11 +67,14 @@ def new_cmd(
     discount = 1.0 if discount is None else discount
     if not 0 < discount <= 1:
         raise ValueError(f"--discount must be in (0, 1], got {discount}")
-    choice("--estimator", estimator, ESTIMATORS)
+    choice("--estimator", estimator, LEARN_ESTIMATORS)
     choice("--explore", explore, EXPLORERS)
     policy = parse_policy(policy_spec, n_obs, n_actions)
     config = LearnConfig(
-        p_star=p_star, estimator=check_estimator(estimator), explore=explore, gate=gate
+        p_star=p_star,
+        estimator=estimator,  # type: ignore[arg-type]
+        explore=explore,
+        gate=gate,
     )
     meta = {"env": env_name, "discount": discount, "seed": seed}
     log.create(policy, config, np.random.default_rng(seed), meta)

@@ -12,8 +12,8 @@ r"""Learning from scarce experience: the ``learn`` loop and its three replaceabl
 
 from scarce.learning.add_data import AddData, KeepRelevant, keep_all, keep_last
 from scarce.learning.ask_tell import Best, Learner, Suggestion
-from scarce.learning.config import ALGORITHMS, LearnConfig, LearnOptions, Routines
-from scarce.learning.evidence import ChallengeExplore, EvidenceGate, trial_noise
+from scarce.learning.config import ALGORITHMS, LEARN_ESTIMATORS, LearnConfig, LearnOptions, Routines
+from scarce.learning.evidence import ChallengeExplore, EvidenceGate, NoiseSwitch, trial_noise
 from scarce.learning.loop import LearnResult, TrialRecord, iter_learn, learn
 from scarce.learning.optimize import (
     FullOptimizer,
@@ -42,6 +42,7 @@ __all__ = [
     "ALGORITHMS",
     "DEFAULT_EXPLORE",
     "EXPLORERS",
+    "LEARN_ESTIMATORS",
     "AddData",
     "Best",
     "ChallengeExplore",
@@ -58,6 +59,7 @@ __all__ = [
     "LocalExplore",
     "MixedExplore",
     "MixtureExplore",
+    "NoiseSwitch",
     "Optimize",
     "PickSample",
     "Routines",

@@ -82,6 +82,7 @@ class KeepRelevant:
         relevance = np.max([proxy.log_weights(t) for t in self._recent], axis=0)
         relevance[-1] = np.inf  # the newest trial stays
         keep = np.sort(np.argsort(-relevance, kind="stable")[: self.cap])
-        fresh = Proxy(proxy.policy, proxy.estimator)
+        fresh = Proxy(proxy.policy, "pdwis" if proxy.store.per_decision else proxy.estimator)
+        fresh.use(proxy.estimator)  # the same kind of store, the same estimator in use
         fresh.extend(thetas[keep], proxy.experience.subset(keep))
         return fresh

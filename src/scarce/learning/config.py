@@ -9,12 +9,12 @@ loop's three routines (fresh instances for each run).
 from __future__ import annotations
 
 from dataclasses import dataclass, fields
-from typing import NamedTuple, TypedDict
+from typing import Literal, NamedTuple, TypedDict
 
 from scarce._validate import check_positive, check_positive_int, check_probability
-from scarce.estimators import EstimatorName, check_estimator
+from scarce.estimators import ESTIMATORS, EstimatorName
 from scarce.learning.add_data import AddData, KeepRelevant, keep_all, keep_last
-from scarce.learning.evidence import ChallengeExplore, EvidenceGate
+from scarce.learning.evidence import ChallengeExplore, EvidenceGate, NoiseSwitch
 from scarce.learning.optimize import (
     FullOptimizer,
     GradientStep,
@@ -31,10 +31,21 @@ from scarce.learning.pick_sample import (
 )
 from scarce.policies.fsc import FiniteStateController
 
-__all__ = ["ALGORITHMS", "LearnConfig", "LearnOptions", "Routines", "resolve_config"]
+__all__ = [
+    "ALGORITHMS",
+    "LEARN_ESTIMATORS",
+    "LearnConfig",
+    "LearnOptions",
+    "Routines",
+    "resolve_config",
+]
 
 #: ``algorithm=`` names: the paper's proxy learner and two REINFORCE baselines.
 ALGORITHMS: tuple[str, ...] = ("proxy", "reinforce", "reinforce-explore")
+
+
+#: ``estimator=`` names of :func:`scarce.learn`: the four estimators, and ``auto``.
+LEARN_ESTIMATORS: tuple[str, ...] = (*ESTIMATORS, "auto")
 
 
 class Routines(NamedTuple):
@@ -52,7 +63,9 @@ class LearnConfig:
 
     ``p_star``: probability of trying θ* (None: the strategy's default, see
     :func:`scarce.learning.explorer`); ``estimator``: ``wis`` (the paper's),
-    ``is``, ``pdis`` or ``pdwis``; ``algorithm``: ``proxy`` (the paper's),
+    ``is``, ``pdis``, ``pdwis`` or ``auto`` (PDWIS while repeated policies
+    return differently, WIS while they do not: :class:`~scarce.learning.NoiseSwitch`);
+    ``algorithm``: ``proxy`` (the paper's),
     ``reinforce`` or ``reinforce-explore`` (these two use ``is``);
     ``restarts``, ``max_iter``, ``tol``: random restarts, L-BFGS iterations and
     relative tolerance of each optimisation; ``lr``, ``baseline``: REINFORCE's
@@ -69,7 +82,7 @@ class LearnConfig:
     """
 
     p_star: float | None = None
-    estimator: EstimatorName = "wis"
+    estimator: EstimatorName | Literal["auto"] = "wis"
     algorithm: str = "proxy"
     restarts: int = 2
     max_iter: int = 60
@@ -88,7 +101,10 @@ class LearnConfig:
     def __post_init__(self) -> None:
         if self.p_star is not None:
             check_probability("p_star", self.p_star)
-        check_estimator(self.estimator)
+        if self.estimator not in LEARN_ESTIMATORS:
+            raise ValueError(
+                f"unknown estimator {self.estimator!r}; choose one of {', '.join(LEARN_ESTIMATORS)}"
+            )
         if self.algorithm not in ALGORITHMS:
             raise ValueError(
                 f"unknown algorithm {self.algorithm!r}; choose one of {', '.join(ALGORITHMS)}"
@@ -124,12 +140,14 @@ class LearnConfig:
                 optimizer = GridSearch()
             pick = explorer(self.explore, p_star=self.p_star, scale=self.explore_scale)
             add: AddData = keep_all if self.max_trials is None else KeepRelevant(self.max_trials)
+            estimator: EstimatorName = "pdwis" if self.estimator == "auto" else self.estimator
             if self.gate > 0:
                 gate = EvidenceGate(optimizer, self.gate)
-                return Routines(
-                    ChallengeExplore(pick, gate, self.p_challenge), add, gate, self.estimator
-                )
-            return Routines(pick, add, optimizer, self.estimator)
+                pick = ChallengeExplore(pick, gate, self.p_challenge)
+                optimizer = gate
+            if self.estimator == "auto":
+                optimizer = NoiseSwitch(optimizer)
+            return Routines(pick, add, optimizer, estimator)
         step = GradientStep(self.lr, self.baseline)
         if self.algorithm == "reinforce":
             return Routines(UniformExplore(1.0), keep_last, step, "is")
@@ -150,7 +168,7 @@ class LearnOptions(TypedDict, total=False):
     """The keyword arguments of :func:`scarce.learn` that make a :class:`LearnConfig`."""
 
     p_star: float | None
-    estimator: EstimatorName
+    estimator: EstimatorName | Literal["auto"]
     algorithm: str
     restarts: int
     max_iter: int

@@ -34,7 +34,7 @@ from scarce.learning.pick_sample import PickSample, Stateful
 from scarce.policies.fsc import FiniteStateController
 from scarce.proxy import Estimate, Proxy
 
-__all__ = ["ChallengeExplore", "EvidenceGate", "trial_noise"]
+__all__ = ["ChallengeExplore", "EvidenceGate", "NoiseSwitch", "trial_noise"]
 
 
 def trial_noise(
@@ -175,3 +175,35 @@ class ChallengeExplore:
                 return theta_star.copy(), True
             return challenger.copy(), False
         return self.inner(policy, proxy, theta_star, i, rng)
+
+
+@dataclass
+class NoiseSwitch:
+    r"""Choose the estimator from the measured noise, then run the inner optimiser.
+
+    Per-decision weighting (``noisy``, PDWIS by default) pays off when returns
+    vary for a fixed policy: each reward is weighted only by the decisions
+    before it. When repeated policies return exactly the same (σ = 0 in
+    :func:`trial_noise`: a deterministic problem), its per-step normalisation
+    only splices the steps of different trajectories into returns no policy
+    achieves, so the full-history estimator (``quiet``, WIS) is used. The
+    proxy must keep prefix denominators (made with a per-decision estimator).
+    """
+
+    inner: Optimize
+    noisy: str = "pdwis"
+    quiet: str = "wis"
+
+    def reset(self) -> None:
+        """Reset the inner routine (a new run starts)."""
+        if isinstance(self.inner, Stateful):
+            self.inner.reset()
+
+    def __call__(
+        self, proxy: Proxy, theta_star: FloatArray, i: int, rng: np.random.Generator
+    ) -> tuple[FloatArray, Estimate]:
+        returns = proxy.experience.returns
+        sigma = trial_noise(proxy.behaviour_thetas, returns, proxy.policy.n_choices)
+        scale = max(1.0, float(np.max(np.abs(returns)))) if len(returns) else 1.0
+        proxy.use(self.noisy if sigma > 1e-12 * scale else self.quiet)
+        return self.inner(proxy, theta_star, i, rng)
