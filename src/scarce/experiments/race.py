@@ -68,6 +68,8 @@ class Config:
     estimator: str = "wis"
 
 
+_GATED = (("explore", "coordinate"), ("gate", 1.0))
+
 #: The configurations raced by ``benchmarks/race.py`` (``paper`` is the paper's).
 CONFIGS: tuple[Config, ...] = (
     Config("paper", options=(("explore", "uniform"), ("lcb", 0.0))),
@@ -84,6 +86,22 @@ CONFIGS: tuple[Config, ...] = (
         "coordinate+pdwis+lcb",
         estimator="pdwis",
         options=(("explore", "coordinate"), ("lcb", 1.0)),
+    ),
+    # learn's default before issue 15 (coordinate search, WIS, no repeats of θ*)
+    Config("coordinate-wis", p_star=0.0, options=(("explore", "coordinate"),)),
+    # the evidence gate (z = 1) with WIS, with PDWIS, and with the estimator chosen by the noise
+    Config("gate-wis", p_star=0.0, options=(("explore", "coordinate"), ("gate", 1.0))),
+    Config(
+        "gate-pdwis",
+        p_star=0.0,
+        estimator="pdwis",
+        options=(("explore", "coordinate"), ("gate", 1.0)),
+    ),
+    Config(
+        "gate-auto",
+        p_star=0.0,
+        estimator="auto",
+        options=(("explore", "coordinate"), ("gate", 1.0)),
     ),
 )
 

@@ -33,7 +33,6 @@ import numpy as np
 
 from scarce._validate import check_probability
 from scarce.envs.registry import make, model_of
-from scarce.estimators import check_estimator
 from scarce.experiments.bandit import bandit_curve, supports_fast_bandit
 from scarce.learning import LearnConfig, learn
 from scarce.policies.fsc import parse_policy
@@ -144,7 +143,7 @@ def run_one(series: Series, run: int, base_seed: int = 0) -> list[Row]:
     else:
         config = LearnConfig(
             p_star=series.p_star,
-            estimator=check_estimator(series.estimator),
+            estimator=series.estimator,  # type: ignore[arg-type]  # LearnConfig checks it
             algorithm=series.algorithm,
             restarts=series.restarts,
             lr=series.lr,

@@ -34,7 +34,7 @@ from scarce.learning.pick_sample import PickSample, Stateful
 from scarce.policies.fsc import FiniteStateController
 from scarce.proxy import Estimate, Proxy
 
-__all__ = ["ChallengeExplore", "EvidenceGate", "NoiseSwitch", "trial_noise"]
+__all__ = ["ChallengeExplore", "EvidenceGate", "NoiseSwitch", "pooled_noise", "trial_noise"]
 
 
 def trial_noise(
@@ -44,38 +44,49 @@ def trial_noise(
 
     Pooled over the groups of trials run with the same policy (rows of
     ``thetas``, shape ``(N, P)``; ``returns`` shape ``(N,)``):
-    :math:`\sqrt{\sum_g \sum_{i\in g} (R_i - \bar R_g)^2 / \sum_g (n_g - 1)}`.
-    The same policy means identical parameters; with ``n_choices`` (logits per
-    decision rule), also the same deterministic skeleton for policies whose
-    every rule gives its preferred choice probability ≥ ``sure`` — maximising
-    an estimate makes θ* near-deterministic, and its successive versions differ
-    in rounding only. Rows with NaN (logged trials) are left out. Without any
-    repeated policy it falls back to the spread of all returns (an upper
-    bound: it also holds the differences between policies), and to ``inf``
-    below two trials.
+    :math:`\sqrt{\sum_g \sum_{i\in g} (R_i - \bar R_g)^2 / \sum_g (n_g - 1)}`
+    (:func:`pooled_noise`). The same policy means identical parameters; with
+    ``n_choices`` (logits per decision rule), also the same deterministic
+    skeleton for policies whose every rule gives its preferred choice
+    probability ≥ ``sure`` — maximising an estimate makes θ* near-deterministic,
+    and its successive versions differ in rounding only. Rows with NaN (logged
+    trials) are left out. Without any repeated policy it falls back to the
+    spread of all returns (an upper bound: it also holds the differences
+    between policies), and to ``inf`` below two trials.
     """
+    sigma, dof = pooled_noise(thetas, returns, n_choices, sure)
+    if dof:
+        return sigma
+    returns = np.asarray(returns, dtype=np.float64)
+    return float(np.std(returns, ddof=1)) if len(returns) >= 2 else float("inf")
+
+
+def pooled_noise(
+    thetas: FloatArray, returns: FloatArray, n_choices: int | None = None, sure: float = 0.95
+) -> tuple[float, int]:
+    """The pooled standard deviation of :func:`trial_noise` and its degrees of freedom
+    (σ NaN and 0 when no policy was tried twice)."""
     thetas = np.asarray(thetas, dtype=np.float64)
     returns = np.asarray(returns, dtype=np.float64)
     if thetas.ndim != 2 or returns.shape != (thetas.shape[0],):
         raise ValueError(
             f"thetas must be (N, P) and returns (N,), got {thetas.shape} and {returns.shape}"
         )
-    if len(returns) < 2:
-        return float("inf")
     known = np.all(np.isfinite(thetas), axis=1)
     keys = thetas[known]
-    if n_choices is not None and len(keys):
+    if len(keys) < 2:
+        return float("nan"), 0
+    if n_choices is not None:
         rows = keys.reshape(len(keys), -1, n_choices)
         z = rows - rows.max(axis=2, keepdims=True)
         top = 1.0 / np.exp(z).sum(axis=2)  # probability of each rule's preferred choice
-        skeleton = rows.argmax(axis=2).astype(np.float64)
         sure_rows = np.all(top >= sure, axis=1)
-        width = keys.shape[1]
-        padded = np.full((len(keys), width + 1), np.nan)
+        n_rules = rows.shape[1]
+        # key: (is sure, skeleton padded with zeros) for sure policies, (0, θ) otherwise
+        padded = np.zeros((len(keys), keys.shape[1] + 1))
         padded[:, 0] = sure_rows
-        padded[:, 1:] = keys
-        padded[sure_rows, 1 : 1 + skeleton.shape[1]] = skeleton[sure_rows]
-        padded[sure_rows, 1 + skeleton.shape[1] :] = 0.0
+        padded[~sure_rows, 1:] = keys[~sure_rows]
+        padded[sure_rows, 1 : 1 + n_rules] = rows[sure_rows].argmax(axis=2)
         keys = padded
     _, group = np.unique(keys, axis=0, return_inverse=True)
     group = group.reshape(-1)
@@ -83,9 +94,9 @@ def trial_noise(
     counts = np.bincount(group)
     dof = int(np.sum(counts - 1))
     if dof == 0:
-        return float(np.std(returns, ddof=1))
+        return float("nan"), 0
     means = np.bincount(group, weights=r) / counts
-    return float(np.sqrt(np.sum((r - means[group]) ** 2) / dof))
+    return float(np.sqrt(np.sum((r - means[group]) ** 2) / dof)), dof
 
 
 @dataclass
@@ -179,31 +190,57 @@ class ChallengeExplore:
 
 @dataclass
 class NoiseSwitch:
-    r"""Choose the estimator from the measured noise, then run the inner optimiser.
+    r"""Choose the estimator by whether the environment is stochastic, then optimise.
 
-    Per-decision weighting (``noisy``, PDWIS by default) pays off when returns
-    vary for a fixed policy: each reward is weighted only by the decisions
-    before it. When repeated policies return exactly the same (σ = 0 in
-    :func:`trial_noise`: a deterministic problem), its per-step normalisation
-    only splices the steps of different trajectories into returns no policy
-    achieves, so the full-history estimator (``quiet``, WIS) is used. The
-    proxy must keep prefix denominators (made with a per-decision estimator).
+    Per-decision weighting (``noisy``, PDWIS by default) pays off when the
+    environment's responses vary: each reward is weighted only by the
+    decisions before it. In a deterministic environment its per-step
+    normalisation only splices the steps of different trajectories into
+    returns no policy achieves, and the full-history estimator (``quiet``,
+    WIS) is better. The environment counts as stochastic from the first time
+    two stored trials with the same observations and actions up to a step
+    got a different reward, or a different next observation (the test sees
+    the environment, not the policy's own randomness). Until then ``quiet``
+    is used. The proxy must keep prefix denominators (made with a
+    per-decision estimator).
     """
 
     inner: Optimize
     noisy: str = "pdwis"
     quiet: str = "wis"
+    stochastic: bool = field(default=False, init=False, compare=False)
+    _seen: dict[int, tuple[float, int]] = field(
+        default_factory=dict, init=False, repr=False, compare=False
+    )
+    _n_seen: int = field(default=0, init=False, repr=False, compare=False)
 
     def reset(self) -> None:
-        """Reset the inner routine (a new run starts)."""
+        """Forget what was seen (a new run starts) and reset the inner routine."""
+        self.stochastic, self._seen, self._n_seen = False, {}, 0
         if isinstance(self.inner, Stateful):
             self.inner.reset()
+
+    def _look(self, proxy: Proxy) -> None:
+        exp = proxy.experience
+        n = len(exp)
+        new = range(n - max(1, n - self._n_seen), n) if self._n_seen else range(n)
+        self._n_seen = max(self._n_seen, n)
+        for i in new:
+            length = int(exp.lengths[i])
+            obs, act = exp.observations[i], exp.actions[i]
+            key = 0
+            for t in range(length):
+                key = hash((key, int(obs[t]), int(act[t])))
+                after = (float(exp.rewards[i, t]), int(obs[t + 1]) if t + 1 < length else -1)
+                before = self._seen.setdefault(key, after)
+                if before != after and (t + 1 < length or before[0] != after[0]):
+                    self.stochastic = True
+                    return
 
     def __call__(
         self, proxy: Proxy, theta_star: FloatArray, i: int, rng: np.random.Generator
     ) -> tuple[FloatArray, Estimate]:
-        returns = proxy.experience.returns
-        sigma = trial_noise(proxy.behaviour_thetas, returns, proxy.policy.n_choices)
-        scale = max(1.0, float(np.max(np.abs(returns)))) if len(returns) else 1.0
-        proxy.use(self.noisy if sigma > 1e-12 * scale else self.quiet)
+        if not self.stochastic and len(proxy):
+            self._look(proxy)
+        proxy.use(self.noisy if self.stochastic else self.quiet)
         return self.inner(proxy, theta_star, i, rng)
