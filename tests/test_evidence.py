@@ -52,12 +52,13 @@ def test_trial_noise_without_repeats_and_bad_shapes(rng: np.random.Generator) ->
 def test_gate_zero_is_the_inner_optimiser(
     short_env: gym.Env[Any, Any], fsc2: FiniteStateController
 ) -> None:
-    plain = scarce.learn(short_env, fsc2, 10, seed=0)
+    plain = scarce.learn(short_env, fsc2, 10, seed=0, estimator="wis", gate=0.0)
     same = scarce.learn(
         short_env,
         fsc2,
         10,
         seed=0,
+        estimator="wis",
         optimize=EvidenceGate(FullOptimizer(), z=0.0),
         pick_sample=ChallengeExplore(CoordinateExplore(), EvidenceGate(FullOptimizer(), 0.0)),
     )
@@ -104,8 +105,8 @@ def test_gate_opens_on_a_deterministic_problem(
     short_env: gym.Env[Any, Any], fsc2: FiniteStateController
 ) -> None:
     """Load-unload's returns do not vary for a fixed policy: the gate must not stall learning."""
-    plain = scarce.learn(short_env, fsc2, 40, seed=1)
-    gated = scarce.learn(short_env, fsc2, 40, seed=1, gate=1.0)
+    plain = scarce.learn(short_env, fsc2, 40, seed=1, estimator="wis", gate=0.0)
+    gated = scarce.learn(short_env, fsc2, 40, seed=1, estimator="wis", gate=1.0)
     assert gated.exact_value is not None and plain.exact_value is not None
     assert gated.exact_value >= plain.exact_value - 1.0
 

@@ -59,7 +59,9 @@ def test_iter_learn_is_a_generator_that_can_stop_early(short_env: gym.Env[Any, A
 
 @pytest.mark.parametrize(("p_star", "expected"), [(0.0, False), (1.0, True)])
 def test_p_star_extremes(p_star: float, expected: bool, short_env: gym.Env[Any, Any]) -> None:
-    result = learn(short_env, ReactivePolicy(5, 2), 6, p_star=p_star, seed=1, explore="uniform")
+    result = learn(
+        short_env, ReactivePolicy(5, 2), 6, p_star=p_star, seed=1, explore="uniform", gate=0.0
+    )
     assert all(r.exploit is expected for r in result.records)
     if expected:  # pure exploitation: every trial tries the previous θ*
         for prev, rec in zip(result.records, result.records[1:], strict=False):

@@ -7,6 +7,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -21,6 +22,9 @@ SMALL = [
     Series("load-unload", "reactive", policy="reactive", samples=4, horizon=12),
     Series("bandit-ht", "bandit-ht", policy="reactive", floor=0.2, p_star=0.0, samples=10),
 ]
+
+#: the paper's configuration, which a series means unless it says otherwise
+PAPER: dict[str, Any] = {"explore": "uniform", "estimator": "wis", "gate": 0.0}
 
 
 def read(path: Path) -> list[tuple[str, ...]]:
@@ -41,7 +45,7 @@ def test_rows_are_exact_values_of_learn() -> None:
     env = scarce.make("load-unload", horizon=12)
     rng = np.random.default_rng(run_seed(5, SMALL[0], 2))
     policy = scarce.FiniteStateController(5, 2, 2)
-    curve = scarce.learn(env, policy, 4, seed=rng, explore="uniform").curve
+    curve = scarce.learn(env, policy, 4, seed=rng, **PAPER).curve
     assert [r.n for r in rows] == [1, 2, 3, 4]
     np.testing.assert_allclose([r.value for r in rows], curve, rtol=1e-12)
 
@@ -144,8 +148,8 @@ def test_fast_bandit_matches_learn() -> None:
         for seed in range(6):
             for p_star in (0.0, 0.5, 1.0):
                 fast = bandit_curve(model, policy, 40, p_star, np.random.default_rng(seed))
-                slow = scarce.learn(
-                    env, policy, 40, p_star=p_star, seed=seed, explore="uniform"
+                slow = scarce.learn(  # the paper's configuration, as sweeps pin it
+                    env, policy, 40, p_star=p_star, seed=seed, **PAPER
                 ).curve
                 np.testing.assert_allclose(fast, slow, atol=1e-9)
 

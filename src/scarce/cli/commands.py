@@ -183,7 +183,7 @@ def learn_cmd(
         check_policy_fits_data(
             policy, logged, policy_from=f"a {policy.spec} policy on {env_name}", data_from=str(data)
         )
-        start = Proxy(policy, estimator)
+        start = Proxy(policy, config.effective_estimator)
         add_to_proxy(start, logged)
         console.print(f"read {len(logged)} logged trials from {data}", highlight=False)
     if save is not None and not save.parent.exists():
@@ -276,7 +276,7 @@ def learn_cmd(
         "policy": policy.spec,
         "floor": policy.floor,
         "algorithm": algorithm,
-        "estimator": config.effective_estimator,
+        "estimator": estimator if algorithm == "proxy" else config.effective_estimator,
         "p_star": p_star,
         "explore": explore,
         "lcb": lcb,

@@ -114,6 +114,11 @@ class Learner:
         if proxy is not None and proxy.policy != policy:
             raise ValueError("the proxy's policy class differs from the policy being learned")
         routines = self.config.routines(policy)
+        if proxy is not None and self.config.estimator == "auto" and not proxy.store.per_decision:
+            raise ValueError(
+                "estimator='auto' switches to PDWIS on stochastic problems, so a starting "
+                "proxy must keep prefix denominators: make it with Proxy(policy, 'pdwis')"
+            )
         self.pick = pick_sample or routines.pick_sample
         self.add = add_data or routines.add_data
         self.opt = optimize or routines.optimize

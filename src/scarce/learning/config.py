@@ -82,7 +82,7 @@ class LearnConfig:
     """
 
     p_star: float | None = None
-    estimator: EstimatorName | Literal["auto"] = "wis"
+    estimator: EstimatorName | Literal["auto"] = "auto"
     algorithm: str = "proxy"
     restarts: int = 2
     max_iter: int = 60
@@ -94,7 +94,7 @@ class LearnConfig:
     lcb: float = 0.0
     horizon: int | None = None
     exact_every: int = 1
-    gate: float = 0.0
+    gate: float = 1.0
     p_challenge: float = 0.5
     max_trials: int | None = None
 
