@@ -10,7 +10,7 @@ Two measurements, each in one run (ratios, not absolute times, are the point):
   problem, mean ± standard error over ``--seeds`` seeds, with and without the
   cap. Target: the capped mean within the full proxy's standard error.
 
-The learner is the paper's (``explore="uniform"``, p* = 0.5), as in the issue.
+The learner is the paper's (uniform exploration, p* = 0.5, WIS, no gate), as in the issue.
 
     python benchmarks/long_runs.py timing [--trials 5000] [--cap 500] [--full-trials 1000]
     python benchmarks/long_runs.py value [--seeds 20] [--value-trials 1000] [--jobs 2]
@@ -20,13 +20,14 @@ from __future__ import annotations
 
 import argparse
 import time
+from typing import Any
 
 import numpy as np
 from joblib import Parallel, delayed
 
 import scarce
 
-SETTINGS = {"explore": "uniform", "p_star": 0.5}
+SETTINGS: dict[str, Any] = {"explore": "uniform", "p_star": 0.5, "estimator": "wis", "gate": 0.0}
 
 
 def block_times(
