@@ -70,12 +70,13 @@ def timing(args: argparse.Namespace) -> None:
         f = f"{1000 * full[end]:.1f}" if end in full else ""
         c = f"{1000 * capped[end]:.1f}" if end in capped else ""
         print(f"| {end - args.block + 1}–{end} | {f} | {c} |")
-    early, late = 500, args.trials
-    if early in capped and late in capped:
-        ratio = capped[late] / capped[early]
+    early = 500
+    late = [c for end, c in capped.items() if end > args.trials - 1000]
+    if early in capped and late:
+        ratio = float(np.mean(late)) / capped[early]
         print(
-            f"cap {args.cap}: block ending {late} / block ending {early} = {ratio:.2f} "
-            "(target: at most 2)"
+            f"cap {args.cap}: trials {max(args.trials - 999, 1)}–{args.trials} / trials 401–500 = "
+            f"{ratio:.2f} (target: at most 2)"
         )
 
 
