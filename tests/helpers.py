@@ -47,3 +47,24 @@ def add_random_trials(
     for _ in range(k):
         theta = policy.random_params(rng)
         proxy.add(theta, scarce.sample(env, policy, theta, rng))
+
+
+def run_readme_console(marker: str) -> list[str]:
+    """Run the ``$ scarce ...`` lines of the README's console block after ``<!-- marker -->``
+    in the current folder, in order; each must exit 0. Returns their outputs."""
+    import shlex
+    from pathlib import Path
+
+    from typer.testing import CliRunner
+
+    from scarce.cli import app
+
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    block = readme.split(f"<!-- {marker} -->", 1)[1].split("```console", 1)[1]
+    lines = [ln for ln in block.split("```", 1)[0].splitlines() if ln.startswith("$ scarce ")]
+    outputs = []
+    for line in lines:
+        result = CliRunner().invoke(app, shlex.split(line.split("#", 1)[0])[2:])
+        assert result.exit_code == 0, f"{line}\n{result.output}"
+        outputs.append(result.output)
+    return outputs

@@ -10,6 +10,7 @@ import scarce
 from scarce import FiniteStateController, Proxy
 from scarce.logged import from_table, read_experience, write_experience
 from scarce.policies.likelihood import encode, forward
+from tests.helpers import run_readme_console
 
 
 def logged_trials(
@@ -254,23 +255,9 @@ def test_a_well_sampled_estimate_has_no_warning() -> None:
 def test_the_readme_logged_data_commands_run_as_written(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    import shlex
-
-    from typer.testing import CliRunner
-
-    from scarce.cli import app
-
-    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
-    block = readme.split("<!-- logged-data-example -->", 1)[1].split("```console", 1)[1]
-    lines = [ln for ln in block.split("```", 1)[0].splitlines() if ln.startswith("$ scarce ")]
-    assert len(lines) == 6
     monkeypatch.chdir(tmp_path)
-    outputs = []
-    for line in lines:
-        args = shlex.split(line.split("#", 1)[0])[2:]
-        result = CliRunner().invoke(app, args)
-        assert result.exit_code == 0, f"{line}\n{result.output}"
-        outputs.append(result.output)
+    outputs = run_readme_console("logged-data-example")
+    assert len(outputs) == 6
     assert (tmp_path / "logs.csv").exists() and (tmp_path / "logs.policy.json").exists()
     assert "95% bootstrap interval" in outputs[3] and "±" in outputs[3]
     assert "read 200 logged trials" in " ".join(outputs[4].split())

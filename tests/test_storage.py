@@ -19,6 +19,7 @@ import scarce
 from scarce import FiniteStateController
 from scarce.learning import Learner
 from scarce.learning.storage import TrialLog, TruncatedLogWarning, read_events
+from tests.helpers import run_readme_console
 
 CONFIGS: list[dict[str, Any]] = [
     {},
@@ -156,22 +157,9 @@ def test_kill_and_resume_the_cli_gives_the_uninterrupted_log(tmp_path: Path) -> 
 
 
 def test_the_readme_study_example_runs(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    import shlex
-
-    from typer.testing import CliRunner
-
-    from scarce.cli import app
-
-    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
-    block = readme.split("<!-- study-example -->", 1)[1].split("```console", 1)[1]
-    lines = [ln for ln in block.split("```", 1)[0].splitlines() if ln.startswith("$ scarce ")]
-    assert len(lines) == 5
     monkeypatch.chdir(tmp_path)
-    outputs = []
-    for line in lines:
-        result = CliRunner().invoke(app, shlex.split(line.split("#", 1)[0])[2:])
-        assert result.exit_code == 0, f"{line}\n{result.output}"
-        outputs.append(result.output)
+    outputs = run_readme_console("study-example")
+    assert len(outputs) == 5
     assert outputs[1].strip().splitlines()[-1] == "1"
     assert (tmp_path / "study" / "suggestions" / "1.json").exists()
     events = _events(tmp_path / "study" / "trials.jsonl")
