@@ -183,3 +183,19 @@ def test_noise_switch_picks_wis_on_deterministic_returns(
     assert len(auto.records) == 15
     with pytest.raises(ValueError, match=r"unknown estimator 'pd'; choose one of .*auto"):
         LearnConfig(estimator="pd")  # type: ignore[arg-type]
+
+
+def test_offline_learning_is_not_gated(
+    short_env: gym.Env[Any, Any], fsc2: FiniteStateController
+) -> None:
+    """Before any trial θ* is a random start: the first optimisation must adopt its result."""
+    rng = np.random.default_rng(2)
+    proxy = scarce.Proxy(fsc2, "pdwis")
+    for _ in range(20):
+        theta = fsc2.random_params(rng)
+        proxy.add(theta, scarce.sample(short_env, fsc2, theta, rng))
+    gated = scarce.learn(short_env, fsc2, 0, seed=0, proxy=proxy, gate=50.0)
+    learner = scarce.Learner(fsc2, seed=0)  # the same random start θ*
+    assert not np.array_equal(gated.theta, learner.theta_star)
+    plain = scarce.learn(short_env, fsc2, 0, seed=0, proxy=proxy, gate=0.0)
+    assert np.array_equal(gated.theta, plain.theta)

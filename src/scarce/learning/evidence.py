@@ -111,7 +111,10 @@ class EvidenceGate:
     .. math:: \hat V_c - \hat V_* > z\,\sigma\,\sqrt{1/n_c + 1/n_*}.
 
     Otherwise θ* stays and the candidate is kept as :attr:`challenger` (for
-    :class:`ChallengeExplore`). ``z`` = 0 adopts every strict improvement.
+    :class:`ChallengeExplore`). ``z`` = 0 adopts every strict improvement. The
+    optimisation before the run's first trial (``i`` = 0: offline learning on
+    stored or logged trials) always adopts its result — θ* is then only the
+    random starting point.
     """
 
     inner: Optimize
@@ -134,8 +137,8 @@ class EvidenceGate:
         self, proxy: Proxy, theta_star: FloatArray, i: int, rng: np.random.Generator
     ) -> tuple[FloatArray, Estimate]:
         theta, est = self.inner(proxy, theta_star, i, rng)
-        if np.array_equal(theta, theta_star) or not np.all(np.isfinite(theta_star)):
-            return theta, est
+        if i == 0 or np.array_equal(theta, theta_star) or not np.all(np.isfinite(theta_star)):
+            return theta, est  # i = 0: the optimisation before any trial (offline learning)
         star = proxy.evaluate(theta_star)
         exp = proxy.experience
         sigma = trial_noise(proxy.behaviour_thetas, exp.returns, proxy.policy.n_choices)
