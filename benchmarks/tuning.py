@@ -1,0 +1,97 @@
+"""The tuning runs behind learn's defaults (issue 15, part 4), on the *tuning* seed set.
+
+Each run is ``scarce.learn`` with an FSC-2 on one problem, seeded with
+``SeedSequence(k, spawn_key=(7,))`` for k in ``--seeds`` — streams disjoint from
+the race's report set (``benchmarks/race.py --base-seed 1``). Scores are 0 for
+the uniform controller and 1 for the FSC-2 optimum (the race's scales file).
+Prints, per problem and configuration, the mean score after 25, 50 and the
+last trial, how many seeds collapsed (fell below 0.5 after passing 0.9) and
+the seconds per run.
+
+    python benchmarks/tuning.py [--trials 100] [--seeds 8] [--jobs 2]
+        [--problems load-unload,tiger] [--configs auto-gate1,wis]
+
+The defaults (``estimator="auto"``, ``gate=1``) are the configuration with the
+best mean final score over the eight problems in this table (measured with
+``--seeds 8 --trials 100``; load-unload also at 50 trials).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from joblib import Parallel, delayed
+
+import scarce
+from scarce.experiments.race import default_problems
+
+#: Configurations compared (LearnConfig fields); ``coord-wis`` is the default before the gate.
+CONFIGS: dict[str, dict[str, Any]] = {
+    "coord-wis": {"estimator": "wis", "gate": 0.0},
+    "coord-pdwis": {"estimator": "pdwis", "gate": 0.0},
+    "coord-pdwis-rep.3": {"estimator": "pdwis", "gate": 0.0, "p_star": 0.3},
+    "local-pdwis": {"estimator": "pdwis", "gate": 0.0, "explore": "local"},
+    "wis-gate1": {"estimator": "wis", "gate": 1.0},
+    "pdwis-gate1": {"estimator": "pdwis", "gate": 1.0},
+    "pdwis-gate1.5": {"estimator": "pdwis", "gate": 1.5},
+    "pdwis-gate2": {"estimator": "pdwis", "gate": 2.0},
+    "auto-gate1": {"estimator": "auto", "gate": 1.0},
+}
+
+SCALES = Path(__file__).resolve().parents[1] / "docs" / "figures" / "race" / "scales.json"
+
+
+def run(problem: str, options: dict[str, Any], seed: int, trials: int) -> dict[str, Any]:
+    """One learn run: exact value of θ* after every trial, and the seconds it took."""
+    env = scarce.make(problem)
+    policy = scarce.FiniteStateController(env.observation_space.n, env.action_space.n, 2)
+    rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(7,)))
+    t0 = time.perf_counter()
+    result = scarce.learn(env, policy, trials, seed=rng, exact_every=1, **options)
+    return {"values": result.curve.tolist(), "seconds": time.perf_counter() - t0}
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--trials", type=int, default=100)
+    parser.add_argument("--seeds", type=int, default=8)
+    parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument("--problems", default=",".join(p.env for p in default_problems()))
+    parser.add_argument("--configs", default="coord-wis,wis-gate1,pdwis-gate1,auto-gate1")
+    args = parser.parse_args(argv)
+    scales = {k.split("|")[0]: v for k, v in json.loads(SCALES.read_text()).items()}
+    problems, names = args.problems.split(","), args.configs.split(",")
+    unknown = [n for n in names if n not in CONFIGS]
+    if unknown:
+        parser.error(f"unknown configurations {unknown}; choose from {', '.join(CONFIGS)}")
+    jobs = [(p, n, k) for p in problems for n in names for k in range(args.seeds)]
+    out = Parallel(n_jobs=args.jobs)(
+        delayed(run)(p, CONFIGS[n], k, args.trials) for p, n, k in jobs
+    )
+    print(f"tuning seeds SeedSequence(k, spawn_key=(7,)), k = 0..{args.seeds - 1}")
+    print("| problem | configuration | score @25 | @50 | final | collapses | s/run |")
+    print("|---|---|---:|---:|---:|---:|---:|")
+    for p in problems:
+        lo, hi = scales[p][0], scales[p][1]
+        for n in names:
+            runs = [r for (pp, nn, _), r in zip(jobs, out, strict=True) if (pp, nn) == (p, n)]
+            score = (np.array([r["values"] for r in runs]) - lo) / (hi - lo)
+            t = score.shape[1]
+            collapses = sum(
+                any(s[:k].max() >= 0.9 and s[k] < 0.5 for k in range(1, t)) for s in score
+            )
+            at = [score[:, min(k, t) - 1].mean() for k in (25, 50, t)]
+            secs = np.mean([r["seconds"] for r in runs])
+            print(
+                f"| {p} | {n} | {at[0]:.2f} | {at[1]:.2f} | {at[2]:.2f} | {collapses} "
+                f"| {secs:.1f} |"
+            )
+
+
+if __name__ == "__main__":
+    main()
