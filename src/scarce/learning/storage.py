@@ -171,7 +171,11 @@ class TrialLog:
         rng: np.random.Generator,
         metadata: dict[str, Any] | None = None,
     ) -> None:
-        """Write ``study.json`` for a new study (atomically); ``rng`` as yet unused."""
+        """Write ``study.json`` for a new study (atomically).
+
+        ``rng`` is the learner's generator before its first draw: its state is
+        the study's seed.
+        """
         self.folder.mkdir(parents=True, exist_ok=True)
         meta = {
             "format": FORMAT,
@@ -188,7 +192,7 @@ class TrialLog:
         self, policy: FiniteStateController, config: LearnConfig, rng: np.random.Generator
     ) -> None:
         """Raise ValueError unless the study was made with this policy, config and generator
-        (``rng`` as yet unused)."""
+        (``rng`` before its first draw, as for :meth:`create`)."""
         meta = self.read_meta()
         wrong = []
         if policy_from_dict(meta["policy"]) != policy:
