@@ -360,6 +360,11 @@ def test_the_package_face_has_the_strategies_and_learn_is_the_function() -> None
 
     assert callable(scarce.learn) and scarce.learn is scarce.learning.learn
     assert scarce.learning.FullOptimizer is FullOptimizer
+    # the routines and their wrappers are on the package face too (types and helpers need not be)
+    interfaces = {"AddData", "LearnOptions", "Optimize", "PickSample", "Routines", "Stateful"}
+    helpers = {"first_near_max", "is_one_dimensional"}
+    missing = set(scarce.learning.__all__) - set(scarce.__all__) - interfaces - helpers
+    assert not missing, f"on scarce.learning but not on scarce: {sorted(missing)}"
 
 
 def test_learn_options_list_every_config_field() -> None:
