@@ -14,12 +14,15 @@ The learner is the paper's (uniform exploration, p* = 0.5, WIS, no gate), as in 
 
     python benchmarks/long_runs.py timing [--trials 5000] [--cap 500] [--full-trials 1000]
     python benchmarks/long_runs.py value [--seeds 20] [--value-trials 1000] [--jobs 2]
+        [--rule share|weight] [--out DIR]
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import time
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -49,15 +52,32 @@ def block_times(
     return out
 
 
-def final_value(problem: str, trials: int, cap: int | None, seed: int) -> float:
-    """Exact value of θ* after ``trials`` trials (seed ``seed``)."""
+def final_value(
+    problem: str, trials: int, cap: int | None, seed: int, rule: str = "share"
+) -> float:
+    """Exact value of θ* after ``trials`` trials (seed ``seed``; ``rule`` of KeepRelevant)."""
     env = scarce.make(problem)
     policy = scarce.FiniteStateController(env.observation_space.n, env.action_space.n, 2)
+    keep = None if cap is None else scarce.KeepRelevant(cap, rule=rule)  # type: ignore[arg-type]
     result = scarce.learn(
-        env, policy, trials, seed=seed, max_trials=cap, exact_every=trials, **SETTINGS
+        env, policy, trials, seed=seed, add_data=keep, exact_every=trials, **SETTINGS
     )
     assert result.exact_value is not None
     return result.exact_value
+
+
+def cached_value(
+    out: Path | None, problem: str, trials: int, cap: int | None, seed: int, rule: str
+) -> float:
+    """:func:`final_value`, read from / written to ``out`` (one JSON file per run) if given."""
+    name = f"{problem}-{trials}-{'full' if cap is None else f'{rule}{cap}'}-{seed}.json"
+    if out is not None and (out / name).exists():
+        return float(json.loads((out / name).read_text())["value"])
+    v = final_value(problem, trials, cap, seed, rule)
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+        (out / name).write_text(json.dumps({"value": v}))
+    return v
 
 
 def timing(args: argparse.Namespace) -> None:
@@ -82,22 +102,31 @@ def timing(args: argparse.Namespace) -> None:
 
 def value(args: argparse.Namespace) -> None:
     seeds = range(args.base_seed, args.base_seed + args.seeds)
-    print(f"exact value after {args.value_trials} trials, seeds {seeds.start}–{seeds.stop - 1}")
-    print(f"| problem | full proxy | cap {args.cap} | difference / se(full) |")
-    print("|---|---:|---:|---:|")
+    print(
+        f"exact value after {args.value_trials} trials, seeds {seeds.start}–{seeds.stop - 1}, "
+        f"rule {args.rule!r}"
+    )
+    print(
+        f"| problem | full proxy | cap {args.cap} | difference / se(full) "
+        "| paired difference ± se |"
+    )
+    print("|---|---:|---:|---:|---:|")
     for problem in args.problems.split(","):
         jobs = [(cap, s) for cap in (None, args.cap) for s in seeds]
         values = Parallel(n_jobs=args.jobs)(
-            delayed(final_value)(problem, args.value_trials, cap, s) for cap, s in jobs
+            delayed(cached_value)(args.out, problem, args.value_trials, cap, s, args.rule)
+            for cap, s in jobs
         )
         full = np.array(values[: args.seeds])
         capped = np.array(values[args.seeds :])
         se = full.std(ddof=1) / np.sqrt(len(full))
         se_c = capped.std(ddof=1) / np.sqrt(len(capped))
         diff = (capped.mean() - full.mean()) / se if se > 0 else float("nan")
+        paired = capped - full
+        se_p = paired.std(ddof=1) / np.sqrt(len(paired))
         print(
             f"| {problem} | {full.mean():.3f} ± {se:.3f} | {capped.mean():.3f} ± {se_c:.3f} "
-            f"| {diff:+.2f} |"
+            f"| {diff:+.2f} | {paired.mean():+.3f} ± {se_p:.3f} |"
         )
 
 
@@ -114,6 +143,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--base-seed", type=int, default=100)
     parser.add_argument("--value-trials", type=int, default=1000)
     parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument("--rule", choices=("share", "weight"), default="share")
+    parser.add_argument("--out", type=Path, default=None, help="cache one JSON per run here")
     args = parser.parse_args(argv)
     (timing if args.what == "timing" else value)(args)
 

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Literal
 
 import gymnasium as gym
 import numpy as np
@@ -43,17 +43,23 @@ def test_the_store_is_cut_back_to_the_cap_in_batches(
     assert max(sizes) == 12 and sizes[:12] == list(range(1, 13)) and sizes[12] == 8
 
 
+@pytest.mark.parametrize("rule", ["share", "weight"])
 def test_the_cut_keeps_the_most_relevant_and_a_valid_mixture(
-    fsc2: FiniteStateController,
+    fsc2: FiniteStateController, rule: Literal["share", "weight"]
 ) -> None:
     env = scarce.make("load-unload", horizon=6)
-    keep = KeepRelevant(cap=10, slack=0.2, recent=4)
+    keep = KeepRelevant(cap=10, slack=0.2, recent=4, rule=rule)
     after, thetas = _fill(keep, env, fsc2, 13)  # the 13th trial triggers the cut
     assert len(after) == 10
-    # naive relevance on the 13 trials: max log weight under the last 4 policies
+    # naive relevance on the 13 trials, under the last 4 policies: the largest share of a
+    # policy's summed weight ("share") or the largest log weight ("weight")
     full, _ = _fill(KeepRelevant(cap=10**6), env, fsc2, 13)
     recent = full.behaviour_thetas[-4:]
-    relevance = np.max([full.log_weights(t) for t in recent], axis=0)
+    relevance = np.full(13, -np.inf)
+    for t in recent:
+        w = np.exp(full.log_weights(t))
+        r = w / w.sum() if rule == "share" else w
+        relevance = np.maximum(relevance, np.log(r))
     relevance[-1] = np.inf
     kept = np.sort(np.argsort(-relevance, kind="stable")[:10])
     assert np.array_equal(after.behaviour_thetas, full.behaviour_thetas[kept])
@@ -75,6 +81,8 @@ def test_learning_with_a_cap_and_bad_caps(
         LearnConfig(max_trials=0)
     with pytest.raises(ValueError, match="slack must be"):
         KeepRelevant(cap=5, slack=0.0)
+    with pytest.raises(ValueError, match="rule must be 'share' or 'weight', got 'newest'"):
+        KeepRelevant(cap=5, rule="newest")  # type: ignore[arg-type]
 
 
 def test_logged_trials_are_not_dropped(fsc2: FiniteStateController) -> None:

@@ -10,8 +10,10 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Literal
 
 import numpy as np
+from scipy.special import logsumexp
 
 from scarce._types import FloatArray
 from scarce._validate import check_positive, check_positive_int
@@ -42,10 +44,14 @@ class KeepRelevant:
     r"""``add_data`` with a cap: forget the trials that weigh least under recent policies (§6).
 
     Every trial is stored; when more than ``cap × (1 + slack)`` are held, the
-    store is cut back to ``cap``. A trial's relevance is its largest log
-    importance weight :math:`\log\Phi(h_i|\theta) - \log\Phi'_i` under the
+    store is cut back to ``cap``. A trial's relevance is how much one of the
     last ``recent`` distinct policies tried (θ* and the trials near it — the
-    policies the optimiser is about to compare); the least relevant go, the
+    policies the optimiser is about to compare) rests on it: ``rule="weight"``
+    (default) ranks by the largest log weight :math:`\max_k \log
+    w_i(\theta_k)`, so the policy with the largest weights decides;
+    ``rule="share"`` by the largest share of a policy's summed weight,
+    :math:`\max_k w_i(\theta_k) / \sum_j w_j(\theta_k)`, so every recent
+    policy keeps the trials its estimate rests on. The least relevant go, the
     newest trial always stays. The kept trials are re-stored, so the mixture
     denominator is over the behaviour policies of exactly the trials kept and
     the estimators stay what they were, on fewer trials. Cutting in batches
@@ -58,12 +64,15 @@ class KeepRelevant:
     cap: int
     slack: float = 0.25
     recent: int = 20
+    rule: Literal["share", "weight"] = "weight"
     _recent: list[FloatArray] = field(default_factory=list, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         check_positive_int("cap", self.cap)
         check_positive_int("recent", self.recent)
         check_positive("slack", self.slack)
+        if self.rule not in ("share", "weight"):
+            raise ValueError(f"rule must be 'share' or 'weight', got {self.rule!r}")
 
     def reset(self) -> None:
         """Forget the recent policies (a new run starts)."""
@@ -79,7 +88,10 @@ class KeepRelevant:
         thetas = proxy.behaviour_thetas
         if not np.all(np.isfinite(thetas)):
             raise ValueError("KeepRelevant cannot drop logged trials; keep them all (keep_all)")
-        relevance = np.max([proxy.log_weights(t) for t in self._recent], axis=0)
+        logw = np.array([proxy.log_weights(t) for t in self._recent])  # (K, N)
+        if self.rule == "share":
+            logw = logw - logsumexp(logw, axis=1, keepdims=True)
+        relevance = logw.max(axis=0)
         relevance[-1] = np.inf  # the newest trial stays
         keep = np.sort(np.argsort(-relevance, kind="stable")[: self.cap])
         fresh = Proxy(proxy.policy, "pdwis" if proxy.store.per_decision else proxy.estimator)
