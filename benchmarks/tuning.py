@@ -21,6 +21,7 @@ from __future__ import annotations
 import argparse
 import json
 import time
+import zlib
 from pathlib import Path
 from typing import Any
 
@@ -41,18 +42,56 @@ CONFIGS: dict[str, dict[str, Any]] = {
     "pdwis-gate1.5": {"estimator": "pdwis", "gate": 1.5},
     "pdwis-gate2": {"estimator": "pdwis", "gate": 2.0},
     "auto-gate1": {"estimator": "auto", "gate": 1.0},
+    "auto-gate1-lcb.5": {"estimator": "auto", "gate": 1.0, "lcb": 0.5},
+    "auto-gate1-lcb1": {"estimator": "auto", "gate": 1.0, "lcb": 1.0},
+    "auto-gate1-lcb2": {"estimator": "auto", "gate": 1.0, "lcb": 2.0},
+    "floor-gate1": {"estimator": "pdwis-floor", "gate": 1.0},
+    "autofloor-gate1": {"estimator": "auto", "gate": 1.0, "noisy": "pdwis-floor"},
 }
 
 SCALES = Path(__file__).resolve().parents[1] / "docs" / "figures" / "race" / "scales.json"
 
 
-def run(problem: str, options: dict[str, Any], seed: int, trials: int) -> dict[str, Any]:
-    """One learn run: exact value of θ* after every trial, and the seconds it took."""
+def run(
+    problem: str, options: dict[str, Any], seed: int, trials: int, cache: Path | None = None
+) -> dict[str, Any]:
+    """One learn run: exact value of θ* after every trial, and the seconds it took.
+
+    With ``cache``, the run is read from (or written to) one JSON file there.
+    """
+    tag = json.dumps(options, sort_keys=True)
+    name = f"{problem}-{seed}-{trials}-{zlib.crc32(tag.encode()):08x}.json"
+    if cache is not None and (cache / name).exists():
+        return dict(json.loads((cache / name).read_text()))
+    out = _run(problem, options, seed, trials)
+    if cache is not None:
+        cache.mkdir(parents=True, exist_ok=True)
+        (cache / name).write_text(json.dumps({**out, "options": tag}))
+    return out
+
+
+def _run(problem: str, options: dict[str, Any], seed: int, trials: int) -> dict[str, Any]:
     env = scarce.make(problem)
     policy = scarce.FiniteStateController(env.observation_space.n, env.action_space.n, 2)
     rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(7,)))
     t0 = time.perf_counter()
-    result = scarce.learn(env, policy, trials, seed=rng, exact_every=1, **options)
+    options = dict(options)
+    noisy = options.pop("noisy", None)
+    config = scarce.LearnConfig(exact_every=1, **options)
+    routines = config.routines(policy)
+    if noisy is not None:  # estimator="auto" with another per-decision estimator when noisy
+        assert isinstance(routines.optimize, scarce.NoiseSwitch)
+        routines.optimize.noisy = noisy
+    result = scarce.learn(
+        env,
+        policy,
+        trials,
+        config,
+        seed=rng,
+        pick_sample=routines.pick_sample,
+        add_data=routines.add_data,
+        optimize=routines.optimize,
+    )
     return {"values": result.curve.tolist(), "seconds": time.perf_counter() - t0}
 
 
@@ -63,6 +102,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--problems", default=",".join(p.env for p in default_problems()))
     parser.add_argument("--configs", default="coord-wis,wis-gate1,pdwis-gate1,auto-gate1")
+    parser.add_argument("--cache", type=Path, default=None, help="one JSON file per run here")
     args = parser.parse_args(argv)
     scales = {k.split("|")[0]: v for k, v in json.loads(SCALES.read_text()).items()}
     problems, names = args.problems.split(","), args.configs.split(",")
@@ -71,7 +111,7 @@ def main(argv: list[str] | None = None) -> None:
         parser.error(f"unknown configurations {unknown}; choose from {', '.join(CONFIGS)}")
     jobs = [(p, n, k) for p in problems for n in names for k in range(args.seeds)]
     out = Parallel(n_jobs=args.jobs)(
-        delayed(run)(p, CONFIGS[n], k, args.trials) for p, n, k in jobs
+        delayed(run)(p, CONFIGS[n], k, args.trials, args.cache) for p, n, k in jobs
     )
     print(f"tuning seeds SeedSequence(k, spawn_key=(7,)), k = 0..{args.seeds - 1}")
     print("| problem | configuration | score @25 | @50 | final | collapses | s/run |")

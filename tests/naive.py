@@ -105,6 +105,10 @@ def naive_evaluate(
         if estimator == "pdis":
             value += float(r @ w) / n
             grad += r @ dw / n
+        elif estimator == "pdwis-floor" and w.sum() < n:  # the floor: PDIS around the mean
+            base = float(r.mean())
+            value += base + float((r - base) @ w) / n
+            grad += (r - base) @ dw / n
         else:
             v_t = float(r @ w) / w.sum()
             value += v_t

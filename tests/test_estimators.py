@@ -80,7 +80,8 @@ def test_bad_input(args: tuple[np.ndarray, np.ndarray], message: str) -> None:
 
 def test_unknown_estimator_name() -> None:
     with pytest.raises(
-        ValueError, match=r"unknown estimator 'ips'; choose one of is, wis, pdis, pdwis"
+        ValueError,
+        match=r"unknown estimator 'ips'; choose one of is, wis, pdis, pdwis, pdwis-floor$",
     ):
         est.estimate("ips", np.zeros(2), np.zeros(2))
 
@@ -98,3 +99,23 @@ def test_compiled_full_history_path_equals_the_reference(name: str) -> None:
     assert out.ess == pytest.approx(ref.ess, rel=1e-12)
     lw = loglik - log_den
     assert log_mean == pytest.approx(np.log(np.mean(np.exp(lw - lw.max()))) + lw.max())
+
+
+def test_floored_per_decision_formula() -> None:
+    rng = np.random.default_rng(0)
+    lw = np.cumsum(rng.normal(0.0, 1.0, size=(6, 4)), axis=1)
+    r = rng.normal(size=(6, 4))
+    w = np.exp(lw)
+    out = est.floored_per_decision_importance_sampling(lw, r)
+    total = w.sum(0)
+    assert total.min() < 6 < total.max()  # both kinds of step
+    base = r.mean(0)
+    expected = np.where(total < 6, base + ((r - base) * w).sum(0) / 6, (w * r).sum(0) / total)
+    assert out.value == pytest.approx(expected.sum(), rel=1e-12)
+    # weights that sum to at least N everywhere: PDWIS exactly
+    big = lw - lw.max(axis=0) + np.log(6.0) + 1.0
+    plain = est.weighted_per_decision_importance_sampling(big, r)
+    assert est.floored_per_decision_importance_sampling(big, r).value == pytest.approx(plain.value)
+    # no weight at all: the mean stored reward of every step
+    none = est.floored_per_decision_importance_sampling(np.full((6, 4), -np.inf), r)
+    assert none.value == pytest.approx(r.mean(0).sum())

@@ -371,6 +371,9 @@ def test_learn_options_list_every_config_field() -> None:
     from scarce.learning.config import CONFIG_FIELDS, LearnOptions
 
     assert set(LearnOptions.__annotations__) == set(CONFIG_FIELDS)
+    doc = scarce.iter_learn.__doc__ or ""
+    unnamed = [f for f in CONFIG_FIELDS if f"``{f}``" not in doc]
+    assert not unnamed, f"iter_learn's docstring does not name {unnamed}"
 
 
 def test_config_or_keywords_give_the_same_run_and_typos_fail(short_env: gym.Env[Any, Any]) -> None:

@@ -40,7 +40,7 @@ POLICIES = [
 
 
 @pytest.mark.parametrize("policy", POLICIES, ids=lambda p: f"{p.spec}-{p.memory}-{p.floor}")
-@pytest.mark.parametrize("estimator", ["is", "wis", "pdis", "pdwis"])
+@pytest.mark.parametrize("estimator", ["is", "wis", "pdis", "pdwis", "pdwis-floor"])
 def test_evaluate_matches_the_papers_naive_routine(
     policy: FiniteStateController, estimator: str
 ) -> None:
@@ -74,7 +74,7 @@ def test_rewarding_data_is_checked_too() -> None:
     np.testing.assert_allclose([est.value, *est.gradient], [value, *grad], rtol=1e-9)
 
 
-@pytest.mark.parametrize("estimator", ["is", "wis", "pdis", "pdwis"])
+@pytest.mark.parametrize("estimator", ["is", "wis", "pdis", "pdwis", "pdwis-floor"])
 @pytest.mark.parametrize(
     "policy",
     [
@@ -431,7 +431,7 @@ def test_lcb_is_rejected_where_it_is_undefined() -> None:
         proxy.evaluate(thetas[0], lcb=-1.0)
 
 
-@pytest.mark.parametrize("estimator", ["pdis", "pdwis"])
+@pytest.mark.parametrize("estimator", ["pdis", "pdwis", "pdwis-floor"])
 @pytest.mark.parametrize("lam", [0.0, 1.5])
 def test_per_decision_lower_bound_gradient_matches_finite_differences(
     estimator: str, lam: float
@@ -473,3 +473,45 @@ def test_per_decision_standard_error_tracks_the_spread_of_repeated_estimates() -
         ses.append(est.se)
     spread = float(np.std(values, ddof=1))
     assert 0.5 * spread < float(np.mean(ses)) < 2.0 * spread
+
+
+@pytest.mark.parametrize(
+    "policy",
+    [ReactivePolicy(3, 3, floor=0.05), FiniteStateController(3, 3, 2, floor=0.05)],
+    ids=["reactive", "fsc2"],
+)
+def test_floored_pdwis_matches_the_naive_routine_on_both_kinds_of_step(
+    policy: FiniteStateController,
+) -> None:
+    # tiger: a reward at every step. The target is far from the behaviour policies, so some
+    # steps' weights sum below N (the floor: PDIS around the step's mean reward) and some above
+    thetas, exp = make_data(policy, 5, 2, 5, seed=8, env_name="tiger")
+    data = [(th, ep.ret, ep) for th, ep in zip(thetas, exp, strict=True)]
+    floored, plain = Proxy(policy, "pdwis-floor"), Proxy(policy, "pdwis")
+    for proxy in (floored, plain):
+        proxy.extend(np.array(thetas), exp)
+    target = policy.random_params(np.random.default_rng(1))
+    n = len(thetas)
+    prefix = log_likelihood_matrix(policy, target[None], encode(policy, exp), prefix=True)[:, 0]
+    sums = np.exp(prefix - floored.log_denominators_prefix).sum(axis=0)  # (T,)
+    assert sums.min() < n < sums.max(), sums  # both branches are exercised
+    est = floored.evaluate(target)
+    value, grad = naive_evaluate(policy, data, target, "pdwis-floor")
+    np.testing.assert_allclose(est.value, value, rtol=1e-9)
+    np.testing.assert_allclose(est.gradient, grad, rtol=1e-8, atol=1e-10 * np.abs(grad).max())
+    assert abs(est.value - plain.value(target)) > 1e-6  # the floor changed the estimate
+    # the lower bound's gradient on the same mixed steps, against finite differences
+    lam = 1.5
+
+    def bound(x: np.ndarray) -> float:
+        e = floored.evaluate(x, gradient=False)
+        return e.value - lam * e.se
+
+    if isinstance(policy, ReactivePolicy):
+        return  # reactive policies have no per-decision standard error
+    h = 1e-5
+    fd = np.array(
+        [(bound(target + h * e) - bound(target - h * e)) / (2 * h) for e in np.eye(policy.n_params)]
+    )
+    g = floored.evaluate(target, lcb=lam).gradient
+    np.testing.assert_allclose(g, fd, rtol=1e-5, atol=1e-7 * np.abs(fd).max())

@@ -13,6 +13,13 @@ log weight before exponentiating.
   :math:`\sum_i w_i (R_i - \hat V)\nabla\ell_i / \sum_i w_i` (paper Table ``evaluate``).
 * PDIS: :math:`\hat V = \frac1N \sum_i \sum_t \gamma^t r_{i,t} w_{i,t}` with prefix weights.
 * PDWIS: :math:`\hat V = \sum_t \sum_i \gamma^t r_{i,t} w_{i,t} / \sum_i w_{i,t}`.
+* PDWIS-floor: PDWIS with each step's normaliser at least N and the missing
+  mass at the stored trials' mean reward of that step,
+  :math:`\hat V = \sum_t \bar r_t + \sum_i w_{i,t}(\gamma^t r_{i,t} - \bar r_t)
+  / \max(\sum_i w_{i,t}, N)`. PDWIS trusts a step whose weights are all
+  tiny as fully as a well-supported one, so an optimiser finds policies
+  whose late steps rest on one lucky trial; the floor makes such a step
+  fall back to the data's average.
 * ESS: :math:`(\sum w)^2 / \sum w^2`.
 """
 
@@ -33,6 +40,7 @@ __all__ = [
     "EstimatorOutput",
     "effective_sample_size",
     "estimate",
+    "floored_per_decision_importance_sampling",
     "importance_sampling",
     "log_mixture_denominator",
     "per_decision_importance_sampling",
@@ -43,16 +51,18 @@ __all__ = [
 ]
 
 #: The estimators by name (see :data:`SPECS`).
-EstimatorName = Literal["is", "wis", "pdis", "pdwis"]
+EstimatorName = Literal["is", "wis", "pdis", "pdwis", "pdwis-floor"]
 
 
 class EstimatorSpec(NamedTuple):
     """What an estimator is: its ``name``, whether it normalises its weights
-    (``weighted``) and whether it weights each reward by its prefix (``per_decision``)."""
+    (``weighted``), whether it weights each reward by its prefix (``per_decision``)
+    and whether a step's normaliser is floored at N (``floor``)."""
 
     name: EstimatorName
     weighted: bool
     per_decision: bool
+    floor: bool = False
 
 
 #: Every estimator by name: the one place that says what each is.
@@ -61,6 +71,7 @@ SPECS: dict[str, EstimatorSpec] = {
     "wis": EstimatorSpec("wis", weighted=True, per_decision=False),
     "pdis": EstimatorSpec("pdis", weighted=False, per_decision=True),
     "pdwis": EstimatorSpec("pdwis", weighted=True, per_decision=True),
+    "pdwis-floor": EstimatorSpec("pdwis-floor", weighted=True, per_decision=True, floor=True),
 }
 ESTIMATORS: tuple[str, ...] = tuple(SPECS)
 PER_DECISION: frozenset[str] = frozenset(k for k, s in SPECS.items() if s.per_decision)
@@ -219,6 +230,33 @@ def weighted_per_decision_importance_sampling(
     return EstimatorOutput(float(v_t.sum()), coef, effective_sample_size(lw[:, -1]))
 
 
+def floored_per_decision_importance_sampling(
+    log_w_prefix: ArrayLike, rewards: ArrayLike
+) -> EstimatorOutput:
+    r"""PDWIS-floor: :math:`\sum_t \bar r_t + \sum_i w_{i,t}(\tilde r_{i,t} - \bar r_t) / D_t`.
+
+    :math:`D_t = \max(\sum_i w_{i,t}, N)`, :math:`\bar r_t` the mean of
+    ``rewards[:, t]``: PDWIS on the steps the weights support (their sum
+    reaches N, its expectation under the mixture), PDIS with the baseline
+    :math:`\bar r_t` on the others. Shapes as in :func:`per_decision_importance_sampling`.
+    """
+    lw, r = _check(log_w_prefix, rewards, 2)
+    n, t = lw.shape
+    if n == 0 or t == 0:
+        return EstimatorOutput(0.0, np.zeros((n, t)), float(n))
+    w, top = _shifted(lw, axis=0)  # w = exp(lw - top) with top per step
+    total = w.sum(axis=0, keepdims=True)
+    with np.errstate(over="ignore"):
+        cap = np.where(np.isfinite(top), n * np.exp(-top), np.inf)
+    low = total < cap
+    den = np.where(low, cap, total)
+    p = np.divide(w, den, out=np.zeros_like(w), where=(den > 0) & np.isfinite(den))
+    base = r.mean(axis=0, keepdims=True)
+    v_t = base + (p * (r - base)).sum(axis=0, keepdims=True)
+    coef = p * (r - np.where(low, base, v_t))
+    return EstimatorOutput(float(v_t.sum()), coef, effective_sample_size(lw[:, -1]))
+
+
 @njit(cache=True)
 def full_history_kernel(loglik, log_den, returns, weighted, lam, coef):  # type: ignore[no-untyped-def]
     r"""One pass for IS/WIS: ``(value, ess, log mean weight, se)``; fills ``coef``.
@@ -331,11 +369,12 @@ def full_history_estimate(
 
 
 def estimate(name: str, log_w: ArrayLike, returns_or_rewards: ArrayLike) -> EstimatorOutput:
-    """Dispatch by estimator name (``is``, ``wis``, ``pdis``, ``pdwis``)."""
+    """Dispatch by estimator name (``is``, ``wis``, ``pdis``, ``pdwis``, ``pdwis-floor``)."""
     fn = {
         "is": importance_sampling,
         "wis": weighted_importance_sampling,
         "pdis": per_decision_importance_sampling,
         "pdwis": weighted_per_decision_importance_sampling,
+        "pdwis-floor": floored_per_decision_importance_sampling,
     }[check_estimator(name)]
     return fn(log_w, returns_or_rewards)

@@ -64,8 +64,9 @@ class Proxy:
         The policy class whose parameters are evaluated (and which produced
         the trials: behaviour parameters are in the same space).
     estimator:
-        ``"wis"`` (default, the paper's), ``"is"``, ``"pdis"`` or ``"pdwis"``
-        (per-decision: prefix likelihoods with per-prefix mixture denominators).
+        ``"wis"`` (default, the paper's), ``"is"``, ``"pdis"``, ``"pdwis"`` or
+        ``"pdwis-floor"`` (per-decision: prefix likelihoods with per-prefix
+        mixture denominators; see :mod:`scarce.estimators`).
 
     The trials live in a :class:`~scarce.trials.TrialStore` (``proxy.store``).
     """
@@ -88,7 +89,7 @@ class Proxy:
         if new.per_decision and not self._store.per_decision:
             raise ValueError(
                 f"this proxy keeps no prefix denominators, so it cannot use {estimator!r}; "
-                "make it with a per-decision estimator (pdis or pdwis)"
+                "make it with a per-decision estimator (pdis, pdwis or pdwis-floor)"
             )
         self.spec, self.estimator = new, new.name
 
@@ -244,6 +245,7 @@ class Proxy:
                 grad,
                 ess_steps,
                 work,
+                support_floor=self.spec.floor,
             )
             g = grad if gradient else np.zeros(0)
             return Estimate(value, g, ess, len(self), log_mean, se, ess_steps)

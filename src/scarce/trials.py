@@ -456,7 +456,7 @@ class TrialStore:
     def log_denominators_prefix(self) -> FloatArray:
         """Per-prefix mixture denominators, shape ``(N, T)`` (``per_decision`` stores only)."""
         if not self._per_decision:
-            raise AttributeError("prefix denominators are kept only for 'pdis' and 'pdwis'")
+            raise AttributeError("prefix denominators are kept only for per-decision estimators")
         den = self._log_sum_prefix.view() - np.log(max(self._n_mix, 1))
         if self._n_fixed:
             fixed = self._fixed_den_prefix.view()

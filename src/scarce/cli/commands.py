@@ -87,7 +87,7 @@ def learn_cmd(
         None, "--p-star", help="Probability of trying θ* (0..1; default: the strategy's)."
     ),
     estimator: str = typer.Option(
-        LearnConfig.estimator, "--estimator", help="is, wis, pdis, pdwis or auto."
+        LearnConfig.estimator, "--estimator", help=f"{', '.join(LEARN_ESTIMATORS)}."
     ),
     algorithm: str = typer.Option(
         "proxy", "--algorithm", help="proxy, reinforce or reinforce-explore."
@@ -388,7 +388,7 @@ def optimum_cmd(
 def evaluate_cmd(
     policy_file: Path = typer.Argument(..., metavar="POLICY.json", help="A saved policy."),
     data: Path = typer.Option(..., "--data", help="Logged trials (.csv or .parquet)."),
-    estimator: str = typer.Option("wis", "--estimator", help="is, wis, pdis or pdwis."),
+    estimator: str = typer.Option("wis", "--estimator", help=f"{', '.join(ESTIMATORS)}."),
     bootstrap: int = typer.Option(200, "--bootstrap", help="Bootstrap resamples (0: none)."),
     discount: float = typer.Option(1.0, "--discount", help="Discount of the returns."),
     seed: int = typer.Option(0, "--seed", help="Seed of the bootstrap."),

@@ -42,7 +42,7 @@ def new_cmd(
     discount: float | None = typer.Option(None, "--discount", help="Discount (default 1)."),
     policy_spec: str = typer.Option("fsc:2", "--policy", help="reactive or fsc:M."),
     estimator: str = typer.Option(
-        LearnConfig.estimator, "--estimator", help="is, wis, pdis, pdwis or auto."
+        LearnConfig.estimator, "--estimator", help=f"{', '.join(LEARN_ESTIMATORS)}."
     ),
     explore: str = typer.Option(DEFAULT_EXPLORE, "--explore", help="pick_sample strategy."),
     p_star: float | None = typer.Option(None, "--p-star", help="Probability of trying θ*."),

@@ -272,7 +272,8 @@ def iter_learn(
         A :class:`~scarce.learning.LearnConfig`, or its fields as keywords
         (``p_star``, ``estimator``, ``algorithm``, ``restarts``, ``max_iter``,
         ``tol``, ``lr``, ``baseline``, ``explore``, ``explore_scale``, ``lcb``,
-        ``horizon``, ``exact_every``; see :class:`~scarce.learning.LearnConfig`).
+        ``horizon``, ``exact_every``, ``gate``, ``p_challenge``, ``max_trials``;
+        see :class:`~scarce.learning.LearnConfig`).
         An unknown keyword is a ``TypeError``.
     seed:
         Seed or generator; everything random is drawn from it.

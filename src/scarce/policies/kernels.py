@@ -651,7 +651,7 @@ def marginal_objective(
 
 
 @njit(cache=True)
-def _pd_estimate(pre, hid, log_den, rew, weighted, lam, w, coef, ess_t):  # type: ignore[no-untyped-def]
+def _pd_estimate(pre, hid, log_den, rew, weighted, floor, lam, w, coef, ess_t):  # type: ignore[no-untyped-def]
     r"""PDIS/PDWIS from prefix log-likelihoods ``pre`` (U, T) of the distinct histories.
 
     Returns ``(value, ess, log_mean, se)``; fills ``coef[i, t]`` =
@@ -667,6 +667,13 @@ def _pd_estimate(pre, hid, log_den, rew, weighted, lam, w, coef, ess_t):  # type
     last step's effective sample size and :math:`\sigma_0^2` the spread of the
     stored returns: as for WIS, an estimate resting on one trajectory is not
     given a zero error.
+
+    ``floor`` (weighted only): each step's normaliser is
+    :math:`D_t = \max(\sum_i w_{i,t}, N)` and the missing mass
+    :math:`N - \sum_i w_{i,t}` takes the stored trials' mean reward
+    :math:`\bar r_t` at that step, :math:`\hat v_t = \bar r_t + \sum_i
+    w_{i,t}(\tilde r_{i,t} - \bar r_t) / D_t`: PDWIS where the step is
+    supported, PDIS with the baseline :math:`\bar r_t` where it is not.
     """
     n, t_max = log_den.shape
     top_t = np.full(t_max, -np.inf)
@@ -689,7 +696,13 @@ def _pd_estimate(pre, hid, log_den, rew, weighted, lam, w, coef, ess_t):  # type
     if top_all == -np.inf or t_max == 0:
         coef[:] = 0.0
         ess_t[:] = 0.0
-        return 0.0, 0.0, -np.inf, np.inf
+        value = 0.0
+        if weighted and floor:  # no support anywhere: every step is the baseline
+            for i in range(n):
+                for t in range(t_max):
+                    value += rew[i, t]
+            value /= max(n, 1)
+        return value, 0.0, -np.inf, np.inf
     last = t_max - 1
     last_top = top_t[last]
     if not weighted:
@@ -713,6 +726,19 @@ def _pd_estimate(pre, hid, log_den, rew, weighted, lam, w, coef, ess_t):  # type
         y[i] = acc
     for t in range(t_max):
         ess_t[t] = s_t[t] * s_t[t] / s2_t[t] if s2_t[t] > 0.0 else 0.0
+    base_t = np.zeros(t_max)  # the floor's baseline: the mean stored reward of each step
+    low_t = np.zeros(t_max, dtype=np.bool_)  # steps whose normaliser is the floor N
+    den_t = s_t.copy()  # each step's normaliser (shifted units)
+    if weighted and floor:
+        for i in range(n):
+            for t in range(t_max):
+                base_t[t] += rew[i, t]
+        for t in range(t_max):
+            base_t[t] /= n
+            cap = n * np.exp(-top_t[t]) if top_t[t] > -np.inf else np.inf
+            if s_t[t] < cap:
+                low_t[t] = True
+                den_t[t] = cap
     ess = ess_t[last]
     log_mean = top_t[last] + np.log(s_t[last] / n) if s_t[last] > 0.0 else -np.inf
     if last_top == -np.inf:
@@ -731,18 +757,26 @@ def _pd_estimate(pre, hid, log_den, rew, weighted, lam, w, coef, ess_t):  # type
     inv_s = np.zeros(t_max)
     value = 0.0
     if weighted:
+        ctr_t = np.zeros(t_max)  # the coefficients' centre: v_t, or the baseline on low steps
         for t in range(t_max):
-            inv_s[t] = 1.0 / s_t[t] if s_t[t] > 0.0 else 0.0
-            v_t[t] = num_t[t] * inv_s[t]
+            inv_s[t] = 1.0 / den_t[t] if 0.0 < den_t[t] < np.inf else 0.0
+            if low_t[t]:
+                v_t[t] = base_t[t] + (num_t[t] - base_t[t] * s_t[t]) * inv_s[t]
+                ctr_t[t] = base_t[t]
+            else:
+                v_t[t] = num_t[t] * inv_s[t]
+                ctr_t[t] = v_t[t]
             value += v_t[t]
         for i in range(n):  # C: normalised weights, influences, coefficients
             acc = 0.0
             for t in range(t_max):
                 p = w[i, t] * inv_s[t]
                 w[i, t] = p
-                c = p * (rew[i, t] - v_t[t])
+                c = p * (rew[i, t] - ctr_t[t])
                 coef[i, t] = c
                 acc += c
+                if low_t[t]:
+                    acc -= (v_t[t] - base_t[t]) / n
             phi[i] = acc
     else:
         k = scale / n
@@ -782,9 +816,9 @@ def _pd_estimate(pre, hid, log_den, rew, weighted, lam, w, coef, ess_t):  # type
         f = phi[i]
         for t in range(t_max):
             x = w[i, t]
-            if weighted:
+            if weighted and not low_t[t]:
                 d_sphi = 2.0 * x * ((f - b_t[t]) * (rew[i, t] - v_t[t]) - a_t[t])
-            else:
+            else:  # PDIS, or a step at the floor: dφ_j/dℓ_i = c_i (δ_ij − 1/N), Σ_j φ_j = 0
                 d_sphi = 2.0 * f * coef[i, t]
             d_var = k_phi * d_sphi
             if t == last and s2_last > 0.0:
@@ -818,6 +852,7 @@ def _pd_objective(  # type: ignore[no-untyped-def]
     log_den,
     rew,
     weighted,
+    floor_n,
     lam,
     want_grad,
     alpha,
@@ -843,7 +878,9 @@ def _pd_objective(  # type: ignore[no-untyped-def]
             acc += pre[u, t]
             pre[u, t] = acc
         loglik[u] = acc
-    value, ess, log_mean, se = _pd_estimate(pre, hid, log_den, rew, weighted, lam, w, coef, ess_t)
+    value, ess, log_mean, se = _pd_estimate(
+        pre, hid, log_den, rew, weighted, floor_n, lam, w, coef, ess_t
+    )
     if want_grad:
         per_step = work[1, :n_hist]  # the coefficients per history, then their suffix sums
         per_step[:] = 0.0
@@ -872,13 +909,16 @@ def per_decision_objective(
     grad: FloatArray,
     ess_steps: FloatArray,
     work: FloatArray | None = None,
+    support_floor: bool = False,
 ) -> tuple[float, float, float, float]:
     """PDIS/PDWIS ``(value, ess, log_mean, se)`` with memory marginalised, in one compiled call.
 
     ``log_den_prefix`` and ``discounted_rewards`` are ``(N, T)``; ``alpha`` a
     ``(U, T+1, M)`` workspace and ``work`` a ``(4, N, T)`` one (allocated if
     None); fills ``grad`` ``(P,)`` (when ``want_grad``) and ``ess_steps`` ``(T,)``,
-    the effective sample size of each step's weights.
+    the effective sample size of each step's weights. ``support_floor``
+    (weighted only): PDWIS with each step's normaliser at least N, the missing
+    mass at the stored trials' mean reward (``"pdwis-floor"``).
     """
     h = histories
     n, t = discounted_rewards.shape
@@ -896,6 +936,7 @@ def per_decision_objective(
         log_den_prefix,
         discounted_rewards,
         weighted,
+        bool(support_floor and weighted),
         lam,
         want_grad,
         alpha,
