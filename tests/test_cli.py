@@ -170,8 +170,9 @@ def test_reproduce_quick_writes_every_file(
 
 
 def test_learn_warns_when_the_estimate_rests_on_one_trajectory() -> None:
+    paper = ["--estimator", "wis", "--gate", "0"]  # full history: it ends on one lucky trial
     noisy = CliRunner().invoke(
-        app, ["learn", "tiger", "--policy", "fsc:2", "--samples", "50", "--json"]
+        app, ["learn", "tiger", "--policy", "fsc:2", "--samples", "50", "--json", *paper]
     )
     assert noisy.exit_code == 0, noisy.output
     doc = json.loads(noisy.stdout)

@@ -15,14 +15,17 @@ def _cached(dispatcher: object) -> bool:
     return Path(index).exists()
 
 
-def kernels_cached(n_memory: int = 2) -> bool:
+def kernels_cached(n_memory: int = 2, per_decision: bool = False) -> bool:
     """True when the rollout, exact-value and proxy kernels are already compiled on disk.
 
-    A cold cache (a fresh install, a new ``NUMBA_CACHE_DIR``) costs several
-    seconds of compilation at the first call.
+    The proxy's kernel is the per-decision one when ``per_decision``, else the
+    full-history one for ``n_memory`` memory states. A cold cache (a fresh
+    install, a new ``NUMBA_CACHE_DIR``) costs several seconds of compilation
+    at the first call.
     """
     from scarce.exact import _curve_kernel
-    from scarce.policies.kernels import _marginal_objective
+    from scarce.policies.kernels import _marginal_objective, _pd_objective
     from scarce.sampling import _rollout_kernel
 
-    return all(_cached(d) for d in (_rollout_kernel, _curve_kernel, _marginal_objective(n_memory)))
+    proxy = _pd_objective if per_decision else _marginal_objective(n_memory)
+    return all(_cached(d) for d in (_rollout_kernel, _curve_kernel, proxy))

@@ -19,7 +19,7 @@ from scarce._compile import kernels_cached
 from scarce.cli._app import app, choice, console, friendly_errors
 from scarce.envs import list_envs
 from scarce.envs.registry import check_policy_fits, env_sizes, model_of
-from scarce.estimators import ESTIMATORS, reliability_warnings
+from scarce.estimators import ESTIMATORS, PER_DECISION, reliability_warnings
 from scarce.exact import exact_value, trial_horizon
 from scarce.learning import (
     ALGORITHMS,
@@ -197,7 +197,8 @@ def learn_cmd(
             log.create(policy, config, np.random.default_rng(seed), meta)
         elif log.read_meta()["metadata"].get("env") != env_name:
             raise ValueError(f"the study at {out} is not on {env_name}; choose a new folder")
-    if not kernels_cached(policy.n_memory):
+    per_decision = config.estimator in PER_DECISION  # auto starts with WIS
+    if not kernels_cached(policy.n_memory, per_decision):
         console.print("compiling kernels (first run only, about 10 s) ...", highlight=False)
     t0 = time.perf_counter()
     progress = Progress(

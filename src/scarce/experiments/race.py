@@ -103,6 +103,12 @@ CONFIGS: tuple[Config, ...] = (
         estimator="auto",
         options=(("explore", "coordinate"), ("gate", 1.0)),
     ),
+    Config(
+        "gate-floor",
+        p_star=0.0,
+        estimator="pdwis-floor",
+        options=(("explore", "coordinate"), ("gate", 1.0)),
+    ),
 )
 
 

@@ -44,7 +44,7 @@ __all__ = [
 ALGORITHMS: tuple[str, ...] = ("proxy", "reinforce", "reinforce-explore")
 
 
-#: ``estimator=`` names of :func:`scarce.learn`: the four estimators, and ``auto``.
+#: ``estimator=`` names of :func:`scarce.learn`: the estimators, and ``auto``.
 LEARN_ESTIMATORS: tuple[str, ...] = (*ESTIMATORS, "auto")
 
 
@@ -62,9 +62,11 @@ class LearnConfig:
     r"""Every named option of the learn loop, validated on construction.
 
     ``p_star``: probability of trying θ* (None: the strategy's default, see
-    :func:`scarce.learning.explorer`); ``estimator``: ``wis`` (the paper's),
-    ``is``, ``pdis``, ``pdwis`` or ``auto`` (PDWIS while repeated policies
-    return differently, WIS while they do not: :class:`~scarce.learning.NoiseSwitch`);
+    :func:`scarce.learning.explorer`); ``estimator``: ``pdwis-floor`` (the
+    default: per-decision WIS whose per-step normaliser never falls below N,
+    see :mod:`scarce.estimators`), ``wis`` (the paper's), ``is``, ``pdis``,
+    ``pdwis`` or ``auto`` (WIS until the environment shows itself stochastic,
+    then PDWIS: :class:`~scarce.learning.NoiseSwitch`);
     ``algorithm``: ``proxy`` (the paper's),
     ``reinforce`` or ``reinforce-explore`` (these two use ``is``);
     ``restarts``, ``max_iter``, ``tol``: random restarts, L-BFGS iterations and
@@ -82,7 +84,7 @@ class LearnConfig:
     """
 
     p_star: float | None = None
-    estimator: EstimatorName | Literal["auto"] = "auto"
+    estimator: EstimatorName | Literal["auto"] = "pdwis-floor"
     algorithm: str = "proxy"
     restarts: int = 2
     max_iter: int = 60
