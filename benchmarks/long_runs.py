@@ -10,7 +10,8 @@ Two measurements, each in one run (ratios, not absolute times, are the point):
   problem, mean ± standard error over ``--seeds`` seeds, with and without the
   cap. Target: the capped mean within the full proxy's standard error.
 
-The learner is the paper's (uniform exploration, p* = 0.5, WIS, no gate), as in the issue.
+``--learner paper`` (default) is the paper's (uniform exploration, p* = 0.5,
+WIS, no gate), as in the issue; ``--learner default`` is ``learn``'s defaults.
 
     python benchmarks/long_runs.py timing [--trials 5000] [--cap 500] [--full-trials 1000]
     python benchmarks/long_runs.py value [--seeds 20] [--value-trials 1000] [--jobs 2]
@@ -31,6 +32,8 @@ from joblib import Parallel, delayed
 import scarce
 
 SETTINGS: dict[str, Any] = {"explore": "uniform", "p_star": 0.5, "estimator": "wis", "gate": 0.0}
+#: The learners measured: the paper's (``SETTINGS``) and ``learn``'s defaults.
+LEARNERS: dict[str, dict[str, Any]] = {"paper": SETTINGS, "default": {}}
 
 
 def block_times(
@@ -53,27 +56,39 @@ def block_times(
 
 
 def final_value(
-    problem: str, trials: int, cap: int | None, seed: int, rule: str = "share"
+    problem: str,
+    trials: int,
+    cap: int | None,
+    seed: int,
+    rule: str = "weight",
+    learner: str = "paper",
 ) -> float:
     """Exact value of θ* after ``trials`` trials (seed ``seed``; ``rule`` of KeepRelevant)."""
     env = scarce.make(problem)
     policy = scarce.FiniteStateController(env.observation_space.n, env.action_space.n, 2)
     keep = None if cap is None else scarce.KeepRelevant(cap, rule=rule)  # type: ignore[arg-type]
     result = scarce.learn(
-        env, policy, trials, seed=seed, add_data=keep, exact_every=trials, **SETTINGS
+        env, policy, trials, seed=seed, add_data=keep, exact_every=trials, **LEARNERS[learner]
     )
     assert result.exact_value is not None
     return result.exact_value
 
 
 def cached_value(
-    out: Path | None, problem: str, trials: int, cap: int | None, seed: int, rule: str
+    out: Path | None,
+    problem: str,
+    trials: int,
+    cap: int | None,
+    seed: int,
+    rule: str,
+    learner: str = "paper",
 ) -> float:
     """:func:`final_value`, read from / written to ``out`` (one JSON file per run) if given."""
-    name = f"{problem}-{trials}-{'full' if cap is None else f'{rule}{cap}'}-{seed}.json"
+    tag = "" if learner == "paper" else f"{learner}-"
+    name = f"{tag}{problem}-{trials}-{'full' if cap is None else f'{rule}{cap}'}-{seed}.json"
     if out is not None and (out / name).exists():
         return float(json.loads((out / name).read_text())["value"])
-    v = final_value(problem, trials, cap, seed, rule)
+    v = final_value(problem, trials, cap, seed, rule, learner)
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
         (out / name).write_text(json.dumps({"value": v}))
@@ -104,7 +119,7 @@ def value(args: argparse.Namespace) -> None:
     seeds = range(args.base_seed, args.base_seed + args.seeds)
     print(
         f"exact value after {args.value_trials} trials, seeds {seeds.start}–{seeds.stop - 1}, "
-        f"rule {args.rule!r}"
+        f"rule {args.rule!r}, learner {args.learner!r}"
     )
     print(
         f"| problem | full proxy | cap {args.cap} | difference / se(full) "
@@ -114,7 +129,9 @@ def value(args: argparse.Namespace) -> None:
     for problem in args.problems.split(","):
         jobs = [(cap, s) for cap in (None, args.cap) for s in seeds]
         values = Parallel(n_jobs=args.jobs)(
-            delayed(cached_value)(args.out, problem, args.value_trials, cap, s, args.rule)
+            delayed(cached_value)(
+                args.out, problem, args.value_trials, cap, s, args.rule, args.learner
+            )
             for cap, s in jobs
         )
         full = np.array(values[: args.seeds])
@@ -143,7 +160,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--base-seed", type=int, default=100)
     parser.add_argument("--value-trials", type=int, default=1000)
     parser.add_argument("--jobs", type=int, default=2)
-    parser.add_argument("--rule", choices=("share", "weight"), default="share")
+    parser.add_argument("--rule", choices=("share", "weight"), default="weight")
+    parser.add_argument("--learner", choices=tuple(LEARNERS), default="paper")
     parser.add_argument("--out", type=Path, default=None, help="cache one JSON per run here")
     args = parser.parse_args(argv)
     (timing if args.what == "timing" else value)(args)

@@ -162,7 +162,7 @@ def main() -> None:
     wis, _ = build(n, 100, rng)
     exp, thetas_all = wis.experience, wis.behaviour_thetas
     t_wis = best_time(lambda: wis.evaluate(target))
-    for name in ("pdwis", "pdis"):
+    for name in ("pdwis", "pdwis-floor", "pdis"):
         pd = scarce.Proxy(POLICY, name)
         pd.extend(thetas_all, exp)
         t_pd = best_time(lambda pd=pd: pd.evaluate(target))  # type: ignore[misc]
