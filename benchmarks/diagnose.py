@@ -13,7 +13,7 @@ optimum θ_opt (``exact_optimum``, the race's ceiling):
 * **optimism** — estimate of θ* minus its exact value (the winner's curse).
 
     python benchmarks/diagnose.py cheese [--trials 100] [--seeds 8] [--base-seed 0]
-        [--estimator pdwis] [--gate 1] [--explore coordinate]
+        [--estimator pdwis-floor] [--gate 1] [--explore coordinate]
 """
 
 from __future__ import annotations
@@ -68,7 +68,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--trials", type=int, default=100)
     parser.add_argument("--seeds", type=int, default=8)
     parser.add_argument("--base-seed", type=int, default=0)
-    parser.add_argument("--estimator", default="pdwis")
+    parser.add_argument("--estimator", default=LearnConfig.estimator)
     parser.add_argument("--gate", type=float, default=1.0)
     parser.add_argument("--explore", default="coordinate")
     parser.add_argument("--restarts", type=int, default=10, help="starts of the planned optimum")
