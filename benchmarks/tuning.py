@@ -47,7 +47,6 @@ CONFIGS: dict[str, dict[str, Any]] = {
     "auto-gate1-lcb2": {"estimator": "auto", "gate": 1.0, "lcb": 2.0},
     "floor-gate1": {"estimator": "pdwis-floor", "gate": 1.0},
     "autofloor-gate1": {"estimator": "auto", "gate": 1.0, "noisy": "pdwis-floor"},
-    "floor-gate1-ucb": {"estimator": "pdwis-floor", "gate": 1.0, "order": "estimate"},
 }
 
 SCALES = Path(__file__).resolve().parents[1] / "docs" / "figures" / "race" / "scales.json"
@@ -78,16 +77,11 @@ def _run(problem: str, options: dict[str, Any], seed: int, trials: int) -> dict[
     t0 = time.perf_counter()
     options = dict(options)
     noisy = options.pop("noisy", None)
-    order = options.pop("order", None)
     config = scarce.LearnConfig(exact_every=1, **options)
     routines = config.routines(policy)
     if noisy is not None:  # estimator="auto" with another per-decision estimator when noisy
         assert isinstance(routines.optimize, scarce.NoiseSwitch)
         routines.optimize.noisy = noisy
-    if order is not None:  # coordinate search's neighbour order
-        inner = getattr(routines.pick_sample, "inner", routines.pick_sample)
-        assert isinstance(inner, scarce.CoordinateExplore)
-        inner.order = order
     result = scarce.learn(
         env,
         policy,

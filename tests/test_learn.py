@@ -355,34 +355,6 @@ def test_coordinate_explore_tries_each_one_rule_neighbour_once(
     assert pick(policy, proxy, changed, 4, rng) == (pytest.approx(changed), True)
 
 
-def test_coordinate_explore_by_estimate_tries_the_most_promising_neighbour_first() -> None:
-    from scarce.learning import CoordinateExplore
-
-    env = scarce.make("tiger", horizon=6)
-    policy = FiniteStateController(3, 3, 2)
-    rng = np.random.default_rng(3)
-    proxy = scarce.Proxy(policy, "pdwis-floor")
-    for _ in range(12):  # varied data, so the neighbours' estimates differ
-        th = policy.random_params(rng)
-        proxy.add(th, scarce.sample(env, policy, th, rng))
-    star = policy.random_params(rng)
-    pick = CoordinateExplore(order="estimate")
-    pick(policy, proxy, star, 1, rng)  # θ* first
-    proxy.add(star, scarce.sample(env, policy, star, rng))
-    scores = []
-    while True:  # every neighbour once, in the order they are tried
-        th, exploit = pick(policy, proxy, star, 2, rng)
-        assert not exploit
-        est = proxy.evaluate(th, gradient=False)
-        scores.append(est.value + est.se)
-        if not pick._left:
-            break
-    assert len(scores) > 3 and len(set(np.round(scores, 9))) > 1
-    assert np.all(np.diff(scores) <= 1e-12)  # highest first
-    with pytest.raises(ValueError, match="order must be 'random' or 'estimate', got 'best'"):
-        CoordinateExplore(order="best")
-
-
 def test_the_package_face_has_the_strategies_and_learn_is_the_function() -> None:
     from scarce import CoordinateExplore, FullOptimizer, LearnConfig, keep_all  # noqa: F401
 

@@ -198,23 +198,17 @@ class CoordinateExplore:
     It remembers θ* and the neighbours left; :func:`scarce.learn` calls
     :meth:`reset` at the start of every run, so one instance can serve many.
     ``p_repeat`` is the probability of trying an unchanged θ* again (useful
-    when returns are noisy; ``learn(p_star=...)`` sets it). ``order``:
-    ``"random"`` (default) tries the neighbours in random order;
-    ``"estimate"`` tries first those the proxy rates highest, by the estimate
-    plus one standard error (optimism in the face of uncertainty).
+    when returns are noisy; ``learn(p_star=...)`` sets it).
     """
 
     bound: float = 10.0
     p_repeat: float = 0.0
-    order: str = "random"
     _reference: FloatArray | None = field(default=None, init=False, repr=False, compare=False)
     _left: list[tuple[int, int]] | None = field(default=None, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         check_probability("p_repeat", self.p_repeat)
         check_positive("bound", self.bound)
-        if self.order not in ("random", "estimate"):
-            raise ValueError(f"order must be 'random' or 'estimate', got {self.order!r}")
 
     def reset(self) -> None:
         """Forget θ* and the neighbours left (a new run starts)."""
@@ -233,37 +227,15 @@ class CoordinateExplore:
             return theta_star.copy(), True
         if self._left is None:
             self._left = self._neighbours(policy, proxy, theta_star, rng)
-            if self.order == "estimate" and len(proxy):
-                self._left = self._by_estimate(policy, proxy, theta_star, self._left)
         if rng.random() < self.p_repeat:
             return theta_star.copy(), True
         if not self._left:
             return RowExplore(0.0)(policy, proxy, theta_star, i, rng)
         row, choice = self._left.pop()
-        return self._neighbour(policy, theta_star, row, choice), False
-
-    def _neighbour(
-        self, policy: FiniteStateController, theta_star: FloatArray, row: int, choice: int
-    ) -> FloatArray:
         theta = theta_star.reshape(-1, policy.n_choices).copy()
         theta[row] = -self.bound
         theta[row, choice] = self.bound
-        return theta.reshape(-1)
-
-    def _by_estimate(
-        self,
-        policy: FiniteStateController,
-        proxy: Proxy,
-        theta_star: FloatArray,
-        pairs: list[tuple[int, int]],
-    ) -> list[tuple[int, int]]:
-        """``pairs`` sorted so that the highest estimate + se is popped first (stable)."""
-        score = []
-        for row, choice in pairs:
-            est = proxy.evaluate(self._neighbour(policy, theta_star, row, choice), gradient=False)
-            score.append(est.value + (est.se if np.isfinite(est.se) else 0.0))
-        order = np.argsort(score, kind="stable")
-        return [pairs[j] for j in order]
+        return theta.reshape(-1), False
 
     @staticmethod
     def _neighbours(
