@@ -47,6 +47,8 @@ CONFIGS: dict[str, dict[str, Any]] = {
     "auto-gate1-lcb2": {"estimator": "auto", "gate": 1.0, "lcb": 2.0},
     "floor-gate1": {"estimator": "pdwis-floor", "gate": 1.0},
     "autofloor-gate1": {"estimator": "auto", "gate": 1.0, "noisy": "pdwis-floor"},
+    "floor-gate1-local": {"estimator": "pdwis-floor", "gate": 1.0, "explore": "local"},
+    "floor-gate1-rows": {"estimator": "pdwis-floor", "gate": 1.0, "explore": "rows"},
 }
 
 SCALES = Path(__file__).resolve().parents[1] / "docs" / "figures" / "race" / "scales.json"
