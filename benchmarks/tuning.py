@@ -49,6 +49,8 @@ CONFIGS: dict[str, dict[str, Any]] = {
     "autofloor-gate1": {"estimator": "auto", "gate": 1.0, "noisy": "pdwis-floor"},
     "floor-gate1-local": {"estimator": "pdwis-floor", "gate": 1.0, "explore": "local"},
     "floor-gate1-rows": {"estimator": "pdwis-floor", "gate": 1.0, "explore": "rows"},
+    "floor-gate0": {"estimator": "pdwis-floor", "gate": 0.0},
+    "floor-gate.5": {"estimator": "pdwis-floor", "gate": 0.5},
 }
 
 SCALES = Path(__file__).resolve().parents[1] / "docs" / "figures" / "race" / "scales.json"
