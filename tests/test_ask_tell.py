@@ -86,3 +86,26 @@ def test_the_readme_ask_tell_example_runs(capsys: pytest.CaptureFixture[str]) ->
     exec(compile(block.split("```", 1)[0], "README ask-tell example", "exec"), {})
     out = capsys.readouterr().out
     assert "θ* estimate" in out and "40 trials" in out
+
+
+def test_a_starting_proxy_is_estimated_with_the_configured_estimator() -> None:
+    env = scarce.make("load-unload", horizon=12)
+    policy = scarce.FiniteStateController(5, 2, 2)
+    rng = np.random.default_rng(6)
+    thetas = [policy.random_params(rng) for _ in range(6)]
+    full, per_step = scarce.Proxy(policy, "wis"), scarce.Proxy(policy, "pdwis")
+    for theta in thetas:
+        episode = scarce.sample(env, policy, theta, rng)
+        full.add(theta, episode)
+        per_step.add(theta, episode)
+    with pytest.raises(
+        ValueError,
+        match=r"estimator='pdwis-floor' weights each step by its prefix, so a starting proxy "
+        r"must keep prefix denominators: make it with Proxy\(policy, 'pdwis-floor'\), or learn "
+        r"with estimator='wis'",
+    ):
+        scarce.Learner(policy, seed=0, proxy=full)
+    scarce.Learner(policy, seed=0, proxy=per_step, estimator="wis")
+    assert per_step.estimator == "wis"  # the configuration decides, not the proxy's maker
+    scarce.Learner(policy, seed=0, proxy=per_step)
+    assert per_step.estimator == "pdwis-floor"

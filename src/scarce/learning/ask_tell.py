@@ -32,6 +32,7 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from scarce._types import FloatArray
+from scarce.estimators import spec
 from scarce.experience import Episode, Experience
 from scarce.learning.add_data import AddData
 from scarce.learning.config import LearnConfig, LearnOptions, resolve_config
@@ -83,7 +84,8 @@ class Learner:
     Parameters as for :func:`scarce.learn`, without the environment: the
     policy class, a :class:`~scarce.learning.LearnConfig` or its fields as
     keywords, the ``seed`` (or a generator, which the caller may share), and
-    optional replacement routines and a proxy of stored trials to start from.
+    optional replacement routines and a proxy of stored trials to start from
+    (it is switched to the configuration's estimator, :meth:`scarce.Proxy.use`).
 
     ``storage``: a study folder. If it holds a study, it must have been made
     with the same policy class, configuration and seed; its log is replayed
@@ -114,11 +116,14 @@ class Learner:
         if proxy is not None and proxy.policy != policy:
             raise ValueError("the proxy's policy class differs from the policy being learned")
         routines = self.config.routines(policy)
-        if proxy is not None and self.config.estimator == "auto" and not proxy.store.per_decision:
-            raise ValueError(
-                "estimator='auto' switches to PDWIS on stochastic problems, so a starting "
-                "proxy must keep prefix denominators: make it with Proxy(policy, 'pdwis')"
-            )
+        if proxy is not None:  # the configuration's estimator, on the proxy's trials
+            if spec(routines.estimator).per_decision and not proxy.store.per_decision:
+                raise ValueError(
+                    f"estimator={self.config.estimator!r} weights each step by its prefix, so a "
+                    "starting proxy must keep prefix denominators: make it with "
+                    f"Proxy(policy, {routines.estimator!r}), or learn with estimator='wis'"
+                )
+            proxy.use(routines.estimator)
         self.pick = pick_sample or routines.pick_sample
         self.add = add_data or routines.add_data
         self.opt = optimize or routines.optimize

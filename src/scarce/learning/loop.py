@@ -281,6 +281,8 @@ def iter_learn(
         Replace the algorithm's routines (stateful ones are reset first).
     proxy:
         Start from stored trials (logged data); a new empty proxy by default.
+        It is switched to the configuration's estimator (a per-decision one
+        needs a proxy made with a per-decision estimator).
     storage:
         A study folder that logs every trial as it is told
         (:mod:`scarce.learning.storage`). If it already holds a study made with
