@@ -14,6 +14,7 @@ Two measurements, each in one run (ratios, not absolute times, are the point):
 WIS, no gate), as in the issue; ``--learner default`` is ``learn``'s defaults.
 
     python benchmarks/long_runs.py timing [--trials 5000] [--cap 500] [--full-trials 1000]
+        [--learner paper|default]
     python benchmarks/long_runs.py value [--seeds 20] [--value-trials 1000] [--jobs 2]
         [--rule share|weight] [--out DIR]
 """
@@ -37,7 +38,7 @@ LEARNERS: dict[str, dict[str, Any]] = {"paper": SETTINGS, "default": {}}
 
 
 def block_times(
-    problem: str, trials: int, cap: int | None, block: int, seed: int = 3
+    problem: str, trials: int, cap: int | None, block: int, seed: int = 3, learner: str = "paper"
 ) -> dict[int, float]:
     """CPU seconds per trial in each block of ``block`` trials, keyed by the block's end."""
     env = scarce.make(problem)
@@ -45,7 +46,7 @@ def block_times(
     out: dict[int, float] = {}
     last = time.process_time()
     runs = scarce.iter_learn(
-        env, policy, trials, seed=seed, max_trials=cap, exact_every=block, **SETTINGS
+        env, policy, trials, seed=seed, max_trials=cap, exact_every=block, **LEARNERS[learner]
     )
     for record in runs:
         if record.i % block == 0:
@@ -96,9 +97,12 @@ def cached_value(
 
 
 def timing(args: argparse.Namespace) -> None:
-    capped = block_times(args.problem, args.trials, args.cap, args.block)
-    full = block_times(args.problem, args.full_trials, None, args.block)
-    print(f"{args.problem}, CPU ms per trial by block of {args.block} (seed 3)")
+    capped = block_times(args.problem, args.trials, args.cap, args.block, learner=args.learner)
+    full = block_times(args.problem, args.full_trials, None, args.block, learner=args.learner)
+    print(
+        f"{args.problem}, CPU ms per trial by block of {args.block} (seed 3, "
+        f"learner {args.learner!r})"
+    )
     print("| trials | full proxy | cap " + str(args.cap) + " |")
     print("|---:|---:|---:|")
     for end in sorted(set(capped) | set(full)):
