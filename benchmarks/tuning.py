@@ -50,6 +50,8 @@ CONFIGS: dict[str, dict[str, Any]] = {
     "floor-gate1-local": {"estimator": "pdwis-floor", "gate": 1.0, "explore": "local"},
     "floor-gate1-rows": {"estimator": "pdwis-floor", "gate": 1.0, "explore": "rows"},
     "floor-gate0": {"estimator": "pdwis-floor", "gate": 0.0},
+    "floor-gate1-soft2": {"estimator": "pdwis-floor", "gate": 1.0, "bound": 2.0},
+    "floor-gate1-soft1": {"estimator": "pdwis-floor", "gate": 1.0, "bound": 1.0},
     "floor-gate.5": {"estimator": "pdwis-floor", "gate": 0.5},
 }
 
@@ -81,11 +83,16 @@ def _run(problem: str, options: dict[str, Any], seed: int, trials: int) -> dict[
     t0 = time.perf_counter()
     options = dict(options)
     noisy = options.pop("noisy", None)
+    bound = options.pop("bound", None)
     config = scarce.LearnConfig(exact_every=1, **options)
     routines = config.routines(policy)
     if noisy is not None:  # estimator="auto" with another per-decision estimator when noisy
         assert isinstance(routines.optimize, scarce.NoiseSwitch)
         routines.optimize.noisy = noisy
+    if bound is not None:  # coordinate search's neighbour logits: softer = stochastic
+        inner = getattr(routines.pick_sample, "inner", routines.pick_sample)
+        assert isinstance(inner, scarce.CoordinateExplore)
+        inner.bound = bound
     result = scarce.learn(
         env,
         policy,
