@@ -678,7 +678,8 @@ def _pd_estimate(pre, hid, log_den, rew, weighted, floor, lam, w, coef, ess_t): 
     n, t_max = log_den.shape
     top_t = np.full(t_max, -np.inf)
     totals = np.zeros(n)
-    for i in range(n):  # A: log weights, their maxima, the returns
+    base_t = np.zeros(t_max)  # the floor's baseline: the mean stored reward of each step
+    for i in range(n):  # A: log weights, their maxima, the returns, the rewards per step
         u = hid[i]
         acc = 0.0
         for t in range(t_max):
@@ -689,19 +690,18 @@ def _pd_estimate(pre, hid, log_den, rew, weighted, floor, lam, w, coef, ess_t): 
             if lw > top_t[t]:
                 top_t[t] = lw
             acc += rew[i, t]
+            base_t[t] += rew[i, t]
         totals[i] = acc
+    if n > 0:
+        for t in range(t_max):
+            base_t[t] /= n
     top_all = -np.inf
     for t in range(t_max):
         top_all = max(top_all, top_t[t])
     if top_all == -np.inf or t_max == 0:
         coef[:] = 0.0
         ess_t[:] = 0.0
-        value = 0.0
-        if weighted and floor:  # no support anywhere: every step is the baseline
-            for i in range(n):
-                for t in range(t_max):
-                    value += rew[i, t]
-            value /= max(n, 1)
+        value = base_t.sum() if weighted and floor else 0.0  # no support: the baseline
         return value, 0.0, -np.inf, np.inf
     last = t_max - 1
     last_top = top_t[last]
@@ -726,15 +726,10 @@ def _pd_estimate(pre, hid, log_den, rew, weighted, floor, lam, w, coef, ess_t): 
         y[i] = acc
     for t in range(t_max):
         ess_t[t] = s_t[t] * s_t[t] / s2_t[t] if s2_t[t] > 0.0 else 0.0
-    base_t = np.zeros(t_max)  # the floor's baseline: the mean stored reward of each step
     low_t = np.zeros(t_max, dtype=np.bool_)  # steps whose normaliser is the floor N
     den_t = s_t.copy()  # each step's normaliser (shifted units)
     if weighted and floor:
-        for i in range(n):
-            for t in range(t_max):
-                base_t[t] += rew[i, t]
         for t in range(t_max):
-            base_t[t] /= n
             cap = n * np.exp(-top_t[t]) if top_t[t] > -np.inf else np.inf
             if s_t[t] < cap:
                 low_t[t] = True
