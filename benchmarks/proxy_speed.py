@@ -10,7 +10,7 @@ Load-unload, FSC-2 (marginal memory), T = 100. Prints:
 * per-decision estimators (pdwis, pdis) against wis on the same N trials
   (target: <= 1.5x), with and without the lower-bound gradient.
 
-    python benchmarks/proxy_speed.py [--max-n 10000]
+    python benchmarks/proxy_speed.py [--max-n 10000] [--only per-decision]
 """
 
 from __future__ import annotations
@@ -102,9 +102,21 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--max-n", type=int, default=10_000)
     parser.add_argument("--naive-n", type=int, default=500)
+    parser.add_argument(
+        "--only", choices=["per-decision"], help="run only this section (same data and seed)"
+    )
     args = parser.parse_args()
     rng = np.random.default_rng(0)
     target = POLICY.random_params(rng)
+    if args.only != "per-decision":
+        general_sections(args, rng, target)
+    per_decision_section(args.max_n, rng, target)
+
+
+def general_sections(
+    args: argparse.Namespace, rng: np.random.Generator, target: np.ndarray
+) -> None:
+    """Evaluate vs N, the naive routine, and add at N and 2N."""
 
     print("evaluate (value + gradient) vs N — load-unload, FSC-2, T = 100")
     print(f"{'N':>7} {'evaluate ms':>12} {'forward ms':>11} {'ratio':>6}")
@@ -157,15 +169,17 @@ def main() -> None:
     lo, hi = sorted(times)
     print(f"  ratio add(2N)/add(N) = {times[hi] / times[lo]:.2f} (target <= 2.3)")
 
-    n = args.max_n
+
+def per_decision_section(n: int, rng: np.random.Generator, target: np.ndarray) -> None:
+    """Per-decision estimators against WIS on the same ``n`` trials (best of 15 calls each)."""
     print(f"\nper-decision vs full-history estimators at N = {n} (the same trials)")
     wis, _ = build(n, 100, rng)
     exp, thetas_all = wis.experience, wis.behaviour_thetas
-    t_wis = best_time(lambda: wis.evaluate(target))
+    t_wis = best_time(lambda: wis.evaluate(target), 15)
     for name in ("pdwis", "pdwis-floor", "pdis"):
         pd = scarce.Proxy(POLICY, name)
         pd.extend(thetas_all, exp)
-        t_pd = best_time(lambda pd=pd: pd.evaluate(target))  # type: ignore[misc]
+        t_pd = best_time(lambda pd=pd: pd.evaluate(target), 15)  # type: ignore[misc]
         t_lcb = best_time(lambda pd=pd: pd.evaluate(target, lcb=1.0))  # type: ignore[misc]
         print(
             f"  {name}: {1e3 * t_pd:.2f} ms ({t_pd / t_wis:.2f}x wis, {1e3 * t_wis:.2f} ms; "

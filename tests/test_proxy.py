@@ -281,6 +281,34 @@ def test_tiny_probabilities_stay_finite() -> None:
         assert np.all(np.isfinite(ll))
 
 
+@pytest.mark.parametrize("estimator", ["pdis", "pdwis", "pdwis-floor"])
+@pytest.mark.parametrize("n_memory", [2, 3])
+def test_per_decision_weights_far_outside_float64_match_the_log_space_path(
+    estimator: str, n_memory: int
+) -> None:
+    """The compiled kernel splits weights into mantissa and binary exponent; the numpy
+    estimators work on log weights. Both must agree where exp(log w) under- or overflows."""
+    policy = FiniteStateController(5, 2, n_memory)
+    env = scarce.make("load-unload", horizon=1500)
+    rng = np.random.default_rng(21)
+    proxy = Proxy(policy, estimator)
+    for _ in range(3):
+        b = policy.random_params(rng)
+        proxy.extend(b, rollouts(env, policy, b, 3, rng))
+    store = proxy._store
+    target = 8.0 * policy.random_params(rng)  # far from every behaviour policy
+    est = proxy.evaluate(target)
+    fwd = scarce.policies.likelihood.forward(policy, target, store.encoded(), prefix=True)
+    assert fwd.prefix is not None
+    prefix = fwd.prefix[store.distinct_histories().history_id]
+    log_w = prefix - proxy.log_denominators_prefix
+    assert log_w.min() < -745 and log_w.max() - log_w.min() > 1500  # exp under/overflows
+    ref = scarce.estimators.estimate(estimator, log_w, store.discounted_rewards)
+    assert est.value == pytest.approx(ref.value, rel=1e-9, abs=1e-12)
+    assert est.ess == pytest.approx(ref.ess, rel=1e-9)
+    assert np.all(np.isfinite(est.gradient))
+
+
 def test_bad_input_is_rejected_and_leaves_the_proxy_unchanged() -> None:
     policy = FiniteStateController(5, 2, 2)
     rng = np.random.default_rng(0)

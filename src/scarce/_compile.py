@@ -27,5 +27,5 @@ def kernels_cached(n_memory: int = 2, per_decision: bool = False) -> bool:
     from scarce.policies.kernels import _marginal_objective, _pd_objective
     from scarce.sampling import _rollout_kernel
 
-    proxy = _pd_objective if per_decision else _marginal_objective(n_memory)
+    proxy = _pd_objective(n_memory) if per_decision else _marginal_objective(n_memory)
     return all(_cached(d) for d in (_rollout_kernel, _curve_kernel, proxy))

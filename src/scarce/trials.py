@@ -76,6 +76,8 @@ class TrialStore:
         self._fixed_den_prefix = _Rows(0, np.float64, np.nan)
         self._n_mix = 0
         self._n_fixed = 0
+        self._version = 0  # bumped by every change to the trials (keys the caches below)
+        self._den_parts: tuple[int, FloatArray, np.ndarray] | None = None
         self._thetas = _Rows(policy.n_params, np.float64, 0.0)
         self._multiplicity: list[int] = []
         self._lookup: dict[bytes, int] = {}
@@ -327,6 +329,7 @@ class TrialStore:
             self._thetas.append(np.array(added))
         self._multiplicity = mult
         self._lookup = lookup
+        self._version += 1
 
     def _grow(self, t_new: int) -> None:
         """Widen the step axis to ``t_new`` (prefix sums frozen at their last value)."""
@@ -441,6 +444,7 @@ class TrialStore:
         if self._per_decision:
             self._fixed_den_prefix.append(_pad_prefix(prefix, self._t))
         self._n_fixed += k
+        self._version += 1
 
     def log_denominators(self) -> FloatArray:
         r"""Cached :math:`\log\Phi'_i = \log\frac1N\sum_j\Phi(h_i|\theta_j)`, shape ``(N,)``.
@@ -462,6 +466,29 @@ class TrialStore:
             fixed = self._fixed_den_prefix.view()
             den = np.where(np.isnan(fixed), den, fixed)
         return den
+
+    def prefix_denominator_parts(self) -> tuple[FloatArray, np.ndarray]:
+        r"""The prefix denominators split as :math:`\Phi'_{i,t} = 2^{e_{i,t}} / q_{i,t}`.
+
+        Returns ``(q, e)``, both ``(N, T)``: ``q`` in (1, 2] (0 where a
+        denominator is 0, i.e. the trial gets no weight) and ``e`` int32. The
+        per-decision kernel multiplies by ``q`` and shifts by ``e`` instead of
+        taking an ``exp`` of every log weight. Cached until the trials change.
+        """
+        cached = self._den_parts
+        if cached is not None and cached[0] == self._version:
+            return cached[1], cached[2]
+        log_den = self.log_denominators_prefix()
+        finite = np.isfinite(log_den)
+        with np.errstate(invalid="ignore"):
+            e = np.where(finite, np.floor(log_den / _LN2) + 1.0, 0.0)
+            q = np.where(finite, np.exp(e * _LN2 - log_den), 0.0)
+        parts = (_readonly(q), _readonly(e.astype(np.int32)))
+        self._den_parts = (self._version, *parts)
+        return parts
+
+
+_LN2 = float(np.log(2.0))
 
 
 def _readonly(a: np.ndarray) -> np.ndarray:

@@ -22,6 +22,7 @@ Arrays: ``block`` ``(N, T)`` int64 (``-1`` past each length), ``btilde``
 
 from __future__ import annotations
 
+import math
 from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
@@ -648,17 +649,177 @@ def marginal_objective(
 # lower-confidence-bound gradient. log w_{i,t} = log Φ_t(h_i|θ) − log Φ'_{i,t}
 # (prefix mixture denominators); weights stay at their last value after a
 # history ends, where its discounted reward is 0.
+#
+# The passes stream history by history, with no exp or log per step and trial:
+# (A) the forward recursion of one history runs in (T+1, M) row buffers with
+# power-of-two rescaling (exact, and rare), so each prefix likelihood is a
+# mantissa and a binary exponent; a trial's weight at step t is that mantissa
+# times the denominator's (TrialStore.prefix_denominator_parts), shifted by the
+# difference of exponents, and each step's sums are kept relative to the
+# largest exponent seen so far. (C) The forward row is recomputed for the
+# coefficients, and the adjoint runs on it at once. Nothing of size (U, T) or
+# (U, T+1, M) is written; the lower bound alone keeps (N, T) coefficients.
+# With two memory states both recursions keep their vectors in registers.
 
 
-@njit(cache=True)
-def _pd_estimate(pre, hid, log_den, rew, weighted, floor, lam, w, coef, ess_t):  # type: ignore[no-untyped-def]
-    r"""PDIS/PDWIS from prefix log-likelihoods ``pre`` (U, T) of the distinct histories.
+_LN2 = math.log(2.0)
+#: The exponent of a dead prefix (likelihood 0) and the "no weight" bound for a step's top.
+_DEAD = -(1 << 50)
+_NONE = -(1 << 49)
+#: 2^-k for k < _POW2_LEN; smaller factors are 0.
+_POW2_LEN = 1100
 
-    Returns ``(value, ess, log_mean, se)``; fills ``coef[i, t]`` =
-    :math:`\partial(\hat V - \lambda\,\widehat{se})/\partial \ell_{i,t}` and
-    ``ess_t[t]`` (the effective sample size of each step's weights; ``ess`` is
-    the last step's). ``w`` (N, T) is a workspace. Every pass runs over trials,
-    then steps, in memory order.
+
+#: The lazily rescaled prefix recursion keeps its sum in [2^-100, 2^100].
+_LOW = 2.0**-100
+_HIGH = 2.0**100
+
+
+@njit(cache=True, inline="always")
+def _prefix_row(block, lengths, u, bq, emax, a, phi, rho, pe, n_mem):  # type: ignore[no-untyped-def]
+    r"""Lazily rescaled forward pass of history ``u`` into row buffers; False once it is dead.
+
+    ``bq[j]`` is the block matrix divided by :math:`2^{e_j}` (``emax[j]``), so
+    that :math:`\tilde\alpha_{s+1} = \rho_s \tilde\alpha_s B'_{j_s}` with
+    :math:`\rho_s` 1, or a power of two when the sum leaves [2^-100, 2^100]:
+    every scale is exact and no division or log sits on the recursion's path.
+    Rows: ``a`` ``(T+1, M)`` = :math:`\tilde\alpha`, ``phi`` ``(T,)`` =
+    :math:`\tilde\Phi_{s+1} = \sum\tilde\alpha_{s+1}`, ``rho`` ``(T,)`` and
+    ``pe`` ``(T,)`` int, so that the prefix likelihood is
+    :math:`\Phi_{s+1} = \tilde\Phi_{s+1}\,2^{pe_s}`. ``phi``/``pe`` are frozen
+    past the history's end; a dead prefix (likelihood 0) has ``phi`` 0 and ``pe`` ``_DEAD``.
+    """
+    t_max = block.shape[1]
+    length = lengths[u]
+    for m in range(n_mem):
+        a[0, m] = 0.0
+    a[0, 0] = 1.0
+    expo = 0
+    tot = 1.0
+    a0 = 1.0  # two memory states: the recursion in registers
+    a1 = 0.0
+    for s in range(length):
+        if tot > 0.0:
+            j = block[u, s]
+            if n_mem == 2:
+                x0 = a0 * bq[j, 0, 0] + a1 * bq[j, 1, 0]
+                x1 = a0 * bq[j, 0, 1] + a1 * bq[j, 1, 1]
+                a[s + 1, 0] = x0
+                a[s + 1, 1] = x1
+                tot = x0 + x1
+                a0 = x0
+                a1 = x1
+            else:
+                tot = 0.0
+                for k in range(n_mem):
+                    x = 0.0
+                    for m in range(n_mem):
+                        x += a[s, m] * bq[j, m, k]
+                    a[s + 1, k] = x
+                    tot += x
+            expo += emax[j]
+            r = 1.0
+            if (tot < _LOW or tot > _HIGH) and tot > 0.0:
+                mant, e = math.frexp(tot)
+                r = math.ldexp(1.0, -e)
+                for k in range(n_mem):
+                    a[s + 1, k] *= r
+                a0 *= r
+                a1 *= r
+                tot = mant
+                expo += e
+            rho[s] = r
+            phi[s] = tot
+            pe[s] = expo if tot > 0.0 else _DEAD
+        else:
+            phi[s] = 0.0
+            pe[s] = _DEAD
+    last_phi = phi[length - 1] if length > 0 else 1.0
+    last_e = pe[length - 1] if length > 0 else 0
+    for s in range(length, t_max):
+        phi[s] = last_phi
+        pe[s] = last_e
+    return tot > 0.0
+
+
+@njit(cache=True, inline="always")
+def _prefix_adjoint_row(block, lengths, u, bq, a, phi, rho, c, xi, h, eta, n_mem):  # type: ignore[no-untyped-def]
+    r"""Add :math:`\pi\odot\partial L/\partial\pi` to ``xi``, :math:`L = \sum_t c_t \log\Phi_{t+1}`.
+
+    Reverse mode of :func:`_prefix_row`'s recursion: with
+    :math:`\eta_s = \rho_s\,(c_s/\tilde\Phi_{s+1} + B'_{j_{s+1}}\eta_{s+1})`,
+    :math:`\xi_{j_s}[m,k] \mathrel{+}= \tilde\alpha_s[m]\,B'_{j_s}[m,k]\,\eta_s[k]`
+    (scale-free, as the scaled α and η carry inverse factors). ``c`` ``(T,)``
+    holds each step's coefficient, those past the end already added to the last.
+    """
+    if n_mem == 2:  # in registers
+        h0 = 0.0
+        h1 = 0.0
+        for s in range(lengths[u] - 1, -1, -1):
+            j = block[u, s]
+            d = c[s] / phi[s]
+            r = rho[s]
+            e0 = r * (d + h0)
+            e1 = r * (d + h1)
+            a0 = a[s, 0]
+            a1 = a[s, 1]
+            p00 = bq[j, 0, 0] * e0
+            p01 = bq[j, 0, 1] * e1
+            p10 = bq[j, 1, 0] * e0
+            p11 = bq[j, 1, 1] * e1
+            xi[j, 0, 0] += a0 * p00
+            xi[j, 0, 1] += a0 * p01
+            xi[j, 1, 0] += a1 * p10
+            xi[j, 1, 1] += a1 * p11
+            h0 = p00 + p01
+            h1 = p10 + p11
+        return
+    for m in range(n_mem):
+        h[m] = 0.0
+    for s in range(lengths[u] - 1, -1, -1):
+        j = block[u, s]
+        d = c[s] / phi[s]
+        r = rho[s]
+        for k in range(n_mem):
+            eta[k] = r * (d + h[k])
+        for m in range(n_mem):
+            am = a[s, m]
+            acc = 0.0
+            for k in range(n_mem):
+                bv = bq[j, m, k] * eta[k]
+                xi[j, m, k] += am * bv
+                acc += bv
+            h[m] = acc
+
+
+@njit(cache=True, inline="always")
+def _pd_body(  # type: ignore[no-untyped-def]
+    theta,
+    n_obs,
+    n_act,
+    n_mem,
+    floor,
+    block,
+    lengths,
+    hid,
+    den_q,
+    den_e,
+    rew,
+    weighted,
+    floor_n,
+    lam,
+    want_grad,
+    work,
+    grad,
+    ess_t,
+):
+    r"""PDIS/PDWIS ``(value, ess, log_mean, se)`` of θ, its gradient into ``grad``.
+
+    The prefix denominators come split as :math:`2^{e}/q`
+    (``TrialStore.prefix_denominator_parts``), so a weight is a product and a
+    shift of its exponent: no exp or log per step and trial. ``ess_t[t]``
+    receives the effective sample size of each step's weights (``ess`` is the
+    last step's); ``work`` ``(2, ≥N, T)`` is a workspace (used by the lower bound).
 
     The standard error is the delta-method one, :math:`\widehat{se}^2 =
     \frac{E}{E+1}\sum_i \phi_i^2 + \frac{\sigma_0^2}{(E+1)E}`, with
@@ -666,78 +827,130 @@ def _pd_estimate(pre, hid, log_den, rew, weighted, floor, lam, w, coef, ess_t): 
     p_{i,t}(\tilde r_{i,t} - \hat v_t)`; PDIS: :math:`(y_i - \hat V)/N`), E the
     last step's effective sample size and :math:`\sigma_0^2` the spread of the
     stored returns: as for WIS, an estimate resting on one trajectory is not
-    given a zero error.
+    given a zero error. With ``lam`` > 0 the gradient is that of
+    :math:`\hat V - \lambda\,\widehat{se}`.
 
-    ``floor`` (weighted only): each step's normaliser is
+    ``floor_n`` (weighted only): each step's normaliser is
     :math:`D_t = \max(\sum_i w_{i,t}, N)` and the missing mass
     :math:`N - \sum_i w_{i,t}` takes the stored trials' mean reward
     :math:`\bar r_t` at that step, :math:`\hat v_t = \bar r_t + \sum_i
     w_{i,t}(\tilde r_{i,t} - \bar r_t) / D_t`: PDWIS where the step is
     supported, PDIS with the baseline :math:`\bar r_t` where it is not.
     """
-    n, t_max = log_den.shape
-    top_t = np.full(t_max, -np.inf)
+    n_choices = n_act * n_mem
+    n_rows = n_mem * n_obs
+    n_oa = n_obs * n_act
+    log_pi, btilde, logmax = _policy_blocks(theta, n_obs, n_act, n_mem, floor)
+    n_hist, t_max = block.shape
+    n = hid.shape[0]
+    w = work[0, :n]  # (lower bound only) the normalised weights (PDIS: shifted ones)
+    coef = work[1, :n]  # (lower bound only) each trial's coefficients per step
+    # the trials of each history, in increasing index (a counting sort)
+    start = np.zeros(n_hist + 1, dtype=np.int64)
+    for i in range(n):
+        start[hid[i] + 1] += 1
+    for u in range(n_hist):
+        start[u + 1] += start[u]
+    order = np.empty(n, dtype=np.int64)
+    fill = start[:n_hist].copy()
+    for i in range(n):
+        order[fill[hid[i]]] = i
+        fill[hid[i]] += 1
+    bq = np.empty_like(btilde)  # each block divided by a power of two near its largest entry
+    emax = np.empty(n_oa, dtype=np.int64)
+    for j in range(n_oa):
+        e = int(np.floor(logmax[j] / _LN2)) + 1 if logmax[j] > -np.inf else 0
+        emax[j] = e
+        q = np.exp(logmax[j] - e * _LN2) if logmax[j] > -np.inf else 0.0
+        for m in range(n_mem):
+            for k in range(n_mem):
+                bq[j, m, k] = btilde[j, m, k] * q
+    pow2 = np.empty(_POW2_LEN + 1)  # 2^-k, exact; the last entry (and beyond) 0
+    pow2[0] = 1.0
+    for q in range(1, _POW2_LEN):
+        pow2[q] = pow2[q - 1] * 0.5
+    pow2[_POW2_LEN] = 0.0
+    a = np.empty((t_max + 1, n_mem))
+    lik = np.empty(t_max)  # the scaled prefix likelihoods of one history
+    rho = np.empty(t_max)
+    row = np.empty(t_max)
+    pe = np.empty(t_max, dtype=np.int64)
+    alive = np.zeros(n_hist, dtype=np.bool_)
+    top_e = np.full(t_max, _DEAD + _DEAD, dtype=np.int64)  # each step's largest weight exponent
     totals = np.zeros(n)
     base_t = np.zeros(t_max)  # the floor's baseline: the mean stored reward of each step
-    for i in range(n):  # A: log weights, their maxima, the returns, the rewards per step
-        u = hid[i]
-        acc = 0.0
+    s_t = np.zeros(t_max)  # Σ w, Σ w², Σ w r per step, in units of 2^top_e[t]
+    s2_t = np.zeros(t_max)
+    num_t = np.zeros(t_max)
+    for u in range(n_hist):  # A: prefix likelihoods → weights (mantissa · 2^exponent), sums
+        if start[u] == start[u + 1]:
+            continue
+        alive[u] = _prefix_row(block, lengths, u, bq, emax, a, lik, rho, pe, n_mem)
+        for q in range(start[u], start[u + 1]):
+            i = order[q]
+            acc = 0.0
+            for t in range(t_max):
+                r = rew[i, t]
+                acc += r
+                base_t[t] += r
+                m = lik[t] * den_q[i, t]
+                e = pe[t] - den_e[i, t]
+                top = top_e[t]
+                if e > top and m > 0.0:  # a new largest exponent: rescale the step's sums
+                    f = pow2[min(e - top, _POW2_LEN)]
+                    s_t[t] *= f
+                    s2_t[t] *= f * f
+                    num_t[t] *= f
+                    top_e[t] = top = e
+                x = m * pow2[max(min(top - e, _POW2_LEN), 0)]  # (m = 0 where top < e)
+                s_t[t] += x
+                s2_t[t] += x * x
+                num_t[t] += x * r
+            totals[i] = acc
+    top_t = np.full(t_max, -np.inf)  # the shift of each step's weights, log units
+    top_all = -np.inf
+    top_all_e = _DEAD
+    for t in range(t_max):
+        if top_e[t] > _NONE:
+            top_t[t] = top_e[t] * _LN2
+            if top_t[t] > top_all:
+                top_all = top_t[t]
+                top_all_e = top_e[t]
+    last = t_max - 1
+    last_top = top_t[last] if t_max > 0 else -np.inf
+    last_e = top_e[last] if t_max > 0 else _DEAD
+    for t in range(t_max):  # in each step's own units, so no shift can underflow them
+        ess_t[t] = s_t[t] * s_t[t] / s2_t[t] if s2_t[t] > 0.0 else 0.0
+    ess = ess_t[last] if t_max > 0 else 0.0
+    log_mean = -np.inf
+    if last_top > -np.inf and s_t[last] > 0.0:
+        log_mean = last_top + np.log(s_t[last] / n)
+    if not weighted:  # one shift for all steps
         for t in range(t_max):
-            lw = pre[u, t] - log_den[i, t]
-            if not lw > -np.inf:  # -inf or NaN (a dead prefix): no weight
-                lw = -np.inf
-            w[i, t] = lw
-            if lw > top_t[t]:
-                top_t[t] = lw
-            acc += rew[i, t]
-            base_t[t] += rew[i, t]
-        totals[i] = acc
+            if top_e[t] > _NONE:
+                d = top_all_e - top_e[t]
+                f = pow2[d] if d < _POW2_LEN else 0.0
+                s_t[t] *= f
+                s2_t[t] *= f * f
+                num_t[t] *= f
+            top_t[t] = top_all
+            top_e[t] = top_all_e
     if n > 0:
         for t in range(t_max):
             base_t[t] /= n
-    top_all = -np.inf
-    for t in range(t_max):
-        top_all = max(top_all, top_t[t])
     if top_all == -np.inf or t_max == 0:
-        coef[:] = 0.0
         ess_t[:] = 0.0
-        value = base_t.sum() if weighted and floor else 0.0  # no support: the baseline
+        grad[:] = 0.0
+        value = base_t.sum() if weighted and floor_n else 0.0  # no support: the baseline
         return value, 0.0, -np.inf, np.inf
-    last = t_max - 1
-    last_top = top_t[last]
-    if not weighted:
-        for t in range(t_max):
-            top_t[t] = top_all
-    s_t = np.zeros(t_max)
-    s2_t = np.zeros(t_max)
-    num_t = np.zeros(t_max)
-    y = np.zeros(n)
-    for i in range(n):  # B: shifted weights and their sums
-        acc = 0.0
-        for t in range(t_max):
-            top = top_t[t]
-            x = np.exp(w[i, t] - top) if top > -np.inf else 0.0
-            w[i, t] = x
-            s_t[t] += x
-            s2_t[t] += x * x
-            xr = x * rew[i, t]
-            num_t[t] += xr
-            acc += xr
-        y[i] = acc
-    for t in range(t_max):
-        ess_t[t] = s_t[t] * s_t[t] / s2_t[t] if s2_t[t] > 0.0 else 0.0
     low_t = np.zeros(t_max, dtype=np.bool_)  # steps whose normaliser is the floor N
     den_t = s_t.copy()  # each step's normaliser (shifted units)
-    if weighted and floor:
+    if weighted and floor_n:
         for t in range(t_max):
             cap = n * np.exp(-top_t[t]) if top_t[t] > -np.inf else np.inf
             if s_t[t] < cap:
                 low_t[t] = True
                 den_t[t] = cap
-    ess = ess_t[last]
-    log_mean = top_t[last] + np.log(s_t[last] / n) if s_t[last] > 0.0 else -np.inf
-    if last_top == -np.inf:
-        log_mean = -np.inf
     mean_r = 0.0
     for i in range(n):
         mean_r += totals[i]
@@ -746,13 +959,14 @@ def _pd_estimate(pre, hid, log_den, rew, weighted, floor, lam, w, coef, ess_t): 
     for i in range(n):
         pooled += (totals[i] - mean_r) ** 2
     pooled /= n
-    scale = np.exp(top_all)
+    scale = math.ldexp(1.0, top_all_e) if top_all > -np.inf else 0.0
+    k = scale / n
     phi = np.zeros(n)
     v_t = np.zeros(t_max)
     inv_s = np.zeros(t_max)
+    ctr_t = np.zeros(t_max)  # the coefficients' centre: v_t, or the baseline on low steps
     value = 0.0
     if weighted:
-        ctr_t = np.zeros(t_max)  # the coefficients' centre: v_t, or the baseline on low steps
         for t in range(t_max):
             inv_s[t] = 1.0 / den_t[t] if 0.0 < den_t[t] < np.inf else 0.0
             if low_t[t]:
@@ -762,35 +976,185 @@ def _pd_estimate(pre, hid, log_den, rew, weighted, floor, lam, w, coef, ess_t): 
                 v_t[t] = num_t[t] * inv_s[t]
                 ctr_t[t] = v_t[t]
             value += v_t[t]
-        for i in range(n):  # C: normalised weights, influences, coefficients
-            acc = 0.0
-            for t in range(t_max):
-                p = w[i, t] * inv_s[t]
-                w[i, t] = p
-                c = p * (rew[i, t] - ctr_t[t])
-                coef[i, t] = c
-                acc += c
-                if low_t[t]:
-                    acc -= (v_t[t] - base_t[t]) / n
-            phi[i] = acc
     else:
-        k = scale / n
-        for i in range(n):
-            phi[i] = y[i] * k
-            value += phi[i]
-            for t in range(t_max):
-                coef[i, t] = rew[i, t] * w[i, t] * k
-        for i in range(n):
-            phi[i] -= value / n
+        for t in range(t_max):
+            value += num_t[t]
+        value *= k
+    bound = lam != 0.0
+    w_last = np.empty(n if bound else 0)  # the last step's weights (lower bound only)
+    fused = want_grad and not bound  # the adjoint runs inside C, one history at a time
+    xi_blocks = np.zeros((n_oa, n_mem, n_mem))
+    g = np.empty(n_mem)
+    v = np.empty(n_mem)
+    low_shift = 0.0  # each influence's share of the floored steps' baseline terms
+    for t in range(t_max):
+        if low_t[t]:
+            low_shift += (v_t[t] - base_t[t]) / n
+    for u in range(n_hist):  # C: coefficients, influences, and (without the bound) the adjoint
+        if start[u] == start[u + 1]:
+            continue
+        row[:] = 0.0
+        _prefix_row(block, lengths, u, bq, emax, a, lik, rho, pe, n_mem)
+        for q in range(start[u], start[u + 1]):
+            i = order[q]
+            acc = 0.0
+            if weighted and not bound:
+                for t in range(t_max):
+                    x = _weight(lik[t], den_q[i, t], top_e[t] - pe[t] + den_e[i, t], pow2)
+                    c = x * inv_s[t] * (rew[i, t] - ctr_t[t])
+                    acc += c
+                    row[t] += c
+                phi[i] = acc - low_shift
+            elif weighted:
+                for t in range(t_max):
+                    x = _weight(lik[t], den_q[i, t], top_e[t] - pe[t] + den_e[i, t], pow2)
+                    p = x * inv_s[t]
+                    c = p * (rew[i, t] - ctr_t[t])
+                    acc += c
+                    coef[i, t] = c
+                    w[i, t] = p
+                w_last[i] = w[i, last]
+                phi[i] = acc - low_shift
+            else:
+                for t in range(t_max):
+                    x = _weight(lik[t], den_q[i, t], top_e[t] - pe[t] + den_e[i, t], pow2)
+                    xr = x * rew[i, t]
+                    acc += xr
+                    coef[i, t] = xr * k
+                    row[t] += xr * k
+                phi[i] = acc * k - value / n
+                if bound:  # the last step's weights in its own units (for the ESS term)
+                    w_last[i] = _weight(
+                        lik[last], den_q[i, last], last_e - pe[last] + den_e[i, last], pow2
+                    )
+        if fused and alive[u] and lengths[u] > 0:
+            _merge_tail(row, lengths[u])
+            _prefix_adjoint_row(block, lengths, u, bq, a, lik, rho, row, xi_blocks, g, v, n_mem)
     sphi = 0.0
     for i in range(n):
         sphi += phi[i] * phi[i]
     prior = pooled / ((ess + 1.0) * ess) if ess > 0.0 else 0.0
     var = ess / (ess + 1.0) * sphi + prior
     se = np.sqrt(var)
-    if lam == 0.0 or not var > 0.0:
-        return value, ess, log_mean, se
-    # the lower bound: d(V − λ se)/dℓ = dV/dℓ − λ/(2 se) · d(var)/dℓ
+    if bound and want_grad:
+        if var > 0.0:
+            _bound_coefficients(
+                w, w_last, rew, coef, phi, v_t, low_t, weighted, ess, sphi, pooled, lam, se
+            )
+        for u in range(n_hist):  # D: the bound's coefficients per history, and the adjoint
+            if start[u] == start[u + 1] or not alive[u] or lengths[u] == 0:
+                continue
+            row[:] = 0.0
+            for q in range(start[u], start[u + 1]):
+                i = order[q]
+                for t in range(t_max):
+                    row[t] += coef[i, t]
+            _history_gradient(
+                block, lengths, u, bq, emax, a, lik, rho, pe, row, xi_blocks, g, v, n_mem
+            )
+    if want_grad:
+        xi = _theta_layout(xi_blocks, n_obs, n_act, n_mem)
+        _logits_chain(log_pi, xi, n_rows, n_choices, floor, grad)
+    return value, ess, log_mean, se
+
+
+_PD: dict[int, object] = {}
+
+
+def _pd_objective(n_mem: int):  # type: ignore[no-untyped-def]
+    """The compiled per-decision objective for ``n_mem`` memory states (:func:`_pd_body`).
+
+    ``n_mem`` is a compile-time constant inside it, so the (M × M) loops of the
+    forward and adjoint rows unroll; the closure captures only that integer, so
+    numba's disk cache works.
+    """
+    fn = _PD.get(n_mem)
+    if fn is None:
+        fn = _PD[n_mem] = _make_pd(n_mem)
+    return fn
+
+
+def _make_pd(n_mem: int):  # type: ignore[no-untyped-def]
+    @njit(cache=True)
+    def objective(  # type: ignore[no-untyped-def]
+        theta,
+        n_obs,
+        n_act,
+        floor,
+        block,
+        lengths,
+        hid,
+        den_q,
+        den_e,
+        rew,
+        weighted,
+        floor_n,
+        lam,
+        want_grad,
+        work,
+        grad,
+        ess_t,
+    ):
+        return _pd_body(
+            theta,
+            n_obs,
+            n_act,
+            n_mem,
+            floor,
+            block,
+            lengths,
+            hid,
+            den_q,
+            den_e,
+            rew,
+            weighted,
+            floor_n,
+            lam,
+            want_grad,
+            work,
+            grad,
+            ess_t,
+        )
+
+    return objective
+
+
+@njit(cache=True, inline="always")
+def _history_gradient(block, lengths, u, bq, emax, a, phi, rho, pe, row, xi, h, eta, n_mem):  # type: ignore[no-untyped-def]
+    """Run history ``u``'s adjoint into ``xi`` for its per-step coefficients ``row`` ``(T,)``."""
+    _merge_tail(row, lengths[u])
+    _prefix_row(block, lengths, u, bq, emax, a, phi, rho, pe, n_mem)
+    _prefix_adjoint_row(block, lengths, u, bq, a, phi, rho, row, xi, h, eta, n_mem)
+
+
+@njit(cache=True, inline="always")
+def _merge_tail(row, length):  # type: ignore[no-untyped-def]
+    """Add the coefficients past a history's end (its prefix is frozen there) to its last step."""
+    acc = 0.0
+    for s in range(length, row.shape[0]):
+        acc += row[s]
+    row[length - 1] += acc
+
+
+@njit(cache=True, inline="always")
+def _weight(lik, q, shift, pow2):  # type: ignore[no-untyped-def]
+    r"""A weight :math:`\tilde\Phi\,q\,2^{-shift}` (0 past the table, and where ``lik·q`` is 0)."""
+    return lik * q * pow2[max(min(shift, _POW2_LEN), 0)]
+
+
+@njit(cache=True)
+def _bound_coefficients(
+    w, w_last, rew, coef, phi, v_t, low_t, weighted, ess, sphi, pooled, lam, se
+):  # type: ignore[no-untyped-def]
+    r"""Turn ``coef`` (N, T) from the estimate's coefficients into the lower bound's.
+
+    :math:`\partial(\hat V - \lambda se)/\partial\ell = \partial\hat V/\partial\ell
+    - \lambda/(2 se)\,\partial\,\mathrm{var}/\partial\ell`; ``w`` holds the
+    normalised weights (PDWIS; unused by PDIS), ``w_last`` the last step's in
+    any common units (its ESS term is scale-free).
+    """
+    n, t_max = coef.shape
+    last = t_max - 1
     a_t = np.zeros(t_max)
     b_t = np.zeros(t_max)
     if weighted:
@@ -802,105 +1166,35 @@ def _pd_estimate(pre, hid, log_den, rew, weighted, floor, lam, w, coef, ess_t): 
     s_last = 0.0
     s2_last = 0.0
     for i in range(n):
-        s_last += w[i, last]
-        s2_last += w[i, last] * w[i, last]
+        s_last += w_last[i]
+        s2_last += w_last[i] * w_last[i]
     f_ess = sphi / (ess + 1.0) ** 2 - pooled * (2.0 * ess + 1.0) / ((ess + 1.0) * ess) ** 2
     k_phi = ess / (ess + 1.0)
     g = lam / (2.0 * se)
-    for i in range(n):  # D: the bound's coefficients
+    for i in range(n):
         f = phi[i]
         for t in range(t_max):
-            x = w[i, t]
             if weighted and not low_t[t]:
-                d_sphi = 2.0 * x * ((f - b_t[t]) * (rew[i, t] - v_t[t]) - a_t[t])
+                d_sphi = 2.0 * w[i, t] * ((f - b_t[t]) * (rew[i, t] - v_t[t]) - a_t[t])
             else:  # PDIS, or a step at the floor: dφ_j/dℓ_i = c_i (δ_ij − 1/N), Σ_j φ_j = 0
                 d_sphi = 2.0 * f * coef[i, t]
             d_var = k_phi * d_sphi
             if t == last and s2_last > 0.0:
                 # the last step's ESS (Σw)²/Σw²: d/dℓ_i = 2 E (w_i/Σw − w_i²/Σw²)
+                x = w_last[i]
                 d_var += f_ess * 2.0 * ess * (x / s_last - x * x / s2_last)
             coef[i, t] -= g * d_var
-    return value, ess, log_mean, se
-
-
-@njit(cache=True)
-def _suffix_in_place(c):  # type: ignore[no-untyped-def]
-    """``c[u, s] ← Σ_{t ≥ s} c[u, t]`` row by row."""
-    n, t_max = c.shape
-    for u in range(n):
-        acc = 0.0
-        for s in range(t_max - 1, -1, -1):
-            acc += c[u, s]
-            c[u, s] = acc
-
-
-@njit(cache=True)
-def _pd_objective(  # type: ignore[no-untyped-def]
-    theta,
-    n_obs,
-    n_act,
-    n_mem,
-    floor,
-    block,
-    lengths,
-    hid,
-    log_den,
-    rew,
-    weighted,
-    floor_n,
-    lam,
-    want_grad,
-    alpha,
-    work,
-    grad,
-    ess_t,
-):
-    n_choices = n_act * n_mem
-    n_rows = n_mem * n_obs
-    n_oa = n_obs * n_act
-    log_pi, btilde, logmax = _policy_blocks(theta, n_obs, n_act, n_mem, floor)
-    n_hist, t_max = block.shape
-    n = hid.shape[0]
-    ztilde = work[0, :n_hist]
-    pre = work[1, :n_hist]  # log z per step, then its running sum in place
-    w = work[2, :n]
-    coef = work[3, :n]
-    marginal_forward(block, lengths, btilde, logmax, alpha, ztilde, pre)
-    loglik = np.empty(n_hist)
-    for u in range(n_hist):
-        acc = 0.0
-        for t in range(t_max):
-            acc += pre[u, t]
-            pre[u, t] = acc
-        loglik[u] = acc
-    value, ess, log_mean, se = _pd_estimate(
-        pre, hid, log_den, rew, weighted, floor_n, lam, w, coef, ess_t
-    )
-    if want_grad:
-        per_step = work[1, :n_hist]  # the coefficients per history, then their suffix sums
-        per_step[:] = 0.0
-        for i in range(n):
-            u = hid[i]
-            for t in range(t_max):
-                per_step[u, t] += coef[i, t]
-        _suffix_in_place(per_step)
-        xi_blocks = np.zeros((n_oa, n_mem, n_mem))
-        marginal_adjoint(block, lengths, btilde, alpha, ztilde, loglik, per_step, xi_blocks)
-        xi = _theta_layout(xi_blocks, n_obs, n_act, n_mem)
-        _logits_chain(log_pi, xi, n_rows, n_choices, floor, grad)
-    return value, ess, log_mean, se
 
 
 def per_decision_objective(
     theta: FloatArray,
     policy: FiniteStateController,
     histories: DistinctHistories,
-    log_den_prefix: FloatArray,
+    den_parts: tuple[FloatArray, IntArray],
     discounted_rewards: FloatArray,
     weighted: bool,
     lam: float,
     want_grad: bool,
-    alpha: FloatArray,
     grad: FloatArray,
     ess_steps: FloatArray,
     work: FloatArray | None = None,
@@ -908,33 +1202,34 @@ def per_decision_objective(
 ) -> tuple[float, float, float, float]:
     """PDIS/PDWIS ``(value, ess, log_mean, se)`` with memory marginalised, in one compiled call.
 
-    ``log_den_prefix`` and ``discounted_rewards`` are ``(N, T)``; ``alpha`` a
-    ``(U, T+1, M)`` workspace and ``work`` a ``(4, N, T)`` one (allocated if
-    None); fills ``grad`` ``(P,)`` (when ``want_grad``) and ``ess_steps`` ``(T,)``,
-    the effective sample size of each step's weights. ``support_floor``
-    (weighted only): PDWIS with each step's normaliser at least N, the missing
-    mass at the stored trials' mean reward (``"pdwis-floor"``).
+    ``den_parts`` = ``(q, e)``, the prefix denominators :math:`2^{e}/q`
+    (:meth:`scarce.trials.TrialStore.prefix_denominator_parts`), and
+    ``discounted_rewards`` are ``(N, T)``; ``work`` a ``(2, ≥N, T)`` workspace
+    for the lower bound's coefficients (allocated if None); fills ``grad`` ``(P,)`` (when
+    ``want_grad``) and ``ess_steps`` ``(T,)``, the effective sample size of each
+    step's weights. ``support_floor`` (weighted only): PDWIS with each step's
+    normaliser at least N, the missing mass at the stored trials' mean reward
+    (``"pdwis-floor"``).
     """
     h = histories
     n, t = discounted_rewards.shape
-    if work is None or work.shape[0] < 4 or work.shape[1] < n or work.shape[2] != t:
-        work = np.empty((4, n, t))
-    value, ess, log_mean, se = _pd_objective(
+    if work is None or work.shape[0] < 2 or work.shape[1] < n or work.shape[2] != t:
+        work = np.empty((2, n, t))
+    value, ess, log_mean, se = _pd_objective(policy.n_memory)(
         theta,
         policy.n_obs,
         policy.n_actions,
-        policy.n_memory,
         policy.floor,
         h.block,
         h.lengths,
         h.history_id,
-        log_den_prefix,
+        den_parts[0],
+        den_parts[1],
         discounted_rewards,
         weighted,
         bool(support_floor and weighted),
         lam,
         want_grad,
-        alpha,
         work,
         grad,
         ess_steps,
