@@ -675,7 +675,7 @@ _LOW = 2.0**-100
 _HIGH = 2.0**100
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _prefix_row(block, lengths, u, bq, emax, a, phi, rho, pe, n_mem):  # type: ignore[no-untyped-def]
     r"""Lazily rescaled forward pass of history ``u`` into row buffers; False once it is dead.
 
@@ -742,7 +742,7 @@ def _prefix_row(block, lengths, u, bq, emax, a, phi, rho, pe, n_mem):  # type: i
     return tot > 0.0
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _prefix_adjoint_row(block, lengths, u, bq, a, phi, rho, c, xi, h, eta, n_mem):  # type: ignore[no-untyped-def]
     r"""Add :math:`\pi\odot\partial L/\partial\pi` to ``xi``, :math:`L = \sum_t c_t \log\Phi_{t+1}`.
 
@@ -1119,7 +1119,7 @@ def _make_pd(n_mem: int):  # type: ignore[no-untyped-def]
     return objective
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _history_gradient(block, lengths, u, bq, emax, a, phi, rho, pe, row, xi, h, eta, n_mem):  # type: ignore[no-untyped-def]
     """Run history ``u``'s adjoint into ``xi`` for its per-step coefficients ``row`` ``(T,)``."""
     _merge_tail(row, lengths[u])
@@ -1127,7 +1127,7 @@ def _history_gradient(block, lengths, u, bq, emax, a, phi, rho, pe, row, xi, h, 
     _prefix_adjoint_row(block, lengths, u, bq, a, phi, rho, row, xi, h, eta, n_mem)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _merge_tail(row, length):  # type: ignore[no-untyped-def]
     """Add the coefficients past a history's end (its prefix is frozen there) to its last step."""
     acc = 0.0
@@ -1136,7 +1136,7 @@ def _merge_tail(row, length):  # type: ignore[no-untyped-def]
     row[length - 1] += acc
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _weight(lik, q, shift, pow2):  # type: ignore[no-untyped-def]
     r"""A weight :math:`\tilde\Phi\,q\,2^{-shift}` (0 past the table, and where ``lik·q`` is 0)."""
     return lik * q * pow2[max(min(shift, _POW2_LEN), 0)]
