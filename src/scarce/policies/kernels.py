@@ -1143,9 +1143,9 @@ def _weight(lik, q, shift, pow2):  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True)
-def _bound_coefficients(
+def _bound_coefficients(  # type: ignore[no-untyped-def]
     w, w_last, rew, coef, phi, v_t, low_t, weighted, ess, sphi, pooled, lam, se
-):  # type: ignore[no-untyped-def]
+):
     r"""Turn ``coef`` (N, T) from the estimate's coefficients into the lower bound's.
 
     :math:`\partial(\hat V - \lambda se)/\partial\ell = \partial\hat V/\partial\ell
