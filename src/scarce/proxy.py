@@ -236,6 +236,7 @@ class Proxy:
                 store.distinct_histories(),
                 store.prefix_denominator_parts(),
                 store.discounted_rewards,
+                store.reward_summary(),
                 self.spec.weighted,
                 lcb,
                 gradient,

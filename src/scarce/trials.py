@@ -78,6 +78,7 @@ class TrialStore:
         self._n_fixed = 0
         self._version = 0  # bumped by every change to the trials (keys the caches below)
         self._den_parts: tuple[int, FloatArray, np.ndarray] | None = None
+        self._reward_summary: tuple[int, FloatArray, float] | None = None
         self._thetas = _Rows(policy.n_params, np.float64, 0.0)
         self._multiplicity: list[int] = []
         self._lookup: dict[bytes, int] = {}
@@ -486,6 +487,20 @@ class TrialStore:
         parts = (_readonly(q), _readonly(e.astype(np.int32)))
         self._den_parts = (self._version, *parts)
         return parts
+
+    def reward_summary(self) -> tuple[FloatArray, float]:
+        """The stored trials' mean discounted reward at each step ``(T,)`` and the variance
+        of their discounted returns (0 when empty). Cached until the trials change."""
+        cached = self._reward_summary
+        if cached is not None and cached[0] == self._version:
+            return cached[1], cached[2]
+        rew = self.discounted_rewards
+        if len(rew):
+            mean_t, spread = rew.mean(axis=0), float(rew.sum(axis=1).var())
+        else:
+            mean_t, spread = np.zeros(rew.shape[1]), 0.0
+        self._reward_summary = (self._version, _readonly(mean_t), spread)
+        return self._reward_summary[1], spread
 
 
 _LN2 = float(np.log(2.0))

@@ -805,6 +805,8 @@ def _pd_body(  # type: ignore[no-untyped-def]
     den_q,
     den_e,
     rew,
+    base_t,
+    pooled,
     weighted,
     floor_n,
     lam,
@@ -877,8 +879,6 @@ def _pd_body(  # type: ignore[no-untyped-def]
     pe = np.empty(t_max, dtype=np.int64)
     alive = np.zeros(n_hist, dtype=np.bool_)
     top_e = np.full(t_max, _DEAD + _DEAD, dtype=np.int64)  # each step's largest weight exponent
-    totals = np.zeros(n)
-    base_t = np.zeros(t_max)  # the floor's baseline: the mean stored reward of each step
     s_t = np.zeros(t_max)  # Σ w, Σ w², Σ w r per step, in units of 2^top_e[t]
     s2_t = np.zeros(t_max)
     num_t = np.zeros(t_max)
@@ -888,11 +888,8 @@ def _pd_body(  # type: ignore[no-untyped-def]
         alive[u] = _prefix_row(block, lengths, u, bq, emax, a, lik, rho, pe, n_mem)
         for q in range(start[u], start[u + 1]):
             i = order[q]
-            acc = 0.0
             for t in range(t_max):
                 r = rew[i, t]
-                acc += r
-                base_t[t] += r
                 m = lik[t] * den_q[i, t]
                 e = pe[t] - den_e[i, t]
                 top = top_e[t]
@@ -906,7 +903,6 @@ def _pd_body(  # type: ignore[no-untyped-def]
                 s_t[t] += x
                 s2_t[t] += x * x
                 num_t[t] += x * r
-            totals[i] = acc
     top_t = np.full(t_max, -np.inf)  # the shift of each step's weights, log units
     top_all = -np.inf
     top_all_e = _DEAD
@@ -935,9 +931,6 @@ def _pd_body(  # type: ignore[no-untyped-def]
                 num_t[t] *= f
             top_t[t] = top_all
             top_e[t] = top_all_e
-    if n > 0:
-        for t in range(t_max):
-            base_t[t] /= n
     if top_all == -np.inf or t_max == 0:
         ess_t[:] = 0.0
         grad[:] = 0.0
@@ -951,14 +944,6 @@ def _pd_body(  # type: ignore[no-untyped-def]
             if s_t[t] < cap:
                 low_t[t] = True
                 den_t[t] = cap
-    mean_r = 0.0
-    for i in range(n):
-        mean_r += totals[i]
-    mean_r /= n
-    pooled = 0.0
-    for i in range(n):
-        pooled += (totals[i] - mean_r) ** 2
-    pooled /= n
     scale = math.ldexp(1.0, top_all_e) if top_all > -np.inf else 0.0
     k = scale / n
     phi = np.zeros(n)
@@ -990,25 +975,29 @@ def _pd_body(  # type: ignore[no-untyped-def]
     for t in range(t_max):
         if low_t[t]:
             low_shift += (v_t[t] - base_t[t]) / n
+    lik_s = np.empty(t_max)
+    shift = np.empty(t_max, dtype=np.int64)
     for u in range(n_hist):  # C: coefficients, influences, and (without the bound) the adjoint
         if start[u] == start[u + 1]:
             continue
         row[:] = 0.0
         _prefix_row(block, lengths, u, bq, emax, a, lik, rho, pe, n_mem)
+        for t in range(t_max):  # this history's share of every weight's scale and shift
+            lik_s[t] = lik[t] * inv_s[t] if weighted else lik[t]
+            shift[t] = top_e[t] - pe[t]
         for q in range(start[u], start[u + 1]):
             i = order[q]
             acc = 0.0
             if weighted and not bound:
                 for t in range(t_max):
-                    x = _weight(lik[t], den_q[i, t], top_e[t] - pe[t] + den_e[i, t], pow2)
-                    c = x * inv_s[t] * (rew[i, t] - ctr_t[t])
+                    p = _weight(lik_s[t], den_q[i, t], shift[t] + den_e[i, t], pow2)
+                    c = p * (rew[i, t] - ctr_t[t])
                     acc += c
                     row[t] += c
                 phi[i] = acc - low_shift
             elif weighted:
                 for t in range(t_max):
-                    x = _weight(lik[t], den_q[i, t], top_e[t] - pe[t] + den_e[i, t], pow2)
-                    p = x * inv_s[t]
+                    p = _weight(lik_s[t], den_q[i, t], shift[t] + den_e[i, t], pow2)
                     c = p * (rew[i, t] - ctr_t[t])
                     acc += c
                     coef[i, t] = c
@@ -1017,7 +1006,7 @@ def _pd_body(  # type: ignore[no-untyped-def]
                 phi[i] = acc - low_shift
             else:
                 for t in range(t_max):
-                    x = _weight(lik[t], den_q[i, t], top_e[t] - pe[t] + den_e[i, t], pow2)
+                    x = _weight(lik_s[t], den_q[i, t], shift[t] + den_e[i, t], pow2)
                     xr = x * rew[i, t]
                     acc += xr
                     coef[i, t] = xr * k
@@ -1087,6 +1076,8 @@ def _make_pd(n_mem: int):  # type: ignore[no-untyped-def]
         den_q,
         den_e,
         rew,
+        base_t,
+        pooled,
         weighted,
         floor_n,
         lam,
@@ -1107,6 +1098,8 @@ def _make_pd(n_mem: int):  # type: ignore[no-untyped-def]
             den_q,
             den_e,
             rew,
+            base_t,
+            pooled,
             weighted,
             floor_n,
             lam,
@@ -1192,6 +1185,7 @@ def per_decision_objective(
     histories: DistinctHistories,
     den_parts: tuple[FloatArray, IntArray],
     discounted_rewards: FloatArray,
+    reward_summary: tuple[FloatArray, float],
     weighted: bool,
     lam: float,
     want_grad: bool,
@@ -1204,7 +1198,9 @@ def per_decision_objective(
 
     ``den_parts`` = ``(q, e)``, the prefix denominators :math:`2^{e}/q`
     (:meth:`scarce.trials.TrialStore.prefix_denominator_parts`), and
-    ``discounted_rewards`` are ``(N, T)``; ``work`` a ``(2, ≥N, T)`` workspace
+    ``discounted_rewards`` are ``(N, T)``; ``reward_summary`` their mean per
+    step ``(T,)`` and the variance of their sums (θ-independent:
+    :meth:`~scarce.trials.TrialStore.reward_summary`); ``work`` a ``(2, ≥N, T)`` workspace
     for the lower bound's coefficients (allocated if None); fills ``grad`` ``(P,)`` (when
     ``want_grad``) and ``ess_steps`` ``(T,)``, the effective sample size of each
     step's weights. ``support_floor`` (weighted only): PDWIS with each step's
@@ -1226,6 +1222,8 @@ def per_decision_objective(
         den_parts[0],
         den_parts[1],
         discounted_rewards,
+        reward_summary[0],
+        float(reward_summary[1]),
         weighted,
         bool(support_floor and weighted),
         lam,
