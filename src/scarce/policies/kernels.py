@@ -1004,18 +1004,24 @@ def _pd_body(  # type: ignore[no-untyped-def]
                     w[i, t] = p
                 w_last[i] = w[i, last]
                 phi[i] = acc - low_shift
+            elif not bound:
+                for t in range(t_max):
+                    x = _weight(lik_s[t], den_q[i, t], shift[t] + den_e[i, t], pow2)
+                    xr = x * rew[i, t]
+                    acc += xr
+                    row[t] += xr * k
+                phi[i] = acc * k - value / n
             else:
                 for t in range(t_max):
                     x = _weight(lik_s[t], den_q[i, t], shift[t] + den_e[i, t], pow2)
                     xr = x * rew[i, t]
                     acc += xr
                     coef[i, t] = xr * k
-                    row[t] += xr * k
                 phi[i] = acc * k - value / n
-                if bound:  # the last step's weights in its own units (for the ESS term)
-                    w_last[i] = _weight(
-                        lik[last], den_q[i, last], last_e - pe[last] + den_e[i, last], pow2
-                    )
+                # the last step's weights in its own units (for the ESS term)
+                w_last[i] = _weight(
+                    lik[last], den_q[i, last], last_e - pe[last] + den_e[i, last], pow2
+                )
         if fused and alive[u] and lengths[u] > 0:
             _merge_tail(row, lengths[u])
             _prefix_adjoint_row(block, lengths, u, bq, a, lik, rho, row, xi_blocks, g, v, n_mem)
