@@ -131,15 +131,16 @@ def value(args: argparse.Namespace) -> None:
     )
     print("|---|---:|---:|---:|---:|")
     for problem in args.problems.split(","):
-        jobs = [(cap, s) for cap in (None, args.cap) for s in seeds]
+        # full and capped run of each seed side by side, so a partial (cached) run gives pairs
+        jobs = [(cap, s) for s in seeds for cap in (None, args.cap)]
         values = Parallel(n_jobs=args.jobs)(
             delayed(cached_value)(
                 args.out, problem, args.value_trials, cap, s, args.rule, args.learner
             )
             for cap, s in jobs
         )
-        full = np.array(values[: args.seeds])
-        capped = np.array(values[args.seeds :])
+        full = np.array(values[0::2])
+        capped = np.array(values[1::2])
         se = full.std(ddof=1) / np.sqrt(len(full))
         se_c = capped.std(ddof=1) / np.sqrt(len(capped))
         diff = (capped.mean() - full.mean()) / se if se > 0 else float("nan")
