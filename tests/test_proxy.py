@@ -179,6 +179,29 @@ def test_cached_denominators_equal_full_recomputation_and_batching_is_irrelevant
     np.testing.assert_array_equal(one_by_one.behaviour_thetas, np.array(thetas))
 
 
+@pytest.mark.parametrize("estimator", ["pdis", "pdwis-floor"])
+def test_per_decision_caches_follow_every_change_to_the_trials(estimator: str) -> None:
+    """Denominator parts and reward sums are cached per data version: evaluating between
+    changes (own trials, then logged ones) must give what a proxy built at once gives."""
+    policy = FiniteStateController(5, 2, 2)
+    thetas, exp = make_data(policy, 4, 3, 25, seed=13)
+    logged = exp.subset(np.arange(3))
+    log_b = np.where(logged.actions >= 0, np.log(0.5), 0.0)
+    target = policy.random_params(np.random.default_rng(14))
+    step = Proxy(policy, estimator)
+    for k in range(len(exp)):
+        step.add(thetas[k], exp.subset(np.arange(k, k + 1)))
+        step.evaluate(target)  # fills the caches for this version
+    step.extend_logged(logged, log_b)
+    once = Proxy(policy, estimator)
+    once.extend(np.array(thetas), exp)
+    once.extend_logged(logged, log_b)
+    a, b = step.evaluate(target), once.evaluate(target)
+    assert a.value == pytest.approx(b.value, rel=1e-12)
+    assert a.se == pytest.approx(b.se, rel=1e-10)
+    np.testing.assert_allclose(a.gradient, b.gradient, rtol=1e-10, atol=1e-14)
+
+
 def test_variable_lengths_and_longer_later_episodes() -> None:
     policy = FiniteStateController(5, 2, 2)
     rng = np.random.default_rng(0)
