@@ -76,7 +76,7 @@ class Proxy:
         self.estimator = self.spec.name
         self._store = TrialStore(policy, per_decision=self.spec.per_decision)
         self.policy = policy
-        self._pd_work: FloatArray | None = None  # per-decision workspace, (2, N, T)
+        self._pd_work: FloatArray | None = None  # per-decision lower bound's, (2, N, T)
 
     def use(self, estimator: str) -> None:
         """Estimate with ``estimator`` from now on (the stored trials stay).
@@ -226,8 +226,8 @@ class Proxy:
             grad = np.zeros(policy.n_params)
             n, t = store.discounted_rewards.shape
             ess_steps = np.empty(t)
-            work = self._pd_work
-            if work is None or work.shape[1] < n or work.shape[2] != t:
+            work = self._pd_work  # only the lower bound keeps (N, T) coefficients
+            if lcb and (work is None or work.shape[1] < n or work.shape[2] != t):
                 cap = max(n, 2 * (work.shape[1] if work is not None else 0))
                 work = self._pd_work = np.empty((2, cap, t))
             value, ess, log_mean, se = per_decision_objective(

@@ -22,7 +22,7 @@ from scarce._buffers import Rows as _Rows
 from scarce._types import FloatArray
 from scarce.experience import PAD, Episode, Experience
 from scarce.policies.fsc import FiniteStateController
-from scarce.policies.kernels import DistinctHistories
+from scarce.policies.kernels import _LN2, DistinctHistories
 from scarce.policies.likelihood import (
     EncodedHistories,
     encode,
@@ -501,9 +501,6 @@ class TrialStore:
             mean_t, spread = np.zeros(rew.shape[1]), 0.0
         self._reward_summary = (self._version, _readonly(mean_t), spread)
         return self._reward_summary[1], spread
-
-
-_LN2 = float(np.log(2.0))
 
 
 def _readonly(a: np.ndarray) -> np.ndarray:

@@ -1207,7 +1207,8 @@ def per_decision_objective(
     ``discounted_rewards`` are ``(N, T)``; ``reward_summary`` their mean per
     step ``(T,)`` and the variance of their sums (θ-independent:
     :meth:`~scarce.trials.TrialStore.reward_summary`); ``work`` a ``(2, ≥N, T)`` workspace
-    for the lower bound's coefficients (allocated if None); fills ``grad`` ``(P,)`` (when
+    for the lower bound's coefficients (used only when ``lam`` ≠ 0, allocated if
+    None); fills ``grad`` ``(P,)`` (when
     ``want_grad``) and ``ess_steps`` ``(T,)``, the effective sample size of each
     step's weights. ``support_floor`` (weighted only): PDWIS with each step's
     normaliser at least N, the missing mass at the stored trials' mean reward
@@ -1215,7 +1216,9 @@ def per_decision_objective(
     """
     h = histories
     n, t = discounted_rewards.shape
-    if work is None or work.shape[0] < 2 or work.shape[1] < n or work.shape[2] != t:
+    if not lam:  # the workspace holds the lower bound's coefficients only
+        work = np.empty((2, 0, t))
+    elif work is None or work.shape[0] < 2 or work.shape[1] < n or work.shape[2] != t:
         work = np.empty((2, n, t))
     value, ess, log_mean, se = _pd_objective(policy.n_memory)(
         theta,
