@@ -47,6 +47,8 @@ CONFIGS: dict[str, dict[str, Any]] = {
     "auto-gate1-lcb2": {"estimator": "auto", "gate": 1.0, "lcb": 2.0},
     "floor-gate1": {"estimator": "pdwis-floor", "gate": 1.0},
     "autofloor-gate1": {"estimator": "auto", "gate": 1.0, "noisy": "pdwis-floor"},
+    "floor-gate1-pnoise": {"estimator": "pdwis-floor", "gate": 1.0, "noise": "policy"},
+    "floor-gate2-pnoise": {"estimator": "pdwis-floor", "gate": 2.0, "noise": "policy"},
     "floor-gate1-local": {"estimator": "pdwis-floor", "gate": 1.0, "explore": "local"},
     "floor-gate1-rows": {"estimator": "pdwis-floor", "gate": 1.0, "explore": "rows"},
     "floor-gate0": {"estimator": "pdwis-floor", "gate": 0.0},
@@ -84,11 +86,18 @@ def _run(problem: str, options: dict[str, Any], seed: int, trials: int) -> dict[
     options = dict(options)
     noisy = options.pop("noisy", None)
     bound = options.pop("bound", None)
+    noise = options.pop("noise", None)
     config = scarce.LearnConfig(exact_every=1, **options)
     routines = config.routines(policy)
     if noisy is not None:  # estimator="auto" with another per-decision estimator when noisy
         assert isinstance(routines.optimize, scarce.NoiseSwitch)
         routines.optimize.noisy = noisy
+    if noise is not None:  # the gate's noise model: one pooled sigma (default), or each policy's
+        gate = routines.optimize
+        if isinstance(gate, scarce.NoiseSwitch):
+            gate = gate.inner
+        assert isinstance(gate, scarce.EvidenceGate)
+        gate.noise = noise
     if bound is not None:  # coordinate search's neighbour logits: softer = stochastic
         inner = getattr(routines.pick_sample, "inner", routines.pick_sample)
         assert isinstance(inner, scarce.CoordinateExplore)

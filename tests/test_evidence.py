@@ -199,3 +199,83 @@ def test_offline_learning_is_not_gated(
     assert not np.array_equal(gated.theta, learner.theta_star)
     plain = scarce.learn(short_env, fsc2, 0, seed=0, proxy=proxy, gate=0.0)
     assert np.array_equal(gated.theta, plain.theta)
+
+
+def _naive_policy_noise(
+    thetas: np.ndarray, returns: np.ndarray, query: np.ndarray, strength: float
+) -> np.ndarray:
+    groups: dict[bytes, list[float]] = {}
+    for t, r in zip(thetas, returns, strict=True):
+        groups.setdefault(t.tobytes(), []).append(float(r))
+    variances = [np.var(g, ddof=1) for g in groups.values() if len(g) >= 2]
+    prior = float(np.mean(variances))
+    out = []
+    for q in query:
+        g = groups.get(q.tobytes(), [])
+        dof = max(len(g) - 1, 0)
+        ss = sum((x - np.mean(g)) ** 2 for x in g) if g else 0.0
+        out.append(np.sqrt((ss + strength * prior) / (dof + strength)))
+    return np.array(out)
+
+
+@pytest.mark.parametrize("strength", [0.5, 2.0, 10.0])
+def test_policy_noise_shrinks_each_policy_towards_the_typical_one(
+    rng: np.random.Generator, strength: float
+) -> None:
+    base = rng.normal(size=(4, 3))
+    pick = np.array([0] * 12 + [1] * 3 + [2] * 2 + [3])  # policy 3 tried once
+    scale = np.array([0.0, 5.0, 1.0, 9.0])[pick]  # policy 0 never varies
+    returns = 10 * pick + scale * rng.normal(size=len(pick))
+    query = np.vstack([base, rng.normal(size=(1, 3))])  # the four, and one never tried
+    got = scarce.policy_noise(base[pick], returns, query, strength=strength)
+    assert got == pytest.approx(_naive_policy_noise(base[pick], returns, query, strength))
+    # the policy tried once and the one never tried get the typical policy's noise
+    typical = np.mean([0.0, np.var(returns[12:15], ddof=1), np.var(returns[15:17], ddof=1)])
+    assert got[3] == got[4] == pytest.approx(np.sqrt(typical))
+    # one pooled sigma is dominated by the policy tried most (zero spread)
+    assert trial_noise(base[pick], returns) < got[3]
+    with pytest.raises(ValueError, match="strength must be > 0"):
+        scarce.policy_noise(base[pick], returns, query, strength=0.0)
+
+
+def test_gate_judges_a_challenger_tried_once_by_a_typical_policys_noise() -> None:
+    """Tiger: θ* (always listen) never varies; one lucky trial of a door-opener must not win.
+
+    One pooled σ is θ*'s zero spread diluted by two noisy trials of another
+    policy, small enough to let the lucky trial through; the challenger's own
+    noise (a typical policy's) keeps θ*.
+    """
+    env = scarce.make("tiger", horizon=4)
+    policy = FiniteStateController(env.observation_space.n, env.action_space.n, 1)
+    rng = np.random.default_rng(3)
+    listen = np.zeros((policy.n_obs, 3))
+    listen[:, 0] = 1.0
+    star = policy.params(listen)
+    opener = listen.copy()
+    opener[1] = [0.0, 1.0, 0.0]  # open the left door on hearing the tiger on the right
+    challenger = policy.params(opener)
+    proxy = scarce.Proxy(policy, "wis")
+    for _ in range(40):
+        proxy.add(star, scarce.sample(env, policy, star, rng))
+    uniform = policy.uniform_params()
+    for _ in range(3):
+        proxy.add(uniform, scarce.sample(env, policy, uniform, rng))
+    tries = [scarce.sample(env, policy, challenger, rng) for _ in range(30)]
+    proxy.add(challenger, max(tries, key=lambda e: e.ret))  # mean of the 30 returns: -32
+    assert proxy.evaluate(challenger).value > proxy.evaluate(star).value + 20
+
+    def propose(
+        p: scarce.Proxy, theta_star: np.ndarray, i: int, g: np.random.Generator
+    ) -> tuple[np.ndarray, scarce.Estimate]:
+        return challenger.copy(), p.evaluate(challenger)
+
+    pooled = EvidenceGate(propose, z=1.0, noise="pooled")
+    adopted, _ = pooled(proxy, star, 44, np.random.default_rng(0))
+    assert np.array_equal(adopted, challenger)
+    own = EvidenceGate(propose, z=1.0, noise="policy")
+    kept, _ = own(proxy, star, 44, np.random.default_rng(0))
+    assert np.array_equal(kept, star) and own.challenger is not None
+    var_challenger, var_star = own.duel_variance
+    assert var_challenger > var_star  # the challenger is the one to try again
+    with pytest.raises(ValueError, match="noise must be 'policy' or 'pooled'"):
+        EvidenceGate(propose, noise="per-trial")  # type: ignore[arg-type]

@@ -48,6 +48,7 @@ from scarce.learning import (
     keep_all,
     keep_last,
     learn,
+    policy_noise,
     trial_noise,
 )
 from scarce.logged import LoggedExperience, from_table, read_experience, write_experience
@@ -120,6 +121,7 @@ __all__ = [
     "make",
     "monte_carlo_value",
     "parse_policy",
+    "policy_noise",
     "read_experience",
     "read_pomdp",
     "rollouts",

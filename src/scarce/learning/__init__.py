@@ -13,7 +13,13 @@ r"""Learning from scarce experience: the ``learn`` loop and its three replaceabl
 from scarce.learning.add_data import AddData, KeepRelevant, keep_all, keep_last
 from scarce.learning.ask_tell import Best, Learner, Suggestion
 from scarce.learning.config import ALGORITHMS, LEARN_ESTIMATORS, LearnConfig, LearnOptions, Routines
-from scarce.learning.evidence import ChallengeExplore, EvidenceGate, NoiseSwitch, trial_noise
+from scarce.learning.evidence import (
+    ChallengeExplore,
+    EvidenceGate,
+    NoiseSwitch,
+    policy_noise,
+    trial_noise,
+)
 from scarce.learning.loop import LearnResult, TrialRecord, iter_learn, learn
 from scarce.learning.optimize import (
     FullOptimizer,
@@ -76,5 +82,6 @@ __all__ = [
     "keep_all",
     "keep_last",
     "learn",
+    "policy_noise",
     "trial_noise",
 ]

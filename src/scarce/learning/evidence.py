@@ -8,12 +8,12 @@ guard against that and gather the evidence that separates the two policies:
 
 * :class:`EvidenceGate` wraps an ``optimize`` routine: its candidate replaces
   θ* only if the estimated gain exceeds ``z`` standard errors of the
-  difference, with the noise of one trial taken from repeated trials of the
-  same policy (:func:`trial_noise`) rather than from the weights; a candidate
-  that falls short becomes the *challenger*;
+  difference, with the noise of one trial of each policy taken from repeated
+  trials of it (:func:`policy_noise`) rather than from the weights; a
+  candidate that falls short becomes the *challenger*;
 * :class:`ChallengeExplore` wraps a ``pick_sample`` routine: while there is a
   challenger, with probability ``p_challenge`` it tries whichever of the
-  challenger and θ* has the smaller effective sample size, so the evidence
+  challenger and θ* has the less certain estimate, so the evidence
   for or against the challenger grows until the gate decides.
 
 On a deterministic problem repeated trials of one policy return the same
@@ -24,6 +24,7 @@ itself.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Literal
 
 import numpy as np
 
@@ -34,7 +35,14 @@ from scarce.learning.pick_sample import PickSample, Stateful
 from scarce.policies.fsc import FiniteStateController
 from scarce.proxy import Estimate, Proxy
 
-__all__ = ["ChallengeExplore", "EvidenceGate", "NoiseSwitch", "pooled_noise", "trial_noise"]
+__all__ = [
+    "ChallengeExplore",
+    "EvidenceGate",
+    "NoiseSwitch",
+    "policy_noise",
+    "pooled_noise",
+    "trial_noise",
+]
 
 
 def trial_noise(
@@ -61,11 +69,27 @@ def trial_noise(
     return float(np.std(returns, ddof=1)) if len(returns) >= 2 else float("inf")
 
 
-def pooled_noise(
-    thetas: FloatArray, returns: FloatArray, n_choices: int | None = None, sure: float = 0.95
-) -> tuple[float, int]:
-    """The pooled standard deviation of :func:`trial_noise` and its degrees of freedom
-    (σ NaN and 0 when no policy was tried twice)."""
+def _policy_keys(thetas: FloatArray, n_choices: int | None, sure: float) -> FloatArray:
+    """One row per policy, equal for trials of the same policy (see :func:`trial_noise`)."""
+    if n_choices is None:
+        return thetas
+    rows = thetas.reshape(len(thetas), -1, n_choices)
+    z = rows - rows.max(axis=2, keepdims=True)
+    top = 1.0 / np.exp(z).sum(axis=2)  # probability of each rule's preferred choice
+    sure_rows = np.all(top >= sure, axis=1)
+    n_rules = rows.shape[1]
+    # key: (is sure, skeleton padded with zeros) for sure policies, (0, θ) otherwise
+    keys = np.zeros((len(thetas), thetas.shape[1] + 1))
+    keys[:, 0] = sure_rows
+    keys[~sure_rows, 1:] = thetas[~sure_rows]
+    keys[sure_rows, 1 : 1 + n_rules] = rows[sure_rows].argmax(axis=2)
+    return keys
+
+
+def _groups(
+    thetas: FloatArray, returns: FloatArray, n_choices: int | None, sure: float
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """Distinct policies of the stored trials: (keys, counts, mean returns, sums of squares)."""
     thetas = np.asarray(thetas, dtype=np.float64)
     returns = np.asarray(returns, dtype=np.float64)
     if thetas.ndim != 2 or returns.shape != (thetas.shape[0],):
@@ -73,30 +97,82 @@ def pooled_noise(
             f"thetas must be (N, P) and returns (N,), got {thetas.shape} and {returns.shape}"
         )
     known = np.all(np.isfinite(thetas), axis=1)
-    keys = thetas[known]
-    if len(keys) < 2:
-        return float("nan"), 0
-    if n_choices is not None:
-        rows = keys.reshape(len(keys), -1, n_choices)
-        z = rows - rows.max(axis=2, keepdims=True)
-        top = 1.0 / np.exp(z).sum(axis=2)  # probability of each rule's preferred choice
-        sure_rows = np.all(top >= sure, axis=1)
-        n_rules = rows.shape[1]
-        # key: (is sure, skeleton padded with zeros) for sure policies, (0, θ) otherwise
-        padded = np.zeros((len(keys), keys.shape[1] + 1))
-        padded[:, 0] = sure_rows
-        padded[~sure_rows, 1:] = keys[~sure_rows]
-        padded[sure_rows, 1 : 1 + n_rules] = rows[sure_rows].argmax(axis=2)
-        keys = padded
-    _, group = np.unique(keys, axis=0, return_inverse=True)
+    if not np.any(known):
+        empty = np.zeros(0)
+        return np.zeros((0, thetas.shape[1])), empty, empty, empty
+    keys, group = np.unique(
+        _policy_keys(thetas[known], n_choices, sure), axis=0, return_inverse=True
+    )
     group = group.reshape(-1)
     r = returns[known]
-    counts = np.bincount(group)
+    counts = np.bincount(group).astype(np.float64)
+    means = np.bincount(group, weights=r) / counts
+    squares = np.bincount(group, weights=(r - means[group]) ** 2, minlength=len(counts))
+    return keys, counts, means, squares.astype(np.float64)
+
+
+def pooled_noise(
+    thetas: FloatArray, returns: FloatArray, n_choices: int | None = None, sure: float = 0.95
+) -> tuple[float, int]:
+    """The pooled standard deviation of :func:`trial_noise` and its degrees of freedom
+    (σ NaN and 0 when no policy was tried twice)."""
+    _, counts, _, squares = _groups(thetas, returns, n_choices, sure)
     dof = int(np.sum(counts - 1))
     if dof == 0:
         return float("nan"), 0
-    means = np.bincount(group, weights=r) / counts
-    return float(np.sqrt(np.sum((r - means[group]) ** 2) / dof)), dof
+    return float(np.sqrt(np.sum(squares) / dof)), dof
+
+
+def policy_noise(
+    thetas: FloatArray,
+    returns: FloatArray,
+    query: FloatArray,
+    n_choices: int | None = None,
+    sure: float = 0.95,
+    strength: float = 2.0,
+) -> FloatArray:
+    r"""Standard deviation of one trial's return for each policy in ``query``, shape ``(K,)``.
+
+    Noise differs between policies (on tiger, always-listen's return never
+    varies while a policy that opens a door spreads over ±100), so one pooled
+    σ, dominated by the policy tried most, understates the noise of a
+    challenger tried once. Here each queried policy has its own variance,
+    shrunk towards a shared prior with the weight of ``strength`` trials:
+
+    .. math:: \sigma_q^2 = rac{(n_q - 1)\,s_q^2 + \kappa\,\sigma_0^2}{n_q - 1 + \kappa},
+
+    with :math:`n_q, s_q` the number of stored trials of policy q (grouped as
+    in :func:`trial_noise`; ``query`` has shape ``(K, P)``) and their spread,
+    κ = ``strength``, and :math:`\sigma_0^2` the mean over the policies tried
+    at least twice of their variances, each policy counting once (the noise
+    of a typical policy, not of the one tried most); without such a policy,
+    the spread of all returns, and ``inf`` below two trials. A policy tried
+    once or never has :math:`\sigma_0`; one tried often, its own spread.
+    """
+    if not strength > 0:
+        raise ValueError(f"strength must be > 0 (a number of trials), got {strength!r}")
+    keys, counts, _, squares = _groups(thetas, returns, n_choices, sure)
+    query = np.atleast_2d(np.asarray(query, dtype=np.float64))
+    repeated = counts >= 2
+    if np.any(repeated):
+        prior = float(np.mean(squares[repeated] / (counts[repeated] - 1)))
+    else:
+        r = np.asarray(returns, dtype=np.float64)
+        prior = float(np.var(r, ddof=1)) if len(r) >= 2 else float("inf")
+    out = np.full(len(query), prior)
+    if len(keys) and np.isfinite(prior):
+        qkeys = _policy_keys(query, n_choices, sure)
+        for k, key in enumerate(qkeys):
+            hit = np.flatnonzero(np.all(keys == key, axis=1))
+            if len(hit):
+                dof = counts[hit[0]] - 1
+                out[k] = (squares[hit[0]] + strength * prior) / (dof + strength)
+    return np.sqrt(out)
+
+
+def _square(se: float) -> float:
+    """se², 0 where the estimator gives no standard error (NaN)."""
+    return float(se) ** 2 if np.isfinite(se) else 0.0
 
 
 @dataclass
@@ -104,12 +180,23 @@ class EvidenceGate:
     r"""Adopt the inner optimiser's candidate only when the data separate it from θ*.
 
     With :math:`\hat V_c, \hat V_*` the estimates of the candidate and of θ*,
-    :math:`n_c, n_*` their effective sample sizes and σ the noise of one trial
-    (:func:`trial_noise` of the stored trials, near-deterministic policies
-    grouped by their skeleton), the candidate becomes θ* iff
+    :math:`n_c, n_*` their effective sample sizes and :math:`\sigma_c,
+    \sigma_*` the noise of one trial of each, the candidate becomes θ* iff
 
-    .. math:: \hat V_c - \hat V_* > z\,\sigma\,\sqrt{1/n_c + 1/n_*}.
+    .. math:: \hat V_c - \hat V_* > z\,\sqrt{\sigma_c^2/n_c + \sigma_*^2/n_*}.
 
+    ``noise="pooled"`` (default) takes one σ for both, :func:`trial_noise`
+    (pooled over repeated policies). ``noise="policy"`` takes each policy's
+    own (:func:`policy_noise`: its repeated trials, shrunk towards the typical
+    policy's), and, where trials vary at all, each variance :math:`\sigma^2/n`
+    is at least the estimator's own squared standard error. The pooled σ is
+    dominated by the policy tried most: on tiger, always-listen's zero spread
+    lets a challenger's one lucky return through on long runs; with
+    ``"policy"`` a challenger tried once is judged by a typical policy's
+    spread (on a deterministic problem σ = 0 either way and the gate is
+    open). On the tuning seeds the two tie at 100 trials (mean score 0.733
+    pooled, 0.729 policy over 16 seeds), so the default stays. Near-deterministic
+    policies are grouped by their skeleton.
     Otherwise θ* stays and the candidate is kept as :attr:`challenger` (for
     :class:`ChallengeExplore`). ``z`` = 0 adopts every strict improvement. The
     optimisation before the run's first trial (``i`` = 0: offline learning on
@@ -119,13 +206,20 @@ class EvidenceGate:
 
     inner: Optimize
     z: float = 1.0
+    noise: Literal["pooled", "policy"] = "pooled"
     challenger: FloatArray | None = field(default=None, init=False, repr=False, compare=False)
     #: effective sample sizes of the challenger and of θ* at the last decision
     duel_ess: tuple[float, float] = field(default=(0.0, 0.0), init=False, repr=False, compare=False)
+    #: variances σ²/n of the challenger's and θ*'s estimates at the last decision
+    duel_variance: tuple[float, float] = field(
+        default=(0.0, 0.0), init=False, repr=False, compare=False
+    )
 
     def __post_init__(self) -> None:
         if not self.z >= 0:
             raise ValueError(f"z must be >= 0, got {self.z!r}")
+        if self.noise not in ("policy", "pooled"):
+            raise ValueError(f"noise must be 'policy' or 'pooled', got {self.noise!r}")
 
     def reset(self) -> None:
         """Forget the challenger (a new run starts) and reset the inner routine."""
@@ -140,15 +234,30 @@ class EvidenceGate:
         if i == 0 or np.array_equal(theta, theta_star) or not np.all(np.isfinite(theta_star)):
             return theta, est  # i = 0: the optimisation before any trial (offline learning)
         star = proxy.evaluate(theta_star)
-        exp = proxy.experience
-        sigma = trial_noise(proxy.behaviour_thetas, exp.returns, proxy.policy.n_choices)
+        thetas, returns = proxy.behaviour_thetas, proxy.experience.returns
+        n_choices = proxy.policy.n_choices
+        if self.noise == "policy":
+            sigma_c, sigma_star = policy_noise(
+                thetas, returns, np.stack([theta, theta_star]), n_choices
+            )
+        else:
+            sigma_c = sigma_star = trial_noise(thetas, returns, n_choices)
         tiny = 1e-12
-        margin = self.z * sigma * np.sqrt(1 / max(est.ess, tiny) + 1 / max(star.ess, tiny))
+        n_c, n_star = max(est.ess, tiny), max(star.ess, tiny)
+        var_c, var_star = sigma_c**2 / n_c, sigma_star**2 / n_star
+        if self.noise == "policy":
+            if max(sigma_c, sigma_star) > 0:
+                # on a noisy problem, nor less than the estimator's own standard error
+                var_c, var_star = max(var_c, _square(est.se)), max(var_star, _square(star.se))
+            margin = self.z * np.sqrt(var_c + var_star)
+        else:
+            margin = self.z * sigma_c * np.sqrt(1 / n_c + 1 / n_star)
         if self.z == 0 or est.value - star.value > margin:
             self.challenger = None
             return theta, est
         self.challenger = theta.copy()
         self.duel_ess = (est.ess, star.ess)
+        self.duel_variance = (float(var_c), float(var_star))
         return theta_star.copy(), star
 
 
@@ -156,8 +265,9 @@ class EvidenceGate:
 class ChallengeExplore:
     """While the gate has a challenger, duel w.p. ``p_challenge``; else ask ``inner``.
 
-    A duel trial is the challenger or θ*, whichever has the smaller effective
-    sample size (the one whose estimate more trials would sharpen most). No
+    A duel trial is the challenger or θ*, whichever estimate has the larger
+    variance σ²/n (the one more trials would sharpen most; with one pooled σ,
+    the smaller effective sample size). No
     random number is drawn while there is no challenger, so without one the
     trials are exactly ``inner``'s.
     """
@@ -184,8 +294,11 @@ class ChallengeExplore:
     ) -> tuple[FloatArray, bool]:
         challenger = self.gate.challenger
         if challenger is not None and rng.random() < self.p_challenge:
+            var_challenger, var_star = self.gate.duel_variance
             ess_challenger, ess_star = self.gate.duel_ess
-            if ess_star < ess_challenger:
+            if var_star > var_challenger or (
+                var_star == var_challenger and ess_star < ess_challenger
+            ):
                 return theta_star.copy(), True
             return challenger.copy(), False
         return self.inner(policy, proxy, theta_star, i, rng)
