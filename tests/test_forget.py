@@ -94,3 +94,82 @@ def test_logged_trials_are_not_dropped(fsc2: FiniteStateController) -> None:
     keep = KeepRelevant(cap=1, slack=0.5)
     with pytest.raises(ValueError, match="cannot drop logged trials"):
         keep(proxy, fsc2.random_params(rng), scarce.sample(env, fsc2, fsc2.random_params(rng), rng))
+
+
+def test_the_cut_forgets_no_noise() -> None:
+    """The dropped trials' returns stay in proxy.forgotten: the noise of a trial is unchanged.
+
+    Without them the kept trials (mostly the recent policies') would set the
+    evidence gate's σ alone.
+    """
+    env = scarce.make("tiger", horizon=5)
+    policy = FiniteStateController(env.observation_space.n, env.action_space.n, 2)
+    rng = np.random.default_rng(1)
+    pool = [policy.random_params(rng) for _ in range(4)]  # few policies: many repeats
+    keep, full = KeepRelevant(cap=12, slack=0.25, recent=2), scarce.Proxy(policy, "wis")
+    proxy = scarce.Proxy(policy, "wis")
+    for k in range(40):
+        theta = pool[int(rng.integers(4))] if k % 3 else policy.random_params(rng)
+        episode = scarce.sample(env, policy, theta, rng)
+        full.add(theta, episode)
+        proxy = keep(proxy, theta, episode)
+    assert len(proxy) < 40 and proxy.forgotten.n_trials + len(proxy) == 40
+    n = policy.n_choices
+    everything = scarce.trial_noise(full.behaviour_thetas, full.experience.returns, n)
+    kept_only = scarce.trial_noise(proxy.behaviour_thetas, proxy.experience.returns, n)
+    remembered = scarce.trial_noise(
+        proxy.behaviour_thetas, proxy.experience.returns, n, forgotten=proxy.forgotten
+    )
+    assert remembered == pytest.approx(everything, rel=1e-12)
+    assert kept_only != pytest.approx(everything, rel=1e-3)  # the cut alone would move it
+    query = np.stack([*pool, policy.random_params(rng)])
+    assert scarce.policy_noise(
+        proxy.behaviour_thetas, proxy.experience.returns, query, n, forgotten=proxy.forgotten
+    ) == pytest.approx(
+        scarce.policy_noise(full.behaviour_thetas, full.experience.returns, query, n), rel=1e-12
+    )
+
+
+def test_keep_restores_the_kept_trials_and_checks_its_index(fsc2: FiniteStateController) -> None:
+    env = scarce.make("load-unload", horizon=6)
+    rng = np.random.default_rng(2)
+    proxy = scarce.Proxy(fsc2, "pdwis")
+    thetas = [fsc2.random_params(rng) for _ in range(9)]
+    for t in thetas:
+        proxy.add(t, scarce.sample(env, fsc2, t, rng))
+    proxy.use("wis")
+    kept = proxy.keep(np.array([7, 1, 4]))
+    assert kept.estimator == "wis" and kept.store.per_decision  # the same kind of store
+    fresh = scarce.Proxy(fsc2, "wis")
+    fresh.extend(proxy.behaviour_thetas[[1, 4, 7]], proxy.experience.subset([1, 4, 7]))
+    assert kept.evaluate(thetas[0]).value == fresh.evaluate(thetas[0]).value
+    assert kept.forgotten.n_trials == 6 and proxy.forgotten.n_trials == 0
+    again = kept.keep(np.array([2]))  # forgetting accumulates
+    assert again.forgotten.n_trials == 8
+    assert np.array_equal(again.behaviour_thetas[0], thetas[7])
+    for bad, message in [
+        (np.array([1, 1]), r"distinct trial numbers in \[0, 9\)"),
+        (np.array([9]), r"distinct trial numbers in \[0, 9\)"),
+        (np.array([0.5]), "1-D array of integers"),
+        (np.array([[0]]), "1-D array of integers"),
+    ]:
+        with pytest.raises(ValueError, match=message):
+            proxy.keep(bad)
+
+
+def test_return_groups_merge_like_the_pooled_trials(rng: np.random.Generator) -> None:
+    base = rng.normal(size=(5, 3))
+    pick = rng.integers(0, 5, size=50)
+    returns = np.where(pick == 0, 7.0, rng.normal(size=50) * (1 + pick))  # policy 0 never varies
+    a = scarce.ReturnGroups.of(base[pick[:20]], returns[:20])
+    b = scarce.ReturnGroups.of(base[pick[20:]], returns[20:])
+    merged, direct = a.merge(b), scarce.ReturnGroups.of(base[pick], returns)
+    assert np.array_equal(merged.thetas, direct.thetas)
+    assert np.array_equal(merged.counts, direct.counts) and merged.n_trials == 50
+    assert np.allclose(merged.means, direct.means, rtol=1e-12)
+    assert np.allclose(merged.squares, direct.squares, rtol=1e-10, atol=1e-12)
+    zero = np.flatnonzero(np.all(merged.thetas == base[0], axis=1))
+    assert merged.squares[zero] == 0.0  # returns that never vary stay exactly at 0
+    assert a.merge(scarce.ReturnGroups.empty(3)) is a
+    with pytest.raises(ValueError, match=r"thetas must be \(N, P\) and returns \(N,\)"):
+        scarce.ReturnGroups.of(base, returns)

@@ -22,7 +22,7 @@ from scarce.policies.kernels import counts_objective, marginal_objective, per_de
 from scarce.policies.likelihood import forward, log_likelihood_matrix, score
 from scarce.trials import TrialStore
 
-__all__ = ["Estimate", "Proxy"]
+__all__ = ["Estimate", "Proxy", "ReturnGroups", "combine_groups"]
 
 
 @dataclass(frozen=True)
@@ -55,6 +55,86 @@ class Estimate:
         return self.value - lam * self.se if lam else self.value
 
 
+def combine_groups(
+    keys: FloatArray, counts: FloatArray, means: FloatArray, squares: FloatArray
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    r"""Merge groups of returns with equal ``keys`` rows: ``(keys, counts, means, squares)``.
+
+    Inputs: ``keys`` shape ``(G, K)``, the rest ``(G,)``: each group's number
+    of returns, their mean and their sum of squared deviations from it. The
+    merged group's sum of squares is :math:`\sum_j S_j + \sum_j n_j (ar R_j
+    - ar R)^2` (exact: returns that never vary stay at 0).
+    """
+    out_keys, inv = np.unique(keys, axis=0, return_inverse=True)
+    inv = inv.reshape(-1)
+    n = np.bincount(inv, weights=counts).astype(np.float64)
+    mean = np.bincount(inv, weights=counts * means) / n
+    sq = np.bincount(inv, weights=squares + counts * (means - mean[inv]) ** 2)
+    return out_keys, n, mean, sq.astype(np.float64)
+
+
+@dataclass(frozen=True)
+class ReturnGroups:
+    r"""The returns of trials a proxy no longer stores, by behaviour parameters.
+
+    Forgetting trials (:meth:`Proxy.keep`) must not forget what they said
+    about the noise of a trial: :func:`scarce.learning.trial_noise` pools the
+    spread of repeated policies over the stored trials *and* these. ``thetas``
+    shape ``(G, P)``: distinct behaviour parameters; ``counts``, ``means``,
+    ``squares`` shape ``(G,)``: number of trials, mean return and sum of
+    squared deviations from it.
+    """
+
+    thetas: FloatArray
+    counts: FloatArray
+    means: FloatArray
+    squares: FloatArray
+
+    @classmethod
+    def empty(cls, n_params: int) -> ReturnGroups:
+        """No trials."""
+        none = np.zeros(0)
+        return cls(np.zeros((0, n_params)), none, none, none)
+
+    @classmethod
+    def of(cls, thetas: ArrayLike, returns: ArrayLike) -> ReturnGroups:
+        """The trials ``thetas`` (``(N, P)``, finite) and ``returns`` (``(N,)``), grouped."""
+        thetas = np.asarray(thetas, dtype=np.float64)
+        returns = np.asarray(returns, dtype=np.float64)
+        if thetas.ndim != 2 or returns.shape != (len(thetas),):
+            raise ValueError(
+                f"thetas must be (N, P) and returns (N,), got {thetas.shape} and {returns.shape}"
+            )
+        if not len(thetas):
+            return cls.empty(thetas.shape[1])
+        keys, inv = np.unique(thetas, axis=0, return_inverse=True)
+        inv = inv.reshape(-1)
+        counts = np.bincount(inv).astype(np.float64)
+        means = np.bincount(inv, weights=returns) / counts
+        squares = np.bincount(inv, weights=(returns - means[inv]) ** 2, minlength=len(counts))
+        return cls(keys, counts, means, squares.astype(np.float64))
+
+    def merge(self, other: ReturnGroups) -> ReturnGroups:
+        """Both sets of trials, groups with equal parameters merged."""
+        if not len(other.counts):
+            return self
+        if not len(self.counts):
+            return other
+        return ReturnGroups(
+            *combine_groups(
+                np.vstack([self.thetas, other.thetas]),
+                np.concatenate([self.counts, other.counts]),
+                np.concatenate([self.means, other.means]),
+                np.concatenate([self.squares, other.squares]),
+            )
+        )
+
+    @property
+    def n_trials(self) -> int:
+        """Number of trials summarised."""
+        return int(self.counts.sum())
+
+
 class Proxy:
     r"""Stored trials and an estimator: estimates of any policy's value (paper §3).
 
@@ -77,6 +157,7 @@ class Proxy:
         self._store = TrialStore(policy, per_decision=self.spec.per_decision)
         self.policy = policy
         self._pd_work: FloatArray | None = None  # per-decision lower bound's, (2, N, T)
+        self._forgotten = ReturnGroups.empty(policy.n_params)
 
     def use(self, estimator: str) -> None:
         """Estimate with ``estimator`` from now on (the stored trials stay).
@@ -123,6 +204,11 @@ class Proxy:
         return self._store.behaviour_thetas
 
     @property
+    def forgotten(self) -> ReturnGroups:
+        """Returns of the trials :meth:`keep` dropped from this proxy or its predecessors."""
+        return self._forgotten
+
+    @property
     def n_distinct_histories(self) -> int:
         """Number of histories the likelihood passes run over (distinct ones, when deduplicated)."""
         return self._store.n_distinct_histories
@@ -154,6 +240,36 @@ class Proxy:
         the proxy unchanged.
         """
         self._store.extend(thetas, experience)
+
+    def keep(self, index: ArrayLike) -> Proxy:
+        """A new proxy of the stored trials at ``index`` (distinct integers), the rest forgotten.
+
+        The kept trials are re-stored, so the mixture denominator is over the
+        behaviour policies of exactly those trials and every estimator stays
+        what it was, on fewer trials; the same estimator is in use. The
+        returns of the dropped trials go to :attr:`forgotten` (with this
+        proxy's own). Trials read from logs (no behaviour parameters) cannot
+        be re-stored: a ``ValueError``.
+        """
+        idx = np.asarray(index)
+        n = len(self)
+        if idx.ndim != 1 or not np.issubdtype(idx.dtype, np.integer):
+            raise ValueError(f"index must be a 1-D array of integers, got {idx.dtype} {idx.shape}")
+        if np.any((idx < 0) | (idx >= n)) or len(np.unique(idx)) != len(idx):
+            raise ValueError(f"index must hold distinct trial numbers in [0, {n}), got {idx}")
+        thetas = self.behaviour_thetas
+        if not np.all(np.isfinite(thetas)):
+            raise ValueError(
+                "cannot re-store trials read from logs (no behaviour parameters); keep them all"
+            )
+        idx = np.sort(idx)
+        fresh = Proxy(self.policy, "pdwis" if self._store.per_decision else self.estimator)
+        fresh.use(self.estimator)  # the same kind of store, the same estimator in use
+        fresh.extend(thetas[idx], self.experience.subset(idx))
+        dropped = np.setdiff1d(np.arange(n), idx)
+        returns = self._store.experience.returns
+        fresh._forgotten = self._forgotten.merge(ReturnGroups.of(thetas[dropped], returns[dropped]))
+        return fresh
 
     def extend_logged(self, experience: Experience, log_behaviour: ArrayLike) -> None:
         r"""Store trials logged by another system, with the probabilities it gave its actions.

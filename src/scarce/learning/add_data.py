@@ -52,9 +52,14 @@ class KeepRelevant:
     ``rule="share"`` by the largest share of a policy's summed weight,
     :math:`\max_k w_i(\theta_k) / \sum_j w_j(\theta_k)`, so every recent
     policy keeps the trials its estimate rests on. The least relevant go, the
-    newest trial always stays. The kept trials are re-stored, so the mixture
-    denominator is over the behaviour policies of exactly the trials kept and
-    the estimators stay what they were, on fewer trials. Cutting in batches
+    newest trial always stays. The kept trials are re-stored
+    (:meth:`~scarce.proxy.Proxy.keep`), so the mixture denominator is over the
+    behaviour policies of exactly the trials kept and the estimators stay what
+    they were, on fewer trials; the returns of the dropped ones stay in
+    ``proxy.forgotten``, so the noise of a trial
+    (:func:`~scarce.learning.trial_noise`, the evidence gate's) is still
+    measured on every trial — the kept ones are mostly θ*'s, and on tiger
+    always-listen's zero spread alone would open the gate. Cutting in batches
     (``slack``) makes the re-storing, O(cap²) likelihoods, cost O(cap) per
     trial on average: the cost per trial stays bounded as trials accumulate.
     Trials read from logs (no behaviour parameters) cannot be re-stored and are
@@ -85,16 +90,11 @@ class KeepRelevant:
             self._recent = [*self._recent, theta.copy()][-self.recent :]
         if len(proxy) <= self.cap * (1 + self.slack):
             return proxy
-        thetas = proxy.behaviour_thetas
-        if not np.all(np.isfinite(thetas)):
+        if not np.all(np.isfinite(proxy.behaviour_thetas)):
             raise ValueError("KeepRelevant cannot drop logged trials; keep them all (keep_all)")
         logw = np.array([proxy.log_weights(t) for t in self._recent])  # (K, N)
         if self.rule == "share":
             logw = logw - logsumexp(logw, axis=1, keepdims=True)
         relevance = logw.max(axis=0)
         relevance[-1] = np.inf  # the newest trial stays
-        keep = np.sort(np.argsort(-relevance, kind="stable")[: self.cap])
-        fresh = Proxy(proxy.policy, "pdwis" if proxy.store.per_decision else proxy.estimator)
-        fresh.use(proxy.estimator)  # the same kind of store, the same estimator in use
-        fresh.extend(thetas[keep], proxy.experience.subset(keep))
-        return fresh
+        return proxy.keep(np.argsort(-relevance, kind="stable")[: self.cap])

@@ -33,7 +33,7 @@ from scarce._validate import check_probability
 from scarce.learning.optimize import Optimize
 from scarce.learning.pick_sample import PickSample, Stateful
 from scarce.policies.fsc import FiniteStateController
-from scarce.proxy import Estimate, Proxy
+from scarce.proxy import Estimate, Proxy, ReturnGroups, combine_groups
 
 __all__ = [
     "ChallengeExplore",
@@ -46,7 +46,11 @@ __all__ = [
 
 
 def trial_noise(
-    thetas: FloatArray, returns: FloatArray, n_choices: int | None = None, sure: float = 0.95
+    thetas: FloatArray,
+    returns: FloatArray,
+    n_choices: int | None = None,
+    sure: float = 0.95,
+    forgotten: ReturnGroups | None = None,
 ) -> float:
     r"""Standard deviation of one trial's return about its policy's mean.
 
@@ -58,11 +62,12 @@ def trial_noise(
     skeleton for policies whose every rule gives its preferred choice
     probability ≥ ``sure`` — maximising an estimate makes θ* near-deterministic,
     and its successive versions differ in rounding only. Rows with NaN (logged
-    trials) are left out. Without any repeated policy it falls back to the
-    spread of all returns (an upper bound: it also holds the differences
-    between policies), and to ``inf`` below two trials.
+    trials) are left out. ``forgotten`` (a proxy's :attr:`~scarce.Proxy.forgotten`)
+    adds the trials it no longer stores. Without any repeated policy it falls
+    back to the spread of the stored returns (an upper bound: it also holds the
+    differences between policies), and to ``inf`` below two trials.
     """
-    sigma, dof = pooled_noise(thetas, returns, n_choices, sure)
+    sigma, dof = pooled_noise(thetas, returns, n_choices, sure, forgotten)
     if dof:
         return sigma
     returns = np.asarray(returns, dtype=np.float64)
@@ -87,9 +92,16 @@ def _policy_keys(thetas: FloatArray, n_choices: int | None, sure: float) -> Floa
 
 
 def _groups(
-    thetas: FloatArray, returns: FloatArray, n_choices: int | None, sure: float
-) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
-    """Distinct policies of the stored trials: (keys, counts, mean returns, sums of squares)."""
+    thetas: FloatArray,
+    returns: FloatArray,
+    n_choices: int | None,
+    sure: float,
+    forgotten: ReturnGroups | None = None,
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, float]:
+    """Distinct policies of the trials: (keys, counts, mean returns, sums of squares, their sum).
+
+    The stored trials (``thetas``, ``returns``) and the ``forgotten`` ones.
+    """
     thetas = np.asarray(thetas, dtype=np.float64)
     returns = np.asarray(returns, dtype=np.float64)
     if thetas.ndim != 2 or returns.shape != (thetas.shape[0],):
@@ -97,30 +109,45 @@ def _groups(
             f"thetas must be (N, P) and returns (N,), got {thetas.shape} and {returns.shape}"
         )
     known = np.all(np.isfinite(thetas), axis=1)
-    if not np.any(known):
-        empty = np.zeros(0)
-        return np.zeros((0, thetas.shape[1])), empty, empty, empty
-    keys, group = np.unique(
-        _policy_keys(thetas[known], n_choices, sure), axis=0, return_inverse=True
-    )
-    group = group.reshape(-1)
-    r = returns[known]
-    counts = np.bincount(group).astype(np.float64)
-    means = np.bincount(group, weights=r) / counts
-    squares = np.bincount(group, weights=(r - means[group]) ** 2, minlength=len(counts))
-    return keys, counts, means, squares.astype(np.float64)
+    width = thetas.shape[1] + (0 if n_choices is None else 1)
+    keys, counts, means = np.zeros((0, width)), np.zeros(0), np.zeros(0)
+    squares, total = np.zeros(0), 0.0
+    if np.any(known):
+        keys, group = np.unique(
+            _policy_keys(thetas[known], n_choices, sure), axis=0, return_inverse=True
+        )
+        group = group.reshape(-1)
+        r = returns[known]
+        counts = np.bincount(group).astype(np.float64)
+        means = np.bincount(group, weights=r) / counts
+        deviations = (r - means[group]) ** 2
+        squares = np.bincount(group, weights=deviations, minlength=len(counts)).astype(np.float64)
+        total = float(np.sum(deviations))
+    if forgotten is not None and len(forgotten.counts):
+        keys, counts, means, squares = combine_groups(
+            np.vstack([keys, _policy_keys(forgotten.thetas, n_choices, sure)]),
+            np.concatenate([counts, forgotten.counts]),
+            np.concatenate([means, forgotten.means]),
+            np.concatenate([squares, forgotten.squares]),
+        )
+        total = float(np.sum(squares))
+    return keys, counts, means, squares.astype(np.float64), total
 
 
 def pooled_noise(
-    thetas: FloatArray, returns: FloatArray, n_choices: int | None = None, sure: float = 0.95
+    thetas: FloatArray,
+    returns: FloatArray,
+    n_choices: int | None = None,
+    sure: float = 0.95,
+    forgotten: ReturnGroups | None = None,
 ) -> tuple[float, int]:
     """The pooled standard deviation of :func:`trial_noise` and its degrees of freedom
     (σ NaN and 0 when no policy was tried twice)."""
-    _, counts, _, squares = _groups(thetas, returns, n_choices, sure)
-    dof = int(np.sum(counts - 1))
+    _, counts, _, _, total = _groups(thetas, returns, n_choices, sure, forgotten)
+    dof = round(float(np.sum(counts - 1)))
     if dof == 0:
         return float("nan"), 0
-    return float(np.sqrt(np.sum(squares) / dof)), dof
+    return float(np.sqrt(total / dof)), dof
 
 
 def policy_noise(
@@ -130,6 +157,7 @@ def policy_noise(
     n_choices: int | None = None,
     sure: float = 0.95,
     strength: float = 2.0,
+    forgotten: ReturnGroups | None = None,
 ) -> FloatArray:
     r"""Standard deviation of one trial's return for each policy in ``query``, shape ``(K,)``.
 
@@ -148,10 +176,11 @@ def policy_noise(
     of a typical policy, not of the one tried most); without such a policy,
     the spread of all returns, and ``inf`` below two trials. A policy tried
     once or never has :math:`\sigma_0`; one tried often, its own spread.
+    ``forgotten`` adds trials no longer stored, as in :func:`trial_noise`.
     """
     if not strength > 0:
         raise ValueError(f"strength must be > 0 (a number of trials), got {strength!r}")
-    keys, counts, _, squares = _groups(thetas, returns, n_choices, sure)
+    keys, counts, _, squares, _ = _groups(thetas, returns, n_choices, sure, forgotten)
     query = np.atleast_2d(np.asarray(query, dtype=np.float64))
     repeated = counts >= 2
     if np.any(repeated):
@@ -235,13 +264,13 @@ class EvidenceGate:
             return theta, est  # i = 0: the optimisation before any trial (offline learning)
         star = proxy.evaluate(theta_star)
         thetas, returns = proxy.behaviour_thetas, proxy.experience.returns
-        n_choices = proxy.policy.n_choices
+        n_choices, forgotten = proxy.policy.n_choices, proxy.forgotten
         if self.noise == "policy":
             sigma_c, sigma_star = policy_noise(
-                thetas, returns, np.stack([theta, theta_star]), n_choices
+                thetas, returns, np.stack([theta, theta_star]), n_choices, forgotten=forgotten
             )
         else:
-            sigma_c = sigma_star = trial_noise(thetas, returns, n_choices)
+            sigma_c = sigma_star = trial_noise(thetas, returns, n_choices, forgotten=forgotten)
         tiny = 1e-12
         n_c, n_star = max(est.ess, tiny), max(star.ess, tiny)
         var_c, var_star = sigma_c**2 / n_c, sigma_star**2 / n_star
