@@ -16,7 +16,7 @@ WIS, no gate), as in the issue; ``--learner default`` is ``learn``'s defaults.
     python benchmarks/long_runs.py timing [--trials 5000] [--cap 500] [--full-trials 1000]
         [--learner paper|default]
     python benchmarks/long_runs.py value [--seeds 20] [--value-trials 1000] [--jobs 2]
-        [--rule share|weight] [--out DIR]
+        [--rule share|weight|policy] [--out DIR]
 """
 
 from __future__ import annotations
@@ -165,7 +165,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--base-seed", type=int, default=100)
     parser.add_argument("--value-trials", type=int, default=1000)
     parser.add_argument("--jobs", type=int, default=2)
-    parser.add_argument("--rule", choices=("share", "weight"), default="weight")
+    parser.add_argument("--rule", choices=("share", "weight", "policy"), default="weight")
     parser.add_argument("--learner", choices=tuple(LEARNERS), default="paper")
     parser.add_argument("--out", type=Path, default=None, help="cache one JSON per run here")
     args = parser.parse_args(argv)

@@ -51,9 +51,9 @@ def test_the_cut_keeps_the_most_relevant_and_a_valid_mixture(
     keep = KeepRelevant(cap=10, slack=0.2, recent=4, rule=rule)
     after, thetas = _fill(keep, env, fsc2, 13)  # the 13th trial triggers the cut
     assert len(after) == 10
+    full, _ = _fill(KeepRelevant(cap=10**6), env, fsc2, 13)
     # naive relevance on the 13 trials, under the last 4 policies: the largest share of a
     # policy's summed weight ("share") or the largest log weight ("weight")
-    full, _ = _fill(KeepRelevant(cap=10**6), env, fsc2, 13)
     recent = full.behaviour_thetas[-4:]
     relevance = np.full(13, -np.inf)
     for t in recent:
@@ -81,7 +81,7 @@ def test_learning_with_a_cap_and_bad_caps(
         LearnConfig(max_trials=0)
     with pytest.raises(ValueError, match="slack must be"):
         KeepRelevant(cap=5, slack=0.0)
-    with pytest.raises(ValueError, match="rule must be 'share' or 'weight', got 'newest'"):
+    with pytest.raises(ValueError, match="rule must be 'share', 'weight' or 'policy', got 'new"):
         KeepRelevant(cap=5, rule="newest")  # type: ignore[arg-type]
 
 
@@ -173,3 +173,50 @@ def test_return_groups_merge_like_the_pooled_trials(rng: np.random.Generator) ->
     assert a.merge(scarce.ReturnGroups.empty(3)) is a
     with pytest.raises(ValueError, match=r"thetas must be \(N, P\) and returns \(N,\)"):
         scarce.ReturnGroups.of(base, returns)
+
+
+def _twins(rule: Literal["share", "weight", "policy"]) -> list[np.ndarray]:
+    """Kept behaviour parameters of two runs with the same policies but other histories."""
+    env = scarce.make("tiger", horizon=6)
+    policy = FiniteStateController(env.observation_space.n, env.action_space.n, 2)
+    thetas = [policy.random_params(np.random.default_rng(k % 7)) for k in range(16)]
+    kept = []
+    for world in (0, 1):
+        rng = np.random.default_rng(100 + world)
+        keep, proxy = KeepRelevant(cap=8, slack=0.5, recent=3, rule=rule), scarce.Proxy(policy)
+        for t in thetas[:13]:  # the 13th trial triggers the cut
+            proxy = keep(proxy, t, scarce.sample(env, policy, t, rng))
+        kept.append(proxy.behaviour_thetas)
+    return kept
+
+
+def test_the_policy_rule_is_blind_to_the_histories() -> None:
+    """rule="policy" keeps the same trials whatever they saw; the weight rule does not."""
+    a, b = _twins("policy")
+    assert len(a) == 8 and np.array_equal(a, b)
+    a, b = _twins("weight")
+    assert not np.array_equal(a, b)
+
+
+def test_the_policy_rule_keeps_the_policies_nearest_the_recent_ones(
+    fsc2: FiniteStateController,
+) -> None:
+    env = scarce.make("load-unload", horizon=6)
+    keep = KeepRelevant(cap=10, slack=0.2, recent=4, rule="policy")
+    after, thetas = _fill(keep, env, fsc2, 13)
+    n_rows = fsc2.n_memory * fsc2.n_obs
+
+    def rules(theta: np.ndarray) -> np.ndarray:
+        return fsc2.probabilities(theta).reshape(n_rows, -1)
+
+    distance = [
+        min(
+            np.mean([0.5 * np.abs(a - b).sum() for a, b in zip(rules(r), rules(t), strict=True)])
+            for r in thetas[-4:]
+        )
+        for t in thetas
+    ]
+    relevance = -np.array(distance)
+    relevance[-1] = np.inf
+    kept = np.sort(np.argsort(-relevance, kind="stable")[:10])
+    assert np.array_equal(after.behaviour_thetas, np.array(thetas)[kept])

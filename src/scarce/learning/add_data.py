@@ -64,20 +64,31 @@ class KeepRelevant:
     trial on average: the cost per trial stays bounded as trials accumulate.
     Trials read from logs (no behaviour parameters) cannot be re-stored and are
     refused.
+
+    Both ``"weight"`` and ``"share"`` rank a trial by its own history, so the
+    trials kept are no longer a sample of their behaviour policies (a trial
+    of θⱼ whose tiger was heard on the left may stay while its twin that heard
+    it on the right goes). ``rule="policy"`` ranks by the behaviour policy
+    alone, blind to the histories: :math:`-\min_k D(\theta_k, \theta_j)`
+    with :math:`D` the total-variation distance of the decision rules
+    :math:`\pi(\cdot|m, o)`, averaged over the (memory, observation) rows
+    (trials of one policy go in the order they came). The trials kept are
+    all, or the first, of the policies nearest the recent ones: given their
+    behaviour policies, a sample of them, whatever they saw.
     """
 
     cap: int
     slack: float = 0.25
     recent: int = 20
-    rule: Literal["share", "weight"] = "weight"
+    rule: Literal["share", "weight", "policy"] = "weight"
     _recent: list[FloatArray] = field(default_factory=list, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         check_positive_int("cap", self.cap)
         check_positive_int("recent", self.recent)
         check_positive("slack", self.slack)
-        if self.rule not in ("share", "weight"):
-            raise ValueError(f"rule must be 'share' or 'weight', got {self.rule!r}")
+        if self.rule not in ("share", "weight", "policy"):
+            raise ValueError(f"rule must be 'share', 'weight' or 'policy', got {self.rule!r}")
 
     def reset(self) -> None:
         """Forget the recent policies (a new run starts)."""
@@ -92,9 +103,28 @@ class KeepRelevant:
             return proxy
         if not np.all(np.isfinite(proxy.behaviour_thetas)):
             raise ValueError("KeepRelevant cannot drop logged trials; keep them all (keep_all)")
-        logw = np.array([proxy.log_weights(t) for t in self._recent])  # (K, N)
-        if self.rule == "share":
-            logw = logw - logsumexp(logw, axis=1, keepdims=True)
-        relevance = logw.max(axis=0)
+        if self.rule == "policy":
+            relevance = _policy_relevance(proxy, np.array(self._recent))
+        else:
+            logw = np.array([proxy.log_weights(t) for t in self._recent])  # (K, N)
+            if self.rule == "share":
+                logw = logw - logsumexp(logw, axis=1, keepdims=True)
+            relevance = logw.max(axis=0)
         relevance[-1] = np.inf  # the newest trial stays
         return proxy.keep(np.argsort(-relevance, kind="stable")[: self.cap])
+
+
+def _policy_relevance(proxy: Proxy, recent: FloatArray) -> FloatArray:
+    """Minus the distance of each trial's behaviour policy to the nearest of ``recent``
+    (shape ``(K, P)``), shape ``(N,)`` (see :class:`KeepRelevant`)."""
+    policy = proxy.policy
+    n_rows = policy.n_memory * policy.n_obs
+    distinct, which = np.unique(proxy.behaviour_thetas, axis=0, return_inverse=True)
+
+    def tables(thetas: FloatArray) -> FloatArray:  # (L, rows, choices)
+        return np.array([policy.probabilities(t).reshape(n_rows, -1) for t in thetas])
+
+    near, far = tables(recent), tables(distinct)
+    tv = 0.5 * np.abs(near[:, None] - far[None]).sum(axis=3)  # (K, U, rows)
+    distance = tv.mean(axis=2).min(axis=0)  # (U,)
+    return np.asarray(-distance[which.reshape(-1)], dtype=np.float64)
