@@ -61,7 +61,7 @@ def final_value(
     trials: int,
     cap: int | None,
     seed: int,
-    rule: str = "weight",
+    rule: str = "policy",
     learner: str = "paper",
 ) -> float:
     """Exact value of θ* after ``trials`` trials (seed ``seed``; ``rule`` of KeepRelevant)."""
@@ -165,7 +165,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--base-seed", type=int, default=100)
     parser.add_argument("--value-trials", type=int, default=1000)
     parser.add_argument("--jobs", type=int, default=2)
-    parser.add_argument("--rule", choices=("share", "weight", "policy"), default="weight")
+    parser.add_argument("--rule", choices=("share", "weight", "policy"), default="policy")
     parser.add_argument("--learner", choices=tuple(LEARNERS), default="paper")
     parser.add_argument("--out", type=Path, default=None, help="cache one JSON per run here")
     args = parser.parse_args(argv)

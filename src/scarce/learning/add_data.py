@@ -41,46 +41,47 @@ def keep_last(proxy: Proxy, theta: FloatArray, episode: Episode) -> Proxy:
 
 @dataclass
 class KeepRelevant:
-    r"""``add_data`` with a cap: forget the trials that weigh least under recent policies (§6).
+    r"""``add_data`` with a cap: forget the trials least relevant to the recent policies (§6).
 
     Every trial is stored; when more than ``cap × (1 + slack)`` are held, the
-    store is cut back to ``cap``. A trial's relevance is how much one of the
-    last ``recent`` distinct policies tried (θ* and the trials near it — the
-    policies the optimiser is about to compare) rests on it: ``rule="weight"``
-    (default) ranks by the largest log weight :math:`\max_k \log
-    w_i(\theta_k)`, so the policy with the largest weights decides;
-    ``rule="share"`` by the largest share of a policy's summed weight,
-    :math:`\max_k w_i(\theta_k) / \sum_j w_j(\theta_k)`, so every recent
-    policy keeps the trials its estimate rests on. The least relevant go, the
-    newest trial always stays. The kept trials are re-stored
-    (:meth:`~scarce.proxy.Proxy.keep`), so the mixture denominator is over the
-    behaviour policies of exactly the trials kept and the estimators stay what
-    they were, on fewer trials; the returns of the dropped ones stay in
-    ``proxy.forgotten``, so the noise of a trial
-    (:func:`~scarce.learning.trial_noise`, the evidence gate's) is still
-    measured on every trial — the kept ones are mostly θ*'s, and on tiger
-    always-listen's zero spread alone would open the gate. Cutting in batches
-    (``slack``) makes the re-storing, O(cap²) likelihoods, cost O(cap) per
-    trial on average: the cost per trial stays bounded as trials accumulate.
-    Trials read from logs (no behaviour parameters) cannot be re-stored and are
-    refused.
+    store is cut back to ``cap``. A trial's relevance is how near it is to one
+    of the last ``recent`` distinct policies tried (θ* and the trials near it
+    — the policies the optimiser is about to compare). ``rule="policy"``
+    (default) ranks a trial by its *behaviour policy* alone:
+    :math:`-\min_k D(\theta_k, \theta_j)`, with :math:`D` the total-variation
+    distance of the decision rules :math:`\pi(\cdot|m, o)` averaged over the
+    (memory, observation) rows; trials of one policy go in the order they
+    came. The trials kept are then, given their behaviour policies, a sample
+    whatever they saw, and the mixture estimator over them stays valid.
+    ``rule="weight"`` ranks by the trial's largest log weight :math:`\max_k
+    \log w_i(\theta_k)` and ``rule="share"`` by its largest share of a
+    policy's summed weight, :math:`\max_k w_i(\theta_k) / \sum_j
+    w_j(\theta_k)`: both select on the histories (of two trials of one
+    policy, the one whose tiger was heard on the left may stay and its twin
+    go), which biases the estimate. The least relevant go, the newest trial
+    always stays.
 
-    Both ``"weight"`` and ``"share"`` rank a trial by its own history, so the
-    trials kept are no longer a sample of their behaviour policies (a trial
-    of θⱼ whose tiger was heard on the left may stay while its twin that heard
-    it on the right goes). ``rule="policy"`` ranks by the behaviour policy
-    alone, blind to the histories: :math:`-\min_k D(\theta_k, \theta_j)`
-    with :math:`D` the total-variation distance of the decision rules
-    :math:`\pi(\cdot|m, o)`, averaged over the (memory, observation) rows
-    (trials of one policy go in the order they came). The trials kept are
-    all, or the first, of the policies nearest the recent ones: given their
-    behaviour policies, a sample of them, whatever they saw.
+    The kept trials are re-stored (:meth:`~scarce.proxy.Proxy.keep`), so the
+    mixture denominator is over the behaviour policies of exactly the trials
+    kept; the returns of the dropped ones stay in ``proxy.forgotten``, so the
+    noise of a trial (:func:`~scarce.learning.trial_noise`, the evidence
+    gate's) is still measured on every trial — the kept ones are mostly θ*'s,
+    and on tiger always-listen's zero spread alone would open the gate.
+    Cutting in batches (``slack``) makes the re-storing, O(cap²) likelihoods,
+    cost O(cap) per trial on average: the cost per trial stays bounded as
+    trials accumulate. Trials read from logs (no behaviour parameters) cannot
+    be re-stored and are refused.
+
+    On the tuning seeds of ``benchmarks/long_runs.py`` (tiger, ``learn``'s
+    defaults, 1000 trials, cap 500, seeds 100–109) ``"policy"`` ended at
+    −19.55 ± 0.45 and ``"weight"`` at −19.06 ± 1.48 (one seed at −31.3)
+    against the full proxy's −19.34 ± 0.15.
     """
 
     cap: int
     slack: float = 0.25
     recent: int = 20
-    rule: Literal["share", "weight", "policy"] = "weight"
+    rule: Literal["share", "weight", "policy"] = "policy"
     _recent: list[FloatArray] = field(default_factory=list, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
