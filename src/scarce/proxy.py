@@ -9,7 +9,8 @@ one compiled call (:func:`scarce.policies.kernels.marginal_objective`).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -89,6 +90,8 @@ class ReturnGroups:
     counts: FloatArray
     means: FloatArray
     squares: FloatArray
+    #: groupings of these trials by other keys, computed once (see ``trial_noise``)
+    cache: dict[Any, Any] = field(default_factory=dict, compare=False, repr=False)
 
     @classmethod
     def empty(cls, n_params: int) -> ReturnGroups:

@@ -124,14 +124,48 @@ def _groups(
         squares = np.bincount(group, weights=deviations, minlength=len(counts)).astype(np.float64)
         total = float(np.sum(deviations))
     if forgotten is not None and len(forgotten.counts):
-        keys, counts, means, squares = combine_groups(
-            np.vstack([keys, _policy_keys(forgotten.thetas, n_choices, sure)]),
-            np.concatenate([counts, forgotten.counts]),
-            np.concatenate([means, forgotten.means]),
-            np.concatenate([squares, forgotten.squares]),
-        )
+        fkeys, fcounts, fmeans, fsquares, index = _keyed(forgotten, n_choices, sure)
+        hit = np.array([index.get(row.tobytes(), -1) for row in keys], dtype=np.intp)
+        mine, theirs = np.flatnonzero(hit >= 0), hit[hit >= 0]
+        if len(mine):  # policies both stored and forgotten: merge the two groups exactly
+            n_a, n_b = counts[mine], fcounts[theirs]
+            n = n_a + n_b
+            mean = (n_a * means[mine] + n_b * fmeans[theirs]) / n
+            squares = squares.copy()
+            squares[mine] += (
+                fsquares[theirs]
+                + n_a * (means[mine] - mean) ** 2
+                + n_b * (fmeans[theirs] - mean) ** 2
+            )
+            counts, means = counts.copy(), means.copy()
+            counts[mine], means[mine] = n, mean
+        rest = np.ones(len(fkeys), dtype=bool)
+        rest[theirs] = False
+        keys = np.vstack([keys, fkeys[rest]])
+        counts = np.concatenate([counts, fcounts[rest]])
+        means = np.concatenate([means, fmeans[rest]])
+        squares = np.concatenate([squares, fsquares[rest]])
         total = float(np.sum(squares))
     return keys, counts, means, squares.astype(np.float64), total
+
+
+def _keyed(
+    forgotten: ReturnGroups, n_choices: int | None, sure: float
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, dict[bytes, int]]:
+    """``forgotten`` grouped by :func:`_policy_keys`, with an index of the keys (cached on it)."""
+    tag = ("policy keys", n_choices, sure)
+    if tag not in forgotten.cache:
+        keys, counts, means, squares = combine_groups(
+            _policy_keys(forgotten.thetas, n_choices, sure),
+            forgotten.counts,
+            forgotten.means,
+            forgotten.squares,
+        )
+        index = {row.tobytes(): i for i, row in enumerate(keys)}
+        forgotten.cache[tag] = (keys, counts, means, squares, index)
+    cached: tuple[FloatArray, FloatArray, FloatArray, FloatArray, dict[bytes, int]]
+    cached = forgotten.cache[tag]
+    return cached
 
 
 def pooled_noise(
