@@ -8,9 +8,11 @@ guard against that and gather the evidence that separates the two policies:
 
 * :class:`EvidenceGate` wraps an ``optimize`` routine: its candidate replaces
   θ* only if the estimated gain exceeds ``z`` standard errors of the
-  difference, with the noise of one trial of each policy taken from repeated
-  trials of it (:func:`policy_noise`) rather than from the weights; a
-  candidate that falls short becomes the *challenger*;
+  difference, with the noise of one trial taken from repeated trials of the
+  same policies (:func:`trial_noise`, pooled; or each policy's own,
+  :func:`policy_noise`) rather than from the weights — also the trials a
+  capped store has forgotten (``Proxy.forgotten``); a candidate that falls
+  short becomes the *challenger*;
 * :class:`ChallengeExplore` wraps a ``pick_sample`` routine: while there is a
   challenger, with probability ``p_challenge`` it tries whichever of the
   challenger and θ* has the less certain estimate, so the evidence
