@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from scarce._types import FloatArray
+from scarce._types import FloatArray, IntArray
 from scarce.estimators import estimate, spec
 from scarce.experience import Episode, Experience
 from scarce.policies.fsc import FiniteStateController
@@ -23,7 +23,7 @@ from scarce.policies.kernels import counts_objective, marginal_objective, per_de
 from scarce.policies.likelihood import forward, log_likelihood_matrix, score
 from scarce.trials import TrialStore
 
-__all__ = ["Estimate", "Proxy", "ReturnGroups", "combine_groups"]
+__all__ = ["Estimate", "Proxy", "ReturnGroups", "combine_groups", "group_returns"]
 
 
 @dataclass(frozen=True)
@@ -54,6 +54,24 @@ class Estimate:
     def lower_bound(self, lam: float) -> float:
         r""":math:`\hat V - \lambda\,\widehat{se}` (the plain value for λ = 0)."""
         return self.value - lam * self.se if lam else self.value
+
+
+def group_returns(
+    keys: FloatArray, returns: FloatArray
+) -> tuple[FloatArray, IntArray, FloatArray, FloatArray, FloatArray]:
+    """Returns grouped by equal ``keys`` rows: ``(keys, group, counts, means, squares)``.
+
+    Inputs: ``keys`` shape ``(N, K)``, ``returns`` ``(N,)``. Outputs: the
+    distinct keys ``(G, K)``, each return's group ``(N,)``, and per group the
+    number of returns, their mean and their sum of squared deviations from it
+    (``(G,)`` each).
+    """
+    out_keys, group = np.unique(keys, axis=0, return_inverse=True)
+    group = group.reshape(-1)
+    counts = np.bincount(group).astype(np.float64)
+    means = np.bincount(group, weights=returns) / counts
+    squares = np.bincount(group, weights=(returns - means[group]) ** 2, minlength=len(counts))
+    return out_keys, group, counts, means, squares.astype(np.float64)
 
 
 def combine_groups(
@@ -110,12 +128,8 @@ class ReturnGroups:
             )
         if not len(thetas):
             return cls.empty(thetas.shape[1])
-        keys, inv = np.unique(thetas, axis=0, return_inverse=True)
-        inv = inv.reshape(-1)
-        counts = np.bincount(inv).astype(np.float64)
-        means = np.bincount(inv, weights=returns) / counts
-        squares = np.bincount(inv, weights=(returns - means[inv]) ** 2, minlength=len(counts))
-        return cls(keys, counts, means, squares.astype(np.float64))
+        keys, _, counts, means, squares = group_returns(thetas, returns)
+        return cls(keys, counts, means, squares)
 
     def merge(self, other: ReturnGroups) -> ReturnGroups:
         """Both sets of trials, groups with equal parameters merged."""

@@ -35,7 +35,7 @@ from scarce._validate import check_probability
 from scarce.learning.optimize import Optimize
 from scarce.learning.pick_sample import PickSample, Stateful
 from scarce.policies.fsc import FiniteStateController
-from scarce.proxy import Estimate, Proxy, ReturnGroups, combine_groups
+from scarce.proxy import Estimate, Proxy, ReturnGroups, combine_groups, group_returns
 
 __all__ = [
     "ChallengeExplore",
@@ -115,21 +115,17 @@ def _groups(
     keys, counts, means = np.zeros((0, width)), np.zeros(0), np.zeros(0)
     squares, total = np.zeros(0), 0.0
     if np.any(known):
-        keys, group = np.unique(
-            _policy_keys(thetas[known], n_choices, sure), axis=0, return_inverse=True
-        )
-        group = group.reshape(-1)
         r = returns[known]
-        counts = np.bincount(group).astype(np.float64)
-        means = np.bincount(group, weights=r) / counts
-        deviations = (r - means[group]) ** 2
-        squares = np.bincount(group, weights=deviations, minlength=len(counts)).astype(np.float64)
-        total = float(np.sum(deviations))
+        keys, group, counts, means, squares = group_returns(
+            _policy_keys(thetas[known], n_choices, sure), r
+        )
+        total = float(np.sum((r - means[group]) ** 2))  # summed in trial order, as always
     if forgotten is not None and len(forgotten.counts):
         fkeys, fcounts, fmeans, fsquares, index = _keyed(forgotten, n_choices, sure)
         hit = np.array([index.get(row.tobytes(), -1) for row in keys], dtype=np.intp)
         mine, theirs = np.flatnonzero(hit >= 0), hit[hit >= 0]
-        if len(mine):  # policies both stored and forgotten: merge the two groups exactly
+        if len(mine):  # policies both stored and forgotten: merge the pairs exactly
+            # (combine_groups' formula for two groups, without re-sorting every group)
             n_a, n_b = counts[mine], fcounts[theirs]
             n = n_a + n_b
             mean = (n_a * means[mine] + n_b * fmeans[theirs]) / n
