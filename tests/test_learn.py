@@ -206,6 +206,7 @@ def test_model_free_env_reports_no_exact_value(short_env: gym.Env[Any, Any]) -> 
         ({"explore": "greedy"}, r"unknown explore strategy 'greedy'; choose one of uniform, local"),
         ({"explore": "local", "explore_scale": 0.0}, r"scale must be > 0, got 0.0"),
         ({"lcb": -1.0}, r"lcb must be >= 0, got -1.0"),
+        ({"explore_bonus": -1.0}, r"explore_bonus must be >= 0 or None \(random order\), got -1"),
         ({"tol": 0.0}, r"tol must be in \(0, 1\), got 0.0"),
         ({"restarts": -1}, r"restarts must be a non-negative integer, got -1"),
         ({"policy": FiniteStateController(4, 2, 2)}, r"policy sizes \(O=4, A=2\) do not match"),
@@ -405,3 +406,54 @@ def test_per_decision_learning_with_a_lower_bound(short_env: gym.Env[Any, Any]) 
     result = learn(short_env, policy, 12, estimator="pdwis", lcb=1.0, seed=3)
     assert len(result.records) == 12 and np.isfinite(result.estimate)
     assert all(r.ess > 0 for r in result.records)
+
+
+def test_coordinate_explore_with_kappa_tries_the_most_promising_neighbour_first(
+    short_env: gym.Env[Any, Any],
+) -> None:
+    from scarce.learning import CoordinateExplore
+
+    policy = FiniteStateController(5, 2, 2)
+    rng = np.random.default_rng(11)
+    proxy = scarce.Proxy(policy, estimator="pdwis-floor")
+    for _ in range(12):  # data from random policies, so the neighbours' estimates differ
+        theta = policy.random_params(rng)
+        proxy.add(theta, scarce.sample(short_env, policy, theta, rng))
+    star = proxy.behaviour_thetas[-1].copy()
+    kappa = 0.5
+    pick = CoordinateExplore(kappa=kappa)
+    assert pick(policy, proxy, star, 1, rng)[1]  # the new θ* first
+    proxy.add(star, scarce.sample(short_env, policy, star, rng))
+    spread = float(np.std(proxy.experience.returns, ddof=1))
+    tried: set[bytes] = set()
+    for i in range(2, 6):
+        theta, exploit = pick(policy, proxy, star, i, rng)
+        assert not exploit
+        # the naive score of every neighbour not yet tried: estimate + κ·s/√ESS
+        n_rows = policy.n_memory * policy.n_obs
+        used = np.unique(
+            proxy.experience.memories[-1, : int(proxy.experience.lengths[-1])] * 5
+            + proxy.experience.observations[-1, : int(proxy.experience.lengths[-1])]
+        )
+        best = star.reshape(n_rows, -1).argmax(axis=1)
+        scores = {}
+        for r in used:
+            for c in range(policy.n_choices):
+                if c == best[r]:
+                    continue
+                nb = star.reshape(n_rows, -1).copy()
+                nb[r], nb[r, c] = -10.0, 10.0
+                key = nb.reshape(-1).tobytes()
+                if key in tried:
+                    continue
+                est = proxy.evaluate(nb.reshape(-1), gradient=False)
+                scores[key] = est.value + kappa * spread / np.sqrt(est.ess)
+        assert scores[theta.tobytes()] == pytest.approx(max(scores.values()), rel=1e-12)
+        tried.add(theta.tobytes())
+    # asked ahead, before any trial is told: nothing to rank by yet, random order, no error
+    empty, ahead = scarce.Proxy(policy), CoordinateExplore(kappa=1.0)
+    assert ahead(policy, empty, star, 1, rng)[1]
+    theta, exploit = ahead(policy, empty, star, 2, rng)
+    assert not exploit and (theta != star).any()
+    with pytest.raises(ValueError, match="kappa"):
+        CoordinateExplore(kappa=-1.0)

@@ -103,6 +103,12 @@ def learn_cmd(
     explore_scale: float = typer.Option(
         1.0, "--explore-scale", help="Logit noise of local exploration trials."
     ),
+    explore_bonus: float | None = typer.Option(
+        None,
+        "--explore-bonus",
+        help="κ: coordinate search tries the neighbour with the highest estimate + κ·s/√ESS "
+        "first (default: random order).",
+    ),
     lcb: float = typer.Option(0.0, "--lcb", help="λ: maximise WIS − λ·se (0: the paper's)."),
     gate: float = typer.Option(
         LearnConfig.gate, "--gate", help="z: adopt a new θ* only z standard errors ahead (0: off)."
@@ -165,6 +171,7 @@ def learn_cmd(
         lr=lr,
         explore=explore,
         explore_scale=explore_scale,
+        explore_bonus=explore_bonus,
         lcb=lcb,
         exact_every=exact_every,
         gate=gate,

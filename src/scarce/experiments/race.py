@@ -109,6 +109,13 @@ CONFIGS: tuple[Config, ...] = (
         estimator="pdwis-floor",
         options=(("explore", "coordinate"), ("gate", 1.0)),
     ),
+    # gate-floor with coordinate search's most promising neighbour first (measured, not adopted)
+    Config(
+        "gate-floor-ucb",
+        p_star=0.0,
+        estimator="pdwis-floor",
+        options=(("explore", "coordinate"), ("gate", 1.0), ("explore_bonus", 1.0)),
+    ),
 )
 
 

@@ -132,6 +132,7 @@ def run_one(series: Series, run: int, base_seed: int = 0) -> list[Row]:
     # learn's default is (so a series' numbers never change with that default)
     options.setdefault("explore", "uniform")
     options.setdefault("gate", 0.0)  # and plain maximisation: no evidence gate
+    options.setdefault("explore_bonus", None)  # and coordinate search in random order
     if (
         series.algorithm == "proxy"
         and series.estimator == "wis"

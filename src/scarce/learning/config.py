@@ -72,7 +72,10 @@ class LearnConfig:
     ``restarts``, ``max_iter``, ``tol``: random restarts, L-BFGS iterations and
     relative tolerance of each optimisation; ``lr``, ``baseline``: REINFORCE's
     step size and running-mean baseline; ``explore``, ``explore_scale``:
-    ``pick_sample`` by name and the logit noise of local trials; ``lcb``: λ of
+    ``pick_sample`` by name and the logit noise of local trials;
+    ``explore_bonus``: κ of coordinate search (None, the default: neighbours
+    in random order; a number: the one with the highest estimate + κ·s/√ESS
+    first, see :class:`~scarce.learning.CoordinateExplore`); ``lcb``: λ of
     the lower-confidence-bound optimiser (maximise WIS − λ·se); ``horizon``:
     steps per trial (None: the model's); ``exact_every``: record θ*'s exact
     value after every ``exact_every``-th trial (and the last); ``gate``: z of
@@ -93,6 +96,7 @@ class LearnConfig:
     baseline: bool = True
     explore: str = DEFAULT_EXPLORE
     explore_scale: float = 1.0
+    explore_bonus: float | None = None
     lcb: float = 0.0
     horizon: int | None = None
     exact_every: int = 1
@@ -118,6 +122,10 @@ class LearnConfig:
         check_probability("p_challenge", self.p_challenge)
         if self.max_trials is not None:
             check_positive_int("max_trials", self.max_trials)
+        if self.explore_bonus is not None and not self.explore_bonus >= 0:
+            raise ValueError(
+                f"explore_bonus must be >= 0 or None (random order), got {self.explore_bonus!r}"
+            )
         if not self.gate >= 0:
             raise ValueError(f"gate must be >= 0 (a number of standard errors), got {self.gate!r}")
         # the routines check the rest (restarts, max_iter, tol, lcb, explore, scale)
@@ -140,7 +148,9 @@ class LearnConfig:
             )
             if policy is not None and is_one_dimensional(policy):
                 optimizer = GridSearch()
-            pick = explorer(self.explore, p_star=self.p_star, scale=self.explore_scale)
+            pick = explorer(
+                self.explore, p_star=self.p_star, scale=self.explore_scale, bonus=self.explore_bonus
+            )
             add: AddData = keep_all if self.max_trials is None else KeepRelevant(self.max_trials)
             estimator: EstimatorName = "pdwis" if self.estimator == "auto" else self.estimator
             if self.gate > 0:
@@ -179,6 +189,7 @@ class LearnOptions(TypedDict, total=False):
     baseline: bool
     explore: str
     explore_scale: float
+    explore_bonus: float | None
     lcb: float
     horizon: int | None
     exact_every: int

@@ -271,7 +271,8 @@ def iter_learn(
     config, options:
         A :class:`~scarce.learning.LearnConfig`, or its fields as keywords
         (``p_star``, ``estimator``, ``algorithm``, ``restarts``, ``max_iter``,
-        ``tol``, ``lr``, ``baseline``, ``explore``, ``explore_scale``, ``lcb``,
+        ``tol``, ``lr``, ``baseline``, ``explore``, ``explore_scale``,
+        ``explore_bonus``, ``lcb``,
         ``horizon``, ``exact_every``, ``gate``, ``p_challenge``, ``max_trials``;
         see :class:`~scarce.learning.LearnConfig`).
         An unknown keyword is a ``TypeError``.

@@ -188,7 +188,8 @@ class CoordinateExplore:
     Each new θ* is tried once (its trial shows which (memory, observation)
     rows it uses). Then, until θ* changes, every trial is θ* with one *used*
     row replaced by a deterministic choice it does not already prefer (logits
-    ±``bound``), in random order and without repetition; when every such
+    ±``bound``), in random order (or most promising first: ``kappa``) and
+    without repetition; when every such
     neighbour has been tried, :class:`RowExplore` (random redraws) takes over.
     This is policy improvement one decision rule at a time, with the proxy in
     the role of the evaluator: each neighbour's trial follows θ* wherever the
@@ -198,17 +199,30 @@ class CoordinateExplore:
     It remembers θ* and the neighbours left; :func:`scarce.learn` calls
     :meth:`reset` at the start of every run, so one instance can serve many.
     ``p_repeat`` is the probability of trying an unchanged θ* again (useful
-    when returns are noisy; ``learn(p_star=...)`` sets it).
+    when returns are noisy; ``learn(p_star=...)`` sets it). ``kappa`` = κ
+    orders the neighbours: None (default) tries them in random order; a
+    number tries first, at each trial, the one with the highest
+    :math:`\hat V + \kappa\, s / \sqrt{\mathrm{ESS}}` under the proxy (s: the
+    spread of the stored returns) — the data's best guess, with a bonus for
+    what they know little about (an upper confidence bound). Measured and not
+    adopted: on the tuning seeds κ = 1 lifted load-unload's value after 50
+    trials from 10.96 to 12.30 (paired +1.34 ± 0.59, 16 seeds) and left the
+    mean final score of the eight race problems where it was; on the race's
+    report seeds it lost (mean final score 0.69 against 0.73, load-unload
+    0.83 against 0.89).
     """
 
     bound: float = 10.0
     p_repeat: float = 0.0
+    kappa: float | None = None
     _reference: FloatArray | None = field(default=None, init=False, repr=False, compare=False)
     _left: list[tuple[int, int]] | None = field(default=None, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         check_probability("p_repeat", self.p_repeat)
         check_positive("bound", self.bound)
+        if self.kappa is not None and not self.kappa >= 0:
+            raise ValueError(f"kappa must be >= 0 or None (random order), got {self.kappa!r}")
 
     def reset(self) -> None:
         """Forget θ* and the neighbours left (a new run starts)."""
@@ -231,11 +245,35 @@ class CoordinateExplore:
             return theta_star.copy(), True
         if not self._left:
             return RowExplore(0.0)(policy, proxy, theta_star, i, rng)
-        row, choice = self._left.pop()
-        theta = theta_star.reshape(-1, policy.n_choices).copy()
+        if self.kappa is None or not len(proxy):  # random order (nothing to rank them by yet)
+            j = len(self._left) - 1
+        else:
+            j = self._most_promising(proxy, theta_star)
+        row, choice = self._left.pop(j)
+        return self._neighbour(theta_star, row, choice, policy.n_choices), False
+
+    def _neighbour(
+        self, theta_star: FloatArray, row: int, choice: int, n_choices: int
+    ) -> FloatArray:
+        theta = theta_star.reshape(-1, n_choices).copy()
         theta[row] = -self.bound
         theta[row, choice] = self.bound
-        return theta.reshape(-1), False
+        return theta.reshape(-1)
+
+    def _most_promising(self, proxy: Proxy, theta_star: FloatArray) -> int:
+        """Index of the neighbour left with the highest estimate + κ·s/√ESS (s: returns' spread)."""
+        assert self._left is not None and self.kappa is not None
+        returns = proxy.experience.returns
+        spread = float(np.std(returns, ddof=1)) if len(returns) >= 2 else 0.0
+        n_choices = proxy.policy.n_choices
+        scores = np.empty(len(self._left))
+        for j, (row, choice) in enumerate(self._left):
+            est = proxy.evaluate(
+                self._neighbour(theta_star, row, choice, n_choices), gradient=False
+            )
+            value = est.value if np.isfinite(est.value) else -np.inf
+            scores[j] = value + self.kappa * spread / np.sqrt(max(est.ess, 1e-12))
+        return int(len(scores) - 1 - np.argmax(scores[::-1]))  # ties: the random order's next
 
     @staticmethod
     def _neighbours(
@@ -329,14 +367,17 @@ EXPLORERS: tuple[str, ...] = ("uniform", "local", "rows", "coordinate", "mixture
 DEFAULT_EXPLORE = "coordinate"
 
 
-def explorer(name: str, *, p_star: float | None = None, scale: float = 1.0) -> PickSample:
+def explorer(
+    name: str, *, p_star: float | None = None, scale: float = 1.0, bonus: float | None = None
+) -> PickSample:
     """The ``pick_sample`` strategy called ``name`` (see :data:`EXPLORERS`).
 
     ``p_star`` None means each strategy's default: 0.5, and for ``coordinate``
     (whose θ* trials happen when θ* changes) no repeats of an unchanged θ*.
+    ``bonus`` is coordinate search's κ (:class:`CoordinateExplore`).
     """
     if name == "coordinate":
-        return CoordinateExplore(p_repeat=0.0 if p_star is None else p_star)
+        return CoordinateExplore(p_repeat=0.0 if p_star is None else p_star, kappa=bonus)
     p_star = 0.5 if p_star is None else p_star
     if name == "uniform":
         return UniformExplore(p_star)
