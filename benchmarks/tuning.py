@@ -52,6 +52,8 @@ CONFIGS: dict[str, dict[str, Any]] = {
     "floor-gate1-ucb1": {"estimator": "pdwis-floor", "gate": 1.0, "kappa": 1.0},
     "floor-gate1-ucb.3": {"estimator": "pdwis-floor", "gate": 1.0, "kappa": 0.3},
     "floor-gate1-ucb3": {"estimator": "pdwis-floor", "gate": 1.0, "kappa": 3.0},
+    "floor-gate1-duel.25": {"estimator": "pdwis-floor", "gate": 1.0, "p_challenge": 0.25},
+    "floor-gate1-duel.8": {"estimator": "pdwis-floor", "gate": 1.0, "p_challenge": 0.8},
     "floor-gate1-local": {"estimator": "pdwis-floor", "gate": 1.0, "explore": "local"},
     "floor-gate1-rows": {"estimator": "pdwis-floor", "gate": 1.0, "explore": "rows"},
     "floor-gate0": {"estimator": "pdwis-floor", "gate": 0.0},
