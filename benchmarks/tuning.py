@@ -54,6 +54,8 @@ CONFIGS: dict[str, dict[str, Any]] = {
     "floor-gate1-ucb3": {"estimator": "pdwis-floor", "gate": 1.0, "kappa": 3.0},
     "floor-gate1-duel.25": {"estimator": "pdwis-floor", "gate": 1.0, "p_challenge": 0.25},
     "floor-gate1-duel.8": {"estimator": "pdwis-floor", "gate": 1.0, "p_challenge": 0.8},
+    "floor-gate1-restarts0": {"estimator": "pdwis-floor", "gate": 1.0, "restarts": 0},
+    "floor-gate1-restarts5": {"estimator": "pdwis-floor", "gate": 1.0, "restarts": 5},
     "floor-gate1-local": {"estimator": "pdwis-floor", "gate": 1.0, "explore": "local"},
     "floor-gate1-rows": {"estimator": "pdwis-floor", "gate": 1.0, "explore": "rows"},
     "floor-gate0": {"estimator": "pdwis-floor", "gate": 0.0},
