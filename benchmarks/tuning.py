@@ -49,9 +49,9 @@ CONFIGS: dict[str, dict[str, Any]] = {
     "autofloor-gate1": {"estimator": "auto", "gate": 1.0, "noisy": "pdwis-floor"},
     "floor-gate1-pnoise": {"estimator": "pdwis-floor", "gate": 1.0, "noise": "policy"},
     "floor-gate2-pnoise": {"estimator": "pdwis-floor", "gate": 2.0, "noise": "policy"},
-    "floor-gate1-ucb1": {"estimator": "pdwis-floor", "gate": 1.0, "kappa": 1.0},
-    "floor-gate1-ucb.3": {"estimator": "pdwis-floor", "gate": 1.0, "kappa": 0.3},
-    "floor-gate1-ucb3": {"estimator": "pdwis-floor", "gate": 1.0, "kappa": 3.0},
+    "floor-gate1-ucb1": {"estimator": "pdwis-floor", "gate": 1.0, "explore_bonus": 1.0},
+    "floor-gate1-ucb.3": {"estimator": "pdwis-floor", "gate": 1.0, "explore_bonus": 0.3},
+    "floor-gate1-ucb3": {"estimator": "pdwis-floor", "gate": 1.0, "explore_bonus": 3.0},
     "floor-gate1-duel.25": {"estimator": "pdwis-floor", "gate": 1.0, "p_challenge": 0.25},
     "floor-gate1-duel.8": {"estimator": "pdwis-floor", "gate": 1.0, "p_challenge": 0.8},
     "floor-gate1-restarts0": {"estimator": "pdwis-floor", "gate": 1.0, "restarts": 0},
@@ -93,7 +93,6 @@ def _run(problem: str, options: dict[str, Any], seed: int, trials: int) -> dict[
     options = dict(options)
     noisy = options.pop("noisy", None)
     bound = options.pop("bound", None)
-    kappa = options.pop("kappa", None)
     noise = options.pop("noise", None)
     config = scarce.LearnConfig(exact_every=1, **options)
     routines = config.routines(policy)
@@ -110,10 +109,6 @@ def _run(problem: str, options: dict[str, Any], seed: int, trials: int) -> dict[
         inner = getattr(routines.pick_sample, "inner", routines.pick_sample)
         assert isinstance(inner, scarce.CoordinateExplore)
         inner.bound = bound
-    if kappa is not None:  # coordinate search: the most promising neighbour first (UCB)
-        inner = getattr(routines.pick_sample, "inner", routines.pick_sample)
-        assert isinstance(inner, scarce.CoordinateExplore)
-        inner.kappa = kappa
     result = scarce.learn(
         env,
         policy,
