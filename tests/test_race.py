@@ -117,3 +117,53 @@ def test_the_ppo_baseline_learns_and_is_valued_by_monte_carlo() -> None:
     assert [p.episodes for p in points] == [10, 20]
     # a random-ish tiger policy opens doors: far below always-listen's -19.8, above -100/(1-γ)
     assert all(-2000.0 < p.value < 0.0 and p.se > 0 for p in points)
+
+
+def _oracle_script():  # type: ignore[no-untyped-def]
+    spec = importlib.util.spec_from_file_location(
+        "oracle_search", ROOT / "benchmarks" / "oracle_search.py"
+    )
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.mark.parametrize("start", ["learner", "random"])
+def test_oracle_search_climbs_to_a_local_optimum_of_one_rule_moves(start: str) -> None:
+    from scarce.envs.registry import model_of
+    from scarce.exact import exact_value, trial_horizon
+    from scarce.planning import _deterministic_table
+
+    oracle = _oracle_script()
+    run = oracle.oracle_curve("tiger", np.random.default_rng(4), 200, start)
+    curve = np.array(run.curve)
+    assert curve.shape == (200,) and np.all(np.diff(curve) >= 0)
+    env = scarce.make("tiger")
+    model = model_of(env)
+    policy = scarce.FiniteStateController(env.observation_space.n, env.action_space.n, 2)
+    h = trial_horizon(model)
+    value = exact_value(model, _deterministic_table(policy, run.choice), h)
+    assert value == pytest.approx(curve[-1], rel=1e-12)
+    assert run.stopped  # tiger's one-rule search ends well within 200 trials
+    for m in range(policy.n_memory):  # and no one-rule change improves where it stopped
+        for o in range(policy.n_obs):
+            for k in range(policy.n_choices):
+                other = run.choice.copy()
+                other[m, o] = k
+                assert exact_value(model, _deterministic_table(policy, other), h) <= value + 1e-9
+
+
+def test_best_deterministic_enumerates_and_local_search_agrees_on_a_small_class(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    oracle = _oracle_script()
+    rng = np.random.default_rng(0)
+    listed, how = oracle.best_deterministic("tiger", rng, 10**6, 0, n_memory=1)
+    searched, how2 = oracle.best_deterministic("tiger", rng, 0, 5, n_memory=1)
+    assert (how, how2) == ("enumerated", "local search")
+    # memoryless tiger: listening forever is the best deterministic rule (the race's scales)
+    assert listed == pytest.approx(-19.8022, abs=1e-3) and searched == pytest.approx(listed)
+    oracle.main(["--starts", "2", "--budget", "30", "--problems", "tiger", "--local", "1"])
+    (row,) = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("| tiger")]
+    assert row.endswith("| 0.990 (-19.8, enumerated) |")  # no FSC-2 rule beats listening
