@@ -8,9 +8,8 @@ of one noisy trial — to separate what the search class can reach from what the
 evidence lets the learner reach:
 
 * a trial is spent on each new θ* (once) and on each neighbour that differs
-  from θ* in a rule θ* uses (a change of an unused rule leaves the value as it
-  is; the learner does not try those either: it changes only rules θ*'s trial
-  showed);
+  from θ* in a rule θ* reaches with positive probability within the horizon
+  (the learner changes only rules θ*'s trial showed);
 * neighbours in random order, the first that improves is adopted (first
   improvement, as the learner); when no neighbour improves, θ* is a local
   optimum of one-rule moves and the search stops.
@@ -40,6 +39,7 @@ from typing import NamedTuple
 import numpy as np
 
 import scarce
+from scarce.envs.model import TabularPOMDP
 from scarce.envs.registry import model_of
 from scarce.exact import exact_value, trial_horizon
 from scarce.experiments.race import default_problems
@@ -47,6 +47,29 @@ from scarce.planning import _deterministic_table, local_search
 
 SCALES = Path(__file__).resolve().parents[1] / "docs" / "figures" / "race" / "scales.json"
 CHECKPOINTS = (25, 50, 100, 300)
+
+
+def used_rules(model: TabularPOMDP, table: np.ndarray, horizon: int | None) -> np.ndarray:
+    """(M, O) booleans: the rules a controller ``table`` (M, O, A, M) reaches within ``horizon``.
+
+    Exact forward pass of the (state, memory, observation) occupancy; a rule is
+    used when its occupancy is positive at some step (infinite horizon: within
+    the model's state count times the memory count, after which the reachable
+    set no longer grows).
+    """
+    n_s, n_o, n_a = model.n_states, model.n_observations, model.n_actions
+    n_m = table.shape[0]
+    to = model.transition_observation.toarray().reshape(n_a, n_s, n_s, n_o)
+    d = np.zeros((n_s, n_m, n_o))
+    d[:, 0, :] = model.start[:, None] * model.initial_observations
+    seen = np.zeros((n_m, n_o), dtype=bool)
+    steps = horizon if horizon is not None else n_s * n_m * n_o
+    for _ in range(steps):
+        seen |= d.sum(axis=0) > 0
+        q = np.einsum("smo,moan->san", d, table)  # P(state, action, next memory)
+        d = np.einsum("san,aspx->pnx", q, to)
+        d[d < 1e-300] = 0.0
+    return seen
 
 
 class OracleRun(NamedTuple):
@@ -89,6 +112,7 @@ def oracle_curve(
     curve = [best]  # the first trial: the start itself
     while len(curve) < budget:
         moves = [(m, o, k) for m in range(n_m) for o in range(n_o) for k in range(n_k)]
+        used = used_rules(model, _deterministic_table(policy, choice), h)
         improved = False
         for j in rng.permutation(len(moves)):
             m, o, k = moves[j]
@@ -97,8 +121,8 @@ def oracle_curve(
             trial = choice.copy()
             trial[m, o] = k
             v = value(trial)
-            if abs(v - best) <= 1e-12 * max(1.0, abs(best)):
-                continue  # an unused rule: the learner would not spend a trial on it
+            if not used[m, o]:
+                continue  # the learner does not spend a trial on a rule θ* never uses
             curve.append(best)  # the neighbour's trial; θ* is what it was
             if v > best:
                 choice, best, improved = trial, v, True

@@ -62,8 +62,6 @@ CONFIGS: dict[str, dict[str, Any]] = {
     "floor-gate1-soft2": {"estimator": "pdwis-floor", "gate": 1.0, "bound": 2.0},
     "floor-gate1-soft1": {"estimator": "pdwis-floor", "gate": 1.0, "bound": 1.0},
     "floor-gate.5": {"estimator": "pdwis-floor", "gate": 0.5},
-    "floor-gate1-mix.5": {"estimator": "pdwis-floor", "gate": 1.0, "mix": 0.5},
-    "floor-gate1-mix.25": {"estimator": "pdwis-floor", "gate": 1.0, "mix": 0.25},
 }
 
 SCALES = Path(__file__).resolve().parents[1] / "docs" / "figures" / "race" / "scales.json"
@@ -95,7 +93,6 @@ def _run(problem: str, options: dict[str, Any], seed: int, trials: int) -> dict[
     options = dict(options)
     noisy = options.pop("noisy", None)
     bound = options.pop("bound", None)
-    mix = options.pop("mix", None)
     noise = options.pop("noise", None)
     config = scarce.LearnConfig(exact_every=1, **options)
     routines = config.routines(policy)
@@ -112,10 +109,6 @@ def _run(problem: str, options: dict[str, Any], seed: int, trials: int) -> dict[
         inner = getattr(routines.pick_sample, "inner", routines.pick_sample)
         assert isinstance(inner, scarce.CoordinateExplore)
         inner.bound = bound
-    if mix is not None:  # coordinate search's stochastic neighbours
-        inner = getattr(routines.pick_sample, "inner", routines.pick_sample)
-        assert isinstance(inner, scarce.CoordinateExplore)
-        inner.mix = mix
     result = scarce.learn(
         env,
         policy,

@@ -457,39 +457,3 @@ def test_coordinate_explore_with_kappa_tries_the_most_promising_neighbour_first(
     assert not exploit and (theta != star).any()
     with pytest.raises(ValueError, match="kappa"):
         CoordinateExplore(kappa=-1.0)
-
-
-@pytest.mark.parametrize("mix", [0.5, 0.25])
-def test_coordinate_explore_with_mix_tries_stochastic_neighbours(
-    short_env: gym.Env[Any, Any], mix: float
-) -> None:
-    from scarce.learning import CoordinateExplore
-
-    policy = FiniteStateController(5, 2, 2)
-    rng = np.random.default_rng(3)
-    star = policy.random_params(rng)
-    proxy = scarce.Proxy(policy)
-    episode = scarce.sample(short_env, policy, star, rng)
-    proxy.add(star, episode)
-    hard, soft = CoordinateExplore(), CoordinateExplore(mix=mix)
-    rng_hard, rng_soft = np.random.default_rng(5), np.random.default_rng(5)
-    assert hard(policy, proxy, star, 1, rng_hard)[1] and soft(policy, proxy, star, 1, rng_soft)[1]
-    table = policy.probabilities(star).reshape(-1, policy.n_choices)
-    best = table.argmax(axis=1)
-    for i in range(2, 8):
-        th_hard, _ = hard(policy, proxy, star, i, rng_hard)
-        th_soft, exploit = soft(policy, proxy, star, i, rng_soft)
-        assert not exploit
-        p_hard = policy.probabilities(th_hard).reshape(-1, policy.n_choices)
-        p_soft = policy.probabilities(th_soft).reshape(-1, policy.n_choices)
-        (row,) = np.flatnonzero(np.abs(p_soft - table).max(axis=1) > 1e-6)
-        choice = int(np.argmax(p_hard[row]))  # the same neighbour, in the same order
-        assert choice != best[row]
-        expected = np.zeros(policy.n_choices)
-        expected[best[row]], expected[choice] = 1.0 - mix, mix
-        np.testing.assert_allclose(p_soft[row], expected, atol=1e-6)
-        others = np.arange(len(table)) != row
-        np.testing.assert_allclose(p_soft[others], table[others], atol=1e-12)
-    for bad in (0.0, 1.5, float("nan")):
-        with pytest.raises(ValueError, match=r"mix must be in \(0, 1\]"):
-            CoordinateExplore(mix=bad)

@@ -204,10 +204,7 @@ class CoordinateExplore:
     number tries first, at each trial, the one with the highest
     :math:`\hat V + \kappa\, s / \sqrt{\mathrm{ESS}}` under the proxy (s: the
     spread of the stored returns) — the data's best guess, with a bonus for
-    what they know little about (an upper confidence bound). ``mix`` < 1 makes
-    the neighbours stochastic: the changed rule keeps θ*'s choice with
-    probability 1 − ``mix`` and takes the new one with probability ``mix``, so
-    one trial informs about every mixture between θ* and the neighbour. Measured and not
+    what they know little about (an upper confidence bound). Measured and not
     adopted: on the tuning seeds κ = 1 lifted load-unload's value after 50
     trials from 10.96 to 12.30 (paired +1.34 ± 0.59, 16 seeds) and left the
     mean final score of the eight race problems where it was; on the race's
@@ -218,7 +215,6 @@ class CoordinateExplore:
     bound: float = 10.0
     p_repeat: float = 0.0
     kappa: float | None = None
-    mix: float = 1.0
     _reference: FloatArray | None = field(default=None, init=False, repr=False, compare=False)
     _left: list[tuple[int, int]] | None = field(default=None, init=False, repr=False, compare=False)
 
@@ -227,10 +223,6 @@ class CoordinateExplore:
         check_positive("bound", self.bound)
         if self.kappa is not None and not self.kappa >= 0:
             raise ValueError(f"kappa must be >= 0 or None (random order), got {self.kappa!r}")
-        if not 0.0 < self.mix <= 1.0:
-            raise ValueError(
-                f"mix must be in (0, 1] (1: deterministic neighbours), got {self.mix!r}"
-            )
 
     def reset(self) -> None:
         """Forget θ* and the neighbours left (a new run starts)."""
@@ -264,12 +256,6 @@ class CoordinateExplore:
         self, theta_star: FloatArray, row: int, choice: int, n_choices: int
     ) -> FloatArray:
         theta = theta_star.reshape(-1, n_choices).copy()
-        if self.mix < 1.0:  # θ*'s choice w.p. 1 - mix, the new one w.p. mix
-            keep = int(np.argmax(theta[row]))
-            theta[row] = -self.bound
-            theta[row, keep] = self.bound + np.log1p(-self.mix)
-            theta[row, choice] = self.bound + np.log(self.mix)
-            return theta.reshape(-1)
         theta[row] = -self.bound
         theta[row, choice] = self.bound
         return theta.reshape(-1)
