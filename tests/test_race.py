@@ -167,3 +167,25 @@ def test_best_deterministic_enumerates_and_local_search_agrees_on_a_small_class(
     oracle.main(["--starts", "2", "--budget", "30", "--problems", "tiger", "--local", "1"])
     (row,) = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("| tiger")]
     assert row.endswith("| 0.990 (-19.8, enumerated) |")  # no FSC-2 rule beats listening
+
+
+@pytest.mark.parametrize("name", ["tiger", "cheese"])
+def test_oracle_used_rules_are_the_rules_sampled_episodes_reach(name: str) -> None:
+    from scarce.envs.registry import model_of
+    from scarce.exact import trial_horizon
+    from scarce.planning import _deterministic_table
+
+    oracle = _oracle_script()
+    env = scarce.make(name)
+    model = model_of(env)
+    policy = scarce.FiniteStateController(env.observation_space.n, env.action_space.n, 2)
+    rng = np.random.default_rng(1)
+    choice = rng.integers(0, policy.n_choices, size=(policy.n_memory, policy.n_obs))
+    table = _deterministic_table(policy, choice)
+    used = oracle.used_rules(model, table, trial_horizon(model))
+    theta = policy.params(table)
+    seen = np.zeros_like(used)
+    for _ in range(300):
+        ep = scarce.sample(env, policy, theta, rng)
+        seen[ep.memories[:-1], ep.observations] = True
+    assert np.array_equal(seen, used)
