@@ -201,7 +201,10 @@ def test_model_free_env_reports_no_exact_value(short_env: gym.Env[Any, Any]) -> 
         ({"p_star": 1.5}, r"p_star must be in \[0, 1\], got 1.5"),
         ({"n_samples": -1}, r"n_samples must be a non-negative integer, got -1"),
         ({"n_samples": 0}, r"n_samples must be >= 1"),
-        ({"algorithm": "ppo"}, r"unknown algorithm 'ppo'; choose one of proxy, reinforce"),
+        (
+            {"algorithm": "ppo"},
+            r"unknown algorithm 'ppo'; choose one of proxy, proxy-gradient, reinforce",
+        ),
         ({"estimator": "xx"}, r"unknown estimator 'xx'"),
         ({"explore": "greedy"}, r"unknown explore strategy 'greedy'; choose one of uniform, local"),
         ({"explore": "local", "explore_scale": 0.0}, r"scale must be > 0, got 0.0"),
@@ -457,3 +460,64 @@ def test_coordinate_explore_with_kappa_tries_the_most_promising_neighbour_first(
     assert not exploit and (theta != star).any()
     with pytest.raises(ValueError, match="kappa"):
         CoordinateExplore(kappa=-1.0)
+
+
+def test_adam_step_climbs_the_proxy_gradient_as_adam_by_hand(
+    short_env: gym.Env[Any, Any],
+) -> None:
+    from scarce.learning import AdamStep
+
+    policy = FiniteStateController(5, 2, 2)
+    rng = np.random.default_rng(2)
+    proxy = scarce.Proxy(policy, estimator="pdwis-floor")
+    add_random_trials(proxy, short_env, 10, rng)
+    step = AdamStep(lr=0.2, steps=3, bound=4.0)
+    theta = policy.random_params(rng).clip(-4.0, 4.0)
+    m = v = np.zeros_like(theta)
+    expected, got, t = theta.copy(), theta.copy(), 0
+    for call in range(2):  # the moments carry over from one call to the next
+        got, est = step(proxy, got, call + 1, rng)
+        for _ in range(3):
+            g = proxy.evaluate(expected).gradient
+            t += 1
+            m, v = 0.9 * m + 0.1 * g, 0.999 * v + 0.001 * g**2
+            update = 0.2 * (m / (1 - 0.9**t)) / (np.sqrt(v / (1 - 0.999**t)) + 1e-12)
+            expected = np.clip(expected + update, -4.0, 4.0)
+        np.testing.assert_allclose(got, expected, rtol=0, atol=1e-12)
+        assert est.value == proxy.evaluate(got).value
+    assert np.abs(got).max() <= 4.0 and np.any(np.abs(got) == 4.0)  # the box binds
+    step.reset()  # a new run: the moments start from zero again
+    fresh = AdamStep(lr=0.2, steps=3, bound=4.0)
+    assert np.array_equal(step(proxy, theta, 1, rng)[0], fresh(proxy, theta, 1, rng)[0])
+    one, _ = AdamStep(lr=0.2, bound=4.0)(proxy, theta, 1, rng)
+    g = proxy.evaluate(theta).gradient
+    sign = np.clip(theta + 0.2 * np.sign(g), -4.0, 4.0)  # t = 1: a step of lr · sign(g)
+    np.testing.assert_allclose(one, sign, rtol=0, atol=1e-9)
+    for bad, match in [({"lr": 0.0}, "lr"), ({"steps": 0}, "steps"), ({"bound": -1.0}, "bound")]:
+        with pytest.raises(ValueError, match=match):
+            AdamStep(**bad)  # type: ignore[arg-type]
+
+
+def test_proxy_gradient_tries_theta_star_and_learns_load_unload() -> None:
+    env = scarce.make("load-unload")
+    policy = FiniteStateController(5, 2, 2)
+    config = scarce.LearnConfig(algorithm="proxy-gradient", gate=1.0)  # the gate is not used
+    values = []
+    for seed in range(3):
+        result = learn(env, policy, 40, config, seed=seed)
+        assert all(r.exploit for r in result.records)
+        assert all(np.abs(r.theta_star).max() <= 5.0 for r in result.records)
+        assert all(
+            np.array_equal(a.theta, b.theta_star)
+            for a, b in zip(result.records[1:], result.records[:-1], strict=True)
+        )  # each trial runs the θ* of the trial before
+        values.append(result.records[-1].exact_value)
+    uniform = scarce.exact_value(
+        scarce.envs.registry.model_of(env), policy.probabilities(policy.uniform_params()), 100
+    )
+    # the uniform controller is worth 2.67; after 40 trials θ* delivers twice as often, on average
+    assert np.mean(values) > 2 * uniform, values
+    again = learn(env, policy, 40, config, seed=0)
+    assert again.records[-1].exact_value == values[0]  # same seed, same run
+    routines = config.routines(policy)
+    assert routines.estimator == "pdwis-floor" and isinstance(routines.optimize, scarce.AdamStep)

@@ -89,10 +89,8 @@ def learn_cmd(
     estimator: str = typer.Option(
         LearnConfig.estimator, "--estimator", help=f"{', '.join(LEARN_ESTIMATORS)}."
     ),
-    algorithm: str = typer.Option(
-        "proxy", "--algorithm", help="proxy, reinforce or reinforce-explore."
-    ),
-    lr: float = typer.Option(0.1, "--lr", help="REINFORCE step size."),
+    algorithm: str = typer.Option("proxy", "--algorithm", help=f"{', '.join(ALGORITHMS)}."),
+    lr: float = typer.Option(0.1, "--lr", help="Step size of reinforce and proxy-gradient."),
     restarts: int = typer.Option(2, "--restarts", help="Random restarts per optimisation."),
     explore: str = typer.Option(
         DEFAULT_EXPLORE,
@@ -252,7 +250,8 @@ def learn_cmd(
     seconds = time.perf_counter() - t0
     model = model_of(env)
     steps = trial_horizon(model, horizon) if model is not None else horizon
-    warnings = list(reliability_warnings(result.ess)) if algorithm == "proxy" else []
+    uses_proxy = algorithm in ("proxy", "proxy-gradient")
+    warnings = list(reliability_warnings(result.ess)) if uses_proxy else []
     for text in warnings:
         console.print(f"[bold yellow]warning:[/] {text}", highlight=False)
     value_infinite = None

@@ -116,6 +116,10 @@ CONFIGS: tuple[Config, ...] = (
         estimator="pdwis-floor",
         options=(("explore", "coordinate"), ("gate", 1.0), ("explore_bonus", 1.0)),
     ),
+    # every trial from a stochastic θ*, one Adam step (lr 0.1) on the full-history estimate
+    Config(
+        "proxy-gradient", algorithm="proxy-gradient", p_star=1.0, lr=0.1, estimator="pdwis-floor"
+    ),
 )
 
 

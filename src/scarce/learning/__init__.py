@@ -22,6 +22,7 @@ from scarce.learning.evidence import (
 )
 from scarce.learning.loop import LearnResult, TrialRecord, iter_learn, learn
 from scarce.learning.optimize import (
+    AdamStep,
     FullOptimizer,
     GradientStep,
     GridSearch,
@@ -49,6 +50,7 @@ __all__ = [
     "DEFAULT_EXPLORE",
     "EXPLORERS",
     "LEARN_ESTIMATORS",
+    "AdamStep",
     "AddData",
     "Best",
     "ChallengeExplore",

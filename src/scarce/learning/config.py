@@ -16,6 +16,7 @@ from scarce.estimators import ESTIMATORS, EstimatorName
 from scarce.learning.add_data import AddData, KeepRelevant, keep_all, keep_last
 from scarce.learning.evidence import ChallengeExplore, EvidenceGate, NoiseSwitch
 from scarce.learning.optimize import (
+    AdamStep,
     FullOptimizer,
     GradientStep,
     GridSearch,
@@ -40,8 +41,9 @@ __all__ = [
     "resolve_config",
 ]
 
-#: ``algorithm=`` names: the paper's proxy learner and two REINFORCE baselines.
-ALGORITHMS: tuple[str, ...] = ("proxy", "reinforce", "reinforce-explore")
+#: ``algorithm=`` names: the paper's proxy learner, Adam steps on the same proxy, and two
+#: REINFORCE baselines.
+ALGORITHMS: tuple[str, ...] = ("proxy", "proxy-gradient", "reinforce", "reinforce-explore")
 
 
 #: ``estimator=`` names of :func:`scarce.learn`: the estimators, and ``auto``.
@@ -67,11 +69,14 @@ class LearnConfig:
     see :mod:`scarce.estimators`), ``wis`` (the paper's), ``is``, ``pdis``,
     ``pdwis`` or ``auto`` (WIS until the environment shows itself stochastic,
     then PDWIS: :class:`~scarce.learning.NoiseSwitch`);
-    ``algorithm``: ``proxy`` (the paper's),
+    ``algorithm``: ``proxy`` (the paper's: optimise the estimate fully),
+    ``proxy-gradient`` (every trial from θ*, then Adam steps of size ``lr`` on
+    the same estimate: :class:`~scarce.learning.AdamStep`; no gate),
     ``reinforce`` or ``reinforce-explore`` (these two use ``is``);
     ``restarts``, ``max_iter``, ``tol``: random restarts, L-BFGS iterations and
-    relative tolerance of each optimisation; ``lr``, ``baseline``: REINFORCE's
-    step size and running-mean baseline; ``explore``, ``explore_scale``:
+    relative tolerance of each optimisation; ``lr``: the step size of
+    REINFORCE and of ``proxy-gradient``; ``baseline``: REINFORCE's
+    running-mean baseline; ``explore``, ``explore_scale``:
     ``pick_sample`` by name and the logit noise of local trials;
     ``explore_bonus``: κ of coordinate search (None, the default: neighbours
     in random order; a number: the one with the highest estimate + κ·s/√ESS
@@ -160,6 +165,14 @@ class LearnConfig:
             if self.estimator == "auto":
                 optimizer = NoiseSwitch(optimizer)
             return Routines(pick, add, optimizer, estimator)
+        if self.algorithm == "proxy-gradient":
+            keep: AddData = keep_all if self.max_trials is None else KeepRelevant(self.max_trials)
+            ascent: Optimize = AdamStep(self.lr)
+            named: EstimatorName = "pdwis" if self.estimator == "auto" else self.estimator
+            if self.estimator == "auto":
+                ascent = NoiseSwitch(ascent)
+            theta_star = UniformExplore(1.0 if self.p_star is None else self.p_star)
+            return Routines(theta_star, keep, ascent, named)
         step = GradientStep(self.lr, self.baseline)
         if self.algorithm == "reinforce":
             return Routines(UniformExplore(1.0), keep_last, step, "is")

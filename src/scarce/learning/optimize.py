@@ -3,7 +3,9 @@ r"""``optimize``: the new θ* from the stored trials (paper §3, Table ``learn``
 :class:`FullOptimizer` optimises the proxy estimate fully (L-BFGS-B from the
 previous θ*, the best trial's behaviour policy and random restarts), as the
 paper does; :class:`GridSearch` is exhaustive over one-dimensional policy
-spaces (the bandits); :class:`GradientStep` is REINFORCE's single step.
+spaces (the bandits); :class:`GradientStep` is REINFORCE's single step;
+:class:`AdamStep` climbs the full-history estimate by Adam steps
+(``algorithm="proxy-gradient"``).
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ from scarce.policies.fsc import FiniteStateController
 from scarce.proxy import Estimate, Proxy
 
 __all__ = [
+    "AdamStep",
     "FullOptimizer",
     "GradientStep",
     "GridSearch",
@@ -212,3 +215,65 @@ class GradientStep:
         return theta_star + step * grad, Estimate(
             est.value, grad, est.ess, est.n, est.log_mean_weight
         )
+
+
+@dataclass
+class AdamStep:
+    r"""Adam steps up the proxy's estimate at θ* (``algorithm="proxy-gradient"``).
+
+    Off-policy policy gradient that keeps every trial: each call takes
+    ``steps`` Adam steps (β₁ = 0.9, β₂ = 0.999; Kingma & Ba 2015) of size
+    ``lr`` along the gradient of the proxy's estimate — the estimator over
+    the mixture of *all* behaviour policies tried, paper §3, not only the last
+    trial as REINFORCE — and clips the logits to ±``bound``:
+
+    .. math:: m \leftarrow \beta_1 m + (1-\beta_1) g, \quad
+              v \leftarrow \beta_2 v + (1-\beta_2) g^2, \quad
+              \theta \leftarrow \mathrm{clip}\Big(\theta + \mathrm{lr}\,
+              \frac{m / (1-\beta_1^t)}{\sqrt{v / (1-\beta_2^t)} + 10^{-12}},
+              \pm\mathrm{bound}\Big).
+
+    θ* stays stochastic (the box keeps every choice's probability above about
+    e^{-2·bound}), so each trial, run with θ*, informs about the policies near
+    it, and the per-decision weights stay tame. The moments and the step count
+    t persist across the trials of a run; :func:`scarce.learn` calls
+    :meth:`reset` at the start of each. A gradient that is not finite leaves θ*
+    where it is.
+    """
+
+    lr: float = 0.1
+    steps: int = 1
+    bound: float = 5.0
+    _m: FloatArray | None = field(default=None, init=False, repr=False, compare=False)
+    _v: FloatArray | None = field(default=None, init=False, repr=False, compare=False)
+    _t: int = field(default=0, init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        check_positive("lr", self.lr)
+        check_positive_int("steps", self.steps)
+        check_positive("bound", self.bound)
+
+    def reset(self) -> None:
+        """Forget the moments (a new run starts)."""
+        self._m, self._v, self._t = None, None, 0
+
+    def __call__(
+        self, proxy: Proxy, theta_star: FloatArray, i: int, rng: np.random.Generator
+    ) -> tuple[FloatArray, Estimate]:
+        theta = np.asarray(theta_star, dtype=np.float64).copy()
+        if self._m is None or self._v is None:
+            self._m, self._v = np.zeros_like(theta), np.zeros_like(theta)
+        b1, b2 = 0.9, 0.999
+        for _ in range(self.steps):
+            g = proxy.evaluate(theta).gradient
+            if not np.all(np.isfinite(g)):
+                break
+            self._t += 1
+            self._m = b1 * self._m + (1 - b1) * g
+            self._v = b2 * self._v + (1 - b2) * g * g
+            m_hat = self._m / (1 - b1**self._t)
+            v_hat = self._v / (1 - b2**self._t)
+            theta = np.clip(
+                theta + self.lr * m_hat / (np.sqrt(v_hat) + 1e-12), -self.bound, self.bound
+            )
+        return theta, proxy.evaluate(theta)
