@@ -62,6 +62,12 @@ CONFIGS: dict[str, dict[str, Any]] = {
     "floor-gate1-soft2": {"estimator": "pdwis-floor", "gate": 1.0, "bound": 2.0},
     "floor-gate1-soft1": {"estimator": "pdwis-floor", "gate": 1.0, "bound": 1.0},
     "floor-gate.5": {"estimator": "pdwis-floor", "gate": 0.5},
+    "proxy-gradient": {"algorithm": "proxy-gradient"},
+    "proxy-gradient-lr.3": {"algorithm": "proxy-gradient", "lr": 0.3},
+    "proxy-gradient-lr.3-box3": {"algorithm": "proxy-gradient", "lr": 0.3, "adam_bound": 3.0},
+    "proxy-gradient-lr.3-box10": {"algorithm": "proxy-gradient", "lr": 0.3, "adam_bound": 10.0},
+    "proxy-gradient-lr.3-steps5": {"algorithm": "proxy-gradient", "lr": 0.3, "adam_steps": 5},
+    "proxy-gradient-lr1-steps5": {"algorithm": "proxy-gradient", "lr": 1.0, "adam_steps": 5},
 }
 
 SCALES = Path(__file__).resolve().parents[1] / "docs" / "figures" / "race" / "scales.json"
@@ -94,6 +100,8 @@ def _run(problem: str, options: dict[str, Any], seed: int, trials: int) -> dict[
     noisy = options.pop("noisy", None)
     bound = options.pop("bound", None)
     noise = options.pop("noise", None)
+    adam_steps = options.pop("adam_steps", None)
+    adam_bound = options.pop("adam_bound", None)
     config = scarce.LearnConfig(exact_every=1, **options)
     routines = config.routines(policy)
     if noisy is not None:  # estimator="auto" with another per-decision estimator when noisy
@@ -109,6 +117,10 @@ def _run(problem: str, options: dict[str, Any], seed: int, trials: int) -> dict[
         inner = getattr(routines.pick_sample, "inner", routines.pick_sample)
         assert isinstance(inner, scarce.CoordinateExplore)
         inner.bound = bound
+    if adam_steps is not None or adam_bound is not None:  # proxy-gradient's AdamStep
+        assert isinstance(routines.optimize, scarce.AdamStep)
+        routines.optimize.steps = adam_steps or routines.optimize.steps
+        routines.optimize.bound = adam_bound or routines.optimize.bound
     result = scarce.learn(
         env,
         policy,
