@@ -68,6 +68,9 @@ CONFIGS: dict[str, dict[str, Any]] = {
     "proxy-gradient-lr.3-box10": {"algorithm": "proxy-gradient", "lr": 0.3, "adam_bound": 10.0},
     "proxy-gradient-lr.3-steps5": {"algorithm": "proxy-gradient", "lr": 0.3, "adam_steps": 5},
     "proxy-gradient-lr1-steps5": {"algorithm": "proxy-gradient", "lr": 1.0, "adam_steps": 5},
+    "proxy-gradient-wis": {"algorithm": "proxy-gradient", "estimator": "wis"},
+    "proxy-gradient-pdwis": {"algorithm": "proxy-gradient", "estimator": "pdwis"},
+    "proxy-gradient-lr.05": {"algorithm": "proxy-gradient", "lr": 0.05},
 }
 
 SCALES = Path(__file__).resolve().parents[1] / "docs" / "figures" / "race" / "scales.json"
