@@ -419,9 +419,7 @@ def test_coordinate_explore_with_kappa_tries_the_most_promising_neighbour_first(
     policy = FiniteStateController(5, 2, 2)
     rng = np.random.default_rng(11)
     proxy = scarce.Proxy(policy, estimator="pdwis-floor")
-    for _ in range(12):  # data from random policies, so the neighbours' estimates differ
-        theta = policy.random_params(rng)
-        proxy.add(theta, scarce.sample(short_env, policy, theta, rng))
+    add_random_trials(proxy, short_env, 12, rng)  # so the neighbours' estimates differ
     star = proxy.behaviour_thetas[-1].copy()
     kappa = 0.5
     pick = CoordinateExplore(kappa=kappa)
