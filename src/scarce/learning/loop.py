@@ -12,7 +12,9 @@ r"""The ``learn`` loop (paper §3, Table ``learn``; DESIGN §1) and its results.
 ``algorithm="reinforce"`` is Williams' REINFORCE: pick θ*, keep the newest
 trial only, one IS-gradient step of decreasing size. ``"reinforce-explore"``
 is Meuleau et al.'s variant: the trial comes from a mixture of θ* and a random
-policy and the step is corrected by the likelihood ratio. Offline learning
+policy and the step is corrected by the likelihood ratio. ``"proxy-gradient"``
+picks θ*, keeps every trial and takes an Adam step up the full-history
+estimate (:class:`~scarce.learning.AdamStep`). Offline learning
 (no trials, a proxy of logged data) is the same loop stopped after its first
 optimisation.
 """

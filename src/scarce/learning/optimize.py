@@ -238,7 +238,8 @@ class AdamStep:
     it, and the per-decision weights stay tame. The moments and the step count
     t persist across the trials of a run; :func:`scarce.learn` calls
     :meth:`reset` at the start of each. A gradient that is not finite leaves θ*
-    where it is.
+    where it is. Offline learning (stored trials, none new) is one call, a
+    few steps: to optimise logged data fully use ``algorithm="proxy"``.
     """
 
     lr: float = 0.1
