@@ -20,8 +20,9 @@ from scarce import FiniteStateController, Learner
         {"explore": "uniform", "p_star": 0.5},
         {"estimator": "pdwis", "lcb": 1.0},
         {"algorithm": "reinforce", "lr": 0.2},
+        {"algorithm": "proxy-gradient"},
     ],
-    ids=["coordinate", "paper", "pdwis-lcb", "reinforce"],
+    ids=["coordinate", "paper", "pdwis-lcb", "reinforce", "proxy-gradient"],
 )
 def test_ask_tell_gives_learns_numbers_bit_for_bit(
     short_env: gym.Env[Any, Any], options: dict[str, Any]

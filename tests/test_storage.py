@@ -26,6 +26,7 @@ CONFIGS: list[dict[str, Any]] = [
     {"explore": "uniform", "p_star": 0.5},
     {"estimator": "pdwis", "gate": 1.0},
     {"algorithm": "reinforce"},
+    {"algorithm": "proxy-gradient"},
 ]
 
 
