@@ -116,13 +116,11 @@ def oracle_curve(
         improved = False
         for j in rng.permutation(len(moves)):
             m, o, k = moves[j]
-            if k == choice[m, o]:
-                continue
+            if k == choice[m, o] or not used[m, o]:
+                continue  # nor does the learner spend a trial on a rule θ* never uses
             trial = choice.copy()
             trial[m, o] = k
             v = value(trial)
-            if not used[m, o]:
-                continue  # the learner does not spend a trial on a rule θ* never uses
             curve.append(best)  # the neighbour's trial; θ* is what it was
             if v > best:
                 choice, best, improved = trial, v, True

@@ -9,6 +9,7 @@ import gymnasium as gym
 import numpy as np
 
 import scarce
+from scarce.estimators import EstimatorName
 
 
 def direction_controller() -> np.ndarray:
@@ -68,3 +69,15 @@ def run_readme_console(marker: str) -> list[str]:
         assert result.exit_code == 0, f"{line}\n{result.output}"
         outputs.append(result.output)
     return outputs
+
+
+def random_trials_proxy(
+    env: gym.Env[Any, Any],
+    k: int,
+    rng: np.random.Generator,
+    estimator: EstimatorName = "pdwis-floor",
+) -> scarce.Proxy:
+    """A proxy of an FSC-2 for load-unload (5 observations, 2 actions) with ``k`` random trials."""
+    proxy = scarce.Proxy(scarce.FiniteStateController(5, 2, 2), estimator=estimator)
+    add_random_trials(proxy, env, k, rng)
+    return proxy

@@ -21,7 +21,7 @@ from scarce.learning import (
     keep_last,
     learn,
 )
-from tests.helpers import add_random_trials
+from tests.helpers import add_random_trials, random_trials_proxy
 
 
 def test_same_seed_same_theta_bit_for_bit(short_env: gym.Env[Any, Any]) -> None:
@@ -416,10 +416,9 @@ def test_coordinate_explore_with_kappa_tries_the_most_promising_neighbour_first(
 ) -> None:
     from scarce.learning import CoordinateExplore
 
-    policy = FiniteStateController(5, 2, 2)
     rng = np.random.default_rng(11)
-    proxy = scarce.Proxy(policy, estimator="pdwis-floor")
-    add_random_trials(proxy, short_env, 12, rng)  # so the neighbours' estimates differ
+    proxy = random_trials_proxy(short_env, 12, rng)  # so the neighbours' estimates differ
+    policy = proxy.policy
     star = proxy.behaviour_thetas[-1].copy()
     kappa = 0.5
     pick = CoordinateExplore(kappa=kappa)
@@ -465,10 +464,9 @@ def test_adam_step_climbs_the_proxy_gradient_as_adam_by_hand(
 ) -> None:
     from scarce.learning import AdamStep
 
-    policy = FiniteStateController(5, 2, 2)
     rng = np.random.default_rng(2)
-    proxy = scarce.Proxy(policy, estimator="pdwis-floor")
-    add_random_trials(proxy, short_env, 10, rng)
+    proxy = random_trials_proxy(short_env, 10, rng)
+    policy = proxy.policy
     step = AdamStep(lr=0.2, steps=3, bound=4.0)
     theta = policy.random_params(rng).clip(-4.0, 4.0)
     m = v = np.zeros_like(theta)

@@ -147,32 +147,31 @@ class LearnConfig:
         One-dimensional policy spaces (the bandits) are optimised by
         :class:`~scarce.learning.GridSearch`.
         """
-        if self.algorithm == "proxy":
-            optimizer: Optimize = FullOptimizer(
-                self.restarts, self.max_iter, tol=self.tol, lcb=self.lcb
-            )
-            if policy is not None and is_one_dimensional(policy):
-                optimizer = GridSearch()
-            pick = explorer(
-                self.explore, p_star=self.p_star, scale=self.explore_scale, bonus=self.explore_bonus
-            )
+        if self.algorithm in ("proxy", "proxy-gradient"):
             add: AddData = keep_all if self.max_trials is None else KeepRelevant(self.max_trials)
             estimator: EstimatorName = "pdwis" if self.estimator == "auto" else self.estimator
-            if self.gate > 0:
-                gate = EvidenceGate(optimizer, self.gate)
-                pick = ChallengeExplore(pick, gate, self.p_challenge)
-                optimizer = gate
+            pick: PickSample
+            optimizer: Optimize
+            if self.algorithm == "proxy-gradient":  # every trial θ*'s, one Adam step after it
+                pick = UniformExplore(1.0 if self.p_star is None else self.p_star)
+                optimizer = AdamStep(self.lr)
+            else:
+                optimizer = FullOptimizer(self.restarts, self.max_iter, tol=self.tol, lcb=self.lcb)
+                if policy is not None and is_one_dimensional(policy):
+                    optimizer = GridSearch()
+                pick = explorer(
+                    self.explore,
+                    p_star=self.p_star,
+                    scale=self.explore_scale,
+                    bonus=self.explore_bonus,
+                )
+                if self.gate > 0:
+                    gate = EvidenceGate(optimizer, self.gate)
+                    pick = ChallengeExplore(pick, gate, self.p_challenge)
+                    optimizer = gate
             if self.estimator == "auto":
                 optimizer = NoiseSwitch(optimizer)
             return Routines(pick, add, optimizer, estimator)
-        if self.algorithm == "proxy-gradient":
-            keep: AddData = keep_all if self.max_trials is None else KeepRelevant(self.max_trials)
-            ascent: Optimize = AdamStep(self.lr)
-            named: EstimatorName = "pdwis" if self.estimator == "auto" else self.estimator
-            if self.estimator == "auto":
-                ascent = NoiseSwitch(ascent)
-            theta_star = UniformExplore(1.0 if self.p_star is None else self.p_star)
-            return Routines(theta_star, keep, ascent, named)
         step = GradientStep(self.lr, self.baseline)
         if self.algorithm == "reinforce":
             return Routines(UniformExplore(1.0), keep_last, step, "is")

@@ -277,4 +277,4 @@ class AdamStep:
             theta = np.clip(
                 theta + self.lr * m_hat / (np.sqrt(v_hat) + 1e-12), -self.bound, self.bound
             )
-        return theta, proxy.evaluate(theta)
+        return theta, proxy.evaluate(theta, gradient=False)  # the next call takes the gradient
