@@ -114,3 +114,51 @@ def naive_evaluate(
             value += v_t
             grad += (r - v_t) @ dw / w.sum()
     return value, grad
+
+
+def naive_dr(
+    policy: FiniteStateController,
+    data: Sequence[tuple[np.ndarray, float, Episode]],
+    theta: np.ndarray,
+    beta: float = 0.5,
+) -> float:
+    r"""``pdwis-dr`` by its definition: explicit prefix weights, the control variate's
+    :math:`V_{i,t} = \sum_a \hat Q(o_t, a)\,\Phi(h_{<t}, o_t, a)/\Phi(h_{<t})` by re-scoring
+    each history with every action at step t, and :math:`\hat Q` by averaging returns-to-go."""
+    n_obs, n_act = policy.n_obs, policy.n_actions
+    total, count = np.zeros((n_obs, n_act)), np.zeros((n_obs, n_act))
+    for _, _, h in data:
+        for t in range(len(h)):
+            togo = sum(h.rewards[k] * h.discount ** (k - t) for k in range(t, len(h)))
+            total[h.observations[t], h.actions[t]] += togo
+            count[h.observations[t], h.actions[t]] += 1
+    q = beta * np.divide(total, count, out=np.zeros_like(total), where=count > 0)
+
+    def weight(h: Episode, steps: int) -> float:
+        den = np.mean([phi_and_gradient(policy, th, h, steps)[0] for th, _, _ in data])
+        return phi_and_gradient(policy, theta, h, steps)[0] / den
+
+    value = 0.0
+    for t in range(max(len(h) for _, _, h in data)):
+        before, after, v, x = [], [], [], []
+        for _, _, h in data:
+            before.append(weight(h, min(t, len(h))))
+            after.append(weight(h, min(t + 1, len(h))))
+            if t >= len(h):
+                v.append(0.0)
+                x.append(0.0)
+                continue
+            gamma_t = h.discount**t
+            o, a = int(h.observations[t]), int(h.actions[t])
+            past = phi_and_gradient(policy, theta, h, t)[0]
+            alt = 0.0
+            for b in range(n_act):
+                acts = np.array(h.actions).copy()
+                acts[t] = b
+                other = Episode(h.observations, acts, h.rewards, h.memories, h.ret, h.discount)
+                alt += q[o, b] * phi_and_gradient(policy, theta, other, t + 1)[0] / past
+            v.append(gamma_t * alt)
+            x.append(gamma_t * (h.rewards[t] - q[o, a]))
+        wb, wa = np.array(before), np.array(after)
+        value += float(wb @ np.array(v)) / wb.sum() + float(wa @ np.array(x)) / wa.sum()
+    return value

@@ -81,7 +81,9 @@ def test_bad_input(args: tuple[np.ndarray, np.ndarray], message: str) -> None:
 def test_unknown_estimator_name() -> None:
     with pytest.raises(
         ValueError,
-        match=r"unknown estimator 'ips'; choose one of is, wis, pdis, pdwis, pdwis-floor$",
+        match=(
+            r"unknown estimator 'ips'; choose one of is, wis, pdis, pdwis, pdwis-floor, pdwis-dr$"
+        ),
     ):
         est.estimate("ips", np.zeros(2), np.zeros(2))
 

@@ -7,7 +7,7 @@ import scarce
 from scarce import FiniteStateController, Proxy, ReactivePolicy, exact_value, rollouts
 from scarce.estimators import log_mixture_denominator
 from scarce.policies.likelihood import encode, log_likelihood_matrix
-from tests.naive import naive_evaluate
+from tests.naive import naive_dr, naive_evaluate
 
 
 def make_data(
@@ -74,7 +74,7 @@ def test_rewarding_data_is_checked_too() -> None:
     np.testing.assert_allclose([est.value, *est.gradient], [value, *grad], rtol=1e-9)
 
 
-@pytest.mark.parametrize("estimator", ["is", "wis", "pdis", "pdwis", "pdwis-floor"])
+@pytest.mark.parametrize("estimator", ["is", "wis", "pdis", "pdwis", "pdwis-floor", "pdwis-dr"])
 @pytest.mark.parametrize(
     "policy",
     [
@@ -98,6 +98,66 @@ def test_gradient_matches_finite_differences(policy: FiniteStateController, esti
         ]
     )
     np.testing.assert_allclose(grad, fd, rtol=1e-6, atol=1e-8 * np.abs(fd).max())
+
+
+@pytest.mark.parametrize(
+    "policy",
+    [
+        ReactivePolicy(3, 3, floor=0.1),
+        FiniteStateController(3, 3, 2),
+        FiniteStateController(3, 3, 3, floor=0.2),
+    ],
+    ids=["reactive", "fsc2", "fsc3"],
+)
+def test_pdwis_dr_matches_its_definition(policy: FiniteStateController) -> None:
+    # tiger: a reward at every step, so the action values and the control variate are not 0
+    horizon = 4 if policy.n_memory < 3 else 3
+    thetas, exp = make_data(policy, 4, 2, horizon, seed=11, env_name="tiger")
+    proxy = Proxy(policy, "pdwis-dr")
+    proxy.extend(np.array(thetas), exp)
+    data = [(th, ep.ret, ep) for th, ep in zip(thetas, exp, strict=True)]
+    rng = np.random.default_rng(12)
+    assert np.abs(proxy.action_values()).max() > 0.5
+    for target in (policy.random_params(rng), thetas[0]):
+        est = proxy.evaluate(target)
+        np.testing.assert_allclose(est.value, naive_dr(policy, data, target), rtol=1e-9, atol=1e-12)
+        plain = Proxy(policy, "pdwis")
+        plain.extend(np.array(thetas), exp)
+        assert abs(est.value - plain.value(target)) > 1e-3  # the control variate acts
+
+
+def test_pdwis_dr_is_consistent_and_its_control_variate_vanishes_on_average() -> None:
+    # 4000 on-policy trials of a stochastic FSC on tiger: pdwis-dr is within 3 % of
+    # the exact value; its correction to pdwis (mean 0 on-policy) is within 1 % of it.
+    env = scarce.make("tiger")
+    model = env.unwrapped.model  # type: ignore[attr-defined]
+    policy = FiniteStateController(3, 3, 2)
+    rng = np.random.default_rng(31)
+    theta = policy.random_params(rng)
+    exp = rollouts(env, policy, theta, 4000, rng)
+    truth = exact_value(model, policy.probabilities(theta))
+    dr, plain = Proxy(policy, "pdwis-dr"), Proxy(policy, "pdwis")
+    dr.extend(theta, exp)
+    plain.extend(theta, exp)
+    v_dr, v_plain = dr.value(theta), plain.value(theta)
+    assert abs(v_dr - truth) <= 0.03 * abs(truth), (v_dr, truth)
+    assert abs(v_dr - v_plain) <= 0.01 * abs(truth), (v_dr, v_plain)
+
+
+def test_pdwis_dr_refuses_what_it_cannot_do() -> None:
+    policy = FiniteStateController(5, 2, 2)
+    thetas, exp = make_data(policy, 2, 2, 5, seed=1)
+    proxy = Proxy(policy, "pdwis-dr")
+    proxy.extend(np.array(thetas), exp)
+    with pytest.raises(ValueError, match="lcb is not available with pdwis-dr"):
+        proxy.evaluate(thetas[0], lcb=1.0)
+    observed = FiniteStateController(5, 2, 2, memory="observed")
+    other = Proxy(observed, "pdwis-dr")
+    other.extend(np.array(thetas), exp)
+    with pytest.raises(ValueError, match='pdwis-dr needs memory="marginal"'):
+        other.evaluate(thetas[0])
+    with pytest.raises(ValueError, match="needs the policy's action probabilities"):
+        scarce.estimators.estimate("pdwis-dr", np.zeros((2, 3)), np.zeros((2, 3)))
 
 
 def test_on_policy_wis_is_sample_mean_and_ess_is_n() -> None:

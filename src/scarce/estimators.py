@@ -20,6 +20,13 @@ log weight before exponentiating.
   tiny as fully as a well-supported one, so an optimiser finds policies
   whose late steps rest on one lucky trial; the floor makes such a step
   fall back to the data's average.
+* PDWIS-DR: PDWIS with a control variate (weighted doubly robust, Thomas &
+  Brunskill 2016), :math:`\hat V = \sum_t \sum_i [\bar w_{i,t-1} \gamma^t \beta V_{i,t} +
+  \bar w_{i,t}(\gamma^t r_{i,t} - \gamma^t \beta \hat Q(o_{i,t}, a_{i,t}))]` with
+  :math:`\bar w` the per-step normalised weights (:math:`\bar w_{i,-1} = 1/N`),
+  :math:`\hat Q(o, a)` the stored trials' mean discounted return after (o, a),
+  :math:`V_{i,t}` its mean under θ's own choice at step t and β = 1/2. It needs
+  the policy (:class:`scarce.Proxy` computes it; :func:`estimate` cannot).
 * ESS: :math:`(\sum w)^2 / \sum w^2`.
 """
 
@@ -51,18 +58,20 @@ __all__ = [
 ]
 
 #: The estimators by name (see :data:`SPECS`).
-EstimatorName = Literal["is", "wis", "pdis", "pdwis", "pdwis-floor"]
+EstimatorName = Literal["is", "wis", "pdis", "pdwis", "pdwis-floor", "pdwis-dr"]
 
 
 class EstimatorSpec(NamedTuple):
     """What an estimator is: its ``name``, whether it normalises its weights
-    (``weighted``), whether it weights each reward by its prefix (``per_decision``)
-    and whether a step's normaliser is floored at N (``floor``)."""
+    (``weighted``), whether it weights each reward by its prefix (``per_decision``),
+    whether a step's normaliser is floored at N (``floor``) and the weight β of
+    its doubly-robust control variate (``control``, 0 for none)."""
 
     name: EstimatorName
     weighted: bool
     per_decision: bool
     floor: bool = False
+    control: float = 0.0
 
 
 #: Every estimator by name: the one place that says what each is.
@@ -72,6 +81,7 @@ SPECS: dict[str, EstimatorSpec] = {
     "pdis": EstimatorSpec("pdis", weighted=False, per_decision=True),
     "pdwis": EstimatorSpec("pdwis", weighted=True, per_decision=True),
     "pdwis-floor": EstimatorSpec("pdwis-floor", weighted=True, per_decision=True, floor=True),
+    "pdwis-dr": EstimatorSpec("pdwis-dr", weighted=True, per_decision=True, control=0.5),
 }
 ESTIMATORS: tuple[str, ...] = tuple(SPECS)
 PER_DECISION: frozenset[str] = frozenset(k for k, s in SPECS.items() if s.per_decision)
@@ -369,7 +379,16 @@ def full_history_estimate(
 
 
 def estimate(name: str, log_w: ArrayLike, returns_or_rewards: ArrayLike) -> EstimatorOutput:
-    """Dispatch by estimator name (``is``, ``wis``, ``pdis``, ``pdwis``, ``pdwis-floor``)."""
+    """Dispatch by estimator name (``is``, ``wis``, ``pdis``, ``pdwis``, ``pdwis-floor``).
+
+    ``pdwis-dr`` needs the policy, not only log weights: a ``ValueError`` (use
+    :class:`scarce.Proxy`).
+    """
+    if spec(name).control:
+        raise ValueError(
+            f"{name!r} needs the policy's action probabilities, not only log weights; "
+            f"use scarce.Proxy(policy, {name!r}).evaluate(theta)"
+        )
     fn = {
         "is": importance_sampling,
         "wis": weighted_importance_sampling,

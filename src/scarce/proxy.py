@@ -16,11 +16,12 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from scarce._types import FloatArray, IntArray
-from scarce.estimators import estimate, spec
+from scarce.estimators import estimate, spec, weighted_per_decision_importance_sampling
 from scarce.experience import Episode, Experience
+from scarce.policies.control import control_adjoint, control_values
 from scarce.policies.fsc import FiniteStateController
 from scarce.policies.kernels import counts_objective, marginal_objective, per_decision_objective
-from scarce.policies.likelihood import forward, log_likelihood_matrix, score
+from scarce.policies.likelihood import _logits_gradient, forward, log_likelihood_matrix, score
 from scarce.trials import TrialStore
 
 __all__ = ["Estimate", "Proxy", "ReturnGroups", "combine_groups", "group_returns"]
@@ -175,6 +176,7 @@ class Proxy:
         self.policy = policy
         self._pd_work: FloatArray | None = None  # per-decision lower bound's, (2, N, T)
         self._forgotten = ReturnGroups.empty(policy.n_params)
+        self._q_table: tuple[int, FloatArray] | None = None  # (trials it was fitted on, Q)
 
     def use(self, estimator: str) -> None:
         """Estimate with ``estimator`` from now on (the stored trials stay).
@@ -316,6 +318,8 @@ class Proxy:
             )
         if not lcb >= 0.0:
             raise ValueError(f"lcb must be >= 0, got {lcb!r}")
+        if self.spec.control:
+            return self._evaluate_dr(theta, gradient, float(lcb))
         if self.spec.per_decision:
             return self._evaluate_prefix(theta, gradient, float(lcb))
         policy = self.policy
@@ -391,6 +395,81 @@ class Proxy:
         log_mean = _log_mean_exp(log_w[:, -1])
         grad = score(fwd, out.coef) if gradient else np.zeros(0)
         return Estimate(out.value, grad, out.ess, len(self), log_mean)
+
+    def action_values(self) -> FloatArray:
+        r""":math:`\hat Q(o, a)`: the stored trials' mean return after (o, a), ``(O, A)``.
+
+        The model of ``pdwis-dr``'s control variate: the return-to-go
+        :math:`\sum_{k \ge t} \gamma^{k-t} r_k` averaged over every stored step
+        with that observation and action (0 where there is none); refitted
+        when trials are added.
+        """
+        n = len(self)
+        if self._q_table is None or self._q_table[0] != n:
+            exp = self._store.experience
+            rewards, lengths = exp.rewards, exp.lengths
+            togo = np.zeros_like(rewards)
+            acc = np.zeros(len(rewards))
+            for t in range(rewards.shape[1] - 1, -1, -1):
+                acc = rewards[:, t] + exp.discount * acc * (t + 1 < lengths)
+                togo[:, t] = acc
+            valid = np.arange(rewards.shape[1])[None, :] < lengths[:, None]
+            policy = self.policy
+            code = exp.observations[valid] * policy.n_actions + exp.actions[valid]
+            size = policy.n_obs * policy.n_actions
+            total = np.bincount(code, weights=togo[valid], minlength=size)
+            count = np.bincount(code, minlength=size)
+            q = np.divide(total, count, out=np.zeros(size), where=count > 0)
+            self._q_table = (n, q.reshape(policy.n_obs, policy.n_actions))
+        return self._q_table[1]
+
+    def _evaluate_dr(self, theta: ArrayLike, gradient: bool, lcb: float) -> Estimate:
+        r"""``pdwis-dr``: PDWIS of :math:`\gamma^t(r - \beta\hat Q)` plus the control
+        variate :math:`\sum_t \sum_i \bar w_{i,t-1}\gamma^t\beta V_{i,t}`
+        (:mod:`scarce.policies.control`; see :mod:`scarce.estimators`)."""
+        policy = self.policy
+        if lcb:
+            raise ValueError("lcb is not available with pdwis-dr; use pdwis or pdwis-floor")
+        if policy.n_memory > 1 and policy.memory == "observed":
+            raise ValueError('pdwis-dr needs memory="marginal" (or a reactive policy)')
+        theta = policy.check_theta(theta)
+        store = self._store
+        data = store.encoded()
+        fwd = forward(policy, theta, data, prefix=True, workspace=store.workspace())
+        assert fwd.prefix is not None
+        n, t = store.discounted_rewards.shape
+        prefix = store.scatter(fwd.prefix)  # per distinct history -> per trial
+        with np.errstate(invalid="ignore"):
+            log_w = np.where(np.isfinite(prefix), prefix - store.log_denominators_prefix(), -np.inf)
+        beta = self.spec.control
+        q = beta * self.action_values()
+        disc = store.discount ** np.arange(t)
+        block = data.block
+        q_rows = np.where(block >= 0, q.reshape(-1)[np.maximum(block, 0)], 0.0)
+        q_taken = store.scatter(q_rows) * disc
+        out = weighted_per_decision_importance_sampling(log_w, store.discounted_rewards - q_taken)
+        pi = np.exp(fwd.log_pi)
+        g = np.einsum("moak,oa->om", pi, q)
+        v_rows, alpha = control_values(data.block, data.lengths, pi, g)
+        v = store.scatter(v_rows)  # (N, T): E_theta[Q(o_t, a_t) | h_<t, o_t]
+        before = np.concatenate([np.zeros((n, 1)), log_w[:, :-1]], axis=1)  # weights before a_t
+        top = before.max(axis=0, keepdims=True)
+        w = np.exp(before - np.where(np.isfinite(top), top, 0.0))
+        total = w.sum(axis=0, keepdims=True)
+        p = np.divide(w, total, out=np.zeros_like(w), where=total > 0)
+        v_bar = (p * v).sum(axis=0)
+        value = out.value + float(disc @ v_bar)
+        log_mean = _log_mean_exp(log_w[:, -1]) if t else 0.0
+        if not gradient:
+            return Estimate(value, np.zeros(0), out.ess, n, log_mean)
+        coef = out.coef.copy()
+        coef[:, :-1] += (disc * p * (v - v_bar))[:, 1:]  # through the weights before a_t
+        kappa = store.gather(disc * p)  # per trial -> per distinct history
+        pibar = control_adjoint(data.block, data.lengths, pi, q, alpha, kappa)
+        n_mem, n_obs, k = policy.shape
+        xi = (pi * pibar).reshape(n_mem, n_obs, k)
+        grad = score(fwd, store.gather(coef)) + _logits_gradient(policy, fwd.log_pi, xi)
+        return Estimate(value, grad, out.ess, n, log_mean)
 
     def log_weights(self, theta: ArrayLike) -> FloatArray:
         r"""Log importance weights :math:`\log\Phi(h_i|\theta) - \log\Phi'_i`, shape ``(N,)``."""

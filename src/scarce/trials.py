@@ -124,6 +124,11 @@ class TrialStore:
         return _readonly(self._returns.view())
 
     @property
+    def discount(self) -> float:
+        """The stored trials' discount γ (1.0 before the first trial)."""
+        return self._discount or 1.0
+
+    @property
     def discounted_rewards(self) -> FloatArray:
         r"""``γ^t r_t`` of each stored trial, ``(N, T)`` (a read-only view)."""
         return _readonly(self._disc_rew.view())
@@ -212,10 +217,14 @@ class TrialStore:
         return per_row if hid is None else per_row[hid]
 
     def gather(self, coef: FloatArray) -> FloatArray:
-        """Coefficients per trial → summed per row of :meth:`_encoded`."""
+        """Coefficients per trial, ``(N,)`` or ``(N, T)`` → summed per row of :meth:`_encoded`."""
         hid = self._history_index()
         if hid is None:
             return coef
+        if coef.ndim == 2:
+            out = np.zeros((self._ulengths.n, coef.shape[1]))
+            np.add.at(out, hid, coef)
+            return out
         return np.bincount(hid, weights=coef, minlength=self._ulengths.n).astype(np.float64)
 
     # ------------------------------------------------------------- updates
