@@ -71,6 +71,21 @@ CONFIGS: dict[str, dict[str, Any]] = {
     "proxy-gradient-wis": {"algorithm": "proxy-gradient", "estimator": "wis"},
     "proxy-gradient-pdwis": {"algorithm": "proxy-gradient", "estimator": "pdwis"},
     "proxy-gradient-lr.05": {"algorithm": "proxy-gradient", "lr": 0.05},
+    "proxy-gradient-dr": {"algorithm": "proxy-gradient", "estimator": "pdwis-dr"},
+    "dr-gate1": {"estimator": "pdwis-dr", "gate": 1.0},
+    "proxy-gradient-dr-lr.2": {"algorithm": "proxy-gradient", "estimator": "pdwis-dr", "lr": 0.2},
+    "proxy-gradient-dr-lr.3": {"algorithm": "proxy-gradient", "estimator": "pdwis-dr", "lr": 0.3},
+    "proxy-gradient-dr-lr.15": {"algorithm": "proxy-gradient", "estimator": "pdwis-dr", "lr": 0.15},
+    "proxy-gradient-dr-steps2": {
+        "algorithm": "proxy-gradient",
+        "estimator": "pdwis-dr",
+        "adam_steps": 2,
+    },
+    "proxy-gradient-dr-box3": {
+        "algorithm": "proxy-gradient",
+        "estimator": "pdwis-dr",
+        "adam_bound": 3.0,
+    },
 }
 
 SCALES = Path(__file__).resolve().parents[1] / "docs" / "figures" / "race" / "scales.json"

@@ -120,6 +120,10 @@ CONFIGS: tuple[Config, ...] = (
     Config(
         "proxy-gradient", algorithm="proxy-gradient", p_star=1.0, lr=0.1, estimator="pdwis-floor"
     ),
+    # the same with the doubly-robust per-decision estimator's gradient, step 0.15
+    Config(
+        "proxy-gradient-dr", algorithm="proxy-gradient", p_star=1.0, lr=0.15, estimator="pdwis-dr"
+    ),
 )
 
 
