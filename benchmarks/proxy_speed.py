@@ -7,7 +7,7 @@ Load-unload, FSC-2 (marginal memory), T = 100. Prints:
 * the paper's naive double loop (Table `evaluate`, plain numpy) at N = 500 and
   the speed-up of the cached proxy (target >= 100x);
 * the time of one `add` at N and at 2N (target: ratio <= 2.3);
-* per-decision estimators (pdwis, pdis) against wis on the same N trials
+* per-decision estimators (pdwis, pdis, pdwis-dr) against wis on the same N trials
   (target: <= 1.5x), with and without the lower-bound gradient.
 
     python benchmarks/proxy_speed.py [--max-n 10000] [--only per-decision]
@@ -185,6 +185,10 @@ def per_decision_section(n: int, rng: np.random.Generator, target: np.ndarray) -
             f"  {name}: {1e3 * t_pd:.2f} ms ({t_pd / t_wis:.2f}x wis, {1e3 * t_wis:.2f} ms; "
             f"target <= 1.5x); with lcb {1e3 * t_lcb:.2f} ms"
         )
+    dr = scarce.Proxy(POLICY, "pdwis-dr")  # numpy composition around two compiled passes
+    dr.extend(thetas_all, exp)
+    t_dr = best_time(lambda: dr.evaluate(target), 15)
+    print(f"  pdwis-dr: {1e3 * t_dr:.2f} ms ({t_dr / t_wis:.2f}x wis; no lcb)")
 
 
 if __name__ == "__main__":

@@ -162,9 +162,10 @@ class Proxy:
         The policy class whose parameters are evaluated (and which produced
         the trials: behaviour parameters are in the same space).
     estimator:
-        ``"wis"`` (default, the paper's), ``"is"``, ``"pdis"``, ``"pdwis"`` or
-        ``"pdwis-floor"`` (per-decision: prefix likelihoods with per-prefix
-        mixture denominators; see :mod:`scarce.estimators`).
+        ``"wis"`` (default, the paper's), ``"is"``, ``"pdis"``, ``"pdwis"``,
+        ``"pdwis-floor"`` or ``"pdwis-dr"`` (per-decision: prefix likelihoods
+        with per-prefix mixture denominators; ``pdwis-dr`` adds a control
+        variate from :meth:`action_values`; see :mod:`scarce.estimators`).
 
     The trials live in a :class:`~scarce.trials.TrialStore` (``proxy.store``).
     """

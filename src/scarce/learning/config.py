@@ -67,7 +67,9 @@ class LearnConfig:
     :func:`scarce.learning.explorer`); ``estimator``: ``pdwis-floor`` (the
     default: per-decision WIS whose per-step normaliser never falls below N,
     see :mod:`scarce.estimators`), ``wis`` (the paper's), ``is``, ``pdis``,
-    ``pdwis`` or ``auto`` (WIS until the environment shows itself stochastic,
+    ``pdwis``, ``pdwis-dr`` (PDWIS with a doubly-robust control variate; with
+    ``proxy-gradient`` and ``lr=0.15`` the best setting at 100 trials on the
+    tuning seeds) or ``auto`` (WIS until the environment shows itself stochastic,
     then PDWIS: :class:`~scarce.learning.NoiseSwitch`);
     ``algorithm``: ``proxy`` (the paper's: optimise the estimate fully),
     ``proxy-gradient`` (every trial from θ*, then Adam steps of size ``lr`` on
