@@ -74,16 +74,21 @@ def test_rewarding_data_is_checked_too() -> None:
     np.testing.assert_allclose([est.value, *est.gradient], [value, *grad], rtol=1e-9)
 
 
+def three_policies(n_obs: int, n_act: int) -> pytest.MarkDecorator:
+    """Parametrize ``policy``: reactive with a floor, FSC-2, FSC-3 with a floor."""
+    return pytest.mark.parametrize(
+        "policy",
+        [
+            ReactivePolicy(n_obs, n_act, floor=0.1),
+            FiniteStateController(n_obs, n_act, 2),
+            FiniteStateController(n_obs, n_act, 3, floor=0.2),
+        ],
+        ids=["reactive", "fsc2", "fsc3"],
+    )
+
+
 @pytest.mark.parametrize("estimator", ["is", "wis", "pdis", "pdwis", "pdwis-floor", "pdwis-dr"])
-@pytest.mark.parametrize(
-    "policy",
-    [
-        ReactivePolicy(5, 2, floor=0.1),
-        FiniteStateController(5, 2, 2),
-        FiniteStateController(5, 2, 3, floor=0.2),
-    ],
-    ids=["reactive", "fsc2", "fsc3"],
-)
+@three_policies(5, 2)
 def test_gradient_matches_finite_differences(policy: FiniteStateController, estimator: str) -> None:
     thetas, exp = make_data(policy, 10, 4, 30, seed=3)
     proxy = Proxy(policy, estimator)
@@ -100,15 +105,7 @@ def test_gradient_matches_finite_differences(policy: FiniteStateController, esti
     np.testing.assert_allclose(grad, fd, rtol=1e-6, atol=1e-8 * np.abs(fd).max())
 
 
-@pytest.mark.parametrize(
-    "policy",
-    [
-        ReactivePolicy(3, 3, floor=0.1),
-        FiniteStateController(3, 3, 2),
-        FiniteStateController(3, 3, 3, floor=0.2),
-    ],
-    ids=["reactive", "fsc2", "fsc3"],
-)
+@three_policies(3, 3)
 def test_pdwis_dr_matches_its_definition(policy: FiniteStateController) -> None:
     # tiger: a reward at every step, so the action values and the control variate are not 0
     horizon = 4 if policy.n_memory < 3 else 3
