@@ -76,6 +76,12 @@ CONFIGS: dict[str, dict[str, Any]] = {
     "proxy-gradient-dr-lr.2": {"algorithm": "proxy-gradient", "estimator": "pdwis-dr", "lr": 0.2},
     "proxy-gradient-dr-lr.3": {"algorithm": "proxy-gradient", "estimator": "pdwis-dr", "lr": 0.3},
     "proxy-gradient-dr-lr.15": {"algorithm": "proxy-gradient", "estimator": "pdwis-dr", "lr": 0.15},
+    "proxy-gradient-dr-lr.15-box3": {
+        "algorithm": "proxy-gradient",
+        "estimator": "pdwis-dr",
+        "lr": 0.15,
+        "adam_bound": 3.0,
+    },
     "proxy-gradient-dr-steps2": {
         "algorithm": "proxy-gradient",
         "estimator": "pdwis-dr",
