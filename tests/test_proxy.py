@@ -123,6 +123,24 @@ def test_pdwis_dr_matches_its_definition(policy: FiniteStateController) -> None:
         assert abs(est.value - plain.value(target)) > 1e-3  # the control variate acts
 
 
+def test_pdwis_dr_with_variable_lengths_matches_its_definition() -> None:
+    # weights stay at their last prefix past a trial's end, where V and Q-hat are 0
+    policy = FiniteStateController(3, 3, 2)
+    rng = np.random.default_rng(5)
+    th1, th2 = policy.random_params(rng), policy.random_params(rng)
+    short = rollouts(scarce.make("tiger", horizon=2), policy, th1, 3, rng)
+    long = rollouts(scarce.make("tiger", horizon=4), policy, th2, 3, rng)
+    data = [(th1, e.ret, e) for e in short] + [(th2, e.ret, e) for e in long]
+    proxy = Proxy(policy, "pdwis-dr")
+    proxy.extend(th1, short)
+    proxy.extend(th2, long)
+    target = policy.random_params(rng)
+    np.testing.assert_allclose(
+        proxy.value(target), naive_dr(policy, data, target), rtol=1e-9, atol=1e-12
+    )
+    np.testing.assert_array_equal(proxy.experience.lengths, [2, 2, 2, 4, 4, 4])
+
+
 def test_pdwis_dr_is_consistent_and_its_control_variate_vanishes_on_average() -> None:
     # 4000 on-policy trials of a stochastic FSC on tiger: pdwis-dr is within 3 % of
     # the exact value; its correction to pdwis (mean 0 on-policy) is within 1 % of it.
