@@ -119,14 +119,17 @@ def test_the_ppo_baseline_learns_and_is_valued_by_monte_carlo() -> None:
     assert all(-2000.0 < p.value < 0.0 and p.se > 0 for p in points)
 
 
-def _oracle_script():  # type: ignore[no-untyped-def]
-    spec = importlib.util.spec_from_file_location(
-        "oracle_search", ROOT / "benchmarks" / "oracle_search.py"
-    )
+def _script(name: str):  # type: ignore[no-untyped-def]
+    """The benchmark script ``benchmarks/<name>.py`` as a module."""
+    spec = importlib.util.spec_from_file_location(name, ROOT / "benchmarks" / f"{name}.py")
     assert spec is not None and spec.loader is not None
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
+
+
+def _oracle_script():  # type: ignore[no-untyped-def]
+    return _script("oracle_search")
 
 
 @pytest.mark.parametrize("start", ["learner", "random"])
@@ -189,3 +192,27 @@ def test_oracle_used_rules_are_the_rules_sampled_episodes_reach(name: str) -> No
         ep = scarce.sample(env, policy, theta, rng)
         seen[ep.memories[:-1], ep.observations] = True
     assert np.array_equal(seen, used)
+
+
+def test_exact_gradient_adam_climbs_where_the_estimated_gradient_does_not_yet() -> None:
+    # the diagnosis behind pdwis-dr: with the exact gradient the learner's Adam steps
+    # reach the FSC-2 optimum on loadunload within 50 steps, from a start near uniform
+    quality = _script("gradient_quality")
+    curve = quality.exact_adam("loadunload", np.random.default_rng(0), 50)
+    assert curve.shape == (50,)
+    assert abs(curve[0]) < 0.1  # near uniform: score 0
+    assert curve[-1] > 0.95
+
+
+def test_every_estimated_gradient_points_at_the_exact_one_on_many_trials() -> None:
+    # 1000 trials of random FSC-2s on tiger: the per-decision gradients (with and without
+    # the control variate) are consistent, so they near the exact gradient's direction
+    # (cosine > 0.9) and value (within 3 %), far closer than on 10 trials
+    quality = _script("gradient_quality")
+    few = quality.gradient_direction("tiger", np.random.default_rng(3), 1, 10)
+    many = quality.gradient_direction("tiger", np.random.default_rng(3), 1, 1000)
+    assert set(many.cosine) == {"pdwis", "pdwis-floor", "pdwis-dr"}
+    for name, cos in many.cosine.items():
+        assert cos > 0.9, (name, cos)
+        assert many.rmse[name] < 0.03 * abs(many.exact), (name, many.rmse[name])
+        assert many.rmse[name] < 0.5 * few.rmse[name], (name, many.rmse[name], few.rmse[name])
