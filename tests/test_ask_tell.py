@@ -21,8 +21,9 @@ from scarce import FiniteStateController, Learner
         {"estimator": "pdwis", "lcb": 1.0},
         {"algorithm": "reinforce", "lr": 0.2},
         {"algorithm": "proxy-gradient"},
+        {"algorithm": "proxy-gradient", "estimator": "pdwis-dr", "lr": 0.15},
     ],
-    ids=["coordinate", "paper", "pdwis-lcb", "reinforce", "proxy-gradient"],
+    ids=["coordinate", "paper", "pdwis-lcb", "reinforce", "proxy-gradient", "proxy-gradient-dr"],
 )
 def test_ask_tell_gives_learns_numbers_bit_for_bit(
     short_env: gym.Env[Any, Any], options: dict[str, Any]

@@ -27,6 +27,7 @@ CONFIGS: list[dict[str, Any]] = [
     {"estimator": "pdwis", "gate": 1.0},
     {"algorithm": "reinforce"},
     {"algorithm": "proxy-gradient"},
+    {"algorithm": "proxy-gradient", "estimator": "pdwis-dr", "lr": 0.15},
 ]
 
 
