@@ -33,7 +33,7 @@ from scarce.envs.model import TabularPOMDP
 from scarce.envs.registry import check_policy_fits
 from scarce.exact import Chain, _initial, exact_value
 from scarce.policies.fsc import FiniteStateController
-from scarce.policies.likelihood import _logits_gradient
+from scarce.policies.likelihood import logits_gradient
 
 __all__ = ["Optimum", "exact_optimum", "exact_value_and_gradient", "local_search"]
 
@@ -116,7 +116,7 @@ def exact_value_and_gradient(
             v = chain.average(g)
         value = float(np.sum(d0 * v))
     xi = (pi * dpi).reshape(policy.shape)
-    return value, _logits_gradient(policy, log_pi, xi)
+    return value, logits_gradient(policy, log_pi, xi)
 
 
 #: Logit scale of the near-uniform random starts (paint's optimum is found from 16 % of

@@ -21,7 +21,7 @@ from scarce.experience import Episode, Experience
 from scarce.policies.control import control_adjoint, control_values
 from scarce.policies.fsc import FiniteStateController
 from scarce.policies.kernels import counts_objective, marginal_objective, per_decision_objective
-from scarce.policies.likelihood import _logits_gradient, forward, log_likelihood_matrix, score
+from scarce.policies.likelihood import forward, log_likelihood_matrix, logits_gradient, score
 from scarce.trials import TrialStore
 
 __all__ = ["Estimate", "Proxy", "ReturnGroups", "combine_groups", "group_returns"]
@@ -469,7 +469,7 @@ class Proxy:
         pibar = control_adjoint(data.block, data.lengths, pi, q, alpha, kappa)
         n_mem, n_obs, k = policy.shape
         xi = (pi * pibar).reshape(n_mem, n_obs, k)
-        grad = score(fwd, store.gather(coef)) + _logits_gradient(policy, fwd.log_pi, xi)
+        grad = score(fwd, store.gather(coef)) + logits_gradient(policy, fwd.log_pi, xi)
         return Estimate(value, grad, out.ess, n, log_mean)
 
     def log_weights(self, theta: ArrayLike) -> FloatArray:

@@ -43,6 +43,7 @@ __all__ = [
     "forward",
     "log_likelihood",
     "log_likelihood_matrix",
+    "logits_gradient",
     "score",
     "weighted_score",
 ]
@@ -193,10 +194,15 @@ def forward(
     return ForwardPass(policy, theta, data, loglik, None, log_pi, btilde, alpha, None)
 
 
-def _logits_gradient(
+def logits_gradient(
     policy: FiniteStateController, log_pi: FloatArray, xi: FloatArray
 ) -> FloatArray:
-    """Map :math:`\\xi = \\pi \\odot \\partial L/\\partial\\pi` (``(M, O, K)``) to ``dL/dtheta``."""
+    """Map :math:`\\xi = \\pi \\odot \\partial L/\\partial\\pi` (``(M, O, K)``) to ``dL/dtheta``.
+
+    The chain through the softmax (and the probability floor) that every
+    gradient in :mod:`scarce` ends with: likelihood scores, the exact value's
+    gradient (:mod:`scarce.planning`) and ``pdwis-dr``'s control variate.
+    """
     shape = policy.shape
     xi = xi.reshape(shape)
     lp = log_pi.reshape(shape)
@@ -236,7 +242,7 @@ def score(fwd: ForwardPass, coef: ArrayLike) -> FloatArray:
             xi = np.bincount(
                 data.index[valid], weights=per_step[valid], minlength=policy.n_params
             ).astype(np.float64)
-        return _logits_gradient(policy, fwd.log_pi, xi)
+        return logits_gradient(policy, fwd.log_pi, xi)
     c = np.where(alive if c.ndim == 1 else alive[:, None], c, 0.0)
     assert fwd.btilde is not None and fwd.alpha is not None
     xi_blocks = np.zeros_like(fwd.btilde)
@@ -261,7 +267,7 @@ def score(fwd: ForwardPass, coef: ArrayLike) -> FloatArray:
     n_mem = policy.n_memory
     xi_oamk = xi_blocks.reshape(policy.n_obs, policy.n_actions, n_mem, n_mem)
     xi = np.moveaxis(xi_oamk, -2, -4)  # (O, A, M, M') -> (M, O, A, M')
-    return _logits_gradient(policy, fwd.log_pi, np.ascontiguousarray(xi))
+    return logits_gradient(policy, fwd.log_pi, np.ascontiguousarray(xi))
 
 
 def _suffix_sums(c: FloatArray) -> FloatArray:
