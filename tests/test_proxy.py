@@ -123,18 +123,30 @@ def test_pdwis_dr_matches_its_definition(policy: FiniteStateController) -> None:
         assert abs(est.value - plain.value(target)) > 1e-3  # the control variate acts
 
 
+def short_then_long(
+    policy: FiniteStateController,
+    estimator: str,
+    env_name: str,
+    horizons: tuple[int, int],
+    seed: int,
+) -> tuple[Proxy, list[tuple[np.ndarray, float, scarce.Episode]]]:
+    """A proxy of 3 trials at the shorter horizon, then 3 of another policy at the longer one,
+    and the same trials as ``(θ, R, episode)`` for the naive routines."""
+    rng = np.random.default_rng(seed)
+    th1, th2 = policy.random_params(rng), policy.random_params(rng)
+    short = rollouts(scarce.make(env_name, horizon=horizons[0]), policy, th1, 3, rng)
+    long = rollouts(scarce.make(env_name, horizon=horizons[1]), policy, th2, 3, rng)
+    proxy = Proxy(policy, estimator)
+    proxy.extend(th1, short)
+    proxy.extend(th2, long)
+    return proxy, [(th1, e.ret, e) for e in short] + [(th2, e.ret, e) for e in long]
+
+
 def test_pdwis_dr_with_variable_lengths_matches_its_definition() -> None:
     # weights stay at their last prefix past a trial's end, where V and Q-hat are 0
     policy = FiniteStateController(3, 3, 2)
-    rng = np.random.default_rng(5)
-    th1, th2 = policy.random_params(rng), policy.random_params(rng)
-    short = rollouts(scarce.make("tiger", horizon=2), policy, th1, 3, rng)
-    long = rollouts(scarce.make("tiger", horizon=4), policy, th2, 3, rng)
-    data = [(th1, e.ret, e) for e in short] + [(th2, e.ret, e) for e in long]
-    proxy = Proxy(policy, "pdwis-dr")
-    proxy.extend(th1, short)
-    proxy.extend(th2, long)
-    target = policy.random_params(rng)
+    proxy, data = short_then_long(policy, "pdwis-dr", "tiger", (2, 4), seed=5)
+    target = policy.random_params(np.random.default_rng(6))
     np.testing.assert_allclose(
         proxy.value(target), naive_dr(policy, data, target), rtol=1e-9, atol=1e-12
     )
@@ -279,15 +291,9 @@ def test_per_decision_caches_follow_every_change_to_the_trials(estimator: str) -
 
 def test_variable_lengths_and_longer_later_episodes() -> None:
     policy = FiniteStateController(5, 2, 2)
-    rng = np.random.default_rng(0)
-    th1, th2 = policy.random_params(rng), policy.random_params(rng)
-    short = rollouts(scarce.make("load-unload", horizon=3), policy, th1, 3, rng)
-    long = rollouts(scarce.make("load-unload", horizon=4), policy, th2, 3, rng)
-    data = [(th1, e.ret, e) for e in short] + [(th2, e.ret, e) for e in long]
+    rng = np.random.default_rng(1)
     for estimator in ("wis", "pdwis"):
-        proxy = Proxy(policy, estimator)
-        proxy.extend(th1, short)
-        proxy.extend(th2, long)
+        proxy, data = short_then_long(policy, estimator, "load-unload", (3, 4), seed=0)
         target = policy.random_params(rng)
         est = proxy.evaluate(target)
         value, grad = naive_evaluate(policy, data, target, estimator)
