@@ -53,6 +53,7 @@ __all__ = [
     "per_decision_importance_sampling",
     "reliability_warnings",
     "standard_error",
+    "step_weights",
     "weighted_importance_sampling",
     "weighted_per_decision_importance_sampling",
 ]
@@ -220,6 +221,17 @@ def per_decision_importance_sampling(
     return EstimatorOutput(float(coef.sum()), coef, effective_sample_size(lw[:, -1]))
 
 
+def step_weights(log_w_prefix: FloatArray) -> FloatArray:
+    r"""Each step's weights normalised over the trials, :math:`w_{i,t} / \sum_j w_{j,t}`.
+
+    ``log_w_prefix`` ``(N, T)``; a step whose weights are all 0 gets 0s. The
+    weights of PDWIS, and of ``pdwis-dr``'s control variate one step back.
+    """
+    w, _ = _shifted(log_w_prefix, axis=0)
+    total = w.sum(axis=0, keepdims=True)
+    return np.divide(w, total, out=np.zeros_like(w), where=total > 0)
+
+
 def weighted_per_decision_importance_sampling(
     log_w_prefix: ArrayLike, rewards: ArrayLike
 ) -> EstimatorOutput:
@@ -232,9 +244,7 @@ def weighted_per_decision_importance_sampling(
     n, t = lw.shape
     if n == 0 or t == 0:
         return EstimatorOutput(0.0, np.zeros((n, t)), float(n))
-    w, _ = _shifted(lw, axis=0)
-    total = w.sum(axis=0, keepdims=True)
-    p = np.divide(w, total, out=np.zeros_like(w), where=total > 0)
+    p = step_weights(lw)
     v_t = (p * r).sum(axis=0, keepdims=True)
     coef = p * (r - v_t)
     return EstimatorOutput(float(v_t.sum()), coef, effective_sample_size(lw[:, -1]))

@@ -16,7 +16,12 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from scarce._types import FloatArray, IntArray
-from scarce.estimators import estimate, spec, weighted_per_decision_importance_sampling
+from scarce.estimators import (
+    estimate,
+    spec,
+    step_weights,
+    weighted_per_decision_importance_sampling,
+)
 from scarce.experience import Episode, Experience
 from scarce.policies.control import control_adjoint, control_values
 from scarce.policies.fsc import FiniteStateController
@@ -453,11 +458,7 @@ class Proxy:
         g = np.einsum("moak,oa->om", pi, q)
         v_rows, alpha = control_values(data.block, data.lengths, pi, g)
         v = store.scatter(v_rows)  # (N, T): E_theta[Q(o_t, a_t) | h_<t, o_t]
-        before = np.concatenate([np.zeros((n, 1)), log_w[:, :-1]], axis=1)  # weights before a_t
-        top = before.max(axis=0, keepdims=True)
-        w = np.exp(before - np.where(np.isfinite(top), top, 0.0))
-        total = w.sum(axis=0, keepdims=True)
-        p = np.divide(w, total, out=np.zeros_like(w), where=total > 0)
+        p = step_weights(np.concatenate([np.zeros((n, 1)), log_w[:, :-1]], axis=1))  # before a_t
         v_bar = (p * v).sum(axis=0)
         value = out.value + float(disc @ v_bar)
         log_mean = _log_mean_exp(log_w[:, -1]) if t else 0.0
@@ -466,7 +467,7 @@ class Proxy:
         coef = out.coef.copy()
         coef[:, :-1] += (disc * p * (v - v_bar))[:, 1:]  # through the weights before a_t
         kappa = store.gather(disc * p)  # per trial -> per distinct history
-        pibar = control_adjoint(data.block, data.lengths, pi, q, alpha, kappa)
+        pibar = control_adjoint(data.block, data.lengths, pi, q, g, alpha, kappa)
         n_mem, n_obs, k = policy.shape
         xi = (pi * pibar).reshape(n_mem, n_obs, k)
         grad = score(fwd, store.gather(coef)) + logits_gradient(policy, fwd.log_pi, xi)

@@ -120,11 +120,15 @@ def control_adjoint(
     lengths: IntArray,
     pi: FloatArray,
     q_table: FloatArray,
+    g: FloatArray,
     alpha: FloatArray,
     kappa: FloatArray,
 ) -> FloatArray:
-    r""":math:`\partial \sum_{i,s} \kappa_{i,s} V_{i,s} / \partial\pi`, shape ``(M, O, A, M)``."""
-    g = np.einsum("moak,oa->om", pi, q_table)
+    r""":math:`\partial \sum_{i,s} \kappa_{i,s} V_{i,s} / \partial\pi`, shape ``(M, O, A, M)``.
+
+    ``g`` and ``alpha`` as given to and returned by :func:`control_values`;
+    ``q_table`` ``(O, A)`` the table *g* was made from; ``kappa`` ``(N, T)``.
+    """
     pibar = np.zeros_like(pi)
     gbar = np.zeros_like(g)
     _adjoint(block, lengths, pi, g, alpha, np.ascontiguousarray(kappa), pibar, gbar)
