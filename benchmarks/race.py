@@ -61,22 +61,24 @@ def run_ppo(problems: tuple[Problem, ...], args: argparse.Namespace) -> dict[str
     """Recurrent-PPO curves per problem and seed, in parallel; each cached as a JSON file."""
     from joblib import Parallel, delayed
 
-    from scarce.experiments.baselines import recurrent_ppo_curve
+    from scarce.experiments.baselines import ppo_fingerprint, recurrent_ppo_curve
 
     folder = args.out / "ppo"
     folder.mkdir(parents=True, exist_ok=True)
     jobs = [(p.env, s) for p in problems for s in range(args.ppo_seeds)]
 
     def one(env: str, seed: int) -> list:
-        path = folder / f"{env}-{seed + 1000 * args.base_seed}-{args.ppo_episodes}.json"
+        settings = {
+            "seed": seed + 1000 * args.base_seed,
+            "episodes": args.ppo_episodes,
+            "every": args.ppo_every,
+        }
+        # keyed by everything the curve depends on: settings and package versions
+        key = ppo_fingerprint(env_name=env, **settings)
+        path = folder / f"{env}-{settings['seed']}-{args.ppo_episodes}-{key}.json"
         if path.exists():
             return json.loads(path.read_text())
-        points = recurrent_ppo_curve(
-            env,
-            seed=seed + 1000 * args.base_seed,
-            episodes=args.ppo_episodes,
-            every=args.ppo_every,
-        )
+        points = recurrent_ppo_curve(env, **settings)  # type: ignore[arg-type]
         curve = [[p.episodes, p.value] for p in points]
         path.write_text(json.dumps(curve) + "\n")
         return curve

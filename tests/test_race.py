@@ -119,6 +119,32 @@ def test_the_ppo_baseline_learns_and_is_valued_by_monte_carlo() -> None:
     assert all(-2000.0 < p.value < 0.0 and p.se > 0 for p in points)
 
 
+def test_the_ppo_evaluation_leaves_the_training_generator_alone() -> None:
+    torch = pytest.importorskip("torch")
+    pytest.importorskip("sb3_contrib")
+    from sb3_contrib import RecurrentPPO
+
+    from scarce.envs.registry import make
+    from scarce.experiments.baselines import _mc_value, _OneHot
+
+    env = _OneHot(make("tiger"))
+    agent = RecurrentPPO("MlpLstmPolicy", env, n_steps=20, seed=0, device="cpu")
+    before = torch.random.get_rng_state()
+    value, _ = _mc_value(agent, env, episodes=3, discount=0.95, seed=1)
+    assert torch.equal(before, torch.random.get_rng_state())
+    assert np.isfinite(value)
+
+
+def test_the_ppo_fingerprint_changes_with_every_setting() -> None:
+    from scarce.experiments.baselines import ppo_fingerprint
+
+    base = ppo_fingerprint(env_name="tiger", seed=0, episodes=300, every=50)
+    assert base == ppo_fingerprint(every=50, episodes=300, seed=0, env_name="tiger")
+    for changed in ({"seed": 1}, {"episodes": 200}, {"every": 25}, {"env_name": "shuttle"}):
+        settings = {"env_name": "tiger", "seed": 0, "episodes": 300, "every": 50} | changed
+        assert ppo_fingerprint(**settings) != base
+
+
 def _script(name: str):  # type: ignore[no-untyped-def]
     """The benchmark script ``benchmarks/<name>.py`` as a module."""
     spec = importlib.util.spec_from_file_location(name, ROOT / "benchmarks" / f"{name}.py")

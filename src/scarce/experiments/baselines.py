@@ -8,10 +8,18 @@ After every ``every`` training episodes its policy (sampling actions, with its
 LSTM state) is valued by Monte Carlo over ``eval_episodes`` fresh episodes of a
 separately seeded environment, so the curve is of the same quantity as
 scarce's exact values: the expected discounted return over the trials' horizon.
+The evaluation draws its actions under a forked torch generator, so how many
+episodes it runs does not change the training that follows; sb3 seeds torch's
+(and numpy's) global generators from ``seed``, so a curve is reproducible in a
+fresh process. :func:`ppo_fingerprint` names everything a curve depends on (the
+settings and the package versions), for caches of curves.
 """
 
 from __future__ import annotations
 
+import hashlib
+import json
+from importlib.metadata import PackageNotFoundError, version
 from typing import Any, NamedTuple
 
 import gymnasium as gym
@@ -19,7 +27,7 @@ import numpy as np
 
 from scarce.envs.registry import make, model_of
 
-__all__ = ["PPOPoint", "baselines_available", "recurrent_ppo_curve"]
+__all__ = ["PPOPoint", "baselines_available", "ppo_fingerprint", "recurrent_ppo_curve"]
 
 
 class PPOPoint(NamedTuple):
@@ -52,7 +60,33 @@ class _OneHot(gym.ObservationWrapper[Any, Any, Any]):
         return self._eye[int(observation)]
 
 
+_PACKAGES = ("scarce", "sb3-contrib", "stable-baselines3", "torch", "gymnasium", "numpy")
+
+
+def ppo_fingerprint(**settings: object) -> str:
+    """A short hash of ``settings`` (the keyword arguments of :func:`recurrent_ppo_curve`)
+    and the versions of the packages a curve depends on: a cache key that changes
+    whenever the curve could."""
+    versions = {}
+    for name in _PACKAGES:
+        try:
+            versions[name] = version(name)
+        except PackageNotFoundError:
+            versions[name] = None
+    text = json.dumps({"settings": settings, "versions": versions}, sort_keys=True, default=str)
+    return hashlib.sha256(text.encode()).hexdigest()[:12]
+
+
 def _mc_value(
+    agent: Any, env: gym.Env[Any, Any], episodes: int, discount: float, seed: int
+) -> tuple[float, float]:
+    import torch
+
+    with torch.random.fork_rng(devices=[]):  # evaluation leaves training's generator alone
+        return _mc_returns(agent, env, episodes, discount, seed)
+
+
+def _mc_returns(
     agent: Any, env: gym.Env[Any, Any], episodes: int, discount: float, seed: int
 ) -> tuple[float, float]:
     returns = np.empty(episodes)
