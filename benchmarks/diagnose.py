@@ -80,7 +80,12 @@ def main(argv: list[str] | None = None) -> None:
     opt = scarce.exact_optimum(
         model, policy, horizon=trial_horizon(model), restarts=args.restarts, seed=0
     )
-    config = LearnConfig(estimator=args.estimator, gate=args.gate, explore=args.explore)  # type: ignore[arg-type]
+    config = LearnConfig(
+        algorithm="proxy",
+        estimator=args.estimator,  # type: ignore[arg-type]
+        gate=args.gate,
+        explore=args.explore,
+    )
     print(
         f"{args.problem}: FSC-2 optimum {opt.value:.3f}; {args.trials} trials, "
         f"{args.estimator}, gate {args.gate}, {args.explore}"

@@ -1,6 +1,7 @@
-"""Wall time of one learn run (issue 4): load-unload, FSC-2, p* = 0.5, 200 trials, one core.
+"""Wall time of one learn run (issue 4): load-unload, FSC-2, 200 trials, one core.
 
-Target: <= 20 s.
+Times the paper's learner (full optimisation, uniform exploration, p* = 0.5;
+issue 4's target: <= 20 s) and learn's defaults (proxy-gradient, pdwis-dr).
 
     python benchmarks/learn_speed.py [--samples 200] [--seed 0]
 """
@@ -20,14 +21,16 @@ def main() -> None:
     args = parser.parse_args()
     env = scarce.make("load-unload")
     policy = scarce.FiniteStateController(5, 2, 2)
-    scarce.learn(env, policy, 3, seed=args.seed)  # compile the kernels first
-    t0 = time.perf_counter()
-    result = scarce.learn(env, policy, args.samples, seed=args.seed)
-    seconds = time.perf_counter() - t0
-    print(
-        f"learn load-unload FSC-2, {args.samples} trials, seed {args.seed}: {seconds:.1f} s "
-        f"(target <= 20 s); exact value of θ* = {result.exact_value:.3f}"
-    )
+    paper = scarce.LearnConfig(algorithm="proxy", explore="uniform", p_star=0.5, gate=0.0)
+    for name, config in (("paper's", paper), ("defaults", scarce.LearnConfig())):
+        scarce.learn(env, policy, 3, config, seed=args.seed)  # compile the kernels first
+        t0 = time.perf_counter()
+        result = scarce.learn(env, policy, args.samples, config, seed=args.seed)
+        seconds = time.perf_counter() - t0
+        print(
+            f"learn load-unload FSC-2, {name}, {args.samples} trials, seed {args.seed}: "
+            f"{seconds:.1f} s (target <= 20 s); exact value of θ* = {result.exact_value:.3f}"
+        )
 
 
 if __name__ == "__main__":

@@ -32,7 +32,13 @@ from joblib import Parallel, delayed
 
 import scarce
 
-SETTINGS: dict[str, Any] = {"explore": "uniform", "p_star": 0.5, "estimator": "wis", "gate": 0.0}
+SETTINGS: dict[str, Any] = {
+    "algorithm": "proxy",
+    "explore": "uniform",
+    "p_star": 0.5,
+    "estimator": "wis",
+    "gate": 0.0,
+}
 #: The learners measured: the paper's (``SETTINGS``) and ``learn``'s defaults.
 LEARNERS: dict[str, dict[str, Any]] = {"paper": SETTINGS, "default": {}}
 

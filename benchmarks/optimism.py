@@ -1,8 +1,9 @@
 """Where an estimator's optimism comes from (issue 15): the pilot behind ``pdwis-floor``.
 
-Learn for ``--trials`` trials with ``learn``'s defaults but the estimator
-``--estimator`` (``auto``, the default before ``pdwis-floor``, as in the pilot;
-tuning seed ``SeedSequence(k, spawn_key=(7,))``), then rank every policy the run tried or
+Learn for ``--trials`` trials with coordinate search and the gate
+(``algorithm="proxy"``) and the estimator ``--estimator`` (``auto``, the
+default before ``pdwis-floor``, as in the pilot; tuning seed
+``SeedSequence(k, spawn_key=(7,))``), then rank every policy the run tried or
 adopted by each estimator on the final data and report, for each estimator's
 favourite: its estimate, its exact value, and the smallest step support
 :math:`\\min_t \\sum_i w_{i,t} / N` (0: some step rests on weights that sum to
@@ -38,7 +39,7 @@ def main(argv: list[str] | None = None) -> None:
     assert model is not None
     policy = scarce.FiniteStateController(env.observation_space.n, env.action_space.n, 2)
     rng = np.random.default_rng(np.random.SeedSequence(args.seed, spawn_key=(7,)))
-    learner = scarce.Learner(policy, seed=rng, estimator=args.estimator)
+    learner = scarce.Learner(policy, seed=rng, algorithm="proxy", estimator=args.estimator)
     candidates: dict[bytes, np.ndarray] = {}
     for _ in range(args.trials):
         s = learner.ask()

@@ -50,6 +50,7 @@ def run(variant: Variant, memory: int, trials: int, seed: int) -> tuple[float, n
             scarce.FiniteStateController(5, 2, memory),
             trials,
             seed=seed,
+            algorithm="proxy",
             explore="uniform",
             p_star=0.5,
             optimize=FullOptimizer(restarts=variant.restarts, tol=variant.tol),

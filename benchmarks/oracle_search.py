@@ -104,7 +104,7 @@ def oracle_curve(
     if start == "random":
         choice = rng.integers(0, n_k, size=(n_m, n_o))
     else:
-        learner = scarce.Learner(policy, seed=rng)
+        learner = scarce.Learner(policy, seed=rng, algorithm="proxy")
         first = learner.ask()
         learner.tell(first.id, scarce.sample(env, policy, first.theta, rng))
         choice = learner.best().theta.reshape(n_m, n_o, n_k).argmax(axis=-1)

@@ -11,9 +11,12 @@ the seconds per run.
     python benchmarks/tuning.py [--trials 100] [--seeds 8] [--jobs 2]
         [--problems load-unload,tiger] [--configs auto-gate1,wis]
 
-The defaults (``estimator="auto"``, ``gate=1``) are the configuration with the
-best mean final score over the eight problems in this table (measured with
-``--seeds 8 --trials 100``; load-unload also at 50 trials).
+The rule for learn's defaults: the configuration with the best mean final
+score over the eight problems in this table after 100 trials (``--seeds 16``).
+It chose ``proxy-gradient-dr-lr.15`` (``algorithm="proxy-gradient"``,
+``estimator="pdwis-dr"``, ``lr=0.15``; before it ``floor-gate1``, the coordinate
+learner with the gate and ``pdwis-floor``). A row without an ``algorithm`` is the
+coordinate learner (``algorithm="proxy"``), whatever the defaults.
 """
 
 from __future__ import annotations
@@ -126,6 +129,12 @@ def _run(problem: str, options: dict[str, Any], seed: int, trials: int) -> dict[
     noise = options.pop("noise", None)
     adam_steps = options.pop("adam_steps", None)
     adam_bound = options.pop("adam_bound", None)
+    # a row means what it meant when it was measured, whatever learn's defaults are now:
+    # the coordinate learner unless it names proxy-gradient, whose rows meant pdwis-floor, lr 0.1
+    options.setdefault("algorithm", "proxy")
+    if options["algorithm"] == "proxy-gradient":
+        options.setdefault("estimator", "pdwis-floor")
+        options.setdefault("lr", 0.1)
     config = scarce.LearnConfig(exact_every=1, **options)
     routines = config.routines(policy)
     if noisy is not None:  # estimator="auto" with another per-decision estimator when noisy

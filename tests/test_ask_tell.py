@@ -16,14 +16,14 @@ from scarce import FiniteStateController, Learner
 @pytest.mark.parametrize(
     "options",
     [
-        {},
-        {"explore": "uniform", "p_star": 0.5},
-        {"estimator": "pdwis", "lcb": 1.0},
+        {"algorithm": "proxy"},
+        {"algorithm": "proxy", "explore": "uniform", "p_star": 0.5, "gate": 0.0},
+        {"algorithm": "proxy", "estimator": "pdwis", "lcb": 1.0},
         {"algorithm": "reinforce", "lr": 0.2},
-        {"algorithm": "proxy-gradient"},
-        {"algorithm": "proxy-gradient", "estimator": "pdwis-dr", "lr": 0.15},
+        {"algorithm": "proxy-gradient", "estimator": "pdwis-floor", "lr": 0.1},
+        {},
     ],
-    ids=["coordinate", "paper", "pdwis-lcb", "reinforce", "proxy-gradient", "proxy-gradient-dr"],
+    ids=["coordinate", "paper", "pdwis-lcb", "reinforce", "proxy-gradient", "defaults"],
 )
 def test_ask_tell_gives_learns_numbers_bit_for_bit(
     short_env: gym.Env[Any, Any], options: dict[str, Any]
@@ -102,12 +102,14 @@ def test_a_starting_proxy_is_estimated_with_the_configured_estimator() -> None:
         per_step.add(theta, episode)
     with pytest.raises(
         ValueError,
-        match=r"estimator='pdwis-floor' weights each step by its prefix, so a starting proxy "
-        r"must keep prefix denominators: make it with Proxy\(policy, 'pdwis-floor'\), or learn "
+        match=r"estimator='pdwis-dr' weights each step by its prefix, so a starting proxy "
+        r"must keep prefix denominators: make it with Proxy\(policy, 'pdwis-dr'\), or learn "
         r"with estimator='wis'",
     ):
         scarce.Learner(policy, seed=0, proxy=full)
     scarce.Learner(policy, seed=0, proxy=per_step, estimator="wis")
     assert per_step.estimator == "wis"  # the configuration decides, not the proxy's maker
     scarce.Learner(policy, seed=0, proxy=per_step)
-    assert per_step.estimator == "pdwis-floor"
+    assert per_step.estimator == "pdwis-dr"  # proxy-gradient's own
+    scarce.Learner(policy, seed=0, proxy=per_step, algorithm="proxy")
+    assert per_step.estimator == "pdwis-floor"  # the proxy's own

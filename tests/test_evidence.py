@@ -52,12 +52,13 @@ def test_trial_noise_without_repeats_and_bad_shapes(rng: np.random.Generator) ->
 def test_gate_zero_is_the_inner_optimiser(
     short_env: gym.Env[Any, Any], fsc2: FiniteStateController
 ) -> None:
-    plain = scarce.learn(short_env, fsc2, 10, seed=0, estimator="wis", gate=0.0)
+    plain = scarce.learn(short_env, fsc2, 10, algorithm="proxy", seed=0, estimator="wis", gate=0.0)
     same = scarce.learn(
         short_env,
         fsc2,
         10,
         seed=0,
+        algorithm="proxy",
         estimator="wis",
         optimize=EvidenceGate(FullOptimizer(), z=0.0),
         pick_sample=ChallengeExplore(CoordinateExplore(), EvidenceGate(FullOptimizer(), 0.0)),
@@ -105,8 +106,8 @@ def test_gate_opens_on_a_deterministic_problem(
     short_env: gym.Env[Any, Any], fsc2: FiniteStateController
 ) -> None:
     """Load-unload's returns do not vary for a fixed policy: the gate must not stall learning."""
-    plain = scarce.learn(short_env, fsc2, 40, seed=1, estimator="wis", gate=0.0)
-    gated = scarce.learn(short_env, fsc2, 40, seed=1, estimator="wis", gate=1.0)
+    plain = scarce.learn(short_env, fsc2, 40, algorithm="proxy", seed=1, estimator="wis", gate=0.0)
+    gated = scarce.learn(short_env, fsc2, 40, algorithm="proxy", seed=1, estimator="wis", gate=1.0)
     assert gated.exact_value is not None and plain.exact_value is not None
     assert gated.exact_value >= plain.exact_value - 1.0
 
@@ -116,6 +117,12 @@ def test_gate_opens_on_a_deterministic_problem(
     [
         ({"gate": -1.0}, "gate must be >= 0"),
         ({"p_challenge": 1.5}, "p_challenge must be in"),
+        (
+            {"algorithm": "proxy-gradient", "gate": 1.0},
+            r"gate=1.0 applies to algorithm='proxy' only \(the full optimiser\); proxy-gradient "
+            r"takes no gate: leave it unset or pass algorithm='proxy'",
+        ),
+        ({"algorithm": "reinforce", "lcb": 0.5}, r"lcb=0.5 applies to algorithm='proxy' only"),
     ],
 )
 def test_bad_gate_options(options: dict[str, float], message: str) -> None:
@@ -179,7 +186,7 @@ def test_noise_switch_picks_wis_on_deterministic_returns(
     proxy.add(theta, other)  # now one policy returned two different values
     switch(proxy, theta, 3, np.random.default_rng(0))
     assert proxy.estimator == "pdwis"
-    auto = scarce.learn(short_env, fsc2, 15, seed=0, estimator="auto", gate=1.0)
+    auto = scarce.learn(short_env, fsc2, 15, algorithm="proxy", seed=0, estimator="auto", gate=1.0)
     assert len(auto.records) == 15
     with pytest.raises(ValueError, match=r"unknown estimator 'pd'; choose one of .*auto"):
         LearnConfig(estimator="pd")  # type: ignore[arg-type]
@@ -194,10 +201,10 @@ def test_offline_learning_is_not_gated(
     for _ in range(20):
         theta = fsc2.random_params(rng)
         proxy.add(theta, scarce.sample(short_env, fsc2, theta, rng))
-    gated = scarce.learn(short_env, fsc2, 0, seed=0, proxy=proxy, gate=50.0)
-    learner = scarce.Learner(fsc2, seed=0)  # the same random start θ*
+    gated = scarce.learn(short_env, fsc2, 0, algorithm="proxy", seed=0, proxy=proxy, gate=50.0)
+    learner = scarce.Learner(fsc2, seed=0, algorithm="proxy")  # the same random start θ*
     assert not np.array_equal(gated.theta, learner.theta_star)
-    plain = scarce.learn(short_env, fsc2, 0, seed=0, proxy=proxy, gate=0.0)
+    plain = scarce.learn(short_env, fsc2, 0, algorithm="proxy", seed=0, proxy=proxy, gate=0.0)
     assert np.array_equal(gated.theta, plain.theta)
 
 

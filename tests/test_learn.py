@@ -282,8 +282,9 @@ def test_new_strategies_store_their_behaviour_policies_and_are_reproducible(
         proxy.add(theta, episode)
         return proxy
 
-    a = learn(short_env, policy, 8, seed=3, explore=explore, lcb=1.0, add_data=remember)
-    b = learn(short_env, policy, 8, seed=3, explore=explore, lcb=1.0)
+    config = scarce.LearnConfig(algorithm="proxy", explore=explore, lcb=1.0)
+    a = learn(short_env, policy, 8, config, seed=3, add_data=remember)
+    b = learn(short_env, policy, 8, config, seed=3)
     np.testing.assert_array_equal(a.theta, b.theta)
     np.testing.assert_array_equal(np.array([r.theta for r in a.records]), np.array(seen))
 
@@ -406,7 +407,7 @@ def test_a_stateful_routine_reused_across_runs_starts_afresh(short_env: gym.Env[
 
 def test_per_decision_learning_with_a_lower_bound(short_env: gym.Env[Any, Any]) -> None:
     policy = FiniteStateController(5, 2, 2)
-    result = learn(short_env, policy, 12, estimator="pdwis", lcb=1.0, seed=3)
+    result = learn(short_env, policy, 12, algorithm="proxy", estimator="pdwis", lcb=1.0, seed=3)
     assert len(result.records) == 12 and np.isfinite(result.estimate)
     assert all(r.ess > 0 for r in result.records)
 
@@ -497,7 +498,7 @@ def test_adam_step_climbs_the_proxy_gradient_as_adam_by_hand(
 def test_proxy_gradient_tries_theta_star_and_learns_load_unload() -> None:
     env = scarce.make("load-unload")
     policy = FiniteStateController(5, 2, 2)
-    config = scarce.LearnConfig(algorithm="proxy-gradient", gate=1.0)  # the gate is not used
+    config = scarce.LearnConfig()  # proxy-gradient, the default
     values = []
     for seed in range(3):
         result = learn(env, policy, 40, config, seed=seed)
@@ -516,4 +517,5 @@ def test_proxy_gradient_tries_theta_star_and_learns_load_unload() -> None:
     again = learn(env, policy, 40, config, seed=0)
     assert again.records[-1].exact_value == values[0]  # same seed, same run
     routines = config.routines(policy)
-    assert routines.estimator == "pdwis-floor" and isinstance(routines.optimize, scarce.AdamStep)
+    assert config.algorithm == "proxy-gradient" and config.lr == 0.15
+    assert routines.estimator == "pdwis-dr" and isinstance(routines.optimize, scarce.AdamStep)

@@ -23,11 +23,11 @@ from tests.helpers import run_readme_console
 
 CONFIGS: list[dict[str, Any]] = [
     {},
-    {"explore": "uniform", "p_star": 0.5},
-    {"estimator": "pdwis", "gate": 1.0},
+    {"algorithm": "proxy"},
+    {"algorithm": "proxy", "explore": "uniform", "p_star": 0.5},
+    {"algorithm": "proxy", "estimator": "pdwis", "gate": 1.0},
     {"algorithm": "reinforce"},
-    {"algorithm": "proxy-gradient"},
-    {"algorithm": "proxy-gradient", "estimator": "pdwis-dr", "lr": 0.15},
+    {"algorithm": "proxy-gradient", "estimator": "pdwis-floor", "lr": 0.1},
 ]
 
 

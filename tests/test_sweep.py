@@ -24,7 +24,12 @@ SMALL = [
 ]
 
 #: the paper's configuration, which a series means unless it says otherwise
-PAPER: dict[str, Any] = {"explore": "uniform", "estimator": "wis", "gate": 0.0}
+PAPER: dict[str, Any] = {
+    "algorithm": "proxy",
+    "explore": "uniform",
+    "estimator": "wis",
+    "gate": 0.0,
+}
 
 
 def read(path: Path) -> list[tuple[str, ...]]:

@@ -15,11 +15,12 @@ def _cached(dispatcher: object) -> bool:
     return Path(index).exists()
 
 
-def kernels_cached(n_memory: int = 2, per_decision: bool = False) -> bool:
+def kernels_cached(n_memory: int = 2, per_decision: bool = False, control: bool = False) -> bool:
     """True when the rollout, exact-value and proxy kernels are already compiled on disk.
 
     The proxy's kernel is the per-decision one when ``per_decision``, else the
-    full-history one for ``n_memory`` memory states. A cold cache (a fresh
+    full-history one for ``n_memory`` memory states; with ``control`` they are
+    ``pdwis-dr``'s (forward and adjoint passes, control variate). A cold cache (a fresh
     install, a new ``NUMBA_CACHE_DIR``) costs several seconds of compilation
     at the first call.
     """
@@ -27,5 +28,12 @@ def kernels_cached(n_memory: int = 2, per_decision: bool = False) -> bool:
     from scarce.policies.kernels import _marginal_objective, _pd_objective
     from scarce.sampling import _rollout_kernel
 
-    proxy = _pd_objective(n_memory) if per_decision else _marginal_objective(n_memory)
-    return all(_cached(d) for d in (_rollout_kernel, _curve_kernel, proxy))
+    kernels = [_rollout_kernel, _curve_kernel]
+    if control:  # pdwis-dr: the forward and adjoint passes and the control variate's
+        from scarce.policies.control import control_adjoint, control_values
+        from scarce.policies.kernels import marginal_adjoint, marginal_forward
+
+        kernels += [marginal_forward, marginal_adjoint, control_values, control_adjoint]
+    else:
+        kernels.append(_pd_objective(n_memory) if per_decision else _marginal_objective(n_memory))
+    return all(_cached(d) for d in kernels)

@@ -30,6 +30,7 @@ from scarce.learning import (
     TrialRecord,
     learn,
 )
+from scarce.learning.config import DEFAULT_ALGORITHM
 from scarce.learning.storage import TrialLog
 from scarce.policies import parse_policy
 from scarce.policy_io import save_policy
@@ -86,11 +87,20 @@ def learn_cmd(
     p_star: float | None = typer.Option(
         None, "--p-star", help="Probability of trying θ* (0..1; default: the strategy's)."
     ),
-    estimator: str = typer.Option(
-        LearnConfig.estimator, "--estimator", help=f"{', '.join(LEARN_ESTIMATORS)}."
+    estimator: str | None = typer.Option(
+        None,
+        "--estimator",
+        help=f"{', '.join(LEARN_ESTIMATORS)} (default: the algorithm's own — pdwis-dr for "
+        "proxy-gradient, pdwis-floor for proxy).",
     ),
-    algorithm: str = typer.Option("proxy", "--algorithm", help=f"{', '.join(ALGORITHMS)}."),
-    lr: float = typer.Option(0.1, "--lr", help="Step size of reinforce and proxy-gradient."),
+    algorithm: str | None = typer.Option(
+        None,
+        "--algorithm",
+        help=f"{', '.join(ALGORITHMS)} (default: {DEFAULT_ALGORITHM}; proxy with --samples 0).",
+    ),
+    lr: float | None = typer.Option(
+        None, "--lr", help="Step size of proxy-gradient (default 0.15) and reinforce (0.1)."
+    ),
     restarts: int = typer.Option(2, "--restarts", help="Random restarts per optimisation."),
     explore: str = typer.Option(
         DEFAULT_EXPLORE,
@@ -107,9 +117,14 @@ def learn_cmd(
         help="κ: coordinate search tries the neighbour with the highest estimate + κ·s/√ESS "
         "first (default: random order).",
     ),
-    lcb: float = typer.Option(0.0, "--lcb", help="λ: maximise WIS − λ·se (0: the paper's)."),
-    gate: float = typer.Option(
-        LearnConfig.gate, "--gate", help="z: adopt a new θ* only z standard errors ahead (0: off)."
+    lcb: float = typer.Option(
+        0.0, "--lcb", help="λ: maximise the estimate − λ·se (0: the paper's; --algorithm proxy)."
+    ),
+    gate: float | None = typer.Option(
+        None,
+        "--gate",
+        help="z: adopt a new θ* only z standard errors ahead (--algorithm proxy; default 1, "
+        "0: off).",
     ),
     max_trials: int | None = typer.Option(
         None, "--max-trials", help="Keep at most K trials, forgetting the least relevant."
@@ -152,7 +167,10 @@ def learn_cmd(
         )
     if p_star is not None and not 0.0 <= p_star <= 1.0:
         raise ValueError(f"--p-star must be in [0, 1], got {p_star}")
-    choice("--estimator", estimator, LEARN_ESTIMATORS)
+    if estimator is not None:
+        choice("--estimator", estimator, LEARN_ESTIMATORS)
+    if algorithm is None:  # offline, the logged trials are optimised fully
+        algorithm = "proxy" if samples == 0 else DEFAULT_ALGORITHM
     choice("--algorithm", algorithm, ALGORITHMS)
     choice("--explore", explore, EXPLORERS)
     options = {} if horizon is None else {"horizon": horizon}
@@ -203,7 +221,7 @@ def learn_cmd(
         elif log.read_meta()["metadata"].get("env") != env_name:
             raise ValueError(f"the study at {out} is not on {env_name}; choose a new folder")
     per_decision = config.estimator in PER_DECISION  # auto starts with WIS
-    if not kernels_cached(policy.n_memory, per_decision):
+    if not kernels_cached(policy.n_memory, per_decision, control=config.estimator == "pdwis-dr"):
         console.print("compiling kernels (first run only, about 10 s) ...", highlight=False)
     t0 = time.perf_counter()
     progress = Progress(

@@ -22,7 +22,15 @@ import scarce
 from scarce.cli._app import app, choice, console, friendly_errors
 from scarce.envs.registry import env_sizes, model_of
 from scarce.experience import Episode
-from scarce.learning import DEFAULT_EXPLORE, EXPLORERS, LEARN_ESTIMATORS, LearnConfig, Learner
+from scarce.learning import (
+    ALGORITHMS,
+    DEFAULT_EXPLORE,
+    EXPLORERS,
+    LEARN_ESTIMATORS,
+    LearnConfig,
+    Learner,
+)
+from scarce.learning.config import DEFAULT_ALGORITHM
 from scarce.learning.storage import TrialLog
 from scarce.policies import parse_policy
 from scarce.policy_io import save_policy
@@ -41,12 +49,22 @@ def new_cmd(
     n_actions: int | None = typer.Option(None, "--actions", help="Number of actions (no --env)."),
     discount: float | None = typer.Option(None, "--discount", help="Discount (default 1)."),
     policy_spec: str = typer.Option("fsc:2", "--policy", help="reactive or fsc:M."),
-    estimator: str = typer.Option(
-        LearnConfig.estimator, "--estimator", help=f"{', '.join(LEARN_ESTIMATORS)}."
+    algorithm: str = typer.Option(
+        DEFAULT_ALGORITHM, "--algorithm", help=f"{', '.join(ALGORITHMS)}."
     ),
-    explore: str = typer.Option(DEFAULT_EXPLORE, "--explore", help="pick_sample strategy."),
+    estimator: str | None = typer.Option(
+        None,
+        "--estimator",
+        help=f"{', '.join(LEARN_ESTIMATORS)} (default: the algorithm's own).",
+    ),
+    lr: float | None = typer.Option(None, "--lr", help="Step size (default: the algorithm's)."),
+    explore: str = typer.Option(
+        DEFAULT_EXPLORE, "--explore", help="pick_sample strategy (--algorithm proxy)."
+    ),
     p_star: float | None = typer.Option(None, "--p-star", help="Probability of trying θ*."),
-    gate: float = typer.Option(LearnConfig.gate, "--gate", help="z of the evidence gate (0: off)."),
+    gate: float | None = typer.Option(
+        None, "--gate", help="z of the evidence gate (--algorithm proxy; default 1, 0: off)."
+    ),
     seed: int = typer.Option(0, "--seed", help="Random seed."),
 ) -> None:
     """Start a study: the policy class and learning settings, for trials run elsewhere."""
@@ -67,12 +85,16 @@ def new_cmd(
     discount = 1.0 if discount is None else discount
     if not 0 < discount <= 1:
         raise ValueError(f"--discount must be in (0, 1], got {discount}")
-    choice("--estimator", estimator, LEARN_ESTIMATORS)
+    choice("--algorithm", algorithm, ALGORITHMS)
+    if estimator is not None:
+        choice("--estimator", estimator, LEARN_ESTIMATORS)
     choice("--explore", explore, EXPLORERS)
     policy = parse_policy(policy_spec, n_obs, n_actions)
     config = LearnConfig(
         p_star=p_star,
+        algorithm=algorithm,
         estimator=estimator,  # type: ignore[arg-type]
+        lr=lr,
         explore=explore,
         gate=gate,
     )

@@ -67,7 +67,7 @@ def ppo_fingerprint(**settings: object) -> str:
     """A short hash of ``settings`` (the keyword arguments of :func:`recurrent_ppo_curve`)
     and the versions of the packages a curve depends on: a cache key that changes
     whenever the curve could."""
-    versions = {}
+    versions: dict[str, str | None] = {}
     for name in _PACKAGES:
         try:
             versions[name] = version(name)

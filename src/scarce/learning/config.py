@@ -34,7 +34,10 @@ from scarce.policies.fsc import FiniteStateController
 
 __all__ = [
     "ALGORITHMS",
+    "ALGORITHM_DEFAULTS",
+    "DEFAULT_ALGORITHM",
     "LEARN_ESTIMATORS",
+    "AlgorithmDefaults",
     "LearnConfig",
     "LearnOptions",
     "Routines",
@@ -50,6 +53,29 @@ ALGORITHMS: tuple[str, ...] = ("proxy", "proxy-gradient", "reinforce", "reinforc
 LEARN_ESTIMATORS: tuple[str, ...] = (*ESTIMATORS, "auto")
 
 
+class AlgorithmDefaults(NamedTuple):
+    """What ``estimator``, ``lr`` and ``gate`` left at None mean for one algorithm."""
+
+    estimator: EstimatorName
+    lr: float
+    gate: float
+
+
+#: ``learn``'s algorithm when none is named: chosen on the race's tuning seeds (issue 15).
+DEFAULT_ALGORITHM = "proxy-gradient"
+
+#: Each algorithm's own ``estimator``, ``lr`` and ``gate``. ``proxy-gradient``'s were
+#: chosen on the race's tuning seeds (``benchmarks/tuning.py``: the best mean score over
+#: eight problems after 100 trials) and reported on the disjoint report seeds (README);
+#: ``pdwis-dr`` is not ``proxy``'s: optimised fully, its control variate is exploited.
+ALGORITHM_DEFAULTS: dict[str, AlgorithmDefaults] = {
+    "proxy-gradient": AlgorithmDefaults("pdwis-dr", 0.15, 0.0),
+    "proxy": AlgorithmDefaults("pdwis-floor", 0.1, 1.0),
+    "reinforce": AlgorithmDefaults("is", 0.1, 0.0),
+    "reinforce-explore": AlgorithmDefaults("is", 0.1, 0.0),
+}
+
+
 class Routines(NamedTuple):
     """The loop's routines for one run, and the estimator the proxy uses."""
 
@@ -63,43 +89,50 @@ class Routines(NamedTuple):
 class LearnConfig:
     r"""Every named option of the learn loop, validated on construction.
 
-    ``p_star``: probability of trying θ* (None: the strategy's default, see
-    :func:`scarce.learning.explorer`); ``estimator``: ``pdwis-floor`` (the
-    default: per-decision WIS whose per-step normaliser never falls below N,
-    see :mod:`scarce.estimators`), ``wis`` (the paper's), ``is``, ``pdis``,
-    ``pdwis``, ``pdwis-dr`` (PDWIS with a doubly-robust control variate; with
-    ``proxy-gradient`` and ``lr=0.15`` the best setting at 100 trials on the
-    tuning seeds) or ``auto`` (WIS until the environment shows itself stochastic,
-    then PDWIS: :class:`~scarce.learning.NoiseSwitch`);
-    ``algorithm``: ``proxy`` (the paper's: optimise the estimate fully),
-    ``proxy-gradient`` (every trial from θ*, then Adam steps of size ``lr`` on
-    the same estimate: :class:`~scarce.learning.AdamStep`; no gate),
-    ``reinforce`` or ``reinforce-explore`` (these two use ``is``);
+    ``algorithm``: ``proxy-gradient`` (the default: every trial from θ*, then
+    one Adam step of size ``lr`` up the proxy's estimate,
+    :class:`~scarce.learning.AdamStep`), ``proxy`` (the paper's: optimise the
+    estimate fully after each trial), ``reinforce`` or ``reinforce-explore``
+    (these two use ``is`` on the last trial only). ``estimator``, ``lr`` and
+    ``gate`` left at None take the algorithm's own
+    (:data:`scarce.learning.config.ALGORITHM_DEFAULTS`, chosen on the race's
+    tuning seeds, issue 15): ``proxy-gradient`` —
+    ``pdwis-dr`` (per-decision WIS with a doubly-robust control variate, see
+    :mod:`scarce.estimators`), ``lr=0.15``; ``proxy`` — ``pdwis-floor``
+    (per-decision WIS whose per-step normaliser never falls below N) and the
+    evidence gate ``gate=1``; REINFORCE — ``lr=0.1``. Other estimators:
+    ``wis`` (the paper's), ``is``, ``pdis``, ``pdwis`` or ``auto`` (WIS until
+    the environment shows itself stochastic, then PDWIS:
+    :class:`~scarce.learning.NoiseSwitch`).
+
+    ``p_star``: probability of trying θ* (None: the strategy's default — 1 for
+    ``proxy-gradient``, see :func:`scarce.learning.explorer` for ``proxy``);
     ``restarts``, ``max_iter``, ``tol``: random restarts, L-BFGS iterations and
     relative tolerance of each optimisation; ``lr``: the step size of
     REINFORCE and of ``proxy-gradient``; ``baseline``: REINFORCE's
     running-mean baseline; ``explore``, ``explore_scale``:
-    ``pick_sample`` by name and the logit noise of local trials;
+    ``pick_sample`` by name and the logit noise of local trials (``proxy``);
     ``explore_bonus``: κ of coordinate search (None, the default: neighbours
     in random order; a number: the one with the highest estimate + κ·s/√ESS
     first, see :class:`~scarce.learning.CoordinateExplore`); ``lcb``: λ of
-    the lower-confidence-bound optimiser (maximise WIS − λ·se); ``horizon``:
-    steps per trial (None: the model's); ``exact_every``: record θ*'s exact
-    value after every ``exact_every``-th trial (and the last); ``gate``: z of
-    the :class:`~scarce.learning.EvidenceGate` (0: off, the paper's — every
-    improvement of the estimate is adopted); ``p_challenge``: probability of
-    trying the gate's challenger (:class:`~scarce.learning.ChallengeExplore`);
-    ``max_trials``: keep at most this many trials
-    (:class:`~scarce.learning.KeepRelevant`; None: all, the paper's).
+    the lower-confidence-bound optimiser (maximise the estimate − λ·se;
+    ``proxy`` only); ``horizon``: steps per trial (None: the model's);
+    ``exact_every``: record θ*'s exact value after every ``exact_every``-th
+    trial (and the last); ``gate``: z of the :class:`~scarce.learning.EvidenceGate`
+    (``proxy`` only; 0: off, the paper's — every improvement of the estimate
+    is adopted); ``p_challenge``: probability of trying the gate's challenger
+    (:class:`~scarce.learning.ChallengeExplore`); ``max_trials``: keep at most
+    this many trials (:class:`~scarce.learning.KeepRelevant`; None: all, the
+    paper's).
     """
 
     p_star: float | None = None
-    estimator: EstimatorName | Literal["auto"] = "pdwis-floor"
-    algorithm: str = "proxy"
+    estimator: EstimatorName | Literal["auto"] | None = None
+    algorithm: str = DEFAULT_ALGORITHM
     restarts: int = 2
     max_iter: int = 60
     tol: float = 1e-8
-    lr: float = 0.1
+    lr: float | None = None
     baseline: bool = True
     explore: str = DEFAULT_EXPLORE
     explore_scale: float = 1.0
@@ -107,25 +140,38 @@ class LearnConfig:
     lcb: float = 0.0
     horizon: int | None = None
     exact_every: int = 1
-    gate: float = 1.0
+    gate: float | None = None
     p_challenge: float = 0.5
     max_trials: int | None = None
 
     def __post_init__(self) -> None:
+        if self.algorithm not in ALGORITHMS:
+            raise ValueError(
+                f"unknown algorithm {self.algorithm!r}; choose one of {', '.join(ALGORITHMS)}"
+            )
+        own = ALGORITHM_DEFAULTS[self.algorithm]
+        if self.algorithm != "proxy":
+            for name, value, default in (("gate", self.gate, 0.0), ("lcb", self.lcb, 0.0)):
+                if value is not None and value > default:  # a negative one is refused below
+                    raise ValueError(
+                        f"{name}={value!r} applies to algorithm='proxy' only (the full "
+                        f"optimiser); {self.algorithm} takes no {name}: leave it unset or "
+                        "pass algorithm='proxy'"
+                    )
+        # None: the algorithm's own (frozen, so set through object.__setattr__)
+        for name in ("estimator", "lr", "gate"):
+            if getattr(self, name) is None:
+                object.__setattr__(self, name, getattr(own, name))
         if self.p_star is not None:
             check_probability("p_star", self.p_star)
         if self.estimator not in LEARN_ESTIMATORS:
             raise ValueError(
                 f"unknown estimator {self.estimator!r}; choose one of {', '.join(LEARN_ESTIMATORS)}"
             )
-        if self.algorithm not in ALGORITHMS:
-            raise ValueError(
-                f"unknown algorithm {self.algorithm!r}; choose one of {', '.join(ALGORITHMS)}"
-            )
         check_positive_int("exact_every", self.exact_every)
         if self.horizon is not None:
             check_positive_int("horizon", self.horizon)
-        check_positive("lr", self.lr)
+        check_positive("lr", self.step_size)
         check_probability("p_challenge", self.p_challenge)
         if self.max_trials is not None:
             check_positive_int("max_trials", self.max_trials)
@@ -133,15 +179,32 @@ class LearnConfig:
             raise ValueError(
                 f"explore_bonus must be >= 0 or None (random order), got {self.explore_bonus!r}"
             )
-        if not self.gate >= 0:
+        if not self.evidence_z >= 0:
             raise ValueError(f"gate must be >= 0 (a number of standard errors), got {self.gate!r}")
-        # the routines check the rest (restarts, max_iter, tol, lcb, explore, scale)
+        # the proxy's routines check the rest (restarts, max_iter, tol, lcb, explore, scale),
+        # also where another algorithm does not use them: a typo fails whatever the algorithm
+        FullOptimizer(self.restarts, self.max_iter, tol=self.tol, lcb=self.lcb)
+        explorer(
+            self.explore, p_star=self.p_star, scale=self.explore_scale, bonus=self.explore_bonus
+        )
         self.routines(None)
 
     @property
     def effective_estimator(self) -> EstimatorName:
         """The estimator the proxy uses (REINFORCE's variants use ``is``)."""
         return self.routines(None).estimator
+
+    @property
+    def step_size(self) -> float:
+        """``lr`` as resolved (never None after construction)."""
+        assert self.lr is not None
+        return self.lr
+
+    @property
+    def evidence_z(self) -> float:
+        """``gate`` as resolved (never None after construction)."""
+        assert self.gate is not None
+        return self.gate
 
     def routines(self, policy: FiniteStateController | None) -> Routines:
         """Fresh (pick_sample, add_data, optimize, estimator) for one run on ``policy``.
@@ -151,12 +214,13 @@ class LearnConfig:
         """
         if self.algorithm in ("proxy", "proxy-gradient"):
             add: AddData = keep_all if self.max_trials is None else KeepRelevant(self.max_trials)
+            assert self.estimator is not None  # resolved in __post_init__
             estimator: EstimatorName = "pdwis" if self.estimator == "auto" else self.estimator
             pick: PickSample
             optimizer: Optimize
             if self.algorithm == "proxy-gradient":  # every trial θ*'s, one Adam step after it
                 pick = UniformExplore(1.0 if self.p_star is None else self.p_star)
-                optimizer = AdamStep(self.lr)
+                optimizer = AdamStep(self.step_size)
             else:
                 optimizer = FullOptimizer(self.restarts, self.max_iter, tol=self.tol, lcb=self.lcb)
                 if policy is not None and is_one_dimensional(policy):
@@ -167,14 +231,14 @@ class LearnConfig:
                     scale=self.explore_scale,
                     bonus=self.explore_bonus,
                 )
-                if self.gate > 0:
-                    gate = EvidenceGate(optimizer, self.gate)
+                if self.evidence_z > 0:
+                    gate = EvidenceGate(optimizer, self.evidence_z)
                     pick = ChallengeExplore(pick, gate, self.p_challenge)
                     optimizer = gate
             if self.estimator == "auto":
                 optimizer = NoiseSwitch(optimizer)
             return Routines(pick, add, optimizer, estimator)
-        step = GradientStep(self.lr, self.baseline)
+        step = GradientStep(self.step_size, self.baseline)
         if self.algorithm == "reinforce":
             return Routines(UniformExplore(1.0), keep_last, step, "is")
         mix = MixtureExplore(0.5 if self.p_star is None else self.p_star)
@@ -194,12 +258,12 @@ class LearnOptions(TypedDict, total=False):
     """The keyword arguments of :func:`scarce.learn` that make a :class:`LearnConfig`."""
 
     p_star: float | None
-    estimator: EstimatorName | Literal["auto"]
+    estimator: EstimatorName | Literal["auto"] | None
     algorithm: str
     restarts: int
     max_iter: int
     tol: float
-    lr: float
+    lr: float | None
     baseline: bool
     explore: str
     explore_scale: float
@@ -207,7 +271,7 @@ class LearnOptions(TypedDict, total=False):
     lcb: float
     horizon: int | None
     exact_every: int
-    gate: float
+    gate: float | None
     p_challenge: float
     max_trials: int | None
 

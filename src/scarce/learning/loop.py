@@ -327,8 +327,9 @@ def learn(
     """Run the learn loop to the end; see :func:`iter_learn` for the parameters.
 
     ``callback`` is called with each :class:`TrialRecord` (for progress bars).
-    With ``n_samples=0`` and a ``proxy`` of logged trials, learning is purely
-    offline: the loop's first optimisation of the proxy, no new trials.
+    With ``n_samples=0``, ``algorithm="proxy"`` and a ``proxy`` of logged trials,
+    learning is purely offline: the loop's first optimisation of the proxy, no
+    new trials.
     """
     t0 = time.perf_counter()
     run = _make_run(
@@ -346,6 +347,11 @@ def learn(
     )
     if n_samples == 0 and not len(run.data):
         raise ValueError("n_samples must be >= 1 to learn anything (or pass logged trials)")
+    if n_samples == 0 and run.config.algorithm == "proxy-gradient":
+        raise ValueError(
+            "offline learning (n_samples=0) optimises the logged trials fully: pass "
+            "algorithm='proxy' (proxy-gradient would take one Adam step on them)"
+        )
     records = []
     for record in _trials(run, int(n_samples)):
         records.append(record)
