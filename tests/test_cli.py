@@ -170,7 +170,8 @@ def test_reproduce_quick_writes_every_file(
 
 
 def test_learn_warns_when_the_estimate_rests_on_one_trajectory() -> None:
-    paper = ["--estimator", "wis", "--gate", "0"]  # full history: it ends on one lucky trial
+    # the paper's full-history learner ends on one lucky trial
+    paper = ["--algorithm", "proxy", "--estimator", "wis", "--gate", "0"]
     noisy = CliRunner().invoke(
         app, ["learn", "tiger", "--policy", "fsc:2", "--samples", "50", "--json", *paper]
     )
@@ -181,6 +182,11 @@ def test_learn_warns_when_the_estimate_rests_on_one_trajectory() -> None:
     calm = CliRunner().invoke(app, ["learn", "load-unload", "--json"])
     assert calm.exit_code == 0, calm.output
     assert json.loads(calm.stdout)["warnings"] == []
+    # the defaults (proxy-gradient, per-decision) take no --lcb: the advice says only what applies
+    early = CliRunner().invoke(app, ["learn", "load-unload", "--samples", "3", "--json"])
+    doc = json.loads(early.stdout)
+    assert doc["explore"] is None and doc["estimator"] == "pdwis-dr"
+    assert len(doc["warnings"]) == 1 and doc["warnings"][0].endswith("value; sample more")
 
 
 def test_a_cold_kernel_cache_is_announced(tmp_path: Path) -> None:

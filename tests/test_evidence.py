@@ -286,3 +286,19 @@ def test_gate_judges_a_challenger_tried_once_by_a_typical_policys_noise() -> Non
     assert var_challenger > var_star  # the challenger is the one to try again
     with pytest.raises(ValueError, match="noise must be 'policy' or 'pooled'"):
         EvidenceGate(propose, noise="per-trial")  # type: ignore[arg-type]
+
+
+def test_offline_learning_needs_the_full_optimiser(
+    short_env: gym.Env[Any, Any], fsc2: FiniteStateController
+) -> None:
+    """proxy-gradient (the default) takes one Adam step per call: offline, it is refused."""
+    rng = np.random.default_rng(2)
+    proxy = scarce.Proxy(fsc2, "pdwis")
+    theta = fsc2.random_params(rng)
+    proxy.add(theta, scarce.sample(short_env, fsc2, theta, rng))
+    with pytest.raises(
+        ValueError,
+        match=r"offline learning \(n_samples=0\) optimises the logged trials fully: pass "
+        r"algorithm='proxy' \(proxy-gradient would take one Adam step on them\)",
+    ):
+        scarce.learn(short_env, fsc2, 0, seed=0, proxy=proxy)

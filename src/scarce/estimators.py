@@ -113,19 +113,24 @@ def check_estimator(name: str) -> EstimatorName:
 MIN_RELIABLE_ESS = 5.0
 
 
-def reliability_warnings(ess: float, *, min_ess: float = MIN_RELIABLE_ESS) -> tuple[str, ...]:
+def reliability_warnings(
+    ess: float, *, min_ess: float = MIN_RELIABLE_ESS, remedy: str | None = None
+) -> tuple[str, ...]:
     """Warnings for an estimate whose importance weights rest on too few effective trials.
 
     Empty when ``ess >= min_ess``; otherwise one message with the remedy
     (paper §6: the estimate's variance is the open problem; WIS is then close
     to the return of the one or two trajectories the policy reproduces).
+    ``remedy`` replaces the default advice ("sample more, use --lcb, or a
+    per-decision estimator") where part of it does not apply.
     """
     if ess >= min_ess:
         return ()
+    advice = "sample more, use --lcb, or a per-decision estimator" if remedy is None else remedy
     return (
         f"the estimate rests on ESS {ess:.1f} < {min_ess:g} effective trials: it is close to "
         "the return of the few trajectories this policy reproduces and may be far from its "
-        "value; sample more, use --lcb, or a per-decision estimator",
+        f"value; {advice}",
     )
 
 

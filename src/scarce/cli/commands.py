@@ -269,7 +269,11 @@ def learn_cmd(
     model = model_of(env)
     steps = trial_horizon(model, horizon) if model is not None else horizon
     uses_proxy = algorithm in ("proxy", "proxy-gradient")
-    warnings = list(reliability_warnings(result.ess)) if uses_proxy else []
+    if algorithm == "proxy":
+        remedy = "sample more or use --lcb" if per_decision else None
+    else:  # proxy-gradient takes no lcb
+        remedy = "sample more"
+    warnings = list(reliability_warnings(result.ess, remedy=remedy)) if uses_proxy else []
     for text in warnings:
         console.print(f"[bold yellow]warning:[/] {text}", highlight=False)
     value_infinite = None
@@ -301,9 +305,9 @@ def learn_cmd(
         "policy": policy.spec,
         "floor": policy.floor,
         "algorithm": algorithm,
-        "estimator": estimator if algorithm == "proxy" else config.effective_estimator,
+        "estimator": config.estimator if algorithm == "proxy" else config.effective_estimator,
         "p_star": p_star,
-        "explore": explore,
+        "explore": explore if algorithm == "proxy" else None,
         "lcb": lcb,
         "samples": samples,
         "trials_used": result.n_trials,
