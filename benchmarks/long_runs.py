@@ -11,10 +11,12 @@ Two measurements, each in one run (ratios, not absolute times, are the point):
   cap. Target: the capped mean within the full proxy's standard error.
 
 ``--learner paper`` (default) is the paper's (uniform exploration, p* = 0.5,
-WIS, no gate), as in the issue; ``--learner default`` is ``learn``'s defaults.
+WIS, no gate), as in the issue; ``--learner default`` is ``learn``'s defaults
+(``proxy-gradient``) and ``--learner coordinate`` the coordinate learner with the
+gate (``algorithm="proxy"``, the defaults before it).
 
     python benchmarks/long_runs.py timing [--trials 5000] [--cap 500] [--full-trials 1000]
-        [--learner paper|default]
+        [--learner paper|default|coordinate]
     python benchmarks/long_runs.py value [--seeds 20] [--value-trials 1000] [--jobs 2]
         [--rule share|weight|policy] [--out DIR]
 """
@@ -39,8 +41,12 @@ SETTINGS: dict[str, Any] = {
     "estimator": "wis",
     "gate": 0.0,
 }
-#: The learners measured: the paper's (``SETTINGS``) and ``learn``'s defaults.
-LEARNERS: dict[str, dict[str, Any]] = {"paper": SETTINGS, "default": {}}
+#: The learners measured: the paper's (``SETTINGS``), ``learn``'s defaults, the coordinate one.
+LEARNERS: dict[str, dict[str, Any]] = {
+    "paper": SETTINGS,
+    "default": {},
+    "coordinate": {"algorithm": "proxy"},
+}
 
 
 def block_times(

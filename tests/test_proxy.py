@@ -171,6 +171,27 @@ def test_pdwis_dr_is_consistent_and_its_control_variate_vanishes_on_average() ->
     assert abs(v_dr - v_plain) <= 0.01 * abs(truth), (v_dr, v_plain)
 
 
+def test_pdwis_dr_standard_error_matches_the_spread_over_data_sets() -> None:
+    # 80 independent data sets of 100 tiger trials (5 steps: each step's weights keep an
+    # ESS near 80, so the pseudo-trial prior is negligible) from one behaviour policy,
+    # valued at another: the mean se is within 25 % of the values' standard deviation
+    # (the sample deviation of 80 values is itself uncertain by about 8 %).
+    env = scarce.make("tiger", horizon=5)
+    policy = FiniteStateController(3, 3, 2)
+    rng = np.random.default_rng(5)
+    behaviour = 0.5 * policy.random_params(rng)
+    target = behaviour + 0.5 * rng.standard_normal(behaviour.shape)
+    values, ses = [], []
+    for _ in range(80):
+        proxy = Proxy(policy, "pdwis-dr")
+        proxy.extend(behaviour, rollouts(env, policy, behaviour, 100, rng))
+        est = proxy.evaluate(target, gradient=False)
+        values.append(est.value)
+        ses.append(est.se)
+    ratio = np.mean(ses) / np.std(values, ddof=1)
+    assert 0.8 <= ratio <= 1.25, ratio
+
+
 def test_pdwis_dr_refuses_what_it_cannot_do() -> None:
     policy = FiniteStateController(5, 2, 2)
     thetas, exp = make_data(policy, 2, 2, 5, seed=1)

@@ -45,8 +45,10 @@ class Estimate:
     ``se``: estimated standard error of ``value``
     (:func:`scarce.estimators.standard_error`; per-decision estimators: the
     delta-method error of :func:`scarce.policies.kernels.per_decision_objective`,
-    NaN for reactive policies); ``ess_steps``: per-decision estimators' effective
-    sample size of each step's weights, shape ``(T,)`` (None otherwise).
+    for ``pdwis-dr`` in the same form with each trial's influence through the
+    control term added; NaN for reactive policies but with ``pdwis-dr``);
+    ``ess_steps``: per-decision estimators' effective sample size of each step's
+    weights, shape ``(T,)`` (None otherwise).
     """
 
     value: float
@@ -462,16 +464,18 @@ class Proxy:
         v_bar = (p * v).sum(axis=0)
         value = out.value + float(disc @ v_bar)
         log_mean = _log_mean_exp(log_w[:, -1]) if t else 0.0
+        control = disc * p * (v - v_bar)  # each trial's influence through the control term
+        se = _delta_se(out.coef.sum(axis=1) + control.sum(axis=1), out.ess, store)
         if not gradient:
-            return Estimate(value, np.zeros(0), out.ess, n, log_mean)
+            return Estimate(value, np.zeros(0), out.ess, n, log_mean, se)
         coef = out.coef.copy()
-        coef[:, :-1] += (disc * p * (v - v_bar))[:, 1:]  # through the weights before a_t
+        coef[:, :-1] += control[:, 1:]  # through the weights before a_t
         kappa = store.gather(disc * p)  # per trial -> per distinct history
         pibar = control_adjoint(data.block, data.lengths, pi, q, g, alpha, kappa)
         n_mem, n_obs, k = policy.shape
         xi = (pi * pibar).reshape(n_mem, n_obs, k)
         grad = score(fwd, store.gather(coef)) + logits_gradient(policy, fwd.log_pi, xi)
-        return Estimate(value, grad, out.ess, n, log_mean)
+        return Estimate(value, grad, out.ess, n, log_mean, se)
 
     def log_weights(self, theta: ArrayLike) -> FloatArray:
         r"""Log importance weights :math:`\log\Phi(h_i|\theta) - \log\Phi'_i`, shape ``(N,)``."""
@@ -519,6 +523,16 @@ class Proxy:
             return (r @ w) * np.exp(top[0]) / len(self)
         total = w.sum(axis=0)
         return np.divide(r @ w, total, out=np.zeros_like(total), where=total > 0)
+
+
+def _delta_se(phi: FloatArray, ess: float, store: TrialStore) -> float:
+    r"""The per-decision kernel's delta-method error from the influences ``phi`` ``(N,)``:
+    :math:`\widehat{se}^2 = \frac{E}{E+1}\sum_i \phi_i^2 + \frac{\sigma_0^2}{(E+1)E}`,
+    E the effective sample size, :math:`\sigma_0^2` the spread of the stored returns
+    (an estimate resting on one trajectory is not given a zero error)."""
+    pooled = store.reward_summary()[1]
+    prior = pooled / ((ess + 1.0) * ess) if ess > 0.0 else 0.0
+    return float(np.sqrt(ess / (ess + 1.0) * float(phi @ phi) + prior))
 
 
 def _log_mean_exp(x: FloatArray) -> float:
