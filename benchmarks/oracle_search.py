@@ -43,7 +43,7 @@ from scarce.envs.model import TabularPOMDP
 from scarce.envs.registry import model_of
 from scarce.exact import exact_value, trial_horizon
 from scarce.experiments.race import default_problems
-from scarce.planning import _deterministic_table, local_search
+from scarce.planning import deterministic_table, local_search
 
 SCALES = Path(__file__).resolve().parents[1] / "docs" / "figures" / "race" / "scales.json"
 CHECKPOINTS = (25, 50, 100, 300)
@@ -99,7 +99,7 @@ def oracle_curve(
     n_m, n_o, n_k = policy.n_memory, policy.n_obs, policy.n_choices
 
     def value(c: np.ndarray) -> float:
-        return exact_value(model, _deterministic_table(policy, c), h)
+        return exact_value(model, deterministic_table(policy, c), h)
 
     if start == "random":
         choice = rng.integers(0, n_k, size=(n_m, n_o))
@@ -112,7 +112,7 @@ def oracle_curve(
     curve = [best]  # the first trial: the start itself
     while len(curve) < budget:
         moves = [(m, o, k) for m in range(n_m) for o in range(n_o) for k in range(n_k)]
-        used = used_rules(model, _deterministic_table(policy, choice), h)
+        used = used_rules(model, deterministic_table(policy, choice), h)
         improved = False
         for j in rng.permutation(len(moves)):
             m, o, k = moves[j]
@@ -151,7 +151,7 @@ def best_deterministic(
     n_m, n_o, n_k = policy.n_memory, policy.n_obs, policy.n_choices
     if n_k ** (n_m * n_o) <= limit:
         best = max(
-            exact_value(model, _deterministic_table(policy, np.reshape(c, (n_m, n_o))), h)
+            exact_value(model, deterministic_table(policy, np.reshape(c, (n_m, n_o))), h)
             for c in itertools.product(range(n_k), repeat=n_m * n_o)
         )
         return best, "enumerated"

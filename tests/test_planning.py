@@ -141,3 +141,36 @@ def test_cli_optimum_names_its_horizon() -> None:
     )
     result = CliRunner().invoke(app, ["optimum", "tiger", "--restarts", "2", "--horizon", "5"])
     assert result.exit_code == 0 and "5 steps" in result.output
+
+
+@pytest.mark.parametrize(
+    ("choice", "message"),
+    [
+        (
+            np.zeros((2, 4), dtype=np.int64),
+            r"choice must be integers of shape \(2, 5\), got int64 \(2, 4\)",
+        ),
+        (np.zeros((2, 5)), r"choice must be integers of shape \(2, 5\), got float64 \(2, 5\)"),
+        (
+            np.full((2, 5), 4),
+            r"choice must lie in \[0, 4\) \(action·M \+ next memory\), got values in \[4, 4\]",
+        ),
+    ],
+)
+def test_deterministic_table_refuses_bad_choices(choice: np.ndarray, message: str) -> None:
+    from scarce.planning import deterministic_table
+
+    with pytest.raises(ValueError, match=message):
+        deterministic_table(FiniteStateController(5, 2, 2), choice)
+
+
+def test_deterministic_table_is_the_controller_it_names() -> None:
+    from scarce.planning import deterministic_table
+
+    policy = FiniteStateController(5, 2, 2)
+    choice = np.arange(10).reshape(2, 5) % 4  # a·M + m'
+    table = deterministic_table(policy, choice)
+    assert table.shape == (2, 5, 2, 2) and np.all(table.sum(axis=(2, 3)) == 1.0)
+    m, o = 1, 2
+    a, m_next = divmod(int(choice[m, o]), 2)
+    assert table[m, o, a, m_next] == 1.0

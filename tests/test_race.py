@@ -162,7 +162,7 @@ def _oracle_script():  # type: ignore[no-untyped-def]
 def test_oracle_search_climbs_to_a_local_optimum_of_one_rule_moves(start: str) -> None:
     from scarce.envs.registry import model_of
     from scarce.exact import exact_value, trial_horizon
-    from scarce.planning import _deterministic_table
+    from scarce.planning import deterministic_table
 
     oracle = _oracle_script()
     run = oracle.oracle_curve("tiger", np.random.default_rng(4), 200, start)
@@ -172,7 +172,7 @@ def test_oracle_search_climbs_to_a_local_optimum_of_one_rule_moves(start: str) -
     model = model_of(env)
     policy = scarce.FiniteStateController(env.observation_space.n, env.action_space.n, 2)
     h = trial_horizon(model)
-    value = exact_value(model, _deterministic_table(policy, run.choice), h)
+    value = exact_value(model, deterministic_table(policy, run.choice), h)
     assert value == pytest.approx(curve[-1], rel=1e-12)
     assert run.stopped  # tiger's one-rule search ends well within 200 trials
     for m in range(policy.n_memory):  # and no one-rule change improves where it stopped
@@ -180,7 +180,7 @@ def test_oracle_search_climbs_to_a_local_optimum_of_one_rule_moves(start: str) -
             for k in range(policy.n_choices):
                 other = run.choice.copy()
                 other[m, o] = k
-                assert exact_value(model, _deterministic_table(policy, other), h) <= value + 1e-9
+                assert exact_value(model, deterministic_table(policy, other), h) <= value + 1e-9
 
 
 def test_best_deterministic_enumerates_and_local_search_agrees_on_a_small_class(
@@ -202,7 +202,7 @@ def test_best_deterministic_enumerates_and_local_search_agrees_on_a_small_class(
 def test_oracle_used_rules_are_the_rules_sampled_episodes_reach(name: str) -> None:
     from scarce.envs.registry import model_of
     from scarce.exact import trial_horizon
-    from scarce.planning import _deterministic_table
+    from scarce.planning import deterministic_table
 
     oracle = _oracle_script()
     env = scarce.make(name)
@@ -210,7 +210,7 @@ def test_oracle_used_rules_are_the_rules_sampled_episodes_reach(name: str) -> No
     policy = scarce.FiniteStateController(env.observation_space.n, env.action_space.n, 2)
     rng = np.random.default_rng(1)
     choice = rng.integers(0, policy.n_choices, size=(policy.n_memory, policy.n_obs))
-    table = _deterministic_table(policy, choice)
+    table = deterministic_table(policy, choice)
     used = oracle.used_rules(model, table, trial_horizon(model))
     theta = policy.params(table)
     seen = np.zeros_like(used)

@@ -35,7 +35,13 @@ from scarce.exact import Chain, _initial, exact_value
 from scarce.policies.fsc import FiniteStateController
 from scarce.policies.likelihood import logits_gradient
 
-__all__ = ["Optimum", "exact_optimum", "exact_value_and_gradient", "local_search"]
+__all__ = [
+    "Optimum",
+    "deterministic_table",
+    "exact_optimum",
+    "exact_value_and_gradient",
+    "local_search",
+]
 
 
 class Optimum(NamedTuple):
@@ -124,8 +130,23 @@ def exact_value_and_gradient(
 NEAR_UNIFORM = 0.3
 
 
-def _deterministic_table(policy: FiniteStateController, choice: NDArray[np.int64]) -> FloatArray:
-    """The table (M, O, A, M) of the deterministic controller ``choice[m, o] = a·M + m'``."""
+def deterministic_table(policy: FiniteStateController, choice: ArrayLike) -> FloatArray:
+    """The table (M, O, A, M) of the deterministic controller ``choice[m, o] = a·M + m'``.
+
+    ``choice``: integers in ``[0, A·M)``, shape ``(M, O)`` (as :func:`local_search`
+    returns); the table is what :func:`scarce.exact_value` takes.
+    """
+    choice = np.asarray(choice)
+    shape = (policy.n_memory, policy.n_obs)
+    if choice.shape != shape or not np.issubdtype(choice.dtype, np.integer):
+        raise ValueError(
+            f"choice must be integers of shape {shape}, got {choice.dtype} {choice.shape}"
+        )
+    if choice.size and (choice.min() < 0 or choice.max() >= policy.n_choices):
+        raise ValueError(
+            f"choice must lie in [0, {policy.n_choices}) (action·M + next memory), "
+            f"got values in [{choice.min()}, {choice.max()}]"
+        )
     rows = np.zeros((policy.n_memory, policy.n_obs, policy.n_choices))
     np.put_along_axis(rows, choice[:, :, None], 1.0, axis=-1)
     return rows.reshape(policy.n_memory, policy.n_obs, policy.n_actions, policy.n_memory)
@@ -148,7 +169,7 @@ def local_search(
     choice = rng.integers(0, n_k, size=(n_m, n_o))
 
     def value(c: NDArray[np.int64]) -> float:
-        return exact_value(model, _deterministic_table(policy, c), horizon)
+        return exact_value(model, deterministic_table(policy, c), horizon)
 
     best = value(choice)
     for _ in range(max_steps):
@@ -226,7 +247,7 @@ def _optimum(
         if choice.tobytes() in seen:
             continue
         seen.add(choice.tobytes())
-        soft = 0.9 * _deterministic_table(policy, choice) + 0.1 / policy.n_choices
+        soft = 0.9 * deterministic_table(policy, choice) + 0.1 / policy.n_choices
         floor = policy.min_probability
         starts.append(policy.params((1 - policy.floor) * soft + floor))
         kinds.append("local-search")
