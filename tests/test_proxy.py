@@ -171,24 +171,34 @@ def test_pdwis_dr_is_consistent_and_its_control_variate_vanishes_on_average() ->
     assert abs(v_dr - v_plain) <= 0.01 * abs(truth), (v_dr, v_plain)
 
 
+def se_over_spread(
+    estimator: str, env_name: str, horizon: int, policy: FiniteStateController, **draw: float
+) -> float:
+    """Mean reported se over the standard deviation of the values, over ``draw["sets"]``
+    independent data sets of ``draw["trials"]`` trials of one behaviour policy, each
+    valued at one nearby target (seed ``draw["seed"]``)."""
+    env = scarce.make(env_name, horizon=horizon)
+    rng = np.random.default_rng(int(draw["seed"]))
+    behaviour = draw["scale"] * policy.random_params(rng)
+    target = behaviour + draw["step"] * rng.standard_normal(behaviour.shape)
+    values, ses = [], []
+    for _ in range(int(draw["sets"])):
+        proxy = Proxy(policy, estimator)  # type: ignore[arg-type]
+        proxy.extend(behaviour, rollouts(env, policy, behaviour, int(draw["trials"]), rng))
+        est = proxy.evaluate(target, gradient=False)
+        values.append(est.value)
+        ses.append(est.se)
+    return float(np.mean(ses) / np.std(values, ddof=1))
+
+
 def test_pdwis_dr_standard_error_matches_the_spread_over_data_sets() -> None:
     # 80 independent data sets of 100 tiger trials (5 steps: each step's weights keep an
     # ESS near 80, so the pseudo-trial prior is negligible) from one behaviour policy,
     # valued at another: the mean se is within 25 % of the values' standard deviation
     # (the sample deviation of 80 values is itself uncertain by about 8 %).
-    env = scarce.make("tiger", horizon=5)
     policy = FiniteStateController(3, 3, 2)
-    rng = np.random.default_rng(5)
-    behaviour = 0.5 * policy.random_params(rng)
-    target = behaviour + 0.5 * rng.standard_normal(behaviour.shape)
-    values, ses = [], []
-    for _ in range(80):
-        proxy = Proxy(policy, "pdwis-dr")
-        proxy.extend(behaviour, rollouts(env, policy, behaviour, 100, rng))
-        est = proxy.evaluate(target, gradient=False)
-        values.append(est.value)
-        ses.append(est.se)
-    ratio = np.mean(ses) / np.std(values, ddof=1)
+    draw = {"seed": 5, "scale": 0.5, "step": 0.5, "sets": 80, "trials": 100}
+    ratio = se_over_spread("pdwis-dr", "tiger", 5, policy, **draw)
     assert 0.8 <= ratio <= 1.25, ratio
 
 
@@ -611,21 +621,11 @@ def test_per_decision_lower_bound_gradient_matches_finite_differences(
 
 
 def test_per_decision_standard_error_tracks_the_spread_of_repeated_estimates() -> None:
-    # on-policy PDWIS over 60 trials, 40 times: the reported se is the spread of the estimates
+    # PDWIS over 60 trials, 40 times: the reported se is the spread of the estimates
     policy = FiniteStateController(5, 2, 2, floor=0.2)
-    env = scarce.make("load-unload", horizon=20)
-    rng = np.random.default_rng(21)
-    behaviour = policy.random_params(rng)
-    target = behaviour + 0.3 * rng.standard_normal(policy.n_params)
-    values, ses = [], []
-    for _ in range(40):
-        proxy = Proxy(policy, "pdwis")
-        proxy.extend(behaviour, rollouts(env, policy, behaviour, 60, rng))
-        est = proxy.evaluate(target, gradient=False)
-        values.append(est.value)
-        ses.append(est.se)
-    spread = float(np.std(values, ddof=1))
-    assert 0.5 * spread < float(np.mean(ses)) < 2.0 * spread
+    draw = {"seed": 21, "scale": 1.0, "step": 0.3, "sets": 40, "trials": 60}
+    ratio = se_over_spread("pdwis", "load-unload", 20, policy, **draw)
+    assert 0.5 < ratio < 2.0, ratio
 
 
 @pytest.mark.parametrize(
