@@ -101,12 +101,14 @@ def learn_cmd(
     lr: float | None = typer.Option(
         None, "--lr", help="Step size of proxy-gradient (default 0.15) and reinforce (0.1)."
     ),
-    restarts: int = typer.Option(2, "--restarts", help="Random restarts per optimisation."),
+    restarts: int = typer.Option(
+        2, "--restarts", help="Random restarts per optimisation (--algorithm proxy)."
+    ),
     explore: str = typer.Option(
         DEFAULT_EXPLORE,
         "--explore",
-        help="pick_sample: coordinate (default), uniform (the paper's), local, rows, "
-        "mixture, schedule.",
+        help="pick_sample of --algorithm proxy: coordinate (default), uniform (the paper's), "
+        "local, rows, mixture, schedule.",
     ),
     explore_scale: float = typer.Option(
         1.0, "--explore-scale", help="Logit noise of local exploration trials."
