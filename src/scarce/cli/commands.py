@@ -223,7 +223,8 @@ def learn_cmd(
         elif log.read_meta()["metadata"].get("env") != env_name:
             raise ValueError(f"the study at {out} is not on {env_name}; choose a new folder")
     per_decision = config.estimator in PER_DECISION  # auto starts with WIS
-    if not kernels_cached(policy.n_memory, per_decision, control=config.estimator == "pdwis-dr"):
+    in_use = "auto" if config.estimator == "auto" else config.effective_estimator
+    if not kernels_cached(policy.n_memory, in_use):
         console.print("compiling kernels (first run only, about 10 s) ...", highlight=False)
     t0 = time.perf_counter()
     progress = Progress(

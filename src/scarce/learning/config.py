@@ -181,12 +181,13 @@ class LearnConfig:
             )
         if not self.evidence_z >= 0:
             raise ValueError(f"gate must be >= 0 (a number of standard errors), got {self.gate!r}")
-        # the proxy's routines check the rest (restarts, max_iter, tol, lcb, explore, scale),
-        # also where another algorithm does not use them: a typo fails whatever the algorithm
-        FullOptimizer(self.restarts, self.max_iter, tol=self.tol, lcb=self.lcb)
-        explorer(
-            self.explore, p_star=self.p_star, scale=self.explore_scale, bonus=self.explore_bonus
-        )
+        # the proxy's routines check the rest (restarts, max_iter, tol, lcb, explore, scale);
+        # the other algorithms do not build them, so they are checked here: a typo fails anyway
+        if self.algorithm != "proxy":
+            FullOptimizer(self.restarts, self.max_iter, tol=self.tol, lcb=self.lcb)
+            explorer(
+                self.explore, p_star=self.p_star, scale=self.explore_scale, bonus=self.explore_bonus
+            )
         self.routines(None)
 
     @property
