@@ -25,7 +25,12 @@ from scarce.estimators import (
 from scarce.experience import Episode, Experience
 from scarce.policies.control import control_adjoint, control_values
 from scarce.policies.fsc import FiniteStateController
-from scarce.policies.kernels import counts_objective, marginal_objective, per_decision_objective
+from scarce.policies.kernels import (
+    counts_objective,
+    delta_variance,
+    marginal_objective,
+    per_decision_objective,
+)
 from scarce.policies.likelihood import forward, log_likelihood_matrix, logits_gradient, score
 from scarce.trials import TrialStore
 
@@ -526,13 +531,9 @@ class Proxy:
 
 
 def _delta_se(phi: FloatArray, ess: float, store: TrialStore) -> float:
-    r"""The per-decision kernel's delta-method error from the influences ``phi`` ``(N,)``:
-    :math:`\widehat{se}^2 = \frac{E}{E+1}\sum_i \phi_i^2 + \frac{\sigma_0^2}{(E+1)E}`,
-    E the effective sample size, :math:`\sigma_0^2` the spread of the stored returns
-    (an estimate resting on one trajectory is not given a zero error)."""
-    pooled = store.reward_summary()[1]
-    prior = pooled / ((ess + 1.0) * ess) if ess > 0.0 else 0.0
-    return float(np.sqrt(ess / (ess + 1.0) * float(phi @ phi) + prior))
+    """The per-decision kernel's delta-method error from the trials' influences ``phi``
+    ``(N,)`` and the effective sample size (:func:`scarce.policies.kernels.delta_variance`)."""
+    return float(np.sqrt(delta_variance(float(phi @ phi), ess, store.reward_summary()[1])))
 
 
 def _log_mean_exp(x: FloatArray) -> float:

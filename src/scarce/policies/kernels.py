@@ -37,6 +37,7 @@ if TYPE_CHECKING:
 __all__ = [
     "DistinctHistories",
     "counts_objective",
+    "delta_variance",
     "marginal_adjoint",
     "marginal_adjoint_full",
     "marginal_forward",
@@ -1028,8 +1029,7 @@ def _pd_body(  # type: ignore[no-untyped-def]
     sphi = 0.0
     for i in range(n):
         sphi += phi[i] * phi[i]
-    prior = pooled / ((ess + 1.0) * ess) if ess > 0.0 else 0.0
-    var = ess / (ess + 1.0) * sphi + prior
+    var = delta_variance(sphi, ess, pooled)
     se = np.sqrt(var)
     if bound and want_grad:
         if var > 0.0:
@@ -1139,6 +1139,20 @@ def _merge_tail(row, length):  # type: ignore[no-untyped-def]
 def _weight(lik, q, shift, pow2):  # type: ignore[no-untyped-def]
     r"""A weight :math:`\tilde\Phi\,q\,2^{-shift}` (0 past the table, and where ``lik·q`` is 0)."""
     return lik * q * pow2[max(min(shift, _POW2_LEN), 0)]
+
+
+@njit(cache=True)
+def delta_variance(sphi: float, ess: float, pooled: float) -> float:
+    r"""The per-decision estimators' delta-method variance
+    :math:`\frac{E}{E+1}\sum_i \phi_i^2 + \frac{\sigma_0^2}{(E+1)E}`.
+
+    ``sphi``: :math:`\sum_i \phi_i^2`, the squared influences of the trials;
+    ``ess``: E, the effective sample size; ``pooled``: :math:`\sigma_0^2`, the
+    spread of the stored returns (an estimate resting on one trajectory is not
+    given a zero error). Shared by the compiled objective and ``pdwis-dr``.
+    """
+    prior = pooled / ((ess + 1.0) * ess) if ess > 0.0 else 0.0
+    return ess / (ess + 1.0) * sphi + prior
 
 
 @njit(cache=True)
