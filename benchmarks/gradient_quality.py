@@ -14,9 +14,17 @@ Two measurements on an FSC-2 per race problem:
   at a random FSC-2 and the exact gradient there (mean over data sets), and
   the root-mean-square error of its value — for ``pdwis``, ``pdwis-floor`` and
   ``pdwis-dr``.
+* **the learner's data against fresh trials** (``--path-seeds`` > 0): learn's
+  defaults for ``--path-trials`` trials (tuning seeds,
+  ``SeedSequence(k, spawn_key=(7,))``); at the final θ*, the cosine to the exact
+  gradient of the learner's own gradient (every trial it stored, ``pdwis-dr``)
+  and of the gradient from 30, 100 and 300 *fresh* trials of θ* itself; and the
+  per-decision effective sample size of the stored trials at θ* at steps 1, 6
+  and 21 (how fast the mixture's weights degenerate along a trial).
 
     python benchmarks/gradient_quality.py [--problems tiger,cheese] [--starts 4] [--steps 100]
         [--datasets 12] [--trials 40] [--lr 0.1] [--bound 10] [--seed 0]
+        [--path-seeds 4] [--path-trials 100]
 """
 
 from __future__ import annotations
@@ -39,6 +47,8 @@ from scarce.planning import exact_value_and_gradient
 SCALES = Path(__file__).resolve().parents[1] / "docs" / "figures" / "race" / "scales.json"
 ESTIMATORS = ("pdwis", "pdwis-floor", "pdwis-dr")
 CHECKPOINTS = (25, 50, 100)
+FRESH = (30, 100, 300)
+ESS_STEPS = (0, 5, 20)
 
 
 def _scale(problem: str) -> tuple[float, float]:
@@ -112,18 +122,70 @@ def gradient_direction(
     )
 
 
+class PathData(NamedTuple):
+    """At a learner's final θ*: cosines to the exact gradient, and the stored trials' ESS."""
+
+    learner: float  # the learner's gradient, from every trial it stored
+    fresh: tuple[float, ...]  # from FRESH[k] new trials of θ*
+    ess: tuple[float, ...]  # pdwis effective sample size at the steps ESS_STEPS
+
+
+def _cosine(a: np.ndarray, b: np.ndarray) -> float:
+    norm = float(np.linalg.norm(a) * np.linalg.norm(b))
+    return float(a @ b) / norm if norm > 0 else 0.0
+
+
+def path_against_fresh(problem: str, seed: int, trials: int) -> PathData:
+    """The learner's gradient after ``trials`` trials against fresh trials' (module doc)."""
+    env, model, policy = _fsc2(problem)
+    rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(7,)))
+    learner = scarce.Learner(policy, scarce.LearnConfig(), seed=rng)
+    learner.start()
+    for _ in range(trials):
+        suggestion = learner.ask()
+        learner.tell(suggestion.id, scarce.sample(env, policy, suggestion.theta, learner.rng))
+    theta = learner.theta_star
+    _, g_exact = exact_value_and_gradient(model, policy, theta, trial_horizon(model))
+    data = learner.data
+    own = _cosine(data.evaluate(theta).gradient, g_exact)
+    data.use("pdwis")
+    steps = data.evaluate(theta, gradient=False).ess_steps
+    data.use(learner.config.effective_estimator)
+    assert steps is not None
+    ess = tuple(float(steps[min(k, len(steps) - 1)]) for k in ESS_STEPS)
+    fresh = scarce.Proxy(policy, "pdwis-dr")
+    cosines = []
+    for n in range(1, max(FRESH) + 1):
+        fresh.add(theta, scarce.sample(env, policy, theta, rng))
+        if n in FRESH:
+            cosines.append(_cosine(fresh.evaluate(theta).gradient, g_exact))
+    return PathData(own, tuple(cosines), ess)
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--problems", default=",".join(p.env for p in default_problems()))
-    parser.add_argument("--starts", type=int, default=4)
+    parser.add_argument("--starts", type=int, default=4, help="0: no exact-gradient table")
     parser.add_argument("--steps", type=int, default=100)
-    parser.add_argument("--datasets", type=int, default=12)
+    parser.add_argument("--datasets", type=int, default=12, help="0: no direction table")
     parser.add_argument("--trials", type=int, default=40)
     parser.add_argument("--lr", type=float, default=0.1)
     parser.add_argument("--bound", type=float, default=10.0)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--path-seeds", type=int, default=0)
+    parser.add_argument("--path-trials", type=int, default=100)
     args = parser.parse_args(argv)
     problems = args.problems.split(",")
+    if args.starts:
+        exact_table(problems, args)
+    if args.datasets:
+        direction_table(problems, args)
+    if args.path_seeds:
+        path_table(problems, args)
+
+
+def exact_table(problems: list[str], args: argparse.Namespace) -> None:
+    """Print the exact-gradient Adam table."""
     print(f"exact-gradient Adam (lr {args.lr}, box ±{args.bound}, {args.starts} starts)")
     print("| problem | " + " | ".join(f"score @{c}" for c in CHECKPOINTS) + " |")
     print("|---|" + "---:|" * len(CHECKPOINTS))
@@ -135,6 +197,10 @@ def main(argv: list[str] | None = None) -> None:
         mean = curves.mean(axis=0)
         cells = [f"{mean[min(c, args.steps) - 1]:.2f}" for c in CHECKPOINTS]
         print(f"| {problem} | " + " | ".join(cells) + " |")
+
+
+def direction_table(problems: list[str], args: argparse.Namespace) -> None:
+    """Print each estimator's gradient direction and value error."""
     print(
         f"\ngradient direction: {args.datasets} data sets of {args.trials} trials of random "
         "FSC-2s, one random FSC-2 evaluated"
@@ -147,6 +213,25 @@ def main(argv: list[str] | None = None) -> None:
         d = gradient_direction(problem, rng, args.datasets, args.trials)
         cells = [f"{d.cosine[e]:.2f} / {d.rmse[e]:.3g}" for e in ESTIMATORS]
         print(f"| {problem} | {d.exact:.4g} | " + " | ".join(cells) + " |")
+
+
+def path_table(problems: list[str], args: argparse.Namespace) -> None:
+    """Print the learner's gradient against fresh trials' (and the stored trials' ESS)."""
+    print(
+        f"\nthe learner's data against fresh trials: learn's defaults, {args.path_trials} "
+        f"trials, tuning seeds 0..{args.path_seeds - 1}; means"
+    )
+    fresh = " | ".join(f"{n} fresh" for n in FRESH)
+    ess = " | ".join(f"ESS step {k + 1}" for k in ESS_STEPS)
+    print(f"| problem | learner's cos | {fresh} | {ess} |")
+    print("|---|---:|" + "---:|" * (len(FRESH) + len(ESS_STEPS)))
+    for problem in problems:
+        seeds = range(args.path_seeds)
+        runs = [path_against_fresh(problem, k, args.path_trials) for k in seeds]
+        cells = [f"{np.mean([r.learner for r in runs]):.2f}"]
+        cells += [f"{np.mean([r.fresh[j] for r in runs]):.2f}" for j in range(len(FRESH))]
+        cells += [f"{np.mean([r.ess[j] for r in runs]):.1f}" for j in range(len(ESS_STEPS))]
+        print(f"| {problem} | " + " | ".join(cells) + " |")
 
 
 if __name__ == "__main__":

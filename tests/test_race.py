@@ -242,3 +242,15 @@ def test_every_estimated_gradient_points_at_the_exact_one_on_many_trials() -> No
         assert cos > 0.9, (name, cos)
         assert many.rmse[name] < 0.03 * abs(many.exact), (name, many.rmse[name])
         assert many.rmse[name] < 0.5 * few.rmse[name], (name, many.rmse[name], few.rmse[name])
+
+
+def test_fresh_trials_of_theta_star_give_a_truer_gradient_than_few_stored_ones() -> None:
+    # the diagnosis of the learner's plateau: its stored trials' weights degenerate along a
+    # trial (ESS falls with the step), so 300 fresh trials of θ* point nearer the exact
+    # gradient than the 10 trials the learner gathered on its way there
+    quality = _script("gradient_quality")
+    out = quality.path_against_fresh("tiger", 0, 10)
+    assert len(out.fresh) == len(quality.FRESH) and len(out.ess) == len(quality.ESS_STEPS)
+    assert out.fresh[-1] > 0.8, out
+    assert out.fresh[-1] > out.learner, out
+    assert 1.0 <= out.ess[-1] <= out.ess[0] <= 10.0, out
