@@ -90,6 +90,19 @@ CONFIGS: dict[str, dict[str, Any]] = {
         "estimator": "pdwis-dr",
         "adam_steps": 2,
     },
+    # the proxy's ratios over each step's last decisions only (window 6 and 11: lost)
+    "proxy-gradient-dr-win6": {
+        "algorithm": "proxy-gradient",
+        "estimator": "pdwis-dr",
+        "lr": 0.15,
+        "window": 6,
+    },
+    "proxy-gradient-dr-win11": {
+        "algorithm": "proxy-gradient",
+        "estimator": "pdwis-dr",
+        "lr": 0.15,
+        "window": 11,
+    },
     "proxy-gradient-dr-box3": {
         "algorithm": "proxy-gradient",
         "estimator": "pdwis-dr",

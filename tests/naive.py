@@ -57,13 +57,34 @@ def phi_and_gradient(
     return total, grad.reshape(-1)
 
 
+def window_phi(
+    policy: FiniteStateController,
+    theta: np.ndarray,
+    episode: Episode,
+    steps: int,
+    window: int | None,
+) -> tuple[float, np.ndarray]:
+    """Likelihood of the decisions in ``(steps - window, steps]`` given those before, and its
+    gradient (all of the first ``steps`` if ``window`` is None); a trial's steps past its end
+    are no decisions."""
+    hi = min(steps, len(episode))
+    f, df = phi_and_gradient(policy, theta, episode, hi)
+    if window is None:
+        return f, df
+    lo = min(max(steps - window, 0), len(episode))
+    g, dg = phi_and_gradient(policy, theta, episode, lo)
+    return f / g, (df * g - f * dg) / g**2
+
+
 def naive_evaluate(
     policy: FiniteStateController,
     data: Sequence[tuple[np.ndarray, float, Episode]],
     theta: np.ndarray,
     estimator: str = "wis",
+    window: int | None = None,
 ) -> tuple[float, np.ndarray]:
-    """Value and gradient of ``theta`` from ``data = [(θ_i, R_i, h_i)]`` by the double loop."""
+    """Value and gradient of ``theta`` from ``data = [(θ_i, R_i, h_i)]`` by the double loop
+    (per-decision estimators with a ``window``: each ratio over the last decisions only)."""
     n = len(data)
     if estimator in ("is", "wis"):
         v_num, kappa = 0.0, 0.0
@@ -94,9 +115,8 @@ def naive_evaluate(
     for t in range(t_max):
         ws, dws, rs = [], [], []
         for _, _, h_i in data:
-            steps = min(t + 1, len(h_i))
-            den = np.mean([phi_and_gradient(policy, th_j, h_i, steps)[0] for th_j, _, _ in data])
-            f, df = phi_and_gradient(policy, theta, h_i, steps)
+            den = np.mean([window_phi(policy, th_j, h_i, t + 1, window)[0] for th_j, _, _ in data])
+            f, df = window_phi(policy, theta, h_i, t + 1, window)
             ws.append(f / den)
             dws.append(df / den)
             rew = h_i.rewards[t] * h_i.discount**t if t < len(h_i) else 0.0
@@ -121,6 +141,7 @@ def naive_dr(
     data: Sequence[tuple[np.ndarray, float, Episode]],
     theta: np.ndarray,
     beta: float = 0.5,
+    window: int | None = None,
 ) -> float:
     r"""``pdwis-dr`` by its definition: explicit prefix weights, the control variate's
     :math:`V_{i,t} = \sum_a \hat Q(o_t, a)\,\Phi(h_{<t}, o_t, a)/\Phi(h_{<t})` by re-scoring
@@ -135,15 +156,15 @@ def naive_dr(
     q = beta * np.divide(total, count, out=np.zeros_like(total), where=count > 0)
 
     def weight(h: Episode, steps: int) -> float:
-        den = np.mean([phi_and_gradient(policy, th, h, steps)[0] for th, _, _ in data])
-        return phi_and_gradient(policy, theta, h, steps)[0] / den
+        den = np.mean([window_phi(policy, th, h, steps, window)[0] for th, _, _ in data])
+        return window_phi(policy, theta, h, steps, window)[0] / den
 
     value = 0.0
     for t in range(max(len(h) for _, _, h in data)):
         before, after, v, x = [], [], [], []
         for _, _, h in data:
-            before.append(weight(h, min(t, len(h))))
-            after.append(weight(h, min(t + 1, len(h))))
+            before.append(weight(h, t))
+            after.append(weight(h, t + 1))
             if t >= len(h):
                 v.append(0.0)
                 x.append(0.0)

@@ -50,10 +50,24 @@ def test_learn_json_has_the_documented_keys_and_nothing_else_on_stdout(tmp_path:
     ):
         assert key in doc
     assert doc["policy"] == "fsc:2" and doc["samples"] == 4 and len(doc["theta"]) == 40
+    assert doc["window"] == 0  # the default: every decision
+
     from scarce.policy_io import load_policy
 
     saved = load_policy(save)
     assert saved.policy.n_memory == 2 and saved.theta.tolist() == doc["theta"]
+
+
+def test_learn_window_option_reaches_the_config() -> None:
+    args = ["learn", "tiger", "--samples", "3", "--horizon", "8", "--json"]
+    result = runner.invoke(app, [*args, "--window", "3"])
+    assert result.exit_code == 0, result.output
+    windowed = json.loads(result.stdout)
+    assert windowed["window"] == 3
+    full = json.loads(runner.invoke(app, args).stdout)
+    assert full["theta"] != windowed["theta"]
+    bad = runner.invoke(app, [*args, "--window", "3", "--estimator", "wis"])
+    assert bad.exit_code != 0 and "needs a per-decision estimator" in " ".join(bad.output.split())
 
 
 def test_learn_reinforce_runs() -> None:

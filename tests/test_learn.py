@@ -213,6 +213,11 @@ def test_model_free_env_reports_no_exact_value(short_env: gym.Env[Any, Any]) -> 
         ({"tol": 0.0}, r"tol must be in \(0, 1\), got 0.0"),
         ({"restarts": -1}, r"restarts must be a non-negative integer, got -1"),
         ({"policy": FiniteStateController(4, 2, 2)}, r"policy sizes \(O=4, A=2\) do not match"),
+        ({"window": -1}, r"window must be a number of decisions >= 0 \(0: all of them\), got -1"),
+        ({"window": 2.5}, r"window must be a number of decisions >= 0 \(0: all of them\), got 2.5"),
+        ({"window": 3, "estimator": "wis"}, r"window=3 weighs each step by its last decisions"),
+        ({"window": 3, "estimator": "auto"}, r"needs a per-decision estimator .* not 'auto'"),
+        ({"window": 3, "algorithm": "reinforce"}, r"window=3 applies to the proxy's estimators"),
     ],
 )
 def test_bad_input(kwargs: dict[str, Any], message: str, short_env: gym.Env[Any, Any]) -> None:
@@ -519,3 +524,17 @@ def test_proxy_gradient_tries_theta_star_and_learns_load_unload() -> None:
     routines = config.routines(policy)
     assert config.algorithm == "proxy-gradient" and config.lr == 0.15
     assert routines.estimator == "pdwis-dr" and isinstance(routines.optimize, scarce.AdamStep)
+
+
+def test_window_reaches_the_proxy_and_changes_the_run(short_env: gym.Env[Any, Any]) -> None:
+    # the config's window is the learner's proxy's; the same seed with another window
+    # gives other steps (the estimate and its gradient differ), with none the full estimator
+    policy = FiniteStateController(5, 2, 2)
+    learner = scarce.Learner(policy, scarce.LearnConfig(window=3), seed=0)
+    assert learner.data.window == 3 and learner.config.window == 3
+    assert scarce.Learner(policy, seed=0).data.window is None  # default: every decision
+    assert scarce.LearnConfig().window == 0
+    assert scarce.LearnConfig(algorithm="proxy").window == 0
+    full = learn(short_env, policy, 6, seed=4)
+    windowed = learn(short_env, policy, 6, seed=4, window=2)
+    assert not np.array_equal(full.theta, windowed.theta)

@@ -668,3 +668,128 @@ def test_floored_pdwis_matches_the_naive_routine_on_both_kinds_of_step(
     )
     g = floored.evaluate(target, lcb=lam).gradient
     np.testing.assert_allclose(g, fd, rtol=1e-5, atol=1e-7 * np.abs(fd).max())
+
+
+# ------------------------------------------------------------------ window
+
+
+@pytest.mark.parametrize("window", [1, 2, 3])
+@pytest.mark.parametrize("estimator", ["pdis", "pdwis", "pdwis-floor"])
+@three_policies(3, 3)
+def test_windowed_estimators_match_their_definition(
+    policy: FiniteStateController, estimator: str, window: int
+) -> None:
+    # each step's reward weighed by the ratio of its last `window` decisions only,
+    # variable lengths included (a trial's weight past its end: its decisions run out)
+    full, data = short_then_long(policy, estimator, "tiger", (2, 4), seed=21)
+    proxy = Proxy(policy, estimator, window=window)
+    proxy.extend(full.behaviour_thetas, full.experience)
+    target = policy.random_params(np.random.default_rng(22))
+    est = proxy.evaluate(target)
+    value, grad = naive_evaluate(policy, data, target, estimator, window=window)
+    np.testing.assert_allclose(est.value, value, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(est.gradient, grad, rtol=1e-8, atol=1e-10 * np.abs(grad).max())
+
+
+@pytest.mark.parametrize("window", [1, 3])
+@three_policies(3, 3)
+def test_windowed_pdwis_dr_matches_its_definition(
+    policy: FiniteStateController, window: int
+) -> None:
+    proxy, data = short_then_long(policy, "pdwis-dr", "tiger", (2, 4), seed=23)
+    windowed = Proxy(policy, "pdwis-dr", window=window)
+    windowed.extend(proxy.behaviour_thetas, proxy.experience)
+    target = policy.random_params(np.random.default_rng(24))
+    value = naive_dr(policy, data, target, window=window)
+    np.testing.assert_allclose(windowed.value(target), value, rtol=1e-9, atol=1e-12)
+    assert abs(value - proxy.value(target)) > 1e-6  # the window changes the estimate
+
+
+@pytest.mark.parametrize("estimator", ["pdwis", "pdwis-dr"])
+def test_window_longer_than_the_trials_is_the_full_estimator(estimator: str) -> None:
+    policy = FiniteStateController(3, 3, 2)
+    thetas, exp = make_data(policy, 4, 3, 6, seed=25, env_name="tiger")
+    full, windowed = Proxy(policy, estimator), Proxy(policy, estimator, window=6)
+    for proxy in (full, windowed):
+        proxy.extend(np.array(thetas), exp)
+    target = policy.random_params(np.random.default_rng(26))
+    a, b = full.evaluate(target), windowed.evaluate(target)
+    np.testing.assert_allclose([b.value, b.se], [a.value, a.se], rtol=1e-10)
+    np.testing.assert_allclose(b.gradient, a.gradient, rtol=1e-9, atol=1e-12)
+
+
+@pytest.mark.parametrize("estimator", ["pdwis", "pdwis-dr"])
+@three_policies(5, 2)
+def test_windowed_gradient_matches_finite_differences(
+    policy: FiniteStateController, estimator: str
+) -> None:
+    thetas, exp = make_data(policy, 10, 4, 30, seed=27)
+    proxy = Proxy(policy, estimator, window=4)
+    proxy.extend(np.array(thetas), exp)
+    theta = policy.random_params(np.random.default_rng(28))
+    grad = proxy.evaluate(theta).gradient
+    h = 1e-5
+    fd = np.array(
+        [
+            (proxy.value(theta + h * e) - proxy.value(theta - h * e)) / (2 * h)
+            for e in np.eye(policy.n_params)
+        ]
+    )
+    np.testing.assert_allclose(grad, fd, rtol=1e-6, atol=1e-8 * np.abs(fd).max())
+
+
+def test_window_denominators_follow_new_trials_and_longer_ones() -> None:
+    # the cached window denominators are recomputed when trials arrive, also when a longer
+    # trial widens the step axis: the proxy grown trial by trial equals one built at once
+    policy = FiniteStateController(3, 3, 2)
+    rng = np.random.default_rng(29)
+    grown = Proxy(policy, "pdwis-dr", window=2)
+    target = policy.random_params(rng)
+    thetas, parts = [], []
+    for horizon in (2, 3, 5):
+        th = policy.random_params(rng)
+        part = rollouts(scarce.make("tiger", horizon=horizon), policy, th, 2, rng)
+        grown.extend(th, part)
+        grown.value(target)  # fills the cache before the next trials
+        thetas += [th, th]
+        parts.append(part)
+    once = Proxy(policy, "pdwis-dr", window=2)
+    once.extend(np.array(thetas), scarce.Experience.concatenate(parts))
+    np.testing.assert_allclose(grown.value(target), once.value(target), rtol=1e-12)
+
+
+@pytest.mark.parametrize(
+    ("estimator", "window", "message"),
+    [
+        ("pdwis", 0, "window must be None or a positive number of decisions, got 0"),
+        ("pdwis", -2, "window must be None or a positive number of decisions, got -2"),
+        ("pdwis", 1.5, "window must be None or a positive number of decisions, got 1.5"),
+        ("pdwis", True, "window must be None or a positive number of decisions, got True"),
+        ("wis", 3, "window weighs each step by its last decisions, so it needs a per-decision"),
+    ],
+)
+def test_window_refuses_what_it_cannot_be(estimator: str, window: object, message: str) -> None:
+    policy = FiniteStateController(3, 3, 2)
+    with pytest.raises(ValueError, match=message):
+        Proxy(policy, estimator, window=window)  # type: ignore[arg-type]
+
+
+def test_windowed_proxy_keeps_its_window_and_refuses_what_it_cannot_do() -> None:
+    policy = FiniteStateController(3, 3, 2)
+    thetas, exp = make_data(policy, 3, 2, 4, seed=30, env_name="tiger")
+    proxy = Proxy(policy, "pdwis", window=2)
+    proxy.extend(np.array(thetas), exp)
+    assert proxy.keep([0, 2]).window == 2
+    theta = policy.random_params(np.random.default_rng(31))
+    with pytest.raises(ValueError, match="lcb is not available with a window"):
+        proxy.evaluate(theta, lcb=1.0)
+    with pytest.raises(ValueError, match="needs a per-decision estimator"):
+        proxy.use("wis")
+    proxy.use("pdwis-dr")  # per-decision: fine
+    assert np.isfinite(proxy.value(theta))
+    with pytest.raises(ValueError, match="positive number of decisions, got 0"):
+        proxy.window = 0
+    proxy.window = None  # every decision again: the full estimator on the same trials
+    full = Proxy(policy, "pdwis-dr")
+    full.extend(np.array(thetas), exp)
+    np.testing.assert_allclose(proxy.value(theta), full.value(theta), rtol=1e-12)

@@ -206,3 +206,18 @@ def test_one_writer_at_a_time(tmp_path: Path) -> None:
         result = runner.invoke(app, ["ask", str(tmp_path / "s")])
     assert result.exit_code == 2 and "in use by another process" in result.output
     assert runner.invoke(app, ["ask", str(tmp_path / "s")]).exit_code == 0
+
+
+def test_a_study_stored_before_window_existed_resumes_with_every_decision(
+    tmp_path: Path, short_env: gym.Env[Any, Any], fsc2: FiniteStateController
+) -> None:
+    # an old study.json has no "window": it resumes with window 0 (what it ran with),
+    # whatever the algorithm's default window is now
+    scarce.learn(short_env, fsc2, 3, seed=2, storage=tmp_path)
+    meta_path = tmp_path / "study.json"
+    meta = json.loads(meta_path.read_text())
+    del meta["config"]["window"]
+    meta_path.write_text(json.dumps(meta))
+    again = scarce.Learner.open(tmp_path)
+    assert again.config.window == 0 and again.data.window is None
+    assert len(again.resumed) == 3

@@ -32,7 +32,7 @@ from scarce.policies.kernels import (
     per_decision_objective,
 )
 from scarce.policies.likelihood import forward, log_likelihood_matrix, logits_gradient, score
-from scarce.trials import TrialStore
+from scarce.trials import TrialStore, window_differences
 
 __all__ = ["Estimate", "Proxy", "ReturnGroups", "combine_groups", "group_returns"]
 
@@ -178,13 +178,26 @@ class Proxy:
         ``"pdwis-floor"`` or ``"pdwis-dr"`` (per-decision: prefix likelihoods
         with per-prefix mixture denominators; ``pdwis-dr`` adds a control
         variate from :meth:`action_values`; see :mod:`scarce.estimators`).
+    window:
+        Per-decision estimators only: weigh each step's reward by the
+        likelihood ratio of the last ``window`` decisions instead of all of
+        them (:math:`w_{i,t} = \Phi_{t-w+1:t}(h_i|\theta) / \frac1N\sum_j
+        \Phi_{t-w+1:t}(h_i|\theta_j)`). ``None`` (default): every decision, the
+        consistent estimator. A window is biased — it ignores how the policy
+        changed what was seen before the window — but its weights do not
+        degenerate along a long trial, which is what limits the gradient of
+        the full weights once the behaviour policies have moved (issue 15;
+        ``benchmarks/gradient_quality.py``).
 
     The trials live in a :class:`~scarce.trials.TrialStore` (``proxy.store``).
     """
 
-    def __init__(self, policy: FiniteStateController, estimator: str = "wis") -> None:
+    def __init__(
+        self, policy: FiniteStateController, estimator: str = "wis", *, window: int | None = None
+    ) -> None:
         self.spec = spec(estimator)
         self.estimator = self.spec.name
+        self._window = _check_window(window, self.spec.per_decision, self.estimator)
         self._store = TrialStore(policy, per_decision=self.spec.per_decision)
         self.policy = policy
         self._pd_work: FloatArray | None = None  # per-decision lower bound's, (2, N, T)
@@ -204,7 +217,17 @@ class Proxy:
                 f"this proxy keeps no prefix denominators, so it cannot use {estimator!r}; "
                 "make it with a per-decision estimator (pdis, pdwis or pdwis-floor)"
             )
+        _check_window(self._window, new.per_decision, new.name)
         self.spec, self.estimator = new, new.name
+
+    @property
+    def window(self) -> int | None:
+        """Decisions each step's likelihood ratio covers (None: all of them)."""
+        return self._window
+
+    @window.setter
+    def window(self, window: int | None) -> None:
+        self._window = _check_window(window, self.spec.per_decision, self.estimator)
 
     # ------------------------------------------------------------- queries
     def __len__(self) -> int:
@@ -297,6 +320,7 @@ class Proxy:
         idx = np.sort(idx)
         fresh = Proxy(self.policy, "pdwis" if self._store.per_decision else self.estimator)
         fresh.use(self.estimator)  # the same kind of store, the same estimator in use
+        fresh.window = self.window
         fresh.extend(thetas[idx], self.experience.subset(idx))
         dropped = np.setdiff1d(np.arange(n), idx)
         returns = self._store.experience.returns
@@ -333,6 +357,8 @@ class Proxy:
             raise ValueError(f"lcb must be >= 0, got {lcb!r}")
         if self.spec.control:
             return self._evaluate_dr(theta, gradient, float(lcb))
+        if self.window is not None:
+            return self._evaluate_window(theta, gradient, float(lcb))
         if self.spec.per_decision:
             return self._evaluate_prefix(theta, gradient, float(lcb))
         policy = self.policy
@@ -409,6 +435,43 @@ class Proxy:
         grad = score(fwd, out.coef) if gradient else np.zeros(0)
         return Estimate(out.value, grad, out.ess, len(self), log_mean)
 
+    def _prefix_log_weights(self, fwd: Any) -> FloatArray:
+        """Per-step log weights ``(N, T)``: every decision's, or the last ``window``'s."""
+        store = self._store
+        prefix = store.scatter(fwd.prefix)  # per distinct history -> per trial
+        if self.window is None:
+            log_den = store.log_denominators_prefix()
+        else:
+            prefix = window_differences(prefix, self.window)
+            log_den = store.log_denominators_window(self.window)
+        with np.errstate(invalid="ignore"):
+            return np.where(np.isfinite(prefix), prefix - log_den, -np.inf)
+
+    def _prefix_coefficients(self, coef: FloatArray) -> FloatArray:
+        """Coefficients on the log weights ``(N, T)`` -> on the prefix log-likelihoods."""
+        w = self.window
+        if w is None or w >= coef.shape[1]:
+            return coef
+        out = coef.copy()
+        out[:, : coef.shape[1] - w] -= coef[:, w:]  # log Φ_{t-w} enters step t's weight as −
+        return out
+
+    def _evaluate_window(self, theta: ArrayLike, gradient: bool, lcb: float) -> Estimate:
+        """Per-decision estimators over the last ``window`` decisions (numpy pieces)."""
+        if lcb:
+            raise ValueError("lcb is not available with a window; pass window=None")
+        store = self._store
+        theta = self.policy.check_theta(theta)
+        fwd = forward(self.policy, theta, store.encoded(), prefix=True, workspace=store.workspace())
+        log_w = self._prefix_log_weights(fwd)
+        out = estimate(self.estimator, log_w, store.discounted_rewards)
+        log_mean = _log_mean_exp(log_w[:, -1]) if log_w.shape[1] else 0.0
+        se = _delta_se(out.coef.sum(axis=1), out.ess, store) if self.spec.weighted else np.nan
+        if not gradient:
+            return Estimate(out.value, np.zeros(0), out.ess, len(self), log_mean, se)
+        grad = score(fwd, store.gather(self._prefix_coefficients(out.coef)))
+        return Estimate(out.value, grad, out.ess, len(self), log_mean, se)
+
     def action_values(self) -> FloatArray:
         r""":math:`\hat Q(o, a)`: the stored trials' mean return after (o, a), ``(O, A)``.
 
@@ -451,9 +514,7 @@ class Proxy:
         fwd = forward(policy, theta, data, prefix=True, workspace=store.workspace())
         assert fwd.prefix is not None
         n, t = store.discounted_rewards.shape
-        prefix = store.scatter(fwd.prefix)  # per distinct history -> per trial
-        with np.errstate(invalid="ignore"):
-            log_w = np.where(np.isfinite(prefix), prefix - store.log_denominators_prefix(), -np.inf)
+        log_w = self._prefix_log_weights(fwd)
         beta = self.spec.control
         q = beta * self.action_values()
         disc = store.discount ** np.arange(t)
@@ -479,7 +540,8 @@ class Proxy:
         pibar = control_adjoint(data.block, data.lengths, pi, q, g, alpha, kappa)
         n_mem, n_obs, k = policy.shape
         xi = (pi * pibar).reshape(n_mem, n_obs, k)
-        grad = score(fwd, store.gather(coef)) + logits_gradient(policy, fwd.log_pi, xi)
+        grad = score(fwd, store.gather(self._prefix_coefficients(coef)))
+        grad += logits_gradient(policy, fwd.log_pi, xi)
         return Estimate(value, grad, out.ess, n, log_mean, se)
 
     def log_weights(self, theta: ArrayLike) -> FloatArray:
@@ -534,6 +596,20 @@ def _delta_se(phi: FloatArray, ess: float, store: TrialStore) -> float:
     """The per-decision kernel's delta-method error from the trials' influences ``phi``
     ``(N,)`` and the effective sample size (:func:`scarce.policies.kernels.delta_variance`)."""
     return float(np.sqrt(delta_variance(float(phi @ phi), ess, store.reward_summary()[1])))
+
+
+def _check_window(window: int | None, per_decision: bool, estimator: str) -> int | None:
+    """``window`` if it is None or a positive int that ``estimator`` can use, else an error."""
+    if window is None:
+        return None
+    if isinstance(window, bool) or not isinstance(window, (int, np.integer)) or window < 1:
+        raise ValueError(f"window must be None or a positive number of decisions, got {window!r}")
+    if not per_decision:
+        raise ValueError(
+            f"window weighs each step by its last decisions, so it needs a per-decision "
+            f"estimator (pdis, pdwis, pdwis-floor or pdwis-dr), not {estimator!r}"
+        )
+    return int(window)
 
 
 def _log_mean_exp(x: FloatArray) -> float:

@@ -30,7 +30,7 @@ from scarce.policies.likelihood import (
     uses_counts,
 )
 
-__all__ = ["TrialStore"]
+__all__ = ["TrialStore", "window_differences"]
 
 
 class TrialStore:
@@ -78,6 +78,7 @@ class TrialStore:
         self._n_fixed = 0
         self._version = 0  # bumped by every change to the trials (keys the caches below)
         self._den_parts: tuple[int, FloatArray, np.ndarray] | None = None
+        self._window_den: tuple[int, int, FloatArray] | None = None
         self._reward_summary: tuple[int, FloatArray, float] | None = None
         self._thetas = _Rows(policy.n_params, np.float64, 0.0)
         self._multiplicity: list[int] = []
@@ -477,6 +478,39 @@ class TrialStore:
             den = np.where(np.isnan(fixed), den, fixed)
         return den
 
+    def log_denominators_window(self, window: int) -> FloatArray:
+        r"""Mixture denominators of the last ``window`` decisions, shape ``(N, T)``.
+
+        :math:`\log\frac1N\sum_j \Phi_{t-w+1:t}(h_i|\theta_j)`, where
+        :math:`\Phi_{s:t} = \Phi_t / \Phi_{s-1}` is the likelihood of the actions
+        at steps s..t given the history before them (all of them while
+        ``t < window``): the denominators of :func:`window_log_weights`. Logged
+        trials use their own behaviour's ratio. Recomputed (one likelihood pass
+        per distinct behaviour policy over every stored history, O(N·U·T)) when
+        the trials change; ``per_decision`` stores only.
+        """
+        if not self._per_decision:
+            raise AttributeError("window denominators are kept only for per-decision estimators")
+        cached = self._window_den
+        if cached is not None and cached[:2] == (self._version, window):
+            return cached[2]
+        thetas = self._thetas.view()
+        n, t = len(self), self._t
+        den = np.full((n, t), -np.inf)
+        if len(thetas):
+            mat = log_likelihood_matrix(self.policy, thetas, self.encoded(), prefix=True)
+            mat = _pad_prefix(mat, t)  # (U, K, T)
+            log_mult = np.log(np.asarray(self._multiplicity, dtype=np.float64))
+            sums = _logsumexp(window_differences(mat, window) + log_mult[None, :, None], axis=1)
+            den = self.scatter(sums) - np.log(max(self._n_mix, 1))
+        if self._n_fixed:
+            fixed = self._fixed_den_prefix.view()
+            with np.errstate(invalid="ignore"):
+                den = np.where(np.isnan(fixed), den, window_differences(fixed, window))
+        den = _readonly(den)
+        self._window_den = (self._version, window, den)
+        return den
+
     def prefix_denominator_parts(self) -> tuple[FloatArray, np.ndarray]:
         r"""The prefix denominators split as :math:`\Phi'_{i,t} = 2^{e_{i,t}} / q_{i,t}`.
 
@@ -523,6 +557,22 @@ def _logsumexp(x: FloatArray, axis: int) -> FloatArray:
     top = np.where(np.isfinite(top), top, 0.0)
     with np.errstate(divide="ignore"):
         return np.squeeze(top, axis=axis) + np.log(np.sum(np.exp(x - top), axis=axis))
+
+
+def window_differences(prefix: FloatArray, window: int) -> FloatArray:
+    r"""``prefix[..., t] - prefix[..., t - window]`` (``prefix[..., t]`` while ``t < window``).
+
+    Turns prefix log-likelihoods :math:`\log\Phi_t` (last axis: the step) into
+    those of the last ``window`` decisions, :math:`\log\Phi_t - \log\Phi_{t-w}`.
+    ``-inf`` minus ``-inf`` is ``-inf`` (a history the policy cannot produce).
+    """
+    out = np.array(prefix, dtype=np.float64)
+    if window < out.shape[-1]:
+        late, early = out[..., window:], prefix[..., : out.shape[-1] - window]
+        with np.errstate(invalid="ignore"):
+            diff = late - early
+        out[..., window:] = np.where(np.isneginf(late), -np.inf, diff)
+    return out
 
 
 def _pad_prefix(x: FloatArray, t: int) -> FloatArray:

@@ -131,6 +131,12 @@ def learn_cmd(
     max_trials: int | None = typer.Option(
         None, "--max-trials", help="Keep at most K trials, forgetting the least relevant."
     ),
+    window: int | None = typer.Option(
+        None,
+        "--window",
+        help="Weigh each step by the likelihood ratio of its last W decisions (per-decision "
+        "estimators; 0: all of them; default: the algorithm's).",
+    ),
     floor: float = typer.Option(0.0, "--floor", help="Probability floor ε (each ≥ ε/K)."),
     horizon: int | None = typer.Option(None, "--horizon", help="Steps per trial."),
     seed: int = typer.Option(0, "--seed", help="Random seed."),
@@ -194,6 +200,7 @@ def learn_cmd(
         exact_every=exact_every,
         gate=gate,
         max_trials=max_trials,
+        window=window,
     )
     n_obs, n_actions = env_sizes(env)
     policy = parse_policy(policy_spec, n_obs, n_actions, floor=floor)
@@ -312,6 +319,7 @@ def learn_cmd(
         "p_star": p_star,
         "explore": explore if algorithm == "proxy" else None,
         "lcb": lcb,
+        "window": config.window,
         "samples": samples,
         "trials_used": result.n_trials,
         "seed": seed,

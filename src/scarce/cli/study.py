@@ -65,6 +65,9 @@ def new_cmd(
     gate: float | None = typer.Option(
         None, "--gate", help="z of the evidence gate (--algorithm proxy; default 1, 0: off)."
     ),
+    window: int | None = typer.Option(
+        None, "--window", help="Decisions per likelihood ratio (0: all; default: the algorithm's)."
+    ),
     seed: int = typer.Option(0, "--seed", help="Random seed."),
 ) -> None:
     """Start a study: the policy class and learning settings, for trials run elsewhere."""
@@ -97,6 +100,7 @@ def new_cmd(
         lr=lr,
         explore=explore,
         gate=gate,
+        window=window,
     )
     meta = {"env": env_name, "discount": discount, "seed": seed}
     log.create(policy, config, np.random.default_rng(seed), meta)

@@ -38,7 +38,13 @@ from scarce.learning.add_data import AddData
 from scarce.learning.config import LearnConfig, LearnOptions, resolve_config
 from scarce.learning.optimize import Optimize
 from scarce.learning.pick_sample import PickSample, Stateful
-from scarce.learning.storage import TrialLog, ask_event, episode_from_dict, tell_event
+from scarce.learning.storage import (
+    TrialLog,
+    ask_event,
+    episode_from_dict,
+    stored_config,
+    tell_event,
+)
 from scarce.policies.fsc import FiniteStateController
 from scarce.policy_io import policy_from_dict
 from scarce.proxy import Estimate, Proxy
@@ -124,6 +130,7 @@ class Learner:
                     f"Proxy(policy, {routines.estimator!r}), or learn with estimator='wis'"
                 )
             proxy.use(routines.estimator)
+            proxy.window = routines.window
         self.pick = pick_sample or routines.pick_sample
         self.add = add_data or routines.add_data
         self.opt = optimize or routines.optimize
@@ -138,7 +145,9 @@ class Learner:
                 log.check_matches(policy, self.config, self.rng)
             else:
                 log.create(policy, self.config, self.rng)
-        self.data = proxy if proxy is not None else Proxy(policy, routines.estimator)
+        if proxy is None:
+            proxy = Proxy(policy, routines.estimator, window=routines.window)
+        self.data = proxy
         self.theta_star = policy.random_params(self.rng)
         self.estimate: Estimate | None = None
         self._started = False
@@ -158,7 +167,7 @@ class Learner:
         rng = np.random.default_rng()
         rng.bit_generator.state = meta["rng"]
         try:
-            config = LearnConfig(**meta["config"])
+            config = stored_config(meta["config"])
         except TypeError as exc:
             raise ValueError(f"the study at {storage} has an unknown setting: {exc}") from None
         return cls(policy_from_dict(meta["policy"]), config, seed=rng, storage=storage)

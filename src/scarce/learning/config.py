@@ -12,7 +12,7 @@ from dataclasses import dataclass, fields
 from typing import Literal, NamedTuple, TypedDict
 
 from scarce._validate import check_positive, check_positive_int, check_probability
-from scarce.estimators import ESTIMATORS, EstimatorName
+from scarce.estimators import ESTIMATORS, EstimatorName, spec
 from scarce.learning.add_data import AddData, KeepRelevant, keep_all, keep_last
 from scarce.learning.evidence import ChallengeExplore, EvidenceGate, NoiseSwitch
 from scarce.learning.optimize import (
@@ -54,11 +54,12 @@ LEARN_ESTIMATORS: tuple[str, ...] = (*ESTIMATORS, "auto")
 
 
 class AlgorithmDefaults(NamedTuple):
-    """What ``estimator``, ``lr`` and ``gate`` left at None mean for one algorithm."""
+    """What ``estimator``, ``lr``, ``gate`` and ``window`` left at None mean for one algorithm."""
 
     estimator: EstimatorName
     lr: float
     gate: float
+    window: int = 0
 
 
 #: ``learn``'s algorithm when none is named: chosen on the race's tuning seeds (issue 15).
@@ -83,6 +84,7 @@ class Routines(NamedTuple):
     add_data: AddData
     optimize: Optimize
     estimator: EstimatorName
+    window: int | None = None  # the proxy's (None: every decision)
 
 
 @dataclass(frozen=True)
@@ -123,7 +125,10 @@ class LearnConfig:
     is adopted); ``p_challenge``: probability of trying the gate's challenger
     (:class:`~scarce.learning.ChallengeExplore`); ``max_trials``: keep at most
     this many trials (:class:`~scarce.learning.KeepRelevant`; None: all, the
-    paper's).
+    paper's); ``window``: the proxy's per-decision ratios cover each step's
+    last ``window`` decisions (:class:`scarce.Proxy`; 0: all of them, the
+    consistent estimator; None: the algorithm's own; ``proxy`` and
+    ``proxy-gradient`` with a per-decision estimator only).
     """
 
     p_star: float | None = None
@@ -143,6 +148,7 @@ class LearnConfig:
     gate: float | None = None
     p_challenge: float = 0.5
     max_trials: int | None = None
+    window: int | None = None
 
     def __post_init__(self) -> None:
         if self.algorithm not in ALGORITHMS:
@@ -159,7 +165,7 @@ class LearnConfig:
                         "pass algorithm='proxy'"
                     )
         # None: the algorithm's own (frozen, so set through object.__setattr__)
-        for name in ("estimator", "lr", "gate"):
+        for name in ("estimator", "lr", "gate", "window"):
             if getattr(self, name) is None:
                 object.__setattr__(self, name, getattr(own, name))
         if self.p_star is not None:
@@ -179,6 +185,7 @@ class LearnConfig:
             raise ValueError(
                 f"explore_bonus must be >= 0 or None (random order), got {self.explore_bonus!r}"
             )
+        self._check_window()
         if not self.evidence_z >= 0:
             raise ValueError(f"gate must be >= 0 (a number of standard errors), got {self.gate!r}")
         # the proxy's routines check the rest (restarts, max_iter, tol, lcb, explore, scale);
@@ -189,6 +196,24 @@ class LearnConfig:
                 self.explore, p_star=self.p_star, scale=self.explore_scale, bonus=self.explore_bonus
             )
         self.routines(None)
+
+    def _check_window(self) -> None:
+        w = self.window
+        if isinstance(w, bool) or not isinstance(w, int) or w < 0:
+            raise ValueError(
+                f"window must be a number of decisions >= 0 (0: all of them), got {w!r}"
+            )
+        if w and self.algorithm not in ("proxy", "proxy-gradient"):
+            raise ValueError(
+                f"window={w} applies to the proxy's estimators; {self.algorithm} estimates "
+                "from the last trial with is: leave it unset"
+            )
+        if w and (self.estimator == "auto" or not spec(str(self.estimator)).per_decision):
+            raise ValueError(
+                f"window={w} weighs each step by its last decisions, so it needs a "
+                f"per-decision estimator (pdis, pdwis, pdwis-floor or pdwis-dr), not "
+                f"{self.estimator!r}; pass window=0 or another estimator"
+            )
 
     @property
     def effective_estimator(self) -> EstimatorName:
@@ -238,7 +263,7 @@ class LearnConfig:
                     optimizer = gate
             if self.estimator == "auto":
                 optimizer = NoiseSwitch(optimizer)
-            return Routines(pick, add, optimizer, estimator)
+            return Routines(pick, add, optimizer, estimator, self.window or None)
         step = GradientStep(self.step_size, self.baseline)
         if self.algorithm == "reinforce":
             return Routines(UniformExplore(1.0), keep_last, step, "is")
@@ -275,6 +300,7 @@ class LearnOptions(TypedDict, total=False):
     gate: float | None
     p_challenge: float
     max_trials: int | None
+    window: int | None
 
 
 #: The names :class:`LearnOptions` must list (a test keeps the two in step).

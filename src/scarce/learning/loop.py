@@ -275,7 +275,8 @@ def iter_learn(
         (``p_star``, ``estimator``, ``algorithm``, ``restarts``, ``max_iter``,
         ``tol``, ``lr``, ``baseline``, ``explore``, ``explore_scale``,
         ``explore_bonus``, ``lcb``,
-        ``horizon``, ``exact_every``, ``gate``, ``p_challenge``, ``max_trials``;
+        ``horizon``, ``exact_every``, ``gate``, ``p_challenge``, ``max_trials``,
+        ``window``;
         see :class:`~scarce.learning.LearnConfig`).
         An unknown keyword is a ``TypeError``.
     seed:

@@ -48,7 +48,14 @@ from scarce.learning.config import LearnConfig
 from scarce.policies.fsc import FiniteStateController
 from scarce.policy_io import policy_from_dict
 
-__all__ = ["FORMAT", "TrialLog", "TruncatedLogWarning", "episode_from_dict", "read_events"]
+__all__ = [
+    "FORMAT",
+    "TrialLog",
+    "TruncatedLogWarning",
+    "episode_from_dict",
+    "read_events",
+    "stored_config",
+]
 
 FORMAT = "scarce-study/1"
 META, LOG = "study.json", "trials.jsonl"
@@ -110,6 +117,12 @@ def episode_from_dict(event: dict[str, Any]) -> Episode:
         float(event["ret"]),
         float(event.get("discount", 1.0)),
     )
+
+
+def stored_config(config: dict[str, Any]) -> LearnConfig:
+    """The :class:`LearnConfig` a study stored; options it predates take the values they had
+    then (``window``: 0, every decision), so an old study resumes as it was made."""
+    return LearnConfig(**{"window": 0, **config})
 
 
 def _state(rng: np.random.Generator) -> dict[str, Any]:
@@ -197,7 +210,7 @@ class TrialLog:
         wrong = []
         if policy_from_dict(meta["policy"]) != policy:
             wrong.append(f"policy {meta['policy']} (now {policy.to_dict()})")
-        stored = LearnConfig(**meta["config"])
+        stored = stored_config(meta["config"])
         if stored != config:
             diff = {
                 k: (v, getattr(config, k))
