@@ -7,7 +7,9 @@ mixture and schedule exploration; the LCB optimiser). The exact value of θ*
 is recorded after every trial and scored 0 (uniform controller) .. 1
 (:func:`scarce.exact_optimum`). Prints a Markdown table and writes
 ``OUT/race.md``, ``OUT/race.png``, ``OUT/results.csv`` and ``OUT/race.json``.
-Resumable: rerunning the same command skips finished runs.
+Resumable: rerunning the same command skips finished runs; ``--from-json``
+redoes the tables and figure of a finished race from ``OUT/race.json`` alone
+(recurrent-PPO curves come from ``OUT/ppo/``, trained only where missing).
 
     python benchmarks/race.py [--seeds 20] [--trials 100] [--pomdp-trials 300]
                               [--base-seed 0] [--jobs 2] [--out DIR]
@@ -27,12 +29,15 @@ import time
 from pathlib import Path
 from typing import TypeVar
 
+import numpy as np
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
 from scarce.experiments import plots
 from scarce.experiments.race import (
     CONFIGS,
     Problem,
+    RaceLine,
+    Scale,
     analyse,
     default_problems,
     format_table,
@@ -119,7 +124,15 @@ def main(argv: list[str] | None = None) -> str:
     parser.add_argument(
         "--ppo-every", type=int, default=50, help="episodes between PPO checkpoints"
     )
+    parser.add_argument(
+        "--from-json",
+        action="store_true",
+        help="no runs: redo the tables, the PPO comparison (training only uncached curves) "
+        "and the figure from OUT/race.json",
+    )
     args = parser.parse_args(argv)
+    if args.from_json:
+        return rerender(args)
     all_problems = {p.label: p for p in default_problems()}
     problems = _select(parser, "problems", args.problems, all_problems)
     configs = _select(parser, "configurations", args.configs, {c.name: c for c in CONFIGS})
@@ -173,6 +186,35 @@ def main(argv: list[str] | None = None) -> str:
         "ppo": ppo,
         "lines": [{**ln._asdict(), "mean_curve": ln.mean_curve.round(4).tolist()} for ln in lines],
     }
+    (args.out / "race.json").write_text(json.dumps(doc, indent=1) + "\n")
+    if not args.no_plot:
+        plots.plot_race(args.out / "race.png", lines)
+    return table
+
+
+def rerender(args: argparse.Namespace) -> str:
+    """``--from-json``: the tables, PPO comparison and figure of a finished race, again."""
+    doc = json.loads((args.out / "race.json").read_text())
+    if doc["base_seed"] != args.base_seed:
+        raise SystemExit(
+            f"{args.out}/race.json is of --base-seed {doc['base_seed']}, not {args.base_seed}: "
+            "the PPO seeds follow the base seed"
+        )
+    scale = {k: Scale(**v) for k, v in doc["scales"].items()}
+    lines = [
+        RaceLine(**{**ln, "mean_curve": np.asarray(ln["mean_curve"], dtype=float)})
+        for ln in doc["lines"]
+    ]
+    table = format_table(lines, scale)
+    labels = list(dict.fromkeys(ln.problem for ln in lines))
+    known = {p.label: p for p in default_problems()}
+    ppo = run_ppo(tuple(known[name] for name in labels), args) if args.ppo_seeds else {}
+    if ppo:
+        table += "\n\n" + ppo_comparison(lines, scale, ppo)
+    print(table)
+    (args.out / "race.md").write_text(table + "\n")
+    doc["ppo"] = ppo
+    doc.pop("ppo_rerun", None)
     (args.out / "race.json").write_text(json.dumps(doc, indent=1) + "\n")
     if not args.no_plot:
         plots.plot_race(args.out / "race.png", lines)

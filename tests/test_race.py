@@ -87,6 +87,14 @@ def test_benchmark_script_runs_a_tiny_race(tmp_path: Path) -> None:
     assert (out / "race.png").stat().st_size > 10_000
     # rerunning resumes: nothing left to run, the same table
     assert module.main(argv) == table
+    # --from-json redoes the table and figure from race.json alone (no runs folder needed)
+    (out / "race.png").unlink()
+    for path in out.rglob("*.csv"):
+        path.unlink()
+    assert module.main([*argv, "--from-json"]) == table
+    assert (out / "race.png").stat().st_size > 10_000
+    with pytest.raises(SystemExit, match="is of --base-seed 0, not 1"):
+        module.main([*argv, "--from-json", "--base-seed", "1"])
 
 
 def test_ppo_comparison_finds_the_episodes_the_baseline_needs() -> None:
