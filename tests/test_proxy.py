@@ -93,13 +93,19 @@ def test_gradient_matches_finite_differences(policy: FiniteStateController, esti
     thetas, exp = make_data(policy, 10, 4, 30, seed=3)
     proxy = Proxy(policy, estimator)
     proxy.extend(np.array(thetas), exp)
-    theta = policy.random_params(np.random.default_rng(4))
+    assert_gradient_matches_finite_differences(
+        proxy, policy.random_params(np.random.default_rng(4))
+    )
+
+
+def assert_gradient_matches_finite_differences(proxy: Proxy, theta: np.ndarray) -> None:
+    """The proxy's gradient at ``theta`` against central differences of its value."""
     grad = proxy.evaluate(theta).gradient
     h = 1e-5
     fd = np.array(
         [
             (proxy.value(theta + h * e) - proxy.value(theta - h * e)) / (2 * h)
-            for e in np.eye(policy.n_params)
+            for e in np.eye(proxy.policy.n_params)
         ]
     )
     np.testing.assert_allclose(grad, fd, rtol=1e-6, atol=1e-8 * np.abs(fd).max())
@@ -726,16 +732,9 @@ def test_windowed_gradient_matches_finite_differences(
     thetas, exp = make_data(policy, 10, 4, 30, seed=27)
     proxy = Proxy(policy, estimator, window=4)
     proxy.extend(np.array(thetas), exp)
-    theta = policy.random_params(np.random.default_rng(28))
-    grad = proxy.evaluate(theta).gradient
-    h = 1e-5
-    fd = np.array(
-        [
-            (proxy.value(theta + h * e) - proxy.value(theta - h * e)) / (2 * h)
-            for e in np.eye(policy.n_params)
-        ]
+    assert_gradient_matches_finite_differences(
+        proxy, policy.random_params(np.random.default_rng(28))
     )
-    np.testing.assert_allclose(grad, fd, rtol=1e-6, atol=1e-8 * np.abs(fd).max())
 
 
 def test_window_denominators_follow_new_trials_and_longer_ones() -> None:
