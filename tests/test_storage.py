@@ -221,3 +221,18 @@ def test_a_study_stored_before_window_existed_resumes_with_every_decision(
     again = scarce.Learner.open(tmp_path)
     assert again.config.window == 0 and again.data.window is None
     assert len(again.resumed) == 3
+
+
+def test_new_study_with_a_window_keeps_it(tmp_path: Path) -> None:
+    from typer.testing import CliRunner
+
+    from scarce.cli import app
+
+    runner = CliRunner()
+    study = tmp_path / "s"
+    result = runner.invoke(app, ["new", str(study), "--env", "tiger", "--window", "4"])
+    assert result.exit_code == 0, result.output
+    learner = scarce.Learner.open(study)
+    assert learner.config.window == 4 and learner.data.window == 4
+    bad = runner.invoke(app, ["new", str(tmp_path / "t"), "--env", "tiger", "--window", "-1"])
+    assert bad.exit_code != 0 and "window must be a number of decisions" in bad.output
