@@ -215,7 +215,11 @@ def test_model_free_env_reports_no_exact_value(short_env: gym.Env[Any, Any]) -> 
         ({"policy": FiniteStateController(4, 2, 2)}, r"policy sizes \(O=4, A=2\) do not match"),
         ({"window": -1}, r"window must be a number of decisions >= 0 \(0: all of them\), got -1"),
         ({"window": 2.5}, r"window must be a number of decisions >= 0 \(0: all of them\), got 2.5"),
-        ({"window": 3, "estimator": "wis"}, r"window=3 weighs each step by its last decisions"),
+        (
+            {"window": 3, "estimator": "wis"},
+            r"window weighs each step by its last decisions, so it needs a per-decision "
+            r"estimator \(pdis, pdwis, pdwis-floor or pdwis-dr\), not 'wis'",
+        ),
         ({"window": 3, "estimator": "auto"}, r"needs a per-decision estimator .* not 'auto'"),
         ({"window": 3, "algorithm": "reinforce"}, r"window=3 applies to the proxy's estimators"),
     ],

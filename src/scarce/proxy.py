@@ -197,7 +197,7 @@ class Proxy:
     ) -> None:
         self.spec = spec(estimator)
         self.estimator = self.spec.name
-        self._window = _check_window(window, self.spec.per_decision, self.estimator)
+        self._window = check_window(window, self.spec.per_decision, self.estimator)
         self._store = TrialStore(policy, per_decision=self.spec.per_decision)
         self.policy = policy
         self._pd_work: FloatArray | None = None  # per-decision lower bound's, (2, N, T)
@@ -217,7 +217,7 @@ class Proxy:
                 f"this proxy keeps no prefix denominators, so it cannot use {estimator!r}; "
                 "make it with a per-decision estimator (pdis, pdwis or pdwis-floor)"
             )
-        _check_window(self._window, new.per_decision, new.name)
+        check_window(self._window, new.per_decision, new.name)
         self.spec, self.estimator = new, new.name
 
     @property
@@ -227,7 +227,7 @@ class Proxy:
 
     @window.setter
     def window(self, window: int | None) -> None:
-        self._window = _check_window(window, self.spec.per_decision, self.estimator)
+        self._window = check_window(window, self.spec.per_decision, self.estimator)
 
     # ------------------------------------------------------------- queries
     def __len__(self) -> int:
@@ -598,7 +598,7 @@ def _delta_se(phi: FloatArray, ess: float, store: TrialStore) -> float:
     return float(np.sqrt(delta_variance(float(phi @ phi), ess, store.reward_summary()[1])))
 
 
-def _check_window(window: int | None, per_decision: bool, estimator: str) -> int | None:
+def check_window(window: int | None, per_decision: bool, estimator: str) -> int | None:
     """``window`` if it is None or a positive int that ``estimator`` can use, else an error."""
     if window is None:
         return None

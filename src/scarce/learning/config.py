@@ -31,6 +31,7 @@ from scarce.learning.pick_sample import (
     explorer,
 )
 from scarce.policies.fsc import FiniteStateController
+from scarce.proxy import check_window
 
 __all__ = [
     "ALGORITHMS",
@@ -208,12 +209,13 @@ class LearnConfig:
                 f"window={w} applies to the proxy's estimators; {self.algorithm} estimates "
                 "from the last trial with is: leave it unset"
             )
-        if w and (self.estimator == "auto" or not spec(str(self.estimator)).per_decision):
+        if w and self.estimator == "auto":  # it may switch to wis, which takes no window
             raise ValueError(
-                f"window={w} weighs each step by its last decisions, so it needs a "
-                f"per-decision estimator (pdis, pdwis, pdwis-floor or pdwis-dr), not "
-                f"{self.estimator!r}; pass window=0 or another estimator"
+                "window needs a per-decision estimator (pdis, pdwis, pdwis-floor or "
+                "pdwis-dr), not 'auto'; pass window=0 or another estimator"
             )
+        if w:  # the proxy's own check
+            check_window(w, spec(str(self.estimator)).per_decision, str(self.estimator))
 
     @property
     def effective_estimator(self) -> EstimatorName:
