@@ -8,7 +8,7 @@ is shared with the library's likelihood code.
 from __future__ import annotations
 
 import itertools
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
@@ -142,10 +142,13 @@ def naive_dr(
     theta: np.ndarray,
     beta: float = 0.5,
     window: int | None = None,
+    q_of: Callable[[int, int], np.ndarray] | None = None,
 ) -> float:
     r"""``pdwis-dr`` by its definition: explicit prefix weights, the control variate's
-    :math:`V_{i,t} = \sum_a \hat Q(o_t, a)\,\Phi(h_{<t}, o_t, a)/\Phi(h_{<t})` by re-scoring
-    each history with every action at step t, and :math:`\hat Q` by averaging returns-to-go."""
+    :math:`V_{i,t} = \sum_a \hat Q_{i,t}(a)\,\Phi(h_{<t}, o_t, a)/\Phi(h_{<t})` by
+    re-scoring each history with every action at step t, and :math:`\hat Q` by averaging
+    returns-to-go per (o, a) times ``beta`` — or ``q_of(i, t)``, trial i's β·Q̂ at step t
+    ``(A,)``, if given."""
     n_obs, n_act = policy.n_obs, policy.n_actions
     total, count = np.zeros((n_obs, n_act)), np.zeros((n_obs, n_act))
     for _, _, h in data:
@@ -153,7 +156,11 @@ def naive_dr(
             togo = sum(h.rewards[k] * h.discount ** (k - t) for k in range(t, len(h)))
             total[h.observations[t], h.actions[t]] += togo
             count[h.observations[t], h.actions[t]] += 1
-    q = beta * np.divide(total, count, out=np.zeros_like(total), where=count > 0)
+    table = beta * np.divide(total, count, out=np.zeros_like(total), where=count > 0)
+    if q_of is None:
+
+        def q_of(i: int, t: int) -> np.ndarray:
+            return table[data[i][2].observations[t]]
 
     def weight(h: Episode, steps: int) -> float:
         den = np.mean([window_phi(policy, th, h, steps, window)[0] for th, _, _ in data])
@@ -162,7 +169,7 @@ def naive_dr(
     value = 0.0
     for t in range(max(len(h) for _, _, h in data)):
         before, after, v, x = [], [], [], []
-        for _, _, h in data:
+        for i, (_, _, h) in enumerate(data):
             before.append(weight(h, t))
             after.append(weight(h, t + 1))
             if t >= len(h):
@@ -170,16 +177,17 @@ def naive_dr(
                 x.append(0.0)
                 continue
             gamma_t = h.discount**t
-            o, a = int(h.observations[t]), int(h.actions[t])
+            a = int(h.actions[t])
+            q = q_of(i, t)
             past = phi_and_gradient(policy, theta, h, t)[0]
             alt = 0.0
             for b in range(n_act):
                 acts = np.array(h.actions).copy()
                 acts[t] = b
                 other = Episode(h.observations, acts, h.rewards, h.memories, h.ret, h.discount)
-                alt += q[o, b] * phi_and_gradient(policy, theta, other, t + 1)[0] / past
+                alt += q[b] * phi_and_gradient(policy, theta, other, t + 1)[0] / past
             v.append(gamma_t * alt)
-            x.append(gamma_t * (h.rewards[t] - q[o, a]))
+            x.append(gamma_t * (h.rewards[t] - q[a]))
         wb, wa = np.array(before), np.array(after)
         value += float(wb @ np.array(v)) / wb.sum() + float(wa @ np.array(x)) / wa.sum()
     return value

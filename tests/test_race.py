@@ -1,7 +1,6 @@
 from __future__ import annotations
 
 import importlib.util
-import itertools
 import json
 from pathlib import Path
 
@@ -265,22 +264,10 @@ def test_fresh_trials_of_theta_star_give_a_truer_gradient_than_few_stored_ones()
     assert 1.0 <= out.ess[-1] <= out.ess[0] <= 10.0, out
 
 
-def test_model_pilot_em_never_lowers_the_likelihood_and_fits_a_valid_model() -> None:
-    # Baum-Welch with inputs: each EM step raises the trials' log-likelihood (up to the
-    # pseudo-counts and the variance floor, which can only cost a little), and the fit is
-    # a proper POMDP whose exact gradient the pilot climbs
+def test_model_pilot_climbs_the_fitted_models_gradient() -> None:
+    # the pilot's loop (its EM is scarce.fit_model, tested in test_fitting): a curve of exact
+    # values of the true model, one per trial, that moves
     pilot = _script("model_pilot")
-    env = scarce.make("tiger", horizon=12)
-    policy = scarce.FiniteStateController(3, 3, 2)
-    rng = np.random.default_rng(5)
-    episodes = [scarce.sample(env, policy, policy.random_params(rng), rng) for _ in range(20)]
-    exp = scarce.Experience.from_episodes(episodes)
-    fit = pilot.ModelFit(4, 3, 3, rng, 100.0)
-    lls = [fit.em(exp, 1) for _ in range(15)]
-    assert all(b >= a - 1e-6 * abs(a) for a, b in itertools.pairwise(lls)), lls
-    assert lls[-1] > lls[0] + 1.0
-    model = fit.model(exp.discount, 12)
-    value, grad = scarce.planning.exact_value_and_gradient(
-        model, policy, policy.uniform_params(), 12
-    )
-    assert np.isfinite(value) and grad.shape == (policy.n_params,)
+    curve = pilot.run("tiger", 0, 4, 3)
+    assert curve.shape == (4,) and np.all(np.isfinite(curve))
+    assert len(np.unique(curve)) == 4

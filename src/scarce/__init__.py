@@ -18,6 +18,7 @@ from scarce.envs import (
 from scarce.estimators import effective_sample_size
 from scarce.exact import exact_value, value_curve
 from scarce.experience import Episode, Experience
+from scarce.fitting import FittedModel, ModelControl, fit_model
 from scarce.learning import (
     ALGORITHMS,
     DEFAULT_EXPLORE,
@@ -78,6 +79,7 @@ __all__ = [
     "EvidenceGate",
     "Experience",
     "FiniteStateController",
+    "FittedModel",
     "FullOptimizer",
     "GradientStep",
     "GridSearch",
@@ -89,6 +91,7 @@ __all__ = [
     "LoggedExperience",
     "MixedExplore",
     "MixtureExplore",
+    "ModelControl",
     "MonteCarloEstimate",
     "NoiseSwitch",
     "OffPolicyEstimate",
@@ -112,6 +115,7 @@ __all__ = [
     "exact_value",
     "exact_value_and_gradient",
     "explorer",
+    "fit_model",
     "from_table",
     "get_model",
     "iter_learn",

@@ -32,10 +32,10 @@ def kernels_cached(n_memory: int = 2, estimator: str = "wis") -> bool:
     kind = spec("wis" if estimator == "auto" else estimator)
     kernels = [_rollout_kernel, _curve_kernel]
     if kind.control:  # pdwis-dr: the forward and adjoint passes and the control variate's
-        from scarce.policies.control import control_adjoint, control_values
+        from scarce.policies.control import _adjoint, _values
         from scarce.policies.kernels import marginal_adjoint, marginal_forward
 
-        kernels += [marginal_forward, marginal_adjoint, control_values, control_adjoint]
+        kernels += [marginal_forward, marginal_adjoint, _values, _adjoint]
     else:
         proxy = _pd_objective(n_memory) if kind.per_decision else _marginal_objective(n_memory)
         kernels.append(proxy)

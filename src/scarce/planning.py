@@ -31,7 +31,7 @@ from scarce._types import FloatArray
 from scarce._validate import check_non_negative_int, check_positive, check_positive_int
 from scarce.envs.model import TabularPOMDP
 from scarce.envs.registry import check_policy_fits
-from scarce.exact import Chain, _initial, exact_value
+from scarce.exact import Chain, _check_table, _initial, exact_value
 from scarce.policies.fsc import FiniteStateController
 from scarce.policies.likelihood import logits_gradient
 
@@ -40,6 +40,7 @@ __all__ = [
     "deterministic_table",
     "exact_optimum",
     "exact_value_and_gradient",
+    "history_action_values",
     "local_search",
 ]
 
@@ -128,6 +129,71 @@ def exact_value_and_gradient(
 #: Logit scale of the near-uniform random starts (paint's optimum is found from 16 % of
 #: them against 3 % of full-scale random starts; 4x3's needs full-scale or local-search ones).
 NEAR_UNIFORM = 0.3
+
+
+def history_action_values(
+    model: TabularPOMDP,
+    probabilities: ArrayLike,
+    observations: ArrayLike,
+    actions: ArrayLike,
+    lengths: ArrayLike,
+    horizon: int | None = None,
+) -> FloatArray:
+    r"""The controller's action values after each step's history, in ``model``: ``(N, T, A)``.
+
+    .. math:: Q_{i,s}(a) = \mathbb E_\pi\Big[\sum_{k \ge s} \gamma^{k-s} r_k \Bigm|
+              o_{i,0:s}, a_{i,0:s-1}, a_s = a\Big],
+
+    the expectation over the model's state and the controller's memory (both
+    filtered from the history, the memory under π's own choices) and over
+    what follows under π, for the ``horizon - s`` steps left (``horizon``:
+    ``model.horizon``, else the longest length). ``probabilities`` is
+    :math:`\pi(a, m' \mid m, o)` ``(M, O, A, M)``; ``observations`` and
+    ``actions`` ``(N, T)`` as in :class:`~scarce.experience.Experience`,
+    ``lengths`` ``(N,)``; 0 past each length. This is ``pdwis-dr``'s control
+    variate when the model is fitted to the trials (:mod:`scarce.fitting`).
+    """
+    pi = _check_table(model, probabilities)
+    obs = np.asarray(observations, dtype=np.int64)
+    act = np.asarray(actions, dtype=np.int64)
+    n_len = np.asarray(lengths, dtype=np.int64)
+    if obs.ndim != 2 or act.shape != obs.shape or n_len.shape != (obs.shape[0],):
+        raise ValueError(
+            f"observations and actions must share a shape (N, T) and lengths be (N,); got "
+            f"{obs.shape}, {act.shape}, {n_len.shape}"
+        )
+    n, t_max = obs.shape
+    n_m, n_a = pi.shape[0], pi.shape[2]
+    steps = max(int(horizon or model.horizon or t_max), t_max)
+    chain = Chain(model, pi)
+    g_t = np.empty((t_max, model.n_states, n_a, n_m))  # G_s(x, a, m'), s < T
+    v = np.zeros(chain.shape)
+    for t in range(steps - 1, -1, -1):
+        g = chain.q_values(v)
+        if t < t_max:
+            g_t[t] = g
+        v = chain.average(g)
+    trans, emit = model.dense_transitions(), model.observations
+    live = np.arange(t_max)[None, :] < n_len[:, None]
+    o, a = np.where(live, obs, 0), np.where(live, act, 0)
+    rows = np.arange(n)
+    belief = model.initial_observations[:, o[:, 0]].T * model.start  # (N, S), memory 0
+    belief = (belief[:, :, None] * (np.arange(n_m) == 0)) / np.maximum(belief.sum(axis=1), 1e-300)[
+        :, None, None
+    ]
+    q = np.zeros((n, t_max, n_a))
+    for s in range(t_max):
+        pio = pi[:, o[:, s]].transpose(1, 0, 2, 3)  # (N, M, A, M')
+        num = np.einsum("nxm,nmak,xak->na", belief, pio, g_t[s])
+        den = np.einsum("nxm,nmak->na", belief, pio)
+        q[:, s] = np.where(live[:, s, None], num / np.maximum(den, 1e-300), 0.0)
+        if s + 1 < t_max:  # filter: act a_s, see o_{s+1}
+            nxt = np.einsum("nxm,nmk,nxy->nyk", belief, pio[rows, :, a[:, s]], trans[a[:, s]])
+            nxt *= emit[a[:, s], :, o[:, s + 1]][:, :, None]
+            z = nxt.sum(axis=(1, 2))[:, None, None]
+            keep = live[:, s + 1, None, None] & (z > 0)
+            belief = np.where(keep, nxt / np.where(z > 0, z, 1.0), belief)
+    return q
 
 
 def deterministic_table(policy: FiniteStateController, choice: ArrayLike) -> FloatArray:

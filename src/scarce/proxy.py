@@ -23,7 +23,9 @@ from scarce.estimators import (
     weighted_per_decision_importance_sampling,
 )
 from scarce.experience import Episode, Experience
-from scarce.policies.control import control_adjoint, control_values
+from scarce.fitting import FittedModel, ModelControl, fit_model
+from scarce.planning import history_action_values
+from scarce.policies.control import control_adjoint, control_values, table_rows
 from scarce.policies.fsc import FiniteStateController
 from scarce.policies.kernels import (
     counts_objective,
@@ -188,16 +190,33 @@ class Proxy:
         degenerate along a long trial, which is what limits the gradient of
         the full weights once the behaviour policies have moved (issue 15;
         ``benchmarks/gradient_quality.py``).
+    control:
+        ``pdwis-dr`` only: where its control variate's action values come
+        from. ``"table"`` (default): :meth:`action_values`, the stored
+        returns-to-go averaged per (observation, action), weight ½. A
+        :class:`~scarce.fitting.ModelControl`: a POMDP fitted to the stored
+        trials by EM (refitted, warm-started, when trials are added) and the
+        action values after each history in it under the newest trial's
+        behaviour policy (:meth:`model_action_values`). Either way the
+        estimator stays consistent; a better model only lowers its variance.
 
     The trials live in a :class:`~scarce.trials.TrialStore` (``proxy.store``).
     """
 
     def __init__(
-        self, policy: FiniteStateController, estimator: str = "wis", *, window: int | None = None
+        self,
+        policy: FiniteStateController,
+        estimator: str = "wis",
+        *,
+        window: int | None = None,
+        control: str | ModelControl = "table",
     ) -> None:
         self.spec = spec(estimator)
         self.estimator = self.spec.name
         self._window = check_window(window, self.spec.per_decision, self.estimator)
+        self.control = check_control(control, self.estimator)
+        self._fit: FittedModel | None = None  # the model control's last fit
+        self._q_model: tuple[int, FloatArray] | None = None  # (trials, rows (H, T, A))
         self._store = TrialStore(policy, per_decision=self.spec.per_decision)
         self.policy = policy
         self._pd_work: FloatArray | None = None  # per-decision lower bound's, (2, N, T)
@@ -218,6 +237,7 @@ class Proxy:
                 "make it with a per-decision estimator (pdis, pdwis or pdwis-floor)"
             )
         check_window(self._window, new.per_decision, new.name)
+        check_control(self.control, new.name)
         self.spec, self.estimator = new, new.name
 
     @property
@@ -321,6 +341,7 @@ class Proxy:
         fresh = Proxy(self.policy, "pdwis" if self._store.per_decision else self.estimator)
         fresh.use(self.estimator)  # the same kind of store, the same estimator in use
         fresh.window = self.window
+        fresh.control = self.control
         fresh.extend(thetas[idx], self.experience.subset(idx))
         dropped = np.setdiff1d(np.arange(n), idx)
         returns = self._store.experience.returns
@@ -499,6 +520,58 @@ class Proxy:
             self._q_table = (n, q.reshape(policy.n_obs, policy.n_actions))
         return self._q_table[1]
 
+    def model_action_values(self) -> FloatArray:
+        r""":math:`\hat Q_{i,s}(a)` of the model control, per distinct history ``(H, T, A)``.
+
+        A POMDP of ``control.states`` hidden states fitted to the stored trials
+        (:func:`scarce.fitting.fit_model`; refitted from the last fit when
+        trials were added) and the newest trial's behaviour policy's action
+        values after each history in it
+        (:func:`scarce.planning.history_action_values`; the uniform policy
+        if that trial came from logs). Rows follow ``proxy.store.encoded()``.
+        """
+        control = self.control
+        if not isinstance(control, ModelControl):
+            raise ValueError("model_action_values needs control=ModelControl(...)")
+        n = len(self)
+        if n == 0:
+            raise ValueError(
+                "the proxy holds no trials yet; add some with proxy.add(theta, episode)"
+            )
+        if self._q_model is None or self._q_model[0] != n:
+            policy, store = self.policy, self._store
+            first = self._fit is None
+            self._fit = fit_model(
+                store.experience,
+                policy.n_obs,
+                policy.n_actions,
+                n_states=control.states,
+                iterations=control.first_iterations if first else control.iterations,
+                rng=np.random.default_rng(control.seed),
+                start=self._fit,
+            )
+            theta = store.behaviour_thetas[-1]
+            if not np.all(np.isfinite(theta)):
+                theta = np.zeros(policy.n_params)
+            data = store.encoded()
+            block = data.block
+            live = block >= 0
+            q = history_action_values(
+                self._fit.model,
+                policy.probabilities(theta),
+                np.where(live, block // policy.n_actions, 0),
+                np.where(live, block % policy.n_actions, 0),
+                data.lengths,
+            )
+            self._q_model = (n, q)
+        return self._q_model[1]
+
+    def _control_rows(self, block: IntArray) -> FloatArray:
+        """β·Q̂ per distinct history and step, ``(H, T, A)``, from the chosen control."""
+        if isinstance(self.control, ModelControl):
+            return self.control.weight * self.model_action_values()
+        return self.spec.control * table_rows(block, self.action_values())
+
     def _evaluate_dr(self, theta: ArrayLike, gradient: bool, lcb: float) -> Estimate:
         r"""``pdwis-dr``: PDWIS of :math:`\gamma^t(r - \beta\hat Q)` plus the control
         variate :math:`\sum_t \sum_i \bar w_{i,t-1}\gamma^t\beta V_{i,t}`
@@ -515,16 +588,16 @@ class Proxy:
         assert fwd.prefix is not None
         n, t = store.discounted_rewards.shape
         log_w = self._prefix_log_weights(fwd)
-        beta = self.spec.control
-        q = beta * self.action_values()
-        disc = store.discount ** np.arange(t)
         block = data.block
-        q_rows = np.where(block >= 0, q.reshape(-1)[np.maximum(block, 0)], 0.0)
-        q_taken = store.scatter(q_rows) * disc
+        q = self._control_rows(block)  # (H, T, A)
+        disc = store.discount ** np.arange(t)
+        q_taken_rows = np.take_along_axis(
+            q, (np.maximum(block, 0) % policy.n_actions)[..., None], 2
+        )
+        q_taken = store.scatter(q_taken_rows[..., 0]) * disc
         out = weighted_per_decision_importance_sampling(log_w, store.discounted_rewards - q_taken)
         pi = np.exp(fwd.log_pi)
-        g = np.einsum("moak,oa->om", pi, q)
-        v_rows, alpha = control_values(data.block, data.lengths, pi, g)
+        v_rows, alpha = control_values(block, data.lengths, pi, q)
         v = store.scatter(v_rows)  # (N, T): E_theta[Q(o_t, a_t) | h_<t, o_t]
         p = step_weights(np.concatenate([np.zeros((n, 1)), log_w[:, :-1]], axis=1))  # before a_t
         v_bar = (p * v).sum(axis=0)
@@ -537,7 +610,7 @@ class Proxy:
         coef = out.coef.copy()
         coef[:, :-1] += control[:, 1:]  # through the weights before a_t
         kappa = store.gather(disc * p)  # per trial -> per distinct history
-        pibar = control_adjoint(data.block, data.lengths, pi, q, g, alpha, kappa)
+        pibar = control_adjoint(block, data.lengths, pi, q, alpha, kappa)
         n_mem, n_obs, k = policy.shape
         xi = (pi * pibar).reshape(n_mem, n_obs, k)
         grad = score(fwd, store.gather(self._prefix_coefficients(coef)))
@@ -596,6 +669,19 @@ def _delta_se(phi: FloatArray, ess: float, store: TrialStore) -> float:
     """The per-decision kernel's delta-method error from the trials' influences ``phi``
     ``(N,)`` and the effective sample size (:func:`scarce.policies.kernels.delta_variance`)."""
     return float(np.sqrt(delta_variance(float(phi @ phi), ess, store.reward_summary()[1])))
+
+
+def check_control(control: str | ModelControl, estimator: str) -> str | ModelControl:
+    """``control`` if ``estimator`` can use it, else an error that says what can."""
+    if isinstance(control, ModelControl):
+        if estimator != "pdwis-dr":
+            raise ValueError(
+                f"a model control variate needs estimator='pdwis-dr', not {estimator!r}"
+            )
+        return control
+    if control != "table":
+        raise ValueError(f"control must be 'table' or a scarce.ModelControl(...), got {control!r}")
+    return control
 
 
 def check_window(window: int | None, per_decision: bool, estimator: str) -> int | None:

@@ -1,20 +1,24 @@
 r"""The control-variate term of the doubly-robust per-decision estimator ``pdwis-dr``.
 
-With :math:`\hat Q(o, a)` a table of action values and :math:`\hat\alpha_{i,s}`
-the memory belief of history *i* before it acts at step *s* (the scaled forward
-variable of :mod:`scarce.policies.kernels`, :math:`\hat\alpha_{i,0} = e_0`),
+With :math:`\hat Q_{i,s}(a)` the action values of history *i* at step *s* (a
+table :math:`\hat Q(o_{i,s}, a)`, or a model's value of each action after the
+history so far) and :math:`\hat\alpha_{i,s}` the memory belief of history *i*
+before it acts at step *s* (the scaled forward variable of
+:mod:`scarce.policies.kernels`, :math:`\hat\alpha_{i,0} = e_0`),
 
-.. math:: V_{i,s} = \sum_m \hat\alpha_{i,s}(m)\, g(o_{i,s}, m), \qquad
-          g(o, m) = \sum_a \hat Q(o, a) \sum_{m'} \pi(a, m' \mid m, o),
+.. math:: V_{i,s} = \sum_m \hat\alpha_{i,s}(m)\, g_{i,s}(m), \qquad
+          g_{i,s}(m) = \sum_a \hat Q_{i,s}(a) \sum_{m'} \pi(a, m' \mid m, o_{i,s}),
 
-is :math:`\mathbb E_\theta[\hat Q(o_s, a_s) \mid h_{i,<s}, o_s]`: the action values
+is :math:`\mathbb E_\theta[\hat Q_{i,s}(a_s) \mid h_{i,<s}, o_s]`: the action values
 averaged over the controller's own choice at step *s*, memory marginalised.
 :func:`control_values` computes ``V`` (shape ``(N, T)``, 0 past each length);
 :func:`control_adjoint` the derivative of :math:`\sum_{i,s} \kappa_{i,s} V_{i,s}`
-for fixed coefficients κ with respect to π (through α̂ and through *g*).
+for fixed coefficients κ and fixed :math:`\hat Q` with respect to π (through α̂
+and through *g*).
 
 Arrays: ``block`` ``(N, T)`` int64 ``o·A + a`` (``-1`` past each length),
-``lengths`` ``(N,)``, ``pi`` ``(M, O, A, M)`` probabilities, ``g`` ``(O, M)``.
+``lengths`` ``(N,)``, ``pi`` ``(M, O, A, M)`` probabilities, ``q`` ``(N, T, A)``
+the action values (:func:`table_rows` spreads an ``(O, A)`` table over the steps).
 """
 
 from __future__ import annotations
@@ -24,11 +28,26 @@ from numba import njit
 
 from scarce._types import FloatArray, IntArray
 
-__all__ = ["control_adjoint", "control_values"]
+__all__ = ["control_adjoint", "control_values", "table_rows"]
 
 
 @njit(cache=True)
-def _values(block, lengths, pi, g, alpha, values):  # type: ignore[no-untyped-def]
+def _g(pi, q, i, s, o, m):  # type: ignore[no-untyped-def]
+    """g_{i,s}(m): the action values averaged over the choice in memory m."""
+    n_mem, _, n_act, _ = pi.shape
+    g = 0.0
+    for b in range(n_act):
+        qb = q[i, s, b]
+        if qb != 0.0:
+            pb = 0.0
+            for k in range(n_mem):
+                pb += pi[m, o, b, k]
+            g += qb * pb
+    return g
+
+
+@njit(cache=True)
+def _values(block, lengths, pi, q, alpha, values):  # type: ignore[no-untyped-def]
     n, t_max = block.shape
     n_mem, _, n_act, _ = pi.shape
     u = np.empty(n_mem)
@@ -44,7 +63,7 @@ def _values(block, lengths, pi, g, alpha, values):  # type: ignore[no-untyped-de
             o, a = j // n_act, j % n_act
             v = 0.0
             for m in range(n_mem):
-                v += alpha[i, s, m] * g[o, m]
+                v += alpha[i, s, m] * _g(pi, q, i, s, o, m)
             values[i, s] = v
             z = 0.0
             for k in range(n_mem):
@@ -60,7 +79,7 @@ def _values(block, lengths, pi, g, alpha, values):  # type: ignore[no-untyped-de
 
 
 @njit(cache=True)
-def _adjoint(block, lengths, pi, g, alpha, kappa, pibar, gbar):  # type: ignore[no-untyped-def]
+def _adjoint(block, lengths, pi, q, alpha, kappa, pibar):  # type: ignore[no-untyped-def]
     n = block.shape[0]
     n_mem, _, n_act, _ = pi.shape
     abar = np.empty(n_mem)
@@ -98,20 +117,33 @@ def _adjoint(block, lengths, pi, g, alpha, kappa, pibar, gbar):  # type: ignore[
             c = kappa[i, s]
             if c != 0.0:
                 for m in range(n_mem):
-                    nxt[m] += c * g[o, m]
-                    gbar[o, m] += c * alpha[i, s, m]
+                    nxt[m] += c * _g(pi, q, i, s, o, m)
+                    ca = c * alpha[i, s, m]
+                    for b in range(n_act):
+                        for k in range(n_mem):
+                            pibar[m, o, b, k] += ca * q[i, s, b]
             for m in range(n_mem):
                 abar[m] = nxt[m]
 
 
+def table_rows(block: IntArray, q_table: FloatArray) -> FloatArray:
+    """The table ``q_table`` ``(O, A)`` as action values per step, ``(N, T, A)`` (0 past each
+    length)."""
+    n_act = q_table.shape[1]
+    rows = q_table[np.maximum(block, 0) // n_act]
+    return np.where((block >= 0)[:, :, None], rows, 0.0)
+
+
 def control_values(
-    block: IntArray, lengths: IntArray, pi: FloatArray, g: FloatArray
+    block: IntArray, lengths: IntArray, pi: FloatArray, q: FloatArray
 ) -> tuple[FloatArray, FloatArray]:
     """``(V, alpha)``: V shape ``(N, T)``, the beliefs α̂ shape ``(N, T + 1, M)``."""
     n, t = block.shape
+    if q.shape != (n, t, pi.shape[2]):
+        raise ValueError(f"q must have shape {(n, t, pi.shape[2])}, got {q.shape}")
     alpha = np.empty((n, t + 1, pi.shape[0]))
     values = np.empty((n, t))
-    _values(block, lengths, pi, g, alpha, values)
+    _values(block, lengths, pi, np.ascontiguousarray(q, dtype=np.float64), alpha, values)
     return values, alpha
 
 
@@ -119,18 +151,16 @@ def control_adjoint(
     block: IntArray,
     lengths: IntArray,
     pi: FloatArray,
-    q_table: FloatArray,
-    g: FloatArray,
+    q: FloatArray,
     alpha: FloatArray,
     kappa: FloatArray,
 ) -> FloatArray:
     r""":math:`\partial \sum_{i,s} \kappa_{i,s} V_{i,s} / \partial\pi`, shape ``(M, O, A, M)``.
 
-    ``g`` and ``alpha`` as given to and returned by :func:`control_values`;
-    ``q_table`` ``(O, A)`` the table *g* was made from; ``kappa`` ``(N, T)``.
+    ``q`` ``(N, T, A)`` and ``alpha`` as given to and returned by
+    :func:`control_values`; ``kappa`` ``(N, T)``.
     """
     pibar = np.zeros_like(pi)
-    gbar = np.zeros_like(g)
-    _adjoint(block, lengths, pi, g, alpha, np.ascontiguousarray(kappa), pibar, gbar)
-    pibar += gbar.T[:, :, None, None] * q_table[None, :, :, None]
+    q = np.ascontiguousarray(q, dtype=np.float64)
+    _adjoint(block, lengths, pi, q, alpha, np.ascontiguousarray(kappa), pibar)
     return pibar

@@ -1,0 +1,210 @@
+"""A POMDP fitted to trials (scarce.fitting), the action values after each history in a model
+(scarce.planning.history_action_values), and pdwis-dr with that model as its control variate."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+
+import scarce
+from scarce import FiniteStateController, ModelControl, Proxy, fit_model
+from scarce.envs.registry import model_of
+from scarce.planning import exact_value_and_gradient, history_action_values
+from tests.naive import naive_dr
+from tests.test_proxy import assert_gradient_matches_finite_differences, short_then_long
+
+
+def tiger_trials(
+    n: int, horizon: int, seed: int
+) -> tuple[FiniteStateController, scarce.Experience]:
+    env = scarce.make("tiger", horizon=horizon)
+    policy = FiniteStateController(3, 3, 2)
+    rng = np.random.default_rng(seed)
+    episodes = [scarce.sample(env, policy, policy.random_params(rng), rng) for _ in range(n)]
+    return policy, scarce.Experience.from_episodes(episodes)
+
+
+def test_em_never_lowers_the_likelihood_and_fits_a_valid_model() -> None:
+    # Baum-Welch with inputs: each EM step raises the trials' log-likelihood (up to the
+    # pseudo-counts and the variance floor, which can only cost a little), and the fit is
+    # a proper POMDP with an exact value and gradient
+    policy, exp = tiger_trials(20, 12, seed=5)
+    fit = fit_model(exp, 3, 3, n_states=4, iterations=1, rng=np.random.default_rng(5))
+    lls = [fit.log_likelihood]
+    for _ in range(14):
+        fit = fit_model(exp, 3, 3, iterations=1, start=fit)
+        lls.append(fit.log_likelihood)
+    assert all(b >= a - 1e-6 * abs(a) for a, b in itertools.pairwise(lls)), lls
+    assert lls[-1] > lls[0] + 1.0
+    assert fit.model.n_states == 4 and fit.model.horizon == 12 and fit.reward_variance > 0
+    value, grad = exact_value_and_gradient(fit.model, policy, policy.uniform_params(), 12)
+    assert np.isfinite(value) and grad.shape == (policy.n_params,)
+
+
+def test_warm_start_continues_the_same_fit() -> None:
+    # 3 steps then 2 from there are 5 steps from the same random start
+    _, exp = tiger_trials(6, 8, seed=1)
+    five = fit_model(exp, 3, 3, n_states=3, iterations=5, rng=np.random.default_rng(2))
+    three = fit_model(exp, 3, 3, n_states=3, iterations=3, rng=np.random.default_rng(2))
+    again = fit_model(exp, 3, 3, iterations=2, start=three)
+    np.testing.assert_allclose(again.model.transitions, five.model.transitions, rtol=1e-12)
+    assert again.log_likelihood == pytest.approx(five.log_likelihood, rel=1e-12)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"n_states": 4}, "fit_model needs rng for its random start"),
+        ({"n_states": 0, "rng": np.random.default_rng(0)}, "n_states must be a positive int"),
+        ({"iterations": 0, "rng": np.random.default_rng(0)}, "iterations must be a positive int"),
+    ],
+)
+def test_fit_model_refuses_bad_input(kwargs: dict[str, object], message: str) -> None:
+    _, exp = tiger_trials(2, 4, seed=0)
+    with pytest.raises(ValueError, match=message):
+        fit_model(exp, 3, 3, **kwargs)  # type: ignore[arg-type]
+
+
+def test_fit_model_refuses_trials_that_do_not_fit_the_sizes() -> None:
+    _, exp = tiger_trials(2, 4, seed=0)
+    with pytest.raises(ValueError, match="do not fit 2 observations and 3 actions"):
+        fit_model(exp, 2, 3, rng=np.random.default_rng(0))
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"states": 0}, "states must be a positive int"),
+        ({"iterations": 1.5}, "iterations must be a positive int"),
+        ({"seed": "a"}, "seed must be an int"),
+        ({"weight": 1.5}, r"weight must be in \[0, 1\]"),
+    ],
+)
+def test_model_control_refuses_bad_fields(kwargs: dict[str, object], message: str) -> None:
+    with pytest.raises(ValueError, match=message):
+        ModelControl(**kwargs)  # type: ignore[arg-type]
+
+
+def test_history_action_values_start_from_the_exact_value() -> None:
+    # before the first action the history is o_0 alone: sum_a pi(a | o_0) Q_0(a) = V(theta)
+    env = scarce.make("4x3")
+    model = model_of(env)
+    assert model is not None and model.horizon is not None
+    policy = FiniteStateController(env.observation_space.n, env.action_space.n, 2)  # type: ignore[attr-defined]
+    rng = np.random.default_rng(3)
+    theta = policy.random_params(rng)
+    exp = scarce.rollouts(env, policy, theta, 5, rng)
+    pi = policy.probabilities(theta)
+    q = history_action_values(model, pi, exp.observations, exp.actions, exp.lengths)
+    assert q.shape == (*exp.observations.shape, policy.n_actions)
+    first = pi[0, exp.observations[:, 0]].sum(axis=-1)  # (N, A): memory starts in 0
+    np.testing.assert_allclose(
+        (first * q[:, 0]).sum(axis=1),
+        scarce.exact_value(model, pi, model.horizon),
+        rtol=1e-10,
+    )
+    live = np.arange(q.shape[1])[None, :] < exp.lengths[:, None]
+    assert np.all(q[~live] == 0.0)
+
+
+def test_history_action_values_predict_the_return_to_go() -> None:
+    # Monte Carlo: on trials of theta itself, the return-to-go after (h_s, a_s) minus
+    # Q_s(a_s) has mean 0 at each step and after each (o_s, a_s), within 4 standard errors
+    env = scarce.make("tiger", horizon=6)
+    model = model_of(env)
+    assert model is not None
+    policy = FiniteStateController(3, 3, 2)
+    rng = np.random.default_rng(7)
+    theta = policy.random_params(rng)
+    exp = scarce.rollouts(env, policy, theta, 4000, rng)
+    q = history_action_values(
+        model, policy.probabilities(theta), exp.observations, exp.actions, exp.lengths
+    )
+    taken = np.take_along_axis(q, exp.actions[..., None], axis=2)[..., 0]
+    togo = np.zeros_like(exp.rewards)
+    acc = np.zeros(len(togo))
+    for t in range(togo.shape[1] - 1, -1, -1):
+        acc = exp.rewards[:, t] + exp.discount * acc
+        togo[:, t] = acc
+    resid = togo - taken
+    plain = togo - togo.mean(axis=0)
+    for t in range(6):
+        se = resid[:, t].std() / np.sqrt(len(resid))
+        assert abs(resid[:, t].mean()) < 4 * se, (t, resid[:, t].mean(), se)
+        for o, a in itertools.product(range(3), range(3)):
+            part = resid[(exp.observations[:, t] == o) & (exp.actions[:, t] == a), t]
+            if len(part) > 30:
+                assert abs(part.mean()) < 4 * part.std() / np.sqrt(len(part)) + 1e-9, (t, o, a)
+    assert resid[:, 1:].var() < 0.9 * plain[:, 1:].var()  # what was heard explains some spread
+
+
+def test_history_action_values_refuse_mismatched_shapes() -> None:
+    model = model_of(scarce.make("tiger"))
+    assert model is not None
+    pi = FiniteStateController(3, 3, 2).probabilities(np.zeros(36))
+    with pytest.raises(ValueError, match="observations and actions must share a shape"):
+        history_action_values(model, pi, np.zeros((2, 3)), np.zeros((2, 4)), np.array([3, 3]))
+
+
+def model_rows_per_trial(proxy: Proxy) -> np.ndarray:
+    """The model control's β·Q̂ per *trial* (not per distinct history), by its definition."""
+    assert isinstance(proxy.control, ModelControl) and proxy._fit is not None
+    exp = proxy.experience
+    pi = proxy.policy.probabilities(proxy.behaviour_thetas[-1])
+    return proxy.control.weight * history_action_values(
+        proxy._fit.model, pi, exp.observations, exp.actions, exp.lengths
+    )
+
+
+def test_pdwis_dr_with_a_model_control_matches_its_definition() -> None:
+    policy = FiniteStateController(3, 3, 2)
+    table, data = short_then_long(policy, "pdwis-dr", "tiger", (2, 4), seed=5)
+    proxy = Proxy(policy, "pdwis-dr", control=ModelControl(states=3, weight=0.8))
+    proxy.extend(np.array([th for th, _, _ in data]), table.experience)
+    target = policy.random_params(np.random.default_rng(6))
+    value = proxy.value(target)  # fits the model
+    rows = model_rows_per_trial(proxy)
+    np.testing.assert_allclose(
+        value,
+        naive_dr(policy, data, target, q_of=lambda i, t: rows[i, t]),
+        rtol=1e-9,
+        atol=1e-12,
+    )
+    assert abs(value - table.value(target)) > 1e-3  # a different control variate
+    assert_gradient_matches_finite_differences(proxy, target)
+
+
+def test_model_control_refits_when_trials_are_added_and_is_reproducible() -> None:
+    policy, exp = tiger_trials(8, 6, seed=2)
+    thetas = np.zeros((8, policy.n_params))
+    one, two = (Proxy(policy, "pdwis-dr", control=ModelControl(states=3)) for _ in range(2))
+    for proxy in (one, two):
+        proxy.extend(thetas[:4], exp.subset(np.arange(4)))
+    target = policy.random_params(np.random.default_rng(1))
+    assert one.value(target) == two.value(target)  # same seed, same fit
+    first = one.model_action_values().copy()
+    one.extend(thetas[4:], exp.subset(np.arange(4, 8)))
+    assert one.model_action_values().shape[0] == one.n_distinct_histories
+    assert not np.array_equal(one.model_action_values()[: len(first)], first)
+
+
+@pytest.mark.parametrize(
+    ("estimator", "control", "message"),
+    [
+        ("pdwis", ModelControl(), "a model control variate needs estimator='pdwis-dr'"),
+        ("pdwis-dr", "model", "control must be 'table' or a scarce.ModelControl"),
+    ],
+)
+def test_proxy_refuses_a_control_it_cannot_use(
+    estimator: str, control: object, message: str
+) -> None:
+    with pytest.raises(ValueError, match=message):
+        Proxy(FiniteStateController(3, 3, 2), estimator, control=control)  # type: ignore[arg-type]
+
+
+def test_model_action_values_need_a_model_control() -> None:
+    proxy = Proxy(FiniteStateController(3, 3, 2), "pdwis-dr")
+    with pytest.raises(ValueError, match=r"model_action_values needs control=ModelControl"):
+        proxy.model_action_values()
