@@ -70,6 +70,17 @@ def test_learn_window_option_reaches_the_config() -> None:
     assert bad.exit_code != 0 and "needs a per-decision estimator" in " ".join(bad.output.split())
 
 
+def test_learn_control_option_reaches_the_config() -> None:
+    args = ["learn", "tiger", "--samples", "3", "--horizon", "8", "--json"]
+    result = runner.invoke(app, [*args, "--control", "model", "--model-states", "3"])
+    assert result.exit_code == 0, result.output
+    doc = json.loads(result.stdout)
+    assert doc["control"] == "model" and doc["estimator"] == "pdwis-dr"
+    assert json.loads(runner.invoke(app, args).stdout)["control"] == "table"
+    bad = runner.invoke(app, [*args, "--control", "model", "--estimator", "pdwis"])
+    assert bad.exit_code != 0 and "control='model' is pdwis-dr's" in " ".join(bad.output.split())
+
+
 def test_learn_reinforce_runs() -> None:
     result = runner.invoke(
         app,

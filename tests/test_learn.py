@@ -222,6 +222,14 @@ def test_model_free_env_reports_no_exact_value(short_env: gym.Env[Any, Any]) -> 
         ),
         ({"window": 3, "estimator": "auto"}, r"needs a per-decision estimator .* not 'auto'"),
         ({"window": 3, "algorithm": "reinforce"}, r"window=3 applies to the proxy's estimators"),
+        ({"control": "fitted"}, r"unknown control 'fitted'; choose one of table, model"),
+        (
+            {"control": "model", "estimator": "pdwis"},
+            r"control='model' is pdwis-dr's control variate: pass estimator='pdwis-dr' "
+            r"\(algorithm proxy or proxy-gradient\), or control='table'",
+        ),
+        ({"control": "model", "algorithm": "reinforce"}, r"control='model' is pdwis-dr's"),
+        ({"control": "model", "model_states": 0}, r"model_states must be a positive int"),
     ],
 )
 def test_bad_input(kwargs: dict[str, Any], message: str, short_env: gym.Env[Any, Any]) -> None:
@@ -528,6 +536,23 @@ def test_proxy_gradient_tries_theta_star_and_learns_load_unload() -> None:
     routines = config.routines(policy)
     assert config.algorithm == "proxy-gradient" and config.lr == 0.15
     assert routines.estimator == "pdwis-dr" and isinstance(routines.optimize, scarce.AdamStep)
+
+
+def test_model_control_reaches_the_proxy_and_changes_the_run(
+    short_env: gym.Env[Any, Any],
+) -> None:
+    # control="model": the learner's proxy fits a model of model_states states; the same
+    # seed gives the same run, and other steps than the table's control variate
+    policy = FiniteStateController(5, 2, 2)
+    config = scarce.LearnConfig(control="model", model_states=3)
+    learner = scarce.Learner(policy, config, seed=0)
+    assert learner.data.control == scarce.ModelControl(states=3)
+    assert scarce.LearnConfig().control == "table"  # the default, for now
+    table = learn(short_env, policy, 6, seed=4)
+    model = learn(short_env, policy, 6, seed=4, control="model", model_states=3)
+    again = learn(short_env, policy, 6, seed=4, control="model", model_states=3)
+    assert not np.array_equal(table.theta, model.theta)
+    np.testing.assert_array_equal(model.theta, again.theta)
 
 
 def test_window_reaches_the_proxy_and_changes_the_run(short_env: gym.Env[Any, Any]) -> None:

@@ -223,6 +223,28 @@ def test_a_study_stored_before_window_existed_resumes_with_every_decision(
     assert len(again.resumed) == 3
 
 
+def test_a_study_stored_before_control_existed_resumes_with_the_table(
+    tmp_path: Path, short_env: gym.Env[Any, Any], fsc2: FiniteStateController
+) -> None:
+    scarce.learn(short_env, fsc2, 3, seed=2, storage=tmp_path)
+    meta_path = tmp_path / "study.json"
+    meta = json.loads(meta_path.read_text())
+    del meta["config"]["control"], meta["config"]["model_states"]
+    meta_path.write_text(json.dumps(meta))
+    again = scarce.Learner.open(tmp_path)
+    assert again.config.control == "table" and again.data.control == "table"
+    assert len(again.resumed) == 3
+
+
+def test_a_study_with_a_model_control_resumes_with_it(
+    tmp_path: Path, short_env: gym.Env[Any, Any], fsc2: FiniteStateController
+) -> None:
+    first = scarce.learn(short_env, fsc2, 3, seed=2, storage=tmp_path, control="model")
+    again = scarce.Learner.open(tmp_path)
+    assert again.config.control == "model" and isinstance(again.data.control, scarce.ModelControl)
+    np.testing.assert_array_equal(again.theta_star, first.theta)
+
+
 def test_new_study_with_a_window_keeps_it(tmp_path: Path) -> None:
     from typer.testing import CliRunner
 

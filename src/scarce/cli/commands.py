@@ -137,6 +137,15 @@ def learn_cmd(
         help="Weigh each step by the likelihood ratio of its last W decisions (per-decision "
         "estimators; 0: all of them; default: the algorithm's).",
     ),
+    control: str | None = typer.Option(
+        None,
+        "--control",
+        help="pdwis-dr's control variate: table (returns-to-go per observation and action) or "
+        "model (a POMDP fitted to the trials by EM); default: the algorithm's.",
+    ),
+    model_states: int = typer.Option(
+        8, "--model-states", help="Hidden states of the fitted model (--control model)."
+    ),
     floor: float = typer.Option(0.0, "--floor", help="Probability floor ε (each ≥ ε/K)."),
     horizon: int | None = typer.Option(None, "--horizon", help="Steps per trial."),
     seed: int = typer.Option(0, "--seed", help="Random seed."),
@@ -201,6 +210,8 @@ def learn_cmd(
         gate=gate,
         max_trials=max_trials,
         window=window,
+        control=control,
+        model_states=model_states,
     )
     n_obs, n_actions = env_sizes(env)
     policy = parse_policy(policy_spec, n_obs, n_actions, floor=floor)
@@ -320,6 +331,7 @@ def learn_cmd(
         "explore": explore if algorithm == "proxy" else None,
         "lcb": lcb,
         "window": config.window,
+        "control": config.control,
         "samples": samples,
         "trials_used": result.n_trials,
         "seed": seed,

@@ -68,6 +68,9 @@ def new_cmd(
     window: int | None = typer.Option(
         None, "--window", help="Decisions per likelihood ratio (0: all; default: the algorithm's)."
     ),
+    control: str | None = typer.Option(
+        None, "--control", help="pdwis-dr's control variate: table or model (fitted by EM)."
+    ),
     seed: int = typer.Option(0, "--seed", help="Random seed."),
 ) -> None:
     """Start a study: the policy class and learning settings, for trials run elsewhere."""
@@ -101,6 +104,7 @@ def new_cmd(
         explore=explore,
         gate=gate,
         window=window,
+        control=control,
     )
     meta = {"env": env_name, "discount": discount, "seed": seed}
     log.create(policy, config, np.random.default_rng(seed), meta)

@@ -34,7 +34,7 @@ def keep_all(proxy: Proxy, theta: FloatArray, episode: Episode) -> Proxy:
 
 def keep_last(proxy: Proxy, theta: FloatArray, episode: Episode) -> Proxy:
     """``add_data`` of REINFORCE: forget everything but the newest trial."""
-    fresh = Proxy(proxy.policy, proxy.estimator, window=proxy.window)
+    fresh = Proxy(proxy.policy, proxy.estimator, window=proxy.window, control=proxy.control)
     fresh.add(theta, episode)
     return fresh
 

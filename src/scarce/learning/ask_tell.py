@@ -47,7 +47,7 @@ from scarce.learning.storage import (
 )
 from scarce.policies.fsc import FiniteStateController
 from scarce.policy_io import policy_from_dict
-from scarce.proxy import Estimate, Proxy
+from scarce.proxy import Estimate, Proxy, check_control
 
 __all__ = ["Best", "Learner", "Suggestion", "Told"]
 
@@ -131,6 +131,7 @@ class Learner:
                 )
             proxy.use(routines.estimator)
             proxy.window = routines.window
+            proxy.control = check_control(routines.control, routines.estimator)
         self.pick = pick_sample or routines.pick_sample
         self.add = add_data or routines.add_data
         self.opt = optimize or routines.optimize
@@ -146,7 +147,9 @@ class Learner:
             else:
                 log.create(policy, self.config, self.rng)
         if proxy is None:
-            proxy = Proxy(policy, routines.estimator, window=routines.window)
+            proxy = Proxy(
+                policy, routines.estimator, window=routines.window, control=routines.control
+            )
         self.data = proxy
         self.theta_star = policy.random_params(self.rng)
         self.estimate: Estimate | None = None

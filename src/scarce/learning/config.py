@@ -13,6 +13,7 @@ from typing import Literal, NamedTuple, TypedDict
 
 from scarce._validate import check_positive, check_positive_int, check_probability
 from scarce.estimators import ESTIMATORS, EstimatorName, spec
+from scarce.fitting import ModelControl
 from scarce.learning.add_data import AddData, KeepRelevant, keep_all, keep_last
 from scarce.learning.evidence import ChallengeExplore, EvidenceGate, NoiseSwitch
 from scarce.learning.optimize import (
@@ -50,17 +51,22 @@ __all__ = [
 ALGORITHMS: tuple[str, ...] = ("proxy", "proxy-gradient", "reinforce", "reinforce-explore")
 
 
+#: ``control=`` names of :func:`scarce.learn`: pdwis-dr's control variate.
+CONTROLS: tuple[str, ...] = ("table", "model")
+
 #: ``estimator=`` names of :func:`scarce.learn`: the estimators, and ``auto``.
 LEARN_ESTIMATORS: tuple[str, ...] = (*ESTIMATORS, "auto")
 
 
 class AlgorithmDefaults(NamedTuple):
-    """What ``estimator``, ``lr``, ``gate`` and ``window`` left at None mean for one algorithm."""
+    """What ``estimator``, ``lr``, ``gate``, ``window`` and ``control`` left at None mean for one
+    algorithm."""
 
     estimator: EstimatorName
     lr: float
     gate: float
     window: int = 0
+    control: str = "table"
 
 
 #: ``learn``'s algorithm when none is named: chosen on the race's tuning seeds (issue 15).
@@ -86,6 +92,7 @@ class Routines(NamedTuple):
     optimize: Optimize
     estimator: EstimatorName
     window: int | None = None  # the proxy's (None: every decision)
+    control: str | ModelControl = "table"  # pdwis-dr's control variate
 
 
 @dataclass(frozen=True)
@@ -129,7 +136,11 @@ class LearnConfig:
     paper's); ``window``: the proxy's per-decision ratios cover each step's
     last ``window`` decisions (:class:`scarce.Proxy`; 0: all of them, the
     consistent estimator; None: the algorithm's own; ``proxy`` and
-    ``proxy-gradient`` with a per-decision estimator only).
+    ``proxy-gradient`` with a per-decision estimator only); ``control``:
+    where ``pdwis-dr``'s control variate comes from — ``"table"`` (the
+    stored returns-to-go per observation and action) or ``"model"`` (a POMDP
+    of ``model_states`` hidden states fitted to the trials by EM,
+    :class:`scarce.ModelControl`); None: the algorithm's own.
     """
 
     p_star: float | None = None
@@ -150,6 +161,8 @@ class LearnConfig:
     p_challenge: float = 0.5
     max_trials: int | None = None
     window: int | None = None
+    control: str | None = None
+    model_states: int = 8
 
     def __post_init__(self) -> None:
         if self.algorithm not in ALGORITHMS:
@@ -166,7 +179,7 @@ class LearnConfig:
                         "pass algorithm='proxy'"
                     )
         # None: the algorithm's own (frozen, so set through object.__setattr__)
-        for name in ("estimator", "lr", "gate", "window"):
+        for name in ("estimator", "lr", "gate", "window", "control"):
             if getattr(self, name) is None:
                 object.__setattr__(self, name, getattr(own, name))
         if self.p_star is not None:
@@ -187,6 +200,7 @@ class LearnConfig:
                 f"explore_bonus must be >= 0 or None (random order), got {self.explore_bonus!r}"
             )
         self._check_window()
+        self._check_control()
         if not self.evidence_z >= 0:
             raise ValueError(f"gate must be >= 0 (a number of standard errors), got {self.gate!r}")
         # the proxy's routines check the rest (restarts, max_iter, tol, lcb, explore, scale);
@@ -216,6 +230,20 @@ class LearnConfig:
             )
         if w:  # the proxy's own check
             check_window(w, spec(str(self.estimator)).per_decision, str(self.estimator))
+
+    def _check_control(self) -> None:
+        if self.control not in CONTROLS:
+            raise ValueError(
+                f"unknown control {self.control!r}; choose one of {', '.join(CONTROLS)}"
+            )
+        check_positive_int("model_states", self.model_states)
+        if self.control == "model" and (
+            self.estimator != "pdwis-dr" or self.algorithm not in ("proxy", "proxy-gradient")
+        ):
+            raise ValueError(
+                "control='model' is pdwis-dr's control variate: pass estimator='pdwis-dr' "
+                "(algorithm proxy or proxy-gradient), or control='table'"
+            )
 
     @property
     def effective_estimator(self) -> EstimatorName:
@@ -265,7 +293,10 @@ class LearnConfig:
                     optimizer = gate
             if self.estimator == "auto":
                 optimizer = NoiseSwitch(optimizer)
-            return Routines(pick, add, optimizer, estimator, self.window or None)
+            control: str | ModelControl = "table"
+            if self.control == "model":
+                control = ModelControl(states=self.model_states)
+            return Routines(pick, add, optimizer, estimator, self.window or None, control)
         step = GradientStep(self.step_size, self.baseline)
         if self.algorithm == "reinforce":
             return Routines(UniformExplore(1.0), keep_last, step, "is")
@@ -303,6 +334,8 @@ class LearnOptions(TypedDict, total=False):
     p_challenge: float
     max_trials: int | None
     window: int | None
+    control: str | None
+    model_states: int
 
 
 #: The names :class:`LearnOptions` must list (a test keeps the two in step).
