@@ -21,6 +21,7 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
+from numba import njit
 
 from scarce._types import FloatArray
 from scarce._validate import check_positive_int
@@ -89,6 +90,91 @@ def _random_start(
     )
 
 
+@njit(cache=True)
+def _step_factor(base, emit_obs, k_r, a, o_next, has_next, f):  # type: ignore[no-untyped-def]
+    """f[s, s'] ∝ T(s'|s, a) N(r; R[a, s, s'], var) O(o'|a, s') (``base`` holds the first two
+    for each distinct reward ``k_r``, scaled so the largest reward term is 1)."""
+    n_s = f.shape[0]
+    for s in range(n_s):
+        for k in range(n_s):
+            e = emit_obs[a, k, o_next] if has_next else 1.0
+            f[s, k] = base[k_r, a, s, k] * e + 1e-200
+
+
+@njit(cache=True)
+def _e_step(obs, act, rew, r_index, lengths, start, first_obs, base, shift, emit_obs, counts):  # type: ignore[no-untyped-def]
+    """Expected counts of one EM step over every trial (scaled forward-backward), added to
+    ``counts`` = (start, first observation, transitions, observations, Σ r, Σ r²); returns
+    the trials' log-likelihood (without the Gaussian's normaliser)."""
+    out0, out_first, out_trans, out_obs, out_r, out_r2 = counts
+    n, t_max = obs.shape
+    n_s = start.shape[0]
+    alpha = np.empty((t_max + 1, n_s))
+    beta = np.empty((t_max + 1, n_s))
+    c = np.empty(t_max + 1)
+    f = np.empty((t_max, n_s, n_s))
+    loglik = 0.0
+    for i in range(n):
+        length = lengths[i]
+        o0 = obs[i, 0]
+        z = 0.0
+        for s in range(n_s):
+            alpha[0, s] = start[s] * first_obs[s, o0]
+            z += alpha[0, s]
+        c[0] = z
+        for s in range(n_s):
+            alpha[0, s] /= z
+        loglik += np.log(z)
+        for t in range(length):
+            a = act[i, t]
+            has_next = t + 1 < length
+            o_next = obs[i, t + 1] if has_next else 0
+            ft = f[t]
+            k_r = r_index[i, t]
+            _step_factor(base, emit_obs, k_r, a, o_next, has_next, ft)
+            loglik += shift[k_r, a]
+            z = 0.0
+            for k in range(n_s):
+                acc = 0.0
+                for s in range(n_s):
+                    acc += alpha[t, s] * ft[s, k]
+                alpha[t + 1, k] = acc
+                z += acc
+            z += 1e-300
+            c[t + 1] = z
+            loglik += np.log(z)
+            for k in range(n_s):
+                alpha[t + 1, k] /= z
+        for s in range(n_s):
+            beta[length, s] = 1.0
+        for t in range(length - 1, -1, -1):
+            a = act[i, t]
+            has_next = t + 1 < length
+            o_next = obs[i, t + 1] if has_next else 0
+            r = rew[i, t]
+            ft = f[t]
+            inv = 1.0 / c[t + 1]
+            for s in range(n_s):
+                acc = 0.0
+                ai = alpha[t, s] * inv
+                for k in range(n_s):
+                    fb = ft[s, k] * beta[t + 1, k]
+                    x = ai * fb
+                    out_trans[a, s, k] += x
+                    out_r[a, s, k] += x * r
+                    out_r2[a, s, k] += x * r * r
+                    acc += fb
+                beta[t, s] = acc * inv
+            if has_next:  # the state after step t, seen through o_{t+1}
+                for k in range(n_s):
+                    out_obs[a, k, o_next] += alpha[t + 1, k] * beta[t + 1, k]
+        for s in range(n_s):
+            g = alpha[0, s] * beta[0, s]
+            out0[s] += g
+            out_first[s, o0] += g
+    return loglik
+
+
 def fit_model(
     experience: Experience,
     n_obs: int,
@@ -142,56 +228,38 @@ def fit_model(
         )
     first, first_obs, trans, emit_obs, reward, var = (np.array(x, dtype=np.float64) for x in tables)
     min_var = (0.02 * scale) ** 2 + 1e-12
-    has_next = np.arange(t_max)[None, :] + 1 < lengths[:, None]
-    a = np.maximum(act, 0)
-    nxt = np.maximum(np.roll(obs, -1, axis=1), 0)
-    o0 = np.maximum(obs[:, 0], 0)
-    eye = np.eye(n_states)
+    n_steps = int(valid.sum())
+    obs_c = np.ascontiguousarray(np.where(valid, obs, 0))
+    act_c = np.ascontiguousarray(np.where(valid, act, 0))
+    rew_c = np.ascontiguousarray(np.where(valid, rew, 0.0))
+    len_c = np.ascontiguousarray(lengths, dtype=np.int64)
+    r_values, r_index = np.unique(rew_c, return_inverse=True)  # rewards take few values
+    r_index = np.ascontiguousarray(r_index.reshape(rew_c.shape), dtype=np.int64)
     loglik = -np.inf
     for _ in range(iterations):
-        emit = np.where(has_next[..., None], emit_obs[a, :, nxt], 1.0)  # (N, T, S')
-        log_r = -0.5 * (rew[..., None, None] - reward[a]) ** 2 / var
-        shift = log_r.max(axis=(2, 3), keepdims=True)  # per step: no underflow
-        f = trans[a] * emit[:, :, None, :] * np.exp(log_r - shift) + 1e-200
-        f = np.where(valid[..., None, None], f, eye)  # (N, T, S, S')
-        alpha = np.empty((n, t_max + 1, n_states))
-        c = np.empty((n, t_max + 1))
-        x = first[None] * first_obs[:, o0].T
-        c[:, 0] = x.sum(axis=1)
-        alpha[:, 0] = x / c[:, :1]
-        for t in range(t_max):
-            x = np.einsum("ns,nsk->nk", alpha[:, t], f[:, t])
-            c[:, t + 1] = x.sum(axis=1) + 1e-300
-            alpha[:, t + 1] = x / c[:, t + 1 : t + 2]
-        norm = 0.5 * np.log(2 * np.pi * var) * valid.sum()
-        loglik = float(np.log(c).sum() + shift[..., 0, 0][valid].sum() - norm)
-        beta = np.ones_like(alpha)
-        for t in range(t_max - 1, -1, -1):
-            beta[:, t] = np.einsum("nsk,nk->ns", f[:, t], beta[:, t + 1]) / c[:, t + 1 : t + 2]
-        gamma = alpha * beta  # (N, T + 1, S)
-        xi = alpha[:, :-1, :, None] * f * beta[:, 1:, None, :] / c[:, 1:, None, None]
-        xi_v, a_v, r_v = xi[valid], a[valid], rew[valid]
-        g0 = gamma[:, 0]
-        first = (g0.sum(axis=0) + PSEUDO) / (g0.sum() + PSEUDO * n_states)
-        counts0 = np.full((n_states, n_obs), PSEUDO)
-        np.add.at(counts0.T, o0, g0)
-        first_obs = counts0 / counts0.sum(axis=1, keepdims=True)
-        counts = np.full((n_actions, n_states, n_states), PSEUDO)
-        np.add.at(counts, a_v, xi_v)
-        trans = counts / counts.sum(axis=2, keepdims=True)
-        seen = np.full((n_actions, n_states, n_obs), PSEUDO)
-        later = gamma[:, 1:][has_next]  # (K, S'): the state after each step with a next obs
-        a_n, o_n = a[has_next], nxt[has_next]
-        for s in range(n_states):
-            np.add.at(seen[:, s, :], (a_n, o_n), later[:, s])
-        emit_obs = seen / seen.sum(axis=2, keepdims=True)
-        weight = np.full((n_actions, n_states, n_states), 1e-9)
-        total = np.zeros_like(weight)
-        np.add.at(weight, a_v, xi_v)
-        np.add.at(total, a_v, xi_v * r_v[:, None, None])
-        reward = total / weight
-        err = (r_v[:, None, None] - reward[a_v]) ** 2 * xi_v
-        var = np.array(max(float(err.sum()) / valid.sum(), min_var))
+        c0 = np.zeros(n_states)
+        c_first = np.full((n_states, n_obs), PSEUDO)
+        c_trans = np.zeros((n_actions, n_states, n_states))
+        c_obs = np.full((n_actions, n_states, n_obs), PSEUDO)
+        c_r, c_r2 = np.zeros_like(c_trans), np.zeros_like(c_trans)
+        v = float(var)
+        log_r = -0.5 * (r_values[:, None, None, None] - reward[None]) ** 2 / v  # (K, A, S, S)
+        shift = log_r.max(axis=(2, 3))  # per reward and action: no underflow
+        base = trans[None] * np.exp(log_r - shift[..., None, None])
+        counts = (c0, c_first, c_trans, c_obs, c_r, c_r2)
+        loglik = _e_step(
+            obs_c, act_c, rew_c, r_index, len_c, first, first_obs, base, shift, emit_obs, counts
+        )
+        loglik -= 0.5 * np.log(2 * np.pi * v) * n_steps
+        first = (c0 + PSEUDO) / (c0.sum() + PSEUDO * n_states)
+        first_obs = c_first / c_first.sum(axis=1, keepdims=True)
+        weight = c_trans + 1e-9
+        trans = (c_trans + PSEUDO) / (c_trans + PSEUDO).sum(axis=2, keepdims=True)
+        emit_obs = c_obs / c_obs.sum(axis=2, keepdims=True)
+        reward = c_r / weight
+        # sum of xi (r - R)^2 from the sufficient statistics
+        err = c_r2 - 2 * reward * c_r + reward**2 * c_trans
+        var = np.array(max(float(err.sum()) / n_steps, min_var))
     model = TabularPOMDP(
         start=first,
         transitions=trans,

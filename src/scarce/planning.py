@@ -23,6 +23,7 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
+from numba import njit
 from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import Bounds, minimize
 from threadpoolctl import threadpool_limits
@@ -131,6 +132,68 @@ def exact_value_and_gradient(
 NEAR_UNIFORM = 0.3
 
 
+@njit(cache=True)
+def _history_q(obs, act, lengths, pi, g_t, start, init_obs, trans, emit, q):  # type: ignore[no-untyped-def]
+    """q[i, s, a] of :func:`history_action_values`: the (state, memory) belief of each
+    history filtered forward, and the action values G_s averaged over it."""
+    n = obs.shape[0]
+    n_s, n_m, n_a = g_t.shape[1], pi.shape[0], pi.shape[2]
+    b = np.empty((n_s, n_m))
+    nb = np.empty((n_s, n_m))
+    u = np.empty((n_s, n_m))
+    for i in range(n):
+        length = lengths[i]
+        if length == 0:
+            continue
+        z = 0.0
+        for x in range(n_s):
+            for m in range(n_m):
+                b[x, m] = start[x] * init_obs[x, obs[i, 0]] if m == 0 else 0.0
+                z += b[x, m]
+        if z <= 0.0:
+            continue
+        for x in range(n_s):
+            b[x, 0] /= z
+        for s in range(length):
+            o = obs[i, s]
+            for a in range(n_a):
+                num, den = 0.0, 0.0
+                for x in range(n_s):
+                    for m in range(n_m):
+                        bx = b[x, m]
+                        if bx == 0.0:
+                            continue
+                        for k in range(n_m):
+                            p = bx * pi[m, o, a, k]
+                            num += p * g_t[s, x, a, k]
+                            den += p
+                q[i, s, a] = num / den if den > 0.0 else 0.0
+            if s + 1 >= length:
+                break
+            a, o2 = act[i, s], obs[i, s + 1]  # act a_s, see o_{s+1}
+            for x in range(n_s):  # u[x, k] = sum_m b[x, m] pi(a, k | m, o)
+                for k in range(n_m):
+                    acc = 0.0
+                    for m in range(n_m):
+                        acc += b[x, m] * pi[m, o, a, k]
+                    u[x, k] = acc
+            z = 0.0
+            for y in range(n_s):
+                e = emit[a, y, o2]
+                for k in range(n_m):
+                    acc = 0.0
+                    if e > 0.0:
+                        for x in range(n_s):
+                            acc += u[x, k] * trans[a, x, y]
+                    nb[y, k] = acc * e
+                    z += nb[y, k]
+            if z <= 0.0:  # the model cannot explain the history: keep the last belief
+                continue
+            for y in range(n_s):
+                for k in range(n_m):
+                    b[y, k] = nb[y, k] / z
+
+
 def history_action_values(
     model: TabularPOMDP,
     probabilities: ArrayLike,
@@ -173,26 +236,12 @@ def history_action_values(
         if t < t_max:
             g_t[t] = g
         v = chain.average(g)
-    trans, emit = model.dense_transitions(), model.observations
-    live = np.arange(t_max)[None, :] < n_len[:, None]
-    o, a = np.where(live, obs, 0), np.where(live, act, 0)
-    rows = np.arange(n)
-    belief = model.initial_observations[:, o[:, 0]].T * model.start  # (N, S), memory 0
-    belief = (belief[:, :, None] * (np.arange(n_m) == 0)) / np.maximum(belief.sum(axis=1), 1e-300)[
-        :, None, None
-    ]
     q = np.zeros((n, t_max, n_a))
-    for s in range(t_max):
-        pio = pi[:, o[:, s]].transpose(1, 0, 2, 3)  # (N, M, A, M')
-        num = np.einsum("nxm,nmak,xak->na", belief, pio, g_t[s])
-        den = np.einsum("nxm,nmak->na", belief, pio)
-        q[:, s] = np.where(live[:, s, None], num / np.maximum(den, 1e-300), 0.0)
-        if s + 1 < t_max:  # filter: act a_s, see o_{s+1}
-            nxt = np.einsum("nxm,nmk,nxy->nyk", belief, pio[rows, :, a[:, s]], trans[a[:, s]])
-            nxt *= emit[a[:, s], :, o[:, s + 1]][:, :, None]
-            z = nxt.sum(axis=(1, 2))[:, None, None]
-            keep = live[:, s + 1, None, None] & (z > 0)
-            belief = np.where(keep, nxt / np.where(z > 0, z, 1.0), belief)
+    _history_q(
+        np.ascontiguousarray(obs), np.ascontiguousarray(act), n_len, pi, g_t,
+        np.asarray(model.start, dtype=np.float64), np.asarray(model.initial_observations),
+        np.ascontiguousarray(model.dense_transitions()), np.asarray(model.observations), q,
+    )  # fmt: skip
     return q
 
 
