@@ -75,6 +75,11 @@ CONFIGS: dict[str, dict[str, Any]] = {
     "proxy-gradient-pdwis": {"algorithm": "proxy-gradient", "estimator": "pdwis"},
     "proxy-gradient-lr.05": {"algorithm": "proxy-gradient", "lr": 0.05},
     "proxy-gradient-dr": {"algorithm": "proxy-gradient", "estimator": "pdwis-dr"},
+    "proxy-gradient-dr-model": {
+        "algorithm": "proxy-gradient",
+        "estimator": "pdwis-dr",
+        "control": "model",
+    },
     "dr-gate1": {"estimator": "pdwis-dr", "gate": 1.0},
     "proxy-gradient-dr-lr.2": {"algorithm": "proxy-gradient", "estimator": "pdwis-dr", "lr": 0.2},
     "proxy-gradient-dr-lr.3": {"algorithm": "proxy-gradient", "estimator": "pdwis-dr", "lr": 0.3},

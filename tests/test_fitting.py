@@ -208,3 +208,35 @@ def test_model_action_values_need_a_model_control() -> None:
     proxy = Proxy(FiniteStateController(3, 3, 2), "pdwis-dr")
     with pytest.raises(ValueError, match=r"model_action_values needs control=ModelControl"):
         proxy.model_action_values()
+
+
+def test_a_known_model_control_uses_that_model_and_a_new_control_refits() -> None:
+    # ModelControl(model=truth): no fit; the rows are the truth's action values under the
+    # newest behaviour policy. Setting another control drops the cached rows.
+    policy = FiniteStateController(3, 3, 2)
+    table, data = short_then_long(policy, "pdwis-dr", "tiger", (2, 4), seed=5)
+    truth = model_of(scarce.make("tiger", horizon=4))
+    assert truth is not None
+    proxy = Proxy(policy, "pdwis-dr", control=ModelControl(model=truth))
+    proxy.extend(np.array([th for th, _, _ in data]), table.experience)
+    target = policy.random_params(np.random.default_rng(6))
+    exp = proxy.experience
+    rows = history_action_values(
+        truth,
+        policy.probabilities(proxy.behaviour_thetas[-1]),
+        exp.observations,
+        exp.actions,
+        exp.lengths,
+    )
+    np.testing.assert_allclose(
+        proxy.value(target),
+        naive_dr(policy, data, target, q_of=lambda i, t: rows[i, t]),
+        rtol=1e-9,
+        atol=1e-12,
+    )
+    assert proxy._fit is None  # nothing was fitted
+    known = proxy.model_action_values()
+    proxy.control = ModelControl(states=2)
+    assert not np.array_equal(proxy.model_action_values(), known)
+    proxy.control = "table"
+    assert proxy.value(target) == pytest.approx(table.value(target), rel=1e-12)

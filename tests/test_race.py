@@ -271,3 +271,13 @@ def test_model_pilot_climbs_the_fitted_models_gradient() -> None:
     curve = pilot.run("tiger", 0, 4, 3)
     assert curve.shape == (4,) and np.all(np.isfinite(curve))
     assert len(np.unique(curve)) == 4
+
+
+def test_control_screen_runs_each_control_and_refuses_an_unknown_one() -> None:
+    screen = _script("control_screen")
+    runs = {c: screen.run("tiger", c, 0, 3) for c in ("table", "model:3", "true:0.5")}
+    for curve, seconds in runs.values():
+        assert curve.shape == (3,) and np.all(np.isfinite(curve)) and seconds > 0
+    assert not np.array_equal(runs["table"][0], runs["true:0.5"][0])  # the control acts
+    with pytest.raises(SystemExit, match="unknown control 'oracle'"):
+        screen.run("tiger", "oracle", 0, 3)

@@ -17,7 +17,7 @@ estimate honest however wrong the model is.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import NamedTuple
 
 import numpy as np
@@ -42,7 +42,9 @@ class ModelControl:
     steps on the first fit, ``iterations`` on each refit (warm-started from
     the last fit when trials are added); ``seed``: the random start of the
     first fit; ``weight``: β, the control variate's coefficient (the table's
-    is ½).
+    is ½). ``model``: a known model to use instead of fitting one (e.g. the
+    true one, for the ceiling of what a fitted model can give; the fitting
+    fields are then unused).
     """
 
     states: int = 8
@@ -50,6 +52,7 @@ class ModelControl:
     first_iterations: int = 20
     seed: int = 0
     weight: float = 1.0
+    model: TabularPOMDP | None = field(default=None, compare=False, repr=False)
 
     def __post_init__(self) -> None:
         check_positive_int("states", self.states)

@@ -214,7 +214,7 @@ class Proxy:
         self.spec = spec(estimator)
         self.estimator = self.spec.name
         self._window = check_window(window, self.spec.per_decision, self.estimator)
-        self.control = check_control(control, self.estimator)
+        self._control = check_control(control, self.estimator)
         self._fit: FittedModel | None = None  # the model control's last fit
         self._q_model: tuple[int, FloatArray] | None = None  # (trials, rows (H, T, A))
         self._store = TrialStore(policy, per_decision=self.spec.per_decision)
@@ -248,6 +248,22 @@ class Proxy:
     @window.setter
     def window(self, window: int | None) -> None:
         self._window = check_window(window, self.spec.per_decision, self.estimator)
+
+    @property
+    def control(self) -> str | ModelControl:
+        """``pdwis-dr``'s control variate: ``"table"`` or a :class:`~scarce.ModelControl`."""
+        return self._control
+
+    @control.setter
+    def control(self, control: str | ModelControl) -> None:
+        new = check_control(control, self.estimator)
+        if new != self._control or (
+            isinstance(new, ModelControl)
+            and isinstance(self._control, ModelControl)
+            and new.model is not self._control.model
+        ):
+            self._fit, self._q_model = None, None  # another model: fit (or read) it afresh
+        self._control = new
 
     # ------------------------------------------------------------- queries
     def __len__(self) -> int:
@@ -525,8 +541,8 @@ class Proxy:
 
         A POMDP of ``control.states`` hidden states fitted to the stored trials
         (:func:`scarce.fitting.fit_model`; refitted from the last fit when
-        trials were added) and the newest trial's behaviour policy's action
-        values after each history in it
+        trials were added; or ``control.model`` if given) and the newest
+        trial's behaviour policy's action values after each history in it
         (:func:`scarce.planning.history_action_values`; the uniform policy
         if that trial came from logs). Rows follow ``proxy.store.encoded()``.
         """
@@ -540,16 +556,19 @@ class Proxy:
             )
         if self._q_model is None or self._q_model[0] != n:
             policy, store = self.policy, self._store
-            first = self._fit is None
-            self._fit = fit_model(
-                store.experience,
-                policy.n_obs,
-                policy.n_actions,
-                n_states=control.states,
-                iterations=control.first_iterations if first else control.iterations,
-                rng=np.random.default_rng(control.seed),
-                start=self._fit,
-            )
+            model = control.model
+            if model is None:
+                first = self._fit is None
+                self._fit = fit_model(
+                    store.experience,
+                    policy.n_obs,
+                    policy.n_actions,
+                    n_states=control.states,
+                    iterations=control.first_iterations if first else control.iterations,
+                    rng=np.random.default_rng(control.seed),
+                    start=self._fit,
+                )
+                model = self._fit.model
             theta = store.behaviour_thetas[-1]
             if not np.all(np.isfinite(theta)):
                 theta = np.zeros(policy.n_params)
@@ -557,7 +576,7 @@ class Proxy:
             block = data.block
             live = block >= 0
             q = history_action_values(
-                self._fit.model,
+                model,
                 policy.probabilities(theta),
                 np.where(live, block // policy.n_actions, 0),
                 np.where(live, block % policy.n_actions, 0),

@@ -124,6 +124,15 @@ CONFIGS: tuple[Config, ...] = (
     Config(
         "proxy-gradient-dr", algorithm="proxy-gradient", p_star=1.0, lr=0.15, estimator="pdwis-dr"
     ),
+    # and with the control variate's action values from a POMDP fitted to the trials by EM
+    Config(
+        "proxy-gradient-dr-model",
+        algorithm="proxy-gradient",
+        p_star=1.0,
+        lr=0.15,
+        estimator="pdwis-dr",
+        options=(("control", "model"),),
+    ),
 )
 
 
