@@ -27,7 +27,7 @@ import argparse
 import json
 import time
 from pathlib import Path
-from typing import TypeVar
+from typing import Any, TypeVar
 
 import numpy as np
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
@@ -130,7 +130,16 @@ def main(argv: list[str] | None = None) -> str:
         help="no runs: redo the tables, the PPO comparison (training only uncached curves) "
         "and the figure from OUT/race.json",
     )
+    parser.add_argument(
+        "--merge",
+        type=Path,
+        default=None,
+        help="with --from-json: first add the lines of DIR/race.json (a race of other "
+        "configurations on the same seeds), replacing any of the same problem and configuration",
+    )
     args = parser.parse_args(argv)
+    if args.merge is not None and not args.from_json:
+        parser.error("--merge goes with --from-json")
     if args.from_json:
         return rerender(args)
     all_problems = {p.label: p for p in default_problems()}
@@ -192,6 +201,23 @@ def main(argv: list[str] | None = None) -> str:
     return table
 
 
+def merged_lines(doc: dict[str, Any], other: dict[str, Any]) -> list[dict[str, Any]]:
+    """``doc``'s race lines with ``other``'s added (same seeds, trials and scales required);
+    a line of ``other`` replaces ``doc``'s of the same problem and configuration."""
+    for key in ("seeds", "base_seed", "trials", "pomdp_trials"):
+        if doc[key] != other[key]:
+            raise SystemExit(f"cannot merge: {key} is {other[key]} there, {doc[key]} here")
+    for name, sc in other["scales"].items():
+        if name in doc["scales"] and doc["scales"][name] != sc:
+            raise SystemExit(f"cannot merge: the scales of {name} differ")
+    new = {(ln["problem"], ln["config"]): ln for ln in other["lines"]}
+    kept = [ln for ln in doc["lines"] if (ln["problem"], ln["config"]) not in new]
+    problems = list(dict.fromkeys(ln["problem"] for ln in doc["lines"]))
+    lines = kept + list(new.values())
+    lines.sort(key=lambda ln: problems.index(ln["problem"]) if ln["problem"] in problems else 99)
+    return lines
+
+
 def rerender(args: argparse.Namespace) -> str:
     """``--from-json``: the tables, PPO comparison and figure of a finished race, again."""
     doc = json.loads((args.out / "race.json").read_text())
@@ -200,6 +226,8 @@ def rerender(args: argparse.Namespace) -> str:
             f"{args.out}/race.json is of --base-seed {doc['base_seed']}, not {args.base_seed}: "
             "the PPO seeds follow the base seed"
         )
+    if args.merge is not None:
+        doc["lines"] = merged_lines(doc, json.loads((args.merge / "race.json").read_text()))
     scale = {k: Scale(**v) for k, v in doc["scales"].items()}
     lines = [
         RaceLine(**{**ln, "mean_curve": np.asarray(ln["mean_curve"], dtype=float)})

@@ -95,6 +95,17 @@ def test_benchmark_script_runs_a_tiny_race(tmp_path: Path) -> None:
     assert (out / "race.png").stat().st_size > 10_000
     with pytest.raises(SystemExit, match="is of --base-seed 0, not 1"):
         module.main([*argv, "--from-json", "--base-seed", "1"])
+    # --merge adds the lines of another race on the same seeds (a new configuration)
+    other = tmp_path / "other"
+    module.main([*argv[:-1], "reinforce", "--out", str(other), "--no-plot"])
+    merged = module.main([*argv, "--from-json", "--merge", str(other), "--no-plot"])
+    assert merged.count("| tiger |") == 3 and "| reinforce |" in merged
+    assert json.loads((out / "race.json").read_text())["lines"][-1]["config"] == "reinforce"
+    shorter = json.loads((other / "race.json").read_text())
+    shorter["trials"] = 7
+    (other / "race.json").write_text(json.dumps(shorter))
+    with pytest.raises(SystemExit, match="cannot merge: trials is 7 there"):
+        module.main([*argv, "--from-json", "--merge", str(other)])
 
 
 def test_ppo_comparison_finds_the_episodes_the_baseline_needs() -> None:
