@@ -15,7 +15,9 @@ The rule for learn's defaults: the configuration with the best mean final
 score over the eight problems in this table after 100 trials (``--seeds 16``).
 It chose ``proxy-gradient-dr-lr.15`` (``algorithm="proxy-gradient"``,
 ``estimator="pdwis-dr"``, ``lr=0.15``; before it ``floor-gate1``, the coordinate
-learner with the gate and ``pdwis-floor``). A row without an ``algorithm`` is the
+learner with the gate and ``pdwis-floor``), then the same with
+``control="model"`` (``benchmarks/control_screen.py``: 0.806 against 0.770 on
+k = 0–15). A row without an ``algorithm`` is the
 coordinate learner (``algorithm="proxy"``), whatever the defaults.
 """
 

@@ -76,7 +76,9 @@ def test_learn_control_option_reaches_the_config() -> None:
     assert result.exit_code == 0, result.output
     doc = json.loads(result.stdout)
     assert doc["control"] == "model" and doc["estimator"] == "pdwis-dr"
-    assert json.loads(runner.invoke(app, args).stdout)["control"] == "table"
+    assert json.loads(runner.invoke(app, args).stdout)["control"] == "model"  # the default
+    table = json.loads(runner.invoke(app, [*args, "--control", "table"]).stdout)
+    assert table["control"] == "table" and table["theta"] != doc["theta"]
     bad = runner.invoke(app, [*args, "--control", "model", "--estimator", "pdwis"])
     assert bad.exit_code != 0 and "control='model' is pdwis-dr's" in " ".join(bad.output.split())
 

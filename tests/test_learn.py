@@ -547,8 +547,12 @@ def test_model_control_reaches_the_proxy_and_changes_the_run(
     config = scarce.LearnConfig(control="model", model_states=3)
     learner = scarce.Learner(policy, config, seed=0)
     assert learner.data.control == scarce.ModelControl(states=3)
-    assert scarce.LearnConfig().control == "table"  # the default, for now
-    table = learn(short_env, policy, 6, seed=4)
+    # the default with pdwis-dr; the table where the model cannot apply
+    assert scarce.LearnConfig().control == "model"
+    assert scarce.LearnConfig(estimator="pdwis").control == "table"
+    assert scarce.LearnConfig(algorithm="proxy").control == "table"
+    assert scarce.LearnConfig(estimator="pdwis-dr", algorithm="proxy").control == "table"
+    table = learn(short_env, policy, 6, seed=4, control="table")
     model = learn(short_env, policy, 6, seed=4, control="model", model_states=3)
     again = learn(short_env, policy, 6, seed=4, control="model", model_states=3)
     assert not np.array_equal(table.theta, model.theta)

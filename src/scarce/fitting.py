@@ -48,7 +48,7 @@ class ModelControl:
     """
 
     states: int = 8
-    iterations: int = 5
+    iterations: int = 10
     first_iterations: int = 20
     seed: int = 0
     weight: float = 1.0
@@ -157,15 +157,17 @@ def _e_step(obs, act, rew, r_index, lengths, start, first_obs, base, shift, emit
             r = rew[i, t]
             ft = f[t]
             inv = 1.0 / c[t + 1]
+            bn = beta[t + 1]
+            ok, orr, orr2 = out_trans[a], out_r[a], out_r2[a]
             for s in range(n_s):
                 acc = 0.0
                 ai = alpha[t, s] * inv
                 for k in range(n_s):
-                    fb = ft[s, k] * beta[t + 1, k]
+                    fb = ft[s, k] * bn[k]
                     x = ai * fb
-                    out_trans[a, s, k] += x
-                    out_r[a, s, k] += x * r
-                    out_r2[a, s, k] += x * r * r
+                    ok[s, k] += x
+                    orr[s, k] += x * r
+                    orr2[s, k] += x * r * r
                     acc += fb
                 beta[t, s] = acc * inv
             if has_next:  # the state after step t, seen through o_{t+1}
@@ -238,6 +240,7 @@ def fit_model(
     len_c = np.ascontiguousarray(lengths, dtype=np.int64)
     r_values, r_index = np.unique(rew_c, return_inverse=True)  # rewards take few values
     r_index = np.ascontiguousarray(r_index.reshape(rew_c.shape), dtype=np.int64)
+
     loglik = -np.inf
     for _ in range(iterations):
         c0 = np.zeros(n_states)

@@ -47,7 +47,7 @@ from scarce.learning.storage import (
 )
 from scarce.policies.fsc import FiniteStateController
 from scarce.policy_io import policy_from_dict
-from scarce.proxy import Estimate, Proxy, check_control
+from scarce.proxy import Estimate, Proxy
 
 __all__ = ["Best", "Learner", "Suggestion", "Told"]
 
@@ -129,9 +129,10 @@ class Learner:
                     "starting proxy must keep prefix denominators: make it with "
                     f"Proxy(policy, {routines.estimator!r}), or learn with estimator='wis'"
                 )
+            proxy.control = "table"  # valid with any estimator; the configuration's follows
             proxy.use(routines.estimator)
             proxy.window = routines.window
-            proxy.control = check_control(routines.control, routines.estimator)
+            proxy.control = routines.control
         self.pick = pick_sample or routines.pick_sample
         self.add = add_data or routines.add_data
         self.opt = optimize or routines.optimize

@@ -77,7 +77,7 @@ DEFAULT_ALGORITHM = "proxy-gradient"
 #: eight problems after 100 trials) and reported on the disjoint report seeds (README);
 #: ``pdwis-dr`` is not ``proxy``'s: optimised fully, its control variate is exploited.
 ALGORITHM_DEFAULTS: dict[str, AlgorithmDefaults] = {
-    "proxy-gradient": AlgorithmDefaults("pdwis-dr", 0.15, 0.0),
+    "proxy-gradient": AlgorithmDefaults("pdwis-dr", 0.15, 0.0, control="model"),
     "proxy": AlgorithmDefaults("pdwis-floor", 0.1, 1.0),
     "reinforce": AlgorithmDefaults("is", 0.1, 0.0),
     "reinforce-explore": AlgorithmDefaults("is", 0.1, 0.0),
@@ -140,7 +140,8 @@ class LearnConfig:
     where ``pdwis-dr``'s control variate comes from — ``"table"`` (the
     stored returns-to-go per observation and action) or ``"model"`` (a POMDP
     of ``model_states`` hidden states fitted to the trials by EM,
-    :class:`scarce.ModelControl`); None: the algorithm's own.
+    :class:`scarce.ModelControl`); None: the algorithm's own — ``model``
+    for ``proxy-gradient`` with ``pdwis-dr``, else ``table``.
     """
 
     p_star: float | None = None
@@ -179,9 +180,12 @@ class LearnConfig:
                         "pass algorithm='proxy'"
                     )
         # None: the algorithm's own (frozen, so set through object.__setattr__)
+        control_given = self.control is not None
         for name in ("estimator", "lr", "gate", "window", "control"):
             if getattr(self, name) is None:
                 object.__setattr__(self, name, getattr(own, name))
+        if not control_given and self.estimator != "pdwis-dr":
+            object.__setattr__(self, "control", "table")  # the model needs pdwis-dr
         if self.p_star is not None:
             check_probability("p_star", self.p_star)
         if self.estimator not in LEARN_ESTIMATORS:
