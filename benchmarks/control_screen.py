@@ -4,10 +4,11 @@ Each run is ``scarce.learn`` (``proxy-gradient``, ``pdwis-dr``, lr 0.15) with an
 FSC-2, seeded ``SeedSequence(k, spawn_key=(7,))`` as ``benchmarks/tuning.py``,
 with one control variate:
 
-* ``table`` — the default: Q̂(o, a), the stored returns-to-go per observation
-  and action, weight ½;
-* ``model:S`` (``model:S:W`` for weight W, default 1) — a POMDP of S hidden states fitted to the
-  trials by EM (``control="model"``, :class:`scarce.ModelControl`);
+* ``table`` — Q̂(o, a), the stored returns-to-go per observation and action,
+  weight ½ (the default before this screen);
+* ``model:S`` (``model:S:W`` for weight W, default 1) — a POMDP of S hidden
+  states fitted to the trials by EM (:class:`scarce.ModelControl`; ``model:8``
+  is learn's default now, ``control="model"``);
 * ``true`` (``true:W``) — the problem's own model (``ModelControl(model=truth)``):
   not a learner (it knows the dynamics), the ceiling of what a fitted model
   can give this estimator.
@@ -64,7 +65,7 @@ def run(problem: str, control: str, seed: int, trials: int) -> tuple[np.ndarray,
     policy = scarce.FiniteStateController(env.observation_space.n, env.action_space.n, 2)  # type: ignore[attr-defined]
     rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(7,)))
     kind, *args = control.split(":")
-    config = scarce.LearnConfig(exact_every=1)
+    config = scarce.LearnConfig(exact_every=1, control="table")
     routines = config.routines(policy)
     optimize: Optimize = routines.optimize
     if kind == "model":
