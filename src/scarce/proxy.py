@@ -25,7 +25,7 @@ from scarce.estimators import (
 from scarce.experience import Episode, Experience
 from scarce.fitting import FittedModel, ModelControl, fit_model
 from scarce.planning import history_action_values
-from scarce.policies.control import control_adjoint, control_values, table_rows
+from scarce.policies.control import control_adjoint, control_values
 from scarce.policies.fsc import FiniteStateController
 from scarce.policies.kernels import (
     counts_objective,
@@ -585,11 +585,12 @@ class Proxy:
             self._q_model = (n, q)
         return self._q_model[1]
 
-    def _control_rows(self, block: IntArray) -> FloatArray:
-        """β·Q̂ per distinct history and step, ``(H, T, A)``, from the chosen control."""
+    def _control_q(self) -> FloatArray:
+        """β·Q̂ from the chosen control: per distinct history and step ``(H, T, A)``, or the
+        table ``(O, A)``."""
         if isinstance(self.control, ModelControl):
             return self.control.weight * self.model_action_values()
-        return self.spec.control * table_rows(block, self.action_values())
+        return self.spec.control * self.action_values()
 
     def _evaluate_dr(self, theta: ArrayLike, gradient: bool, lcb: float) -> Estimate:
         r"""``pdwis-dr``: PDWIS of :math:`\gamma^t(r - \beta\hat Q)` plus the control
@@ -608,12 +609,14 @@ class Proxy:
         n, t = store.discounted_rewards.shape
         log_w = self._prefix_log_weights(fwd)
         block = data.block
-        q = self._control_rows(block)  # (H, T, A)
+        q = self._control_q()
         disc = store.discount ** np.arange(t)
-        q_taken_rows = np.take_along_axis(
-            q, (np.maximum(block, 0) % policy.n_actions)[..., None], 2
-        )
-        q_taken = store.scatter(q_taken_rows[..., 0]) * disc
+        if q.ndim == 2:  # the table, read at each step's (o, a)
+            q_taken_rows = np.where(block >= 0, q.reshape(-1)[np.maximum(block, 0)], 0.0)
+        else:
+            act = (np.maximum(block, 0) % policy.n_actions)[..., None]
+            q_taken_rows = np.take_along_axis(q, act, axis=2)[..., 0]
+        q_taken = store.scatter(q_taken_rows) * disc
         out = weighted_per_decision_importance_sampling(log_w, store.discounted_rewards - q_taken)
         pi = np.exp(fwd.log_pi)
         v_rows, alpha = control_values(block, data.lengths, pi, q)

@@ -17,8 +17,9 @@ for fixed coefficients κ and fixed :math:`\hat Q` with respect to π (through �
 and through *g*).
 
 Arrays: ``block`` ``(N, T)`` int64 ``o·A + a`` (``-1`` past each length),
-``lengths`` ``(N,)``, ``pi`` ``(M, O, A, M)`` probabilities, ``q`` ``(N, T, A)``
-the action values (:func:`table_rows` spreads an ``(O, A)`` table over the steps).
+``lengths`` ``(N,)``, ``pi`` ``(M, O, A, M)`` probabilities, ``q`` the action
+values: per step ``(N, T, A)``, or a table ``(O, A)`` read at each step's
+observation.
 """
 
 from __future__ import annotations
@@ -28,28 +29,30 @@ from numba import njit
 
 from scarce._types import FloatArray, IntArray
 
-__all__ = ["control_adjoint", "control_values", "table_rows"]
+__all__ = ["control_adjoint", "control_values"]
 
 
 @njit(cache=True)
-def _g(pi, q, i, s, o, m):  # type: ignore[no-untyped-def]
-    """g_{i,s}(m): the action values averaged over the choice in memory m."""
-    n_mem, _, n_act, _ = pi.shape
+def _row(per_step, t_max, i, s, o):  # type: ignore[no-untyped-def]
+    """The row of ``q`` that holds step s of history i: its own, or its observation's."""
+    return i * t_max + s if per_step else o
+
+
+@njit(cache=True)
+def _g(pa, q, r, o, m):  # type: ignore[no-untyped-def]
+    """g(m) for the action values ``q[r]``: averaged over the choice in memory m
+    (``pa[m, o, b]`` = π(b | m, o), the next memory summed out)."""
     g = 0.0
-    for b in range(n_act):
-        qb = q[i, s, b]
-        if qb != 0.0:
-            pb = 0.0
-            for k in range(n_mem):
-                pb += pi[m, o, b, k]
-            g += qb * pb
+    for b in range(pa.shape[2]):
+        g += q[r, b] * pa[m, o, b]
     return g
 
 
 @njit(cache=True)
-def _values(block, lengths, pi, q, alpha, values):  # type: ignore[no-untyped-def]
+def _values(block, lengths, pi, q, per_step, alpha, values):  # type: ignore[no-untyped-def]
     n, t_max = block.shape
     n_mem, _, n_act, _ = pi.shape
+    pa = pi.sum(axis=3)
     u = np.empty(n_mem)
     for i in range(n):
         for s in range(t_max + 1):
@@ -61,9 +64,10 @@ def _values(block, lengths, pi, q, alpha, values):  # type: ignore[no-untyped-de
         for s in range(lengths[i]):
             j = block[i, s]
             o, a = j // n_act, j % n_act
+            r = _row(per_step, t_max, i, s, o)
             v = 0.0
             for m in range(n_mem):
-                v += alpha[i, s, m] * _g(pi, q, i, s, o, m)
+                v += alpha[i, s, m] * _g(pa, q, r, o, m)
             values[i, s] = v
             z = 0.0
             for k in range(n_mem):
@@ -79,9 +83,11 @@ def _values(block, lengths, pi, q, alpha, values):  # type: ignore[no-untyped-de
 
 
 @njit(cache=True)
-def _adjoint(block, lengths, pi, q, alpha, kappa, pibar):  # type: ignore[no-untyped-def]
-    n = block.shape[0]
-    n_mem, _, n_act, _ = pi.shape
+def _adjoint(block, lengths, pi, q, per_step, alpha, kappa, pibar):  # type: ignore[no-untyped-def]
+    n, t_max = block.shape
+    n_mem, n_obs, n_act, _ = pi.shape
+    pa = pi.sum(axis=3)
+    pabar = np.zeros((n_mem, n_obs, n_act))  # through g: the same for every next memory
     abar = np.empty(n_mem)
     nxt = np.empty(n_mem)
     ubar = np.empty(n_mem)
@@ -116,22 +122,35 @@ def _adjoint(block, lengths, pi, q, alpha, kappa, pibar):  # type: ignore[no-unt
                         nxt[m] = acc
             c = kappa[i, s]
             if c != 0.0:
+                r = _row(per_step, t_max, i, s, o)
                 for m in range(n_mem):
-                    nxt[m] += c * _g(pi, q, i, s, o, m)
                     ca = c * alpha[i, s, m]
+                    g = 0.0
                     for b in range(n_act):
-                        for k in range(n_mem):
-                            pibar[m, o, b, k] += ca * q[i, s, b]
+                        qb = q[r, b]
+                        g += qb * pa[m, o, b]
+                        pabar[m, o, b] += ca * qb
+                    nxt[m] += c * g
             for m in range(n_mem):
                 abar[m] = nxt[m]
+    for m in range(n_mem):
+        for o in range(n_obs):
+            for b in range(n_act):
+                for k in range(n_mem):
+                    pibar[m, o, b, k] += pabar[m, o, b]
 
 
-def table_rows(block: IntArray, q_table: FloatArray) -> FloatArray:
-    """The table ``q_table`` ``(O, A)`` as action values per step, ``(N, T, A)`` (0 past each
-    length)."""
-    n_act = q_table.shape[1]
-    rows = q_table[np.maximum(block, 0) // n_act]
-    return np.where((block >= 0)[:, :, None], rows, 0.0)
+def _rows(block: IntArray, pi: FloatArray, q: FloatArray) -> tuple[FloatArray, bool]:
+    """``q`` as the kernels read it, ``(rows, A)``, and whether its rows are steps."""
+    n, t = block.shape
+    n_obs, n_act = pi.shape[1], pi.shape[2]
+    if q.shape == (n_obs, n_act):
+        return np.ascontiguousarray(q, dtype=np.float64), False
+    if q.shape == (n, t, n_act):
+        return np.ascontiguousarray(q, dtype=np.float64).reshape(n * t, n_act), True
+    raise ValueError(
+        f"q must be a table ({n_obs}, {n_act}) or per step ({n}, {t}, {n_act}), got {q.shape}"
+    )
 
 
 def control_values(
@@ -139,11 +158,10 @@ def control_values(
 ) -> tuple[FloatArray, FloatArray]:
     """``(V, alpha)``: V shape ``(N, T)``, the beliefs α̂ shape ``(N, T + 1, M)``."""
     n, t = block.shape
-    if q.shape != (n, t, pi.shape[2]):
-        raise ValueError(f"q must have shape {(n, t, pi.shape[2])}, got {q.shape}")
+    rows, per_step = _rows(block, pi, q)
     alpha = np.empty((n, t + 1, pi.shape[0]))
     values = np.empty((n, t))
-    _values(block, lengths, pi, np.ascontiguousarray(q, dtype=np.float64), alpha, values)
+    _values(block, lengths, pi, rows, per_step, alpha, values)
     return values, alpha
 
 
@@ -161,6 +179,6 @@ def control_adjoint(
     :func:`control_values`; ``kappa`` ``(N, T)``.
     """
     pibar = np.zeros_like(pi)
-    q = np.ascontiguousarray(q, dtype=np.float64)
-    _adjoint(block, lengths, pi, q, alpha, np.ascontiguousarray(kappa), pibar)
+    rows, per_step = _rows(block, pi, q)
+    _adjoint(block, lengths, pi, rows, per_step, alpha, np.ascontiguousarray(kappa), pibar)
     return pibar
