@@ -148,9 +148,9 @@ def path_against_fresh(problem: str, seed: int, trials: int) -> PathData:
     _, g_exact = exact_value_and_gradient(model, policy, theta, trial_horizon(model))
     data = learner.data
     own = _cosine(data.evaluate(theta).gradient, g_exact)
+    data.control = "table"  # the model control is pdwis-dr's alone
     data.use("pdwis")
     steps = data.evaluate(theta, gradient=False).ess_steps
-    data.use(learner.config.effective_estimator)
     assert steps is not None
     ess = tuple(float(steps[min(k, len(steps) - 1)]) for k in ESS_STEPS)
     fresh = scarce.Proxy(policy, "pdwis-dr")

@@ -208,17 +208,26 @@ def test_one_writer_at_a_time(tmp_path: Path) -> None:
     assert runner.invoke(app, ["ask", str(tmp_path / "s")]).exit_code == 0
 
 
+def study_without(
+    path: Path, env: gym.Env[Any, Any], policy: FiniteStateController, *keys: str
+) -> scarce.Learner:
+    """A 3-trial study whose stored config lacks ``keys`` (as one made before they existed),
+    reopened."""
+    scarce.learn(env, policy, 3, seed=2, storage=path)
+    meta_path = path / "study.json"
+    meta = json.loads(meta_path.read_text())
+    for key in keys:
+        del meta["config"][key]
+    meta_path.write_text(json.dumps(meta))
+    return scarce.Learner.open(path)
+
+
 def test_a_study_stored_before_window_existed_resumes_with_every_decision(
     tmp_path: Path, short_env: gym.Env[Any, Any], fsc2: FiniteStateController
 ) -> None:
     # an old study.json has no "window": it resumes with window 0 (what it ran with),
     # whatever the algorithm's default window is now
-    scarce.learn(short_env, fsc2, 3, seed=2, storage=tmp_path)
-    meta_path = tmp_path / "study.json"
-    meta = json.loads(meta_path.read_text())
-    del meta["config"]["window"]
-    meta_path.write_text(json.dumps(meta))
-    again = scarce.Learner.open(tmp_path)
+    again = study_without(tmp_path, short_env, fsc2, "window")
     assert again.config.window == 0 and again.data.window is None
     assert len(again.resumed) == 3
 
@@ -226,12 +235,8 @@ def test_a_study_stored_before_window_existed_resumes_with_every_decision(
 def test_a_study_stored_before_control_existed_resumes_with_the_table(
     tmp_path: Path, short_env: gym.Env[Any, Any], fsc2: FiniteStateController
 ) -> None:
-    scarce.learn(short_env, fsc2, 3, seed=2, storage=tmp_path)
-    meta_path = tmp_path / "study.json"
-    meta = json.loads(meta_path.read_text())
-    del meta["config"]["control"], meta["config"]["model_states"]
-    meta_path.write_text(json.dumps(meta))
-    again = scarce.Learner.open(tmp_path)
+    # the default control is the fitted model now; a study made before ran with the table
+    again = study_without(tmp_path, short_env, fsc2, "control", "model_states")
     assert again.config.control == "table" and again.data.control == "table"
     assert len(again.resumed) == 3
 

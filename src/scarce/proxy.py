@@ -698,7 +698,8 @@ def check_control(control: str | ModelControl, estimator: str) -> str | ModelCon
     if isinstance(control, ModelControl):
         if estimator != "pdwis-dr":
             raise ValueError(
-                f"a model control variate needs estimator='pdwis-dr', not {estimator!r}"
+                f"a model control variate needs estimator='pdwis-dr', not {estimator!r}; "
+                "set proxy.control = 'table' before using another estimator"
             )
         return control
     if control != "table":
