@@ -257,12 +257,8 @@ class Proxy:
     @control.setter
     def control(self, control: str | ModelControl) -> None:
         new = check_control(control, self.estimator)
-        if new != self._control or (
-            isinstance(new, ModelControl)
-            and isinstance(self._control, ModelControl)
-            and new.model is not self._control.model
-        ):
-            self._fit, self._q_model = None, None  # another model: fit (or read) it afresh
+        if new is not self._control:
+            self._fit, self._q_model = None, None  # another control: fit (or read) afresh
         self._control = new
 
     # ------------------------------------------------------------- queries
@@ -570,8 +566,8 @@ class Proxy:
                 )
                 model = self._fit.model
             theta = store.behaviour_thetas[-1]
-            if not np.all(np.isfinite(theta)):
-                theta = np.zeros(policy.n_params)
+            if not np.all(np.isfinite(theta)):  # a logged trial: no behaviour parameters
+                theta = policy.uniform_params()
             data = store.encoded()
             block = data.block
             live = block >= 0
