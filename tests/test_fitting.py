@@ -53,12 +53,28 @@ def test_warm_start_continues_the_same_fit() -> None:
     assert again.log_likelihood == pytest.approx(five.log_likelihood, rel=1e-12)
 
 
+def test_restarts_keep_the_likeliest_of_the_random_starts() -> None:
+    # restarts=3 draws three starts from rng in turn: the same as three single fits from one
+    # generator, of which it keeps the likeliest
+    _, exp = tiger_trials(10, 8, seed=3)
+    best = fit_model(exp, 3, 3, n_states=3, iterations=4, rng=np.random.default_rng(4), restarts=3)
+    rng = np.random.default_rng(4)
+    singles = [fit_model(exp, 3, 3, n_states=3, iterations=4, rng=rng) for _ in range(3)]
+    lls = [fit.log_likelihood for fit in singles]
+    assert len(set(lls)) == 3  # three different local fits
+    assert best.log_likelihood == max(lls)
+    np.testing.assert_array_equal(
+        best.model.transitions, singles[int(np.argmax(lls))].model.transitions
+    )
+
+
 @pytest.mark.parametrize(
     ("kwargs", "message"),
     [
         ({"n_states": 4}, "fit_model needs rng for its random start"),
         ({"n_states": 0, "rng": np.random.default_rng(0)}, "n_states must be a positive int"),
         ({"iterations": 0, "rng": np.random.default_rng(0)}, "iterations must be a positive int"),
+        ({"restarts": 0, "rng": np.random.default_rng(0)}, "restarts must be a positive int"),
     ],
 )
 def test_fit_model_refuses_bad_input(kwargs: dict[str, object], message: str) -> None:
@@ -80,6 +96,7 @@ def test_fit_model_refuses_trials_that_do_not_fit_the_sizes() -> None:
         ({"iterations": 1.5}, "iterations must be a positive int"),
         ({"seed": "a"}, "seed must be an int"),
         ({"weight": 1.5}, r"weight must be in \[0, 1\]"),
+        ({"restarts": -1}, "restarts must be a non-negative int"),
     ],
 )
 def test_model_control_refuses_bad_fields(kwargs: dict[str, object], message: str) -> None:
@@ -190,6 +207,44 @@ def test_model_control_refits_when_trials_are_added_and_is_reproducible() -> Non
     assert not np.array_equal(one.model_action_values()[: len(first)], first)
 
 
+def test_the_model_control_fits_afresh_as_the_trials_grow() -> None:
+    # restarts=0 is the warm-started chain alone (first fit: one start from seed). With
+    # restarts=2 the first fit tries two starts, and the proxy fits afresh from two random
+    # starts whenever the trials have grown by half since the last fresh fit (2, 3, 5, 8
+    # trials), keeping the likelier of that and its warm refit; in between it refits warm.
+    policy, exp = tiger_trials(8, 6, seed=7)
+    thetas = np.zeros((8, policy.n_params))
+    chain, fresh = (
+        Proxy(policy, "pdwis-dr", control=ModelControl(states=3, restarts=r)) for r in (0, 2)
+    )
+    warm = mine = None
+    chose_fresh = False
+    for n in range(1, 9):
+        for proxy in (chain, fresh):
+            proxy.extend(thetas[n - 1 : n], exp.subset(np.arange(n - 1, n)))
+            proxy.model_action_values()
+        sub = exp.subset(np.arange(n))
+        if warm is None or mine is None:
+            warm, mine = (
+                fit_model(sub, 3, 3, n_states=3, rng=np.random.default_rng(0), restarts=r)
+                for r in (1, 2)
+            )
+        else:
+            warm = fit_model(sub, 3, 3, iterations=10, start=warm)
+            mine = fit_model(sub, 3, 3, iterations=10, start=mine)
+            if n in (2, 3, 5, 8):
+                anew = fit_model(
+                    sub, 3, 3, n_states=3, rng=np.random.default_rng([0, n]), restarts=2
+                )
+                chose_fresh |= anew.log_likelihood > mine.log_likelihood
+                mine = max(mine, anew, key=lambda fit: fit.log_likelihood)
+        assert chain.fitted_model is not None and fresh.fitted_model is not None
+        assert chain.fitted_model.log_likelihood == pytest.approx(warm.log_likelihood, rel=1e-12)
+        assert fresh.fitted_model.log_likelihood == pytest.approx(mine.log_likelihood, rel=1e-12)
+    assert chose_fresh  # a fresh fit won at least once: the restarts do something here
+    assert fresh.fitted_model.log_likelihood > chain.fitted_model.log_likelihood
+
+
 @pytest.mark.parametrize(
     ("estimator", "control", "message"),
     [
@@ -234,7 +289,7 @@ def test_a_known_model_control_uses_that_model_and_a_new_control_refits() -> Non
         rtol=1e-9,
         atol=1e-12,
     )
-    assert proxy._fit is None  # nothing was fitted
+    assert proxy.fitted_model is None  # nothing was fitted
     known = proxy.model_action_values()
     proxy.control = ModelControl(states=2)
     assert not np.array_equal(proxy.model_action_values(), known)

@@ -626,9 +626,16 @@ def test_per_decision_lower_bound_gradient_matches_finite_differences(
     np.testing.assert_allclose(est.gradient, fd, rtol=1e-5, atol=1e-7 * np.abs(fd).max())
 
 
-def test_per_decision_standard_error_tracks_the_spread_of_repeated_estimates() -> None:
-    # PDWIS over 60 trials, 40 times: the reported se is the spread of the estimates
-    policy = FiniteStateController(5, 2, 2, floor=0.2)
+@pytest.mark.parametrize(
+    "policy",
+    [ReactivePolicy(5, 2, floor=0.2), FiniteStateController(5, 2, 2, floor=0.2)],
+    ids=["reactive", "fsc2"],
+)
+def test_per_decision_standard_error_tracks_the_spread_of_repeated_estimates(
+    policy: FiniteStateController,
+) -> None:
+    # PDWIS over 60 trials, 40 times: the reported se is the spread of the estimates (the
+    # reactive policy's from the numpy pieces, the controller's from the compiled call)
     draw = {"seed": 21, "scale": 1.0, "step": 0.3, "sets": 40, "trials": 60}
     ratio = se_over_spread("pdwis", "load-unload", 20, policy, **draw)
     assert 0.5 < ratio < 2.0, ratio
@@ -711,8 +718,9 @@ def test_windowed_pdwis_dr_matches_its_definition(
     assert abs(value - proxy.value(target)) > 1e-6  # the window changes the estimate
 
 
-@pytest.mark.parametrize("estimator", ["pdwis", "pdwis-dr"])
+@pytest.mark.parametrize("estimator", ["pdis", "pdwis", "pdwis-dr"])
 def test_window_longer_than_the_trials_is_the_full_estimator(estimator: str) -> None:
+    # the numpy pieces (window) against the compiled call (none): value, se and gradient
     policy = FiniteStateController(3, 3, 2)
     thetas, exp = make_data(policy, 4, 3, 6, seed=25, env_name="tiger")
     full, windowed = Proxy(policy, estimator), Proxy(policy, estimator, window=6)

@@ -24,7 +24,7 @@ import numpy as np
 from numba import njit
 
 from scarce._types import FloatArray
-from scarce._validate import check_positive_int
+from scarce._validate import check_non_negative_int, check_positive_int
 from scarce.envs.model import TabularPOMDP
 from scarce.experience import Experience
 
@@ -32,6 +32,8 @@ __all__ = ["FittedModel", "ModelControl", "fit_model"]
 
 #: Pseudo-count added to every probability table's expected counts.
 PSEUDO = 1e-3
+#: The model control fits afresh (``ModelControl.restarts``) once the trials grow by this factor.
+RESTART_GROWTH = 1.5
 
 
 @dataclass(frozen=True)
@@ -39,17 +41,23 @@ class ModelControl:
     """``pdwis-dr``'s control variate from a model fitted to the stored trials.
 
     ``states``: hidden states of the fitted model; ``first_iterations`` EM
-    steps on the first fit, ``iterations`` on each refit (warm-started from
-    the last fit when trials are added); ``seed``: the random start of the
-    first fit; ``weight``: β, the control variate's coefficient (the table's
-    is ½). ``model``: a known model to use instead of fitting one (e.g. the
-    true one, for the ceiling of what a fitted model can give; the fitting
-    fields are then unused).
+    steps on a fit from random starts, ``iterations`` on each refit
+    (warm-started from the last fit when trials are added); ``restarts``:
+    how many random starts each fresh fit tries (the one of highest
+    likelihood kept), on the first trial and again whenever the trials have
+    grown by half since the last fresh fit, the warm-started refit competing
+    too — EM warm-started from a fit on a few trials stays in that fit's
+    local optimum (``restarts=0``: the first fit only, one start);
+    ``seed``: the random starts'; ``weight``: β, the control variate's
+    coefficient (the table's is ½). ``model``: a known model to use instead
+    of fitting one (e.g. the true one, for the ceiling of what a fitted
+    model can give; the fitting fields are then unused).
     """
 
     states: int = 8
     iterations: int = 10
     first_iterations: int = 20
+    restarts: int = 0
     seed: int = 0
     weight: float = 1.0
     model: TabularPOMDP | None = field(default=None, compare=False, repr=False)
@@ -58,6 +66,7 @@ class ModelControl:
         check_positive_int("states", self.states)
         check_positive_int("iterations", self.iterations)
         check_positive_int("first_iterations", self.first_iterations)
+        check_non_negative_int("restarts", self.restarts)
         if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)):
             raise ValueError(f"seed must be an int, got {self.seed!r}")
         if not 0.0 <= self.weight <= 1.0:
@@ -189,14 +198,17 @@ def fit_model(
     iterations: int = 20,
     rng: np.random.Generator | None = None,
     start: FittedModel | None = None,
+    restarts: int = 1,
 ) -> FittedModel:
     r"""Fit an input-output HMM of ``n_states`` states to ``experience`` by ``iterations`` EM steps.
 
     Starts from ``start`` (a previous fit, e.g. on fewer trials) if given, else
-    from random tables drawn with ``rng`` (required then). Observations must be
-    in ``[0, n_obs)`` and actions in ``[0, n_actions)``.
+    from ``restarts`` random starts drawn in turn with ``rng`` (required then),
+    keeping the fit of highest likelihood. Observations must be in
+    ``[0, n_obs)`` and actions in ``[0, n_actions)``.
     """
     check_positive_int("iterations", iterations)
+    check_positive_int("restarts", restarts)
     obs, act, rew, lengths = (
         experience.observations,
         experience.actions,
@@ -217,30 +229,63 @@ def fit_model(
         check_positive_int("n_states", n_states)
         if rng is None:
             raise ValueError("fit_model needs rng for its random start (or a previous fit)")
-        tables = _random_start(n_states, n_obs, n_actions, rng, scale)
+        starts = [_random_start(n_states, n_obs, n_actions, rng, scale) for _ in range(restarts)]
     else:
         m = start.model
         if m.n_observations != n_obs or m.n_actions != n_actions:
             raise ValueError("start was fitted for other observations or actions")
-        n_states = m.n_states
-        tables = (
-            m.start,
-            m.initial_observations,
-            np.asarray(m.transitions),
-            m.observations,
-            m.rewards[..., 0],
-            np.array(start.reward_variance),
-        )
-    first, first_obs, trans, emit_obs, reward, var = (np.array(x, dtype=np.float64) for x in tables)
-    min_var = (0.02 * scale) ** 2 + 1e-12
-    n_steps = int(valid.sum())
-    obs_c = np.ascontiguousarray(np.where(valid, obs, 0))
-    act_c = np.ascontiguousarray(np.where(valid, act, 0))
-    rew_c = np.ascontiguousarray(np.where(valid, rew, 0.0))
-    len_c = np.ascontiguousarray(lengths, dtype=np.int64)
-    r_values, r_index = np.unique(rew_c, return_inverse=True)  # rewards take few values
-    r_index = np.ascontiguousarray(r_index.reshape(rew_c.shape), dtype=np.int64)
+        starts = [
+            (
+                m.start,
+                m.initial_observations,
+                np.asarray(m.transitions),
+                m.observations,
+                m.rewards[..., 0],
+                np.array(start.reward_variance),
+            )
+        ]
+    steps = _Steps.of(experience, valid, scale)
+    fits = [_em(steps, tables, iterations) for tables in starts]
+    return max(fits, key=lambda fit: fit.log_likelihood)
 
+
+class _Steps(NamedTuple):
+    """The trials as the E step reads them: 0 past each end, rewards by index into the few
+    values they take."""
+
+    obs: np.ndarray
+    act: np.ndarray
+    rew: np.ndarray
+    lengths: np.ndarray
+    r_values: FloatArray
+    r_index: np.ndarray
+    n_steps: int
+    min_var: float
+    discount: float
+
+    @classmethod
+    def of(cls, experience: Experience, valid: np.ndarray, scale: float) -> _Steps:
+        rew = np.ascontiguousarray(np.where(valid, experience.rewards, 0.0))
+        r_values, r_index = np.unique(rew, return_inverse=True)
+        return cls(
+            np.ascontiguousarray(np.where(valid, experience.observations, 0)),
+            np.ascontiguousarray(np.where(valid, experience.actions, 0)),
+            rew,
+            np.ascontiguousarray(experience.lengths, dtype=np.int64),
+            r_values,
+            np.ascontiguousarray(r_index.reshape(rew.shape), dtype=np.int64),
+            int(valid.sum()),
+            (0.02 * scale) ** 2 + 1e-12,
+            experience.discount,
+        )
+
+
+def _em(d: _Steps, tables: tuple[FloatArray, ...], iterations: int) -> FittedModel:
+    """``iterations`` EM steps from ``tables`` (start, first observation, transitions,
+    observations, reward means, reward variance)."""
+    n_actions, n_states, n_obs = tables[3].shape
+    first, first_obs, trans, emit_obs, reward, var = (np.array(x, dtype=np.float64) for x in tables)
+    r_values, n_steps = d.r_values, d.n_steps
     loglik = -np.inf
     for _ in range(iterations):
         c0 = np.zeros(n_states)
@@ -254,7 +299,17 @@ def fit_model(
         base = trans[None] * np.exp(log_r - shift[..., None, None])
         counts = (c0, c_first, c_trans, c_obs, c_r, c_r2)
         loglik = _e_step(
-            obs_c, act_c, rew_c, r_index, len_c, first, first_obs, base, shift, emit_obs, counts
+            d.obs,
+            d.act,
+            d.rew,
+            d.r_index,
+            d.lengths,
+            first,
+            first_obs,
+            base,
+            shift,
+            emit_obs,
+            counts,
         )
         loglik -= 0.5 * np.log(2 * np.pi * v) * n_steps
         first = (c0 + PSEUDO) / (c0.sum() + PSEUDO * n_states)
@@ -265,15 +320,15 @@ def fit_model(
         reward = c_r / weight
         # sum of xi (r - R)^2 from the sufficient statistics
         err = c_r2 - 2 * reward * c_r + reward**2 * c_trans
-        var = np.array(max(float(err.sum()) / n_steps, min_var))
+        var = np.array(max(float(err.sum()) / n_steps, d.min_var))
     model = TabularPOMDP(
         start=first,
         transitions=trans,
         observations=emit_obs,
         rewards=np.broadcast_to(reward[..., None], (*reward.shape, n_obs)).copy(),
         initial_observations=first_obs,
-        discount=experience.discount,
-        horizon=int(lengths.max()),
+        discount=d.discount,
+        horizon=int(d.lengths.max()),
         name="fitted",
     )
     return FittedModel(model, float(var), loglik)

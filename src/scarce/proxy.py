@@ -23,7 +23,7 @@ from scarce.estimators import (
     weighted_per_decision_importance_sampling,
 )
 from scarce.experience import Episode, Experience
-from scarce.fitting import FittedModel, ModelControl, fit_model
+from scarce.fitting import RESTART_GROWTH, FittedModel, ModelControl, fit_model
 from scarce.planning import history_action_values
 from scarce.policies.control import control_adjoint, control_values
 from scarce.policies.fsc import FiniteStateController
@@ -53,7 +53,7 @@ class Estimate:
     (:func:`scarce.estimators.standard_error`; per-decision estimators: the
     delta-method error of :func:`scarce.policies.kernels.per_decision_objective`,
     for ``pdwis-dr`` in the same form with each trial's influence through the
-    control term added; NaN for reactive policies but with ``pdwis-dr``);
+    control term added);
     ``ess_steps``: per-decision estimators' effective sample size of each step's
     weights, shape ``(T,)`` (None otherwise).
     """
@@ -216,6 +216,7 @@ class Proxy:
         self._window = check_window(window, self.spec.per_decision, self.estimator)
         self._control = check_control(control, self.estimator)
         self._fit: FittedModel | None = None  # the model control's last fit
+        self._fresh_at = 0  # trials at its last fit from random starts
         self._q_model: tuple[int, FloatArray] | None = None  # (trials, rows (H, T, A))
         self._store = TrialStore(policy, per_decision=self.spec.per_decision)
         self.policy = policy
@@ -260,6 +261,12 @@ class Proxy:
         if new is not self._control:
             self._fit, self._q_model = None, None  # another control: fit (or read) afresh
         self._control = new
+
+    @property
+    def fitted_model(self) -> FittedModel | None:
+        """The model control's current fit (None before one is needed, or with a known model
+        or the table); refitted by :meth:`model_action_values` when trials were added."""
+        return self._fit
 
     # ------------------------------------------------------------- queries
     def __len__(self) -> int:
@@ -391,7 +398,9 @@ class Proxy:
         if self.spec.control:
             return self._evaluate_dr(theta, gradient, float(lcb))
         if self.window is not None:
-            return self._evaluate_window(theta, gradient, float(lcb))
+            if lcb:
+                raise ValueError("lcb is not available with a window; pass window=None")
+            return self._evaluate_steps(theta, gradient)
         if self.spec.per_decision:
             return self._evaluate_prefix(theta, gradient, float(lcb))
         policy = self.policy
@@ -426,7 +435,7 @@ class Proxy:
 
         Controllers with marginalised memory run in one compiled call over the
         distinct histories; likelihoods linear in counts (reactive policies)
-        compose the numpy pieces and have no standard error.
+        compose the numpy pieces (:meth:`_evaluate_steps`).
         """
         store = self._store
         policy = self.policy
@@ -458,15 +467,7 @@ class Proxy:
             return Estimate(value, g, ess, len(self), log_mean, se, ess_steps)
         if lcb:
             raise ValueError("lcb with a per-decision estimator needs a finite-state controller")
-        fwd = forward(self.policy, theta, store.encoded(), prefix=True, workspace=store.workspace())
-        assert fwd.prefix is not None
-        log_den = self._store.log_denominators_prefix()
-        with np.errstate(invalid="ignore"):
-            log_w = np.where(np.isfinite(fwd.prefix), fwd.prefix - log_den, -np.inf)
-        out = estimate(self.estimator, log_w, self._store.discounted_rewards)
-        log_mean = _log_mean_exp(log_w[:, -1])
-        grad = score(fwd, out.coef) if gradient else np.zeros(0)
-        return Estimate(out.value, grad, out.ess, len(self), log_mean)
+        return self._evaluate_steps(theta, gradient)
 
     def _prefix_log_weights(self, fwd: Any) -> FloatArray:
         """Per-step log weights ``(N, T)``: every decision's, or the last ``window``'s."""
@@ -489,17 +490,19 @@ class Proxy:
         out[:, : coef.shape[1] - w] -= coef[:, w:]  # log Φ_{t-w} enters step t's weight as −
         return out
 
-    def _evaluate_window(self, theta: ArrayLike, gradient: bool, lcb: float) -> Estimate:
-        """Per-decision estimators over the last ``window`` decisions (numpy pieces)."""
-        if lcb:
-            raise ValueError("lcb is not available with a window; pass window=None")
+    def _evaluate_steps(self, theta: ArrayLike, gradient: bool) -> Estimate:
+        """Per-decision estimators from the numpy pieces: over the last ``window`` decisions,
+        or all of them (reactive policies)."""
         store = self._store
         theta = self.policy.check_theta(theta)
         fwd = forward(self.policy, theta, store.encoded(), prefix=True, workspace=store.workspace())
         log_w = self._prefix_log_weights(fwd)
         out = estimate(self.estimator, log_w, store.discounted_rewards)
         log_mean = _log_mean_exp(log_w[:, -1]) if log_w.shape[1] else 0.0
-        se = _delta_se(out.coef.sum(axis=1), out.ess, store) if self.spec.weighted else np.nan
+        phi = out.coef.sum(axis=1)  # each trial's influence on the estimate
+        if not self.spec.weighted:
+            phi = phi - out.value / len(self)
+        se = _delta_se(phi, out.ess, store)
         if not gradient:
             return Estimate(out.value, np.zeros(0), out.ess, len(self), log_mean, se)
         grad = score(fwd, store.gather(self._prefix_coefficients(out.coef)))
@@ -554,17 +557,7 @@ class Proxy:
             policy, store = self.policy, self._store
             model = control.model
             if model is None:
-                first = self._fit is None
-                self._fit = fit_model(
-                    store.experience,
-                    policy.n_obs,
-                    policy.n_actions,
-                    n_states=control.states,
-                    iterations=control.first_iterations if first else control.iterations,
-                    rng=np.random.default_rng(control.seed),
-                    start=self._fit,
-                )
-                model = self._fit.model
+                model = self._refit(control, n).model
             theta = store.behaviour_thetas[-1]
             if not np.all(np.isfinite(theta)):  # a logged trial: no behaviour parameters
                 theta = policy.uniform_params()
@@ -580,6 +573,32 @@ class Proxy:
             )
             self._q_model = (n, q)
         return self._q_model[1]
+
+    def _refit(self, control: ModelControl, n: int) -> FittedModel:
+        """The model control's fit to the ``n`` stored trials: warm-started from the last
+        fit, and from ``control.restarts`` random starts on the first trial and whenever
+        the trials have grown by half since the last fresh fit (the likeliest kept)."""
+        exp, n_obs, n_actions = self._store.experience, self.policy.n_obs, self.policy.n_actions
+        fits = []
+        if self._fit is not None:
+            fits.append(
+                fit_model(exp, n_obs, n_actions, iterations=control.iterations, start=self._fit)
+            )
+        if self._fit is None or (control.restarts and n >= RESTART_GROWTH * self._fresh_at):
+            rng = np.random.default_rng(control.seed if self._fit is None else [control.seed, n])
+            fresh = fit_model(
+                exp,
+                n_obs,
+                n_actions,
+                n_states=control.states,
+                iterations=control.first_iterations,
+                rng=rng,
+                restarts=max(control.restarts, 1),
+            )
+            fits.append(fresh)
+            self._fresh_at = n
+        self._fit = max(fits, key=lambda fit: fit.log_likelihood)
+        return self._fit
 
     def _control_q(self) -> FloatArray:
         """β·Q̂ from the chosen control: per distinct history and step ``(H, T, A)``, or the
