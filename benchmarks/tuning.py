@@ -81,6 +81,20 @@ CONFIGS: dict[str, dict[str, Any]] = {
         "algorithm": "proxy-gradient",
         "estimator": "pdwis-dr",
         "control": "model",
+        "model_restarts": 0,
+    },
+    # the model fitted afresh from 3 (1) random starts whenever the trials grow by half
+    "proxy-gradient-dr-restarts": {
+        "algorithm": "proxy-gradient",
+        "estimator": "pdwis-dr",
+        "control": "model",
+        "model_restarts": 3,
+    },
+    "proxy-gradient-dr-restarts1": {
+        "algorithm": "proxy-gradient",
+        "estimator": "pdwis-dr",
+        "control": "model",
+        "model_restarts": 1,
     },
     "dr-gate1": {"estimator": "pdwis-dr", "gate": 1.0},
     "proxy-gradient-dr-lr.2": {"algorithm": "proxy-gradient", "estimator": "pdwis-dr", "lr": 0.2},

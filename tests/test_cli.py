@@ -79,6 +79,8 @@ def test_learn_control_option_reaches_the_config() -> None:
     assert json.loads(runner.invoke(app, args).stdout)["control"] == "model"  # the default
     table = json.loads(runner.invoke(app, [*args, "--control", "table"]).stdout)
     assert table["control"] == "table" and table["theta"] != doc["theta"]
+    warm = runner.invoke(app, [*args, "--model-states", "3", "--model-restarts", "0"])
+    assert json.loads(warm.stdout)["theta"] != doc["theta"]  # the option reaches the fit
     bad = runner.invoke(app, [*args, "--control", "model", "--estimator", "pdwis"])
     assert bad.exit_code != 0 and "control='model' is pdwis-dr's" in " ".join(bad.output.split())
 

@@ -230,6 +230,7 @@ def test_model_free_env_reports_no_exact_value(short_env: gym.Env[Any, Any]) -> 
         ),
         ({"control": "model", "algorithm": "reinforce"}, r"control='model' is pdwis-dr's"),
         ({"control": "model", "model_states": 0}, r"model_states must be a positive int"),
+        ({"model_restarts": -1}, r"model_restarts must be a non-negative int"),
     ],
 )
 def test_bad_input(kwargs: dict[str, Any], message: str, short_env: gym.Env[Any, Any]) -> None:
@@ -546,7 +547,9 @@ def test_model_control_reaches_the_proxy_and_changes_the_run(
     policy = FiniteStateController(5, 2, 2)
     config = scarce.LearnConfig(control="model", model_states=3)
     learner = scarce.Learner(policy, config, seed=0)
-    assert learner.data.control == scarce.ModelControl(states=3)
+    assert learner.data.control == scarce.ModelControl(states=3, restarts=3)
+    once = scarce.Learner(policy, scarce.LearnConfig(model_restarts=0), seed=0)
+    assert once.data.control == scarce.ModelControl(restarts=0)
     # the default with pdwis-dr; the table where the model cannot apply
     assert scarce.LearnConfig().control == "model"
     assert scarce.LearnConfig(estimator="pdwis").control == "table"
@@ -555,7 +558,9 @@ def test_model_control_reaches_the_proxy_and_changes_the_run(
     table = learn(short_env, policy, 6, seed=4, control="table")
     model = learn(short_env, policy, 6, seed=4, control="model", model_states=3)
     again = learn(short_env, policy, 6, seed=4, control="model", model_states=3)
+    warm = learn(short_env, policy, 6, seed=4, control="model", model_states=3, model_restarts=0)
     assert not np.array_equal(table.theta, model.theta)
+    assert not np.array_equal(warm.theta, model.theta)  # the restarts change the fit
     np.testing.assert_array_equal(model.theta, again.theta)
 
 

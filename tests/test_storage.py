@@ -241,6 +241,14 @@ def test_a_study_stored_before_control_existed_resumes_with_the_table(
     assert len(again.resumed) == 3
 
 
+def test_a_study_stored_before_model_restarts_existed_resumes_with_warm_refits(
+    tmp_path: Path, short_env: gym.Env[Any, Any], fsc2: FiniteStateController
+) -> None:
+    again = study_without(tmp_path, short_env, fsc2, "model_restarts")
+    assert again.config.model_restarts == 0
+    assert again.data.control == scarce.ModelControl(restarts=0)
+
+
 def test_a_study_with_a_model_control_resumes_with_it(
     tmp_path: Path, short_env: gym.Env[Any, Any], fsc2: FiniteStateController
 ) -> None:

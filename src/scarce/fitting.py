@@ -57,7 +57,7 @@ class ModelControl:
     states: int = 8
     iterations: int = 10
     first_iterations: int = 20
-    restarts: int = 0
+    restarts: int = 3
     seed: int = 0
     weight: float = 1.0
     model: TabularPOMDP | None = field(default=None, compare=False, repr=False)

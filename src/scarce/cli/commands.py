@@ -146,6 +146,12 @@ def learn_cmd(
     model_states: int = typer.Option(
         8, "--model-states", help="Hidden states of the fitted model (--control model)."
     ),
+    model_restarts: int = typer.Option(
+        3,
+        "--model-restarts",
+        help="Random starts each time the model is fitted afresh (--control model; 0: only "
+        "warm-started refits).",
+    ),
     floor: float = typer.Option(0.0, "--floor", help="Probability floor ε (each ≥ ε/K)."),
     horizon: int | None = typer.Option(None, "--horizon", help="Steps per trial."),
     seed: int = typer.Option(0, "--seed", help="Random seed."),
@@ -212,6 +218,7 @@ def learn_cmd(
         window=window,
         control=control,
         model_states=model_states,
+        model_restarts=model_restarts,
     )
     n_obs, n_actions = env_sizes(env)
     policy = parse_policy(policy_spec, n_obs, n_actions, floor=floor)

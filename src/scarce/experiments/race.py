@@ -124,14 +124,24 @@ CONFIGS: tuple[Config, ...] = (
     Config(
         "proxy-gradient-dr", algorithm="proxy-gradient", p_star=1.0, lr=0.15, estimator="pdwis-dr"
     ),
-    # and with the control variate's action values from a POMDP fitted to the trials by EM
+    # and with the control variate's action values from a POMDP fitted to the trials by EM,
+    # each fit warm-started from the last
     Config(
         "proxy-gradient-dr-model",
         algorithm="proxy-gradient",
         p_star=1.0,
         lr=0.15,
         estimator="pdwis-dr",
-        options=(("control", "model"),),
+        options=(("control", "model"), ("model_restarts", 0)),
+    ),
+    # and fitted afresh from three random starts whenever the trials grow by half
+    Config(
+        "proxy-gradient-dr-restarts",
+        algorithm="proxy-gradient",
+        p_star=1.0,
+        lr=0.15,
+        estimator="pdwis-dr",
+        options=(("control", "model"), ("model_restarts", 3)),
     ),
 )
 

@@ -11,7 +11,12 @@ from __future__ import annotations
 from dataclasses import dataclass, fields
 from typing import Literal, NamedTuple, TypedDict
 
-from scarce._validate import check_positive, check_positive_int, check_probability
+from scarce._validate import (
+    check_non_negative_int,
+    check_positive,
+    check_positive_int,
+    check_probability,
+)
 from scarce.estimators import ESTIMATORS, EstimatorName, spec
 from scarce.fitting import ModelControl
 from scarce.learning.add_data import AddData, KeepRelevant, keep_all, keep_last
@@ -140,8 +145,9 @@ class LearnConfig:
     where ``pdwis-dr``'s control variate comes from — ``"table"`` (the
     stored returns-to-go per observation and action) or ``"model"`` (a POMDP
     of ``model_states`` hidden states fitted to the trials by EM,
-    :class:`scarce.ModelControl`); None: the algorithm's own — ``model``
-    for ``proxy-gradient`` with ``pdwis-dr``, else ``table``.
+    :class:`scarce.ModelControl`, ``model_restarts`` random starts each time
+    it fits afresh); None: the algorithm's own — ``model`` for
+    ``proxy-gradient`` with ``pdwis-dr``, else ``table``.
     """
 
     p_star: float | None = None
@@ -164,6 +170,7 @@ class LearnConfig:
     window: int | None = None
     control: str | None = None
     model_states: int = 8
+    model_restarts: int = 3
 
     def __post_init__(self) -> None:
         if self.algorithm not in ALGORITHMS:
@@ -241,6 +248,7 @@ class LearnConfig:
                 f"unknown control {self.control!r}; choose one of {', '.join(CONTROLS)}"
             )
         check_positive_int("model_states", self.model_states)
+        check_non_negative_int("model_restarts", self.model_restarts)
         if self.control == "model" and (
             self.estimator != "pdwis-dr" or self.algorithm not in ("proxy", "proxy-gradient")
         ):
@@ -299,7 +307,7 @@ class LearnConfig:
                 optimizer = NoiseSwitch(optimizer)
             control: str | ModelControl = "table"
             if self.control == "model":
-                control = ModelControl(states=self.model_states)
+                control = ModelControl(states=self.model_states, restarts=self.model_restarts)
             return Routines(pick, add, optimizer, estimator, self.window or None, control)
         step = GradientStep(self.step_size, self.baseline)
         if self.algorithm == "reinforce":
@@ -340,6 +348,7 @@ class LearnOptions(TypedDict, total=False):
     window: int | None
     control: str | None
     model_states: int
+    model_restarts: int
 
 
 #: The names :class:`LearnOptions` must list (a test keeps the two in step).
