@@ -16,9 +16,10 @@ score over the eight problems in this table after 100 trials (``--seeds 16``).
 It chose ``proxy-gradient-dr-lr.15`` (``algorithm="proxy-gradient"``,
 ``estimator="pdwis-dr"``, ``lr=0.15``; before it ``floor-gate1``, the coordinate
 learner with the gate and ``pdwis-floor``), then the same with
-``control="model"`` (``benchmarks/control_screen.py``: 0.806 against 0.770 on
-k = 0–15). A row without an ``algorithm`` is the
-coordinate learner (``algorithm="proxy"``), whatever the defaults.
+``control="model"`` (``benchmarks/control_screen.py``: 0.807 against 0.770 on
+k = 0–15), then with the model fitted afresh from 3 random starts as the trials
+grow (``proxy-gradient-dr-restarts``: 0.812 against 0.807). A row without an
+``algorithm`` is the coordinate learner (``algorithm="proxy"``), whatever the defaults.
 """
 
 from __future__ import annotations
@@ -80,6 +81,7 @@ CONFIGS: dict[str, dict[str, Any]] = {
     "proxy-gradient-dr-model": {
         "algorithm": "proxy-gradient",
         "estimator": "pdwis-dr",
+        "lr": 0.15,
         "control": "model",
         "model_restarts": 0,
     },
@@ -87,12 +89,14 @@ CONFIGS: dict[str, dict[str, Any]] = {
     "proxy-gradient-dr-restarts": {
         "algorithm": "proxy-gradient",
         "estimator": "pdwis-dr",
+        "lr": 0.15,
         "control": "model",
         "model_restarts": 3,
     },
     "proxy-gradient-dr-restarts1": {
         "algorithm": "proxy-gradient",
         "estimator": "pdwis-dr",
+        "lr": 0.15,
         "control": "model",
         "model_restarts": 1,
     },

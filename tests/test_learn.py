@@ -482,6 +482,7 @@ def test_adam_step_climbs_the_proxy_gradient_as_adam_by_hand(
     short_env: gym.Env[Any, Any],
 ) -> None:
     from scarce.learning import AdamStep
+    from scarce.policies.likelihood import action_entropy
 
     rng = np.random.default_rng(2)
     proxy = random_trials_proxy(short_env, 10, rng)
@@ -508,7 +509,18 @@ def test_adam_step_climbs_the_proxy_gradient_as_adam_by_hand(
     g = proxy.evaluate(theta).gradient
     sign = np.clip(theta + 0.2 * np.sign(g), -4.0, 4.0)  # t = 1: a step of lr · sign(g)
     np.testing.assert_allclose(one, sign, rtol=0, atol=1e-9)
-    for bad, match in [({"lr": 0.0}, "lr"), ({"steps": 0}, "steps"), ({"bound": -1.0}, "bound")]:
+    # an entropy bonus: the gradient of V + tau * sd(returns) * H, H the mean action entropy
+    bonus, _ = AdamStep(lr=0.2, bound=4.0, entropy=0.5)(proxy, theta, 1, rng)
+    tau = 0.5 * np.std(proxy.experience.returns)
+    g_h = g + tau * action_entropy(policy, theta)[1]
+    assert not np.array_equal(np.sign(g_h), np.sign(g))  # the bonus matters here
+    np.testing.assert_allclose(bonus, np.clip(theta + 0.2 * np.sign(g_h), -4.0, 4.0), atol=1e-9)
+    for bad, match in [
+        ({"lr": 0.0}, "lr"),
+        ({"steps": 0}, "steps"),
+        ({"bound": -1.0}, "bound"),
+        ({"entropy": -0.1}, r"entropy must be >= 0, got -0.1"),
+    ]:
         with pytest.raises(ValueError, match=match):
             AdamStep(**bad)  # type: ignore[arg-type]
 

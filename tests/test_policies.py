@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from scarce import FiniteStateController, ReactivePolicy, parse_policy
+from scarce.policies.likelihood import action_entropy
 
 
 @pytest.mark.parametrize("m", [1, 2, 3, 4])
@@ -108,3 +109,41 @@ def test_reactive_signature_and_spec() -> None:
 def test_bad_input_is_rejected(call: object, message: str) -> None:
     with pytest.raises(ValueError, match=message):
         call()  # type: ignore[operator]
+
+
+@pytest.mark.parametrize(
+    "policy",
+    [
+        ReactivePolicy(3, 4),
+        FiniteStateController(3, 2, 2),
+        FiniteStateController(2, 3, 3, floor=0.1),
+    ],
+    ids=["reactive", "fsc2", "fsc3-floor"],
+)
+def test_action_entropy_and_its_gradient(policy: FiniteStateController) -> None:
+    # the mean entropy of p(a|m,o) = sum over m' of pi(a, m'|m, o): log A for the uniform
+    # controller, 0 for a deterministic one (floor 0), gradient = finite differences
+    theta = policy.random_params(np.random.default_rng(3))
+    h, grad = action_entropy(policy, theta)
+    pa = policy.probabilities(theta).sum(axis=-1)
+    assert h == pytest.approx(float(-(pa * np.log(pa)).sum(axis=-1).mean()), rel=1e-12)
+    assert action_entropy(policy, policy.uniform_params())[0] == pytest.approx(
+        np.log(policy.n_actions), rel=1e-12
+    )
+    if policy.floor == 0.0:
+        table = np.zeros((policy.n_memory, policy.n_obs, policy.n_actions, policy.n_memory))
+        table[..., 0, 0] = 1.0  # always action 0, memory 0
+        sharp = policy.params(table)
+        assert action_entropy(policy, sharp)[0] < 1e-9
+    step = 1e-6
+    fd = np.array(
+        [
+            (
+                action_entropy(policy, theta + step * e)[0]
+                - action_entropy(policy, theta - step * e)[0]
+            )
+            / (2 * step)
+            for e in np.eye(policy.n_params)
+        ]
+    )
+    np.testing.assert_allclose(grad, fd, rtol=1e-6, atol=1e-9)

@@ -626,11 +626,20 @@ def test_per_decision_lower_bound_gradient_matches_finite_differences(
     np.testing.assert_allclose(est.gradient, fd, rtol=1e-5, atol=1e-7 * np.abs(fd).max())
 
 
-@pytest.mark.parametrize(
-    "policy",
-    [ReactivePolicy(5, 2, floor=0.2), FiniteStateController(5, 2, 2, floor=0.2)],
-    ids=["reactive", "fsc2"],
-)
+def both_kinds(n_obs: int, n_act: int, floor: float) -> pytest.MarkDecorator:
+    """Parametrize ``policy``: reactive and FSC-2, both with ``floor`` (numpy and compiled
+    per-decision paths)."""
+    return pytest.mark.parametrize(
+        "policy",
+        [
+            ReactivePolicy(n_obs, n_act, floor=floor),
+            FiniteStateController(n_obs, n_act, 2, floor=floor),
+        ],
+        ids=["reactive", "fsc2"],
+    )
+
+
+@both_kinds(5, 2, 0.2)
 def test_per_decision_standard_error_tracks_the_spread_of_repeated_estimates(
     policy: FiniteStateController,
 ) -> None:
@@ -641,11 +650,7 @@ def test_per_decision_standard_error_tracks_the_spread_of_repeated_estimates(
     assert 0.5 < ratio < 2.0, ratio
 
 
-@pytest.mark.parametrize(
-    "policy",
-    [ReactivePolicy(3, 3, floor=0.05), FiniteStateController(3, 3, 2, floor=0.05)],
-    ids=["reactive", "fsc2"],
-)
+@both_kinds(3, 3, 0.05)
 def test_floored_pdwis_matches_the_naive_routine_on_both_kinds_of_step(
     policy: FiniteStateController,
 ) -> None:

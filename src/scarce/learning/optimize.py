@@ -20,6 +20,7 @@ from scipy.optimize import Bounds, minimize
 from scarce._types import FloatArray
 from scarce._validate import check_non_negative_int, check_positive, check_positive_int
 from scarce.policies.fsc import FiniteStateController
+from scarce.policies.likelihood import action_entropy
 from scarce.proxy import Estimate, Proxy
 
 __all__ = [
@@ -235,7 +236,11 @@ class AdamStep:
 
     θ* stays stochastic (the box keeps every choice's probability above about
     e^{-2·bound}), so each trial, run with θ*, informs about the policies near
-    it, and the per-decision weights stay tame. The moments and the step count
+    it, and the per-decision weights stay tame. ``entropy`` = τ > 0 adds
+    :math:`\tau\,\mathrm{sd}(R)\,\nabla H(\theta)` to each gradient: the mean
+    entropy of the action choice (:func:`scarce.policies.likelihood.action_entropy`)
+    in the units of the stored returns' spread, against settling early on a
+    deterministic policy whose trials all say the same. The moments and the step count
     t persist across the trials of a run; :func:`scarce.learn` calls
     :meth:`reset` at the start of each. A gradient that is not finite leaves θ*
     where it is. Offline learning (stored trials, none new) is one call, a
@@ -245,6 +250,7 @@ class AdamStep:
     lr: float = 0.1
     steps: int = 1
     bound: float = 5.0
+    entropy: float = 0.0
     _m: FloatArray | None = field(default=None, init=False, repr=False, compare=False)
     _v: FloatArray | None = field(default=None, init=False, repr=False, compare=False)
     _t: int = field(default=0, init=False, repr=False, compare=False)
@@ -253,6 +259,8 @@ class AdamStep:
         check_positive("lr", self.lr)
         check_positive_int("steps", self.steps)
         check_positive("bound", self.bound)
+        if not self.entropy >= 0.0:
+            raise ValueError(f"entropy must be >= 0, got {self.entropy!r}")
 
     def reset(self) -> None:
         """Forget the moments (a new run starts)."""
@@ -265,8 +273,12 @@ class AdamStep:
         if self._m is None or self._v is None:
             self._m, self._v = np.zeros_like(theta), np.zeros_like(theta)
         b1, b2 = 0.9, 0.999
+        # the entropy bonus in the returns' own units: the same τ on every problem
+        tau = self.entropy * float(np.std(proxy.experience.returns)) if self.entropy else 0.0
         for _ in range(self.steps):
             g = proxy.evaluate(theta).gradient
+            if tau > 0.0:
+                g = g + tau * action_entropy(proxy.policy, theta)[1]
             if not np.all(np.isfinite(g)):
                 break
             self._t += 1

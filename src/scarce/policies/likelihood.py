@@ -39,6 +39,7 @@ from scarce.policies.kernels import (
 __all__ = [
     "EncodedHistories",
     "ForwardPass",
+    "action_entropy",
     "encode",
     "forward",
     "log_likelihood",
@@ -217,6 +218,26 @@ def logits_gradient(
     rx = rho * xi
     grad = rx - sigma * rx.sum(axis=-1, keepdims=True)
     return grad.reshape(-1)
+
+
+def action_entropy(policy: FiniteStateController, theta: ArrayLike) -> tuple[float, FloatArray]:
+    r"""Mean entropy of the action choice over the controller's rows, and its gradient.
+
+    .. math:: H(\theta) = \frac{1}{MO}\sum_{m,o} -\sum_a p(a|m,o)\log p(a|m,o), \quad
+              p(a|m,o) = \sum_{m'} \pi(a, m'|m, o),
+
+    the entropy of the action alone (the next memory's choice stays free to be
+    deterministic, as a memory must be to carry information); gradient shape
+    ``(P,)``.
+    """
+    log_pi = policy.log_probabilities(theta)  # (M, O, A, M)
+    pi = np.exp(log_pi)
+    p_a = pi.sum(axis=-1)  # (M, O, A)
+    log_pa = np.log(np.maximum(p_a, 1e-300))
+    rows = policy.n_memory * policy.n_obs
+    h = float(-(p_a * log_pa).sum()) / rows
+    xi = pi * (-(log_pa[..., None] + 1.0)) / rows  # pi * dH/dpi
+    return h, logits_gradient(policy, log_pi, xi)
 
 
 def score(fwd: ForwardPass, coef: ArrayLike) -> FloatArray:
