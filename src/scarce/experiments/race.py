@@ -70,6 +70,14 @@ class Config:
 
 _GATED = (("explore", "coordinate"), ("gate", 1.0))
 
+
+def _dr(name: str, *options: tuple[str, Any]) -> Config:
+    """``proxy-gradient`` with ``pdwis-dr`` (every trial θ*'s, Adam step 0.15) and ``options``."""
+    return Config(
+        name, algorithm="proxy-gradient", p_star=1.0, lr=0.15, estimator="pdwis-dr", options=options
+    )
+
+
 #: The configurations raced by ``benchmarks/race.py`` (``paper`` is the paper's).
 CONFIGS: tuple[Config, ...] = (
     Config("paper", options=(("explore", "uniform"), ("lcb", 0.0))),
@@ -121,28 +129,12 @@ CONFIGS: tuple[Config, ...] = (
         "proxy-gradient", algorithm="proxy-gradient", p_star=1.0, lr=0.1, estimator="pdwis-floor"
     ),
     # the same with the doubly-robust per-decision estimator's gradient, step 0.15
-    Config(
-        "proxy-gradient-dr", algorithm="proxy-gradient", p_star=1.0, lr=0.15, estimator="pdwis-dr"
-    ),
+    _dr("proxy-gradient-dr"),
     # and with the control variate's action values from a POMDP fitted to the trials by EM,
     # each fit warm-started from the last
-    Config(
-        "proxy-gradient-dr-model",
-        algorithm="proxy-gradient",
-        p_star=1.0,
-        lr=0.15,
-        estimator="pdwis-dr",
-        options=(("control", "model"), ("model_restarts", 0)),
-    ),
+    _dr("proxy-gradient-dr-model", ("control", "model"), ("model_restarts", 0)),
     # and fitted afresh from three random starts whenever the trials grow by half
-    Config(
-        "proxy-gradient-dr-restarts",
-        algorithm="proxy-gradient",
-        p_star=1.0,
-        lr=0.15,
-        estimator="pdwis-dr",
-        options=(("control", "model"), ("model_restarts", 3)),
-    ),
+    _dr("proxy-gradient-dr-restarts", ("control", "model"), ("model_restarts", 3)),
 )
 
 
