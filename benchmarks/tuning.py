@@ -100,6 +100,18 @@ CONFIGS: dict[str, dict[str, Any]] = {
         "control": "model",
         "model_restarts": 1,
     },
+    # each Adam step up (1 - a) the estimate's gradient + a the fitted model's exact gradient
+    **{
+        f"proxy-gradient-dr-blend{a}": {
+            "algorithm": "proxy-gradient",
+            "estimator": "pdwis-dr",
+            "lr": 0.15,
+            "control": "model",
+            "model_restarts": 3,
+            "model_gradient": float(a),
+        }
+        for a in (".3", ".5", ".7", "1")
+    },
     "dr-gate1": {"estimator": "pdwis-dr", "gate": 1.0},
     "proxy-gradient-dr-lr.2": {"algorithm": "proxy-gradient", "estimator": "pdwis-dr", "lr": 0.2},
     "proxy-gradient-dr-lr.3": {"algorithm": "proxy-gradient", "estimator": "pdwis-dr", "lr": 0.3},
@@ -173,6 +185,9 @@ def _run(problem: str, options: dict[str, Any], seed: int, trials: int) -> dict[
     if options["algorithm"] == "proxy-gradient":
         options.setdefault("estimator", "pdwis-floor")
         options.setdefault("lr", 0.1)
+    # and pdwis-dr's table control variate, the estimate's gradient alone, unless it names more
+    options.setdefault("control", "table")
+    options.setdefault("model_gradient", 0.0)
     config = scarce.LearnConfig(exact_every=1, **options)
     routines = config.routines(policy)
     if noisy is not None:  # estimator="auto" with another per-decision estimator when noisy

@@ -81,6 +81,11 @@ def test_learn_control_option_reaches_the_config() -> None:
     assert table["control"] == "table" and table["theta"] != doc["theta"]
     warm = runner.invoke(app, [*args, "--model-states", "3", "--model-restarts", "0"])
     assert json.loads(warm.stdout)["theta"] != doc["theta"]  # the option reaches the fit
+    blend = runner.invoke(app, [*args, "--model-states", "3", "--model-gradient", "0.9"])
+    assert blend.exit_code == 0, blend.output
+    assert json.loads(blend.stdout)["theta"] != doc["theta"]  # and reaches the steps
+    mixed = runner.invoke(app, [*args, "--control", "table", "--model-gradient", "0.5"])
+    assert mixed.exit_code != 0 and "model_gradient=0.5 blends" in " ".join(mixed.output.split())
     bad = runner.invoke(app, [*args, "--control", "model", "--estimator", "pdwis"])
     assert bad.exit_code != 0 and "control='model' is pdwis-dr's" in " ".join(bad.output.split())
 

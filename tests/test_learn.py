@@ -231,6 +231,17 @@ def test_model_free_env_reports_no_exact_value(short_env: gym.Env[Any, Any]) -> 
         ({"control": "model", "algorithm": "reinforce"}, r"control='model' is pdwis-dr's"),
         ({"control": "model", "model_states": 0}, r"model_states must be a positive int"),
         ({"model_restarts": -1}, r"model_restarts must be a non-negative int"),
+        ({"model_gradient": 1.5}, r"model_gradient must be in \[0, 1\], got 1.5"),
+        (
+            {"model_gradient": 0.5, "control": "table"},
+            r"model_gradient=0.5 blends the fitted model's gradient into proxy-gradient's "
+            r"Adam steps: it needs algorithm='proxy-gradient' with control='model' "
+            r"\(estimator pdwis-dr\); pass model_gradient=0 otherwise",
+        ),
+        (
+            {"model_gradient": 0.5, "algorithm": "proxy", "estimator": "pdwis-dr"},
+            r"model_gradient=0.5 blends",
+        ),
     ],
 )
 def test_bad_input(kwargs: dict[str, Any], message: str, short_env: gym.Env[Any, Any]) -> None:
@@ -385,7 +396,7 @@ def test_the_package_face_has_the_strategies_and_learn_is_the_function() -> None
     assert scarce.learning.FullOptimizer is FullOptimizer
     # the routines and their wrappers are on the package face too (types and helpers need not be)
     interfaces = {"AddData", "LearnOptions", "Optimize", "PickSample", "Routines", "Stateful"}
-    helpers = {"first_near_max", "is_one_dimensional"}
+    helpers = {"first_near_max", "fitted_model_gradient", "is_one_dimensional"}
     missing = set(scarce.learning.__all__) - set(scarce.__all__) - interfaces - helpers
     assert not missing, f"on scarce.learning but not on scarce: {sorted(missing)}"
 
@@ -523,6 +534,55 @@ def test_adam_step_climbs_the_proxy_gradient_as_adam_by_hand(
     ]:
         with pytest.raises(ValueError, match=match):
             AdamStep(**bad)  # type: ignore[arg-type]
+
+
+def test_adam_step_blends_the_model_gradient_into_the_estimate_gradient(
+    short_env: gym.Env[Any, Any],
+) -> None:
+    from scarce.learning import AdamStep, fitted_model_gradient
+    from scarce.planning import exact_value_and_gradient
+
+    rng = np.random.default_rng(3)
+    model = scarce.envs.registry.model_of(short_env)
+    assert model is not None
+    known = scarce.ModelControl(model=model)
+    proxy = scarce.Proxy(FiniteStateController(5, 2, 2), estimator="pdwis-dr", control=known)
+    add_random_trials(proxy, short_env, 8, rng)
+    policy = proxy.policy
+    theta = policy.random_params(rng).clip(-4.0, 4.0)
+    # with a known model: the exact gradient over the trials' 12 steps, not the estimate's
+    exact = exact_value_and_gradient(model, policy, theta, 12)[1]
+    np.testing.assert_allclose(fitted_model_gradient(proxy, theta), exact, rtol=1e-12)
+    g = proxy.evaluate(theta).gradient
+    for a in (0.0, 0.5, 1.0):  # the first Adam step is lr · b / |b| of the blend b
+        got, est = AdamStep(lr=0.2, bound=4.0, model_gradient=a)(proxy, theta, 1, rng)
+        b = (1 - a) * g + a * exact
+        step = 0.2 * b / (np.abs(b) + 1e-12)
+        np.testing.assert_allclose(got, np.clip(theta + step, -4.0, 4.0), atol=1e-9)
+        assert est.value == proxy.evaluate(got).value  # the estimate stays the proxy's
+    assert not np.array_equal(np.sign(g), np.sign(exact))  # the blend matters here
+    # a fitted model: the gradient in the proxy's current fit
+    fitted = scarce.Proxy(
+        policy, estimator="pdwis-dr", control=scarce.ModelControl(states=3, restarts=1)
+    )
+    add_random_trials(fitted, short_env, 5, rng)
+    grad = fitted_model_gradient(fitted, theta)
+    fit = fitted.fitted_model
+    assert fit is not None
+    np.testing.assert_allclose(grad, exact_value_and_gradient(fit.model, policy, theta, 12)[1])
+    table = scarce.Proxy(policy, estimator="pdwis-dr")
+    add_random_trials(table, short_env, 2, rng)
+    with pytest.raises(ValueError, match=r"model_gradient needs the proxy's model control"):
+        AdamStep(model_gradient=0.5)(table, theta, 1, rng)
+    with pytest.raises(ValueError, match=r"model_gradient must be in \[0, 1\], got -0.1"):
+        AdamStep(model_gradient=-0.1)
+    # LearnConfig: the algorithm's own with the model control, 0 where it cannot apply
+    own = scarce.learning.config.ALGORITHM_DEFAULTS["proxy-gradient"].model_gradient
+    assert scarce.LearnConfig().model_gradient == own
+    assert scarce.LearnConfig(control="table").model_gradient == 0.0
+    assert scarce.LearnConfig(algorithm="proxy").model_gradient == 0.0
+    step = scarce.LearnConfig(model_gradient=0.25).routines(policy).optimize
+    assert isinstance(step, AdamStep) and step.model_gradient == 0.25
 
 
 def test_proxy_gradient_tries_theta_star_and_learns_load_unload() -> None:

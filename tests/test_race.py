@@ -58,6 +58,31 @@ def test_series_are_distinct_and_name_problem_and_config() -> None:
     assert all(s.problem in {e.name for e in scarce.list_envs()} for s in series)
 
 
+def test_race_configs_keep_the_control_they_were_measured_with() -> None:
+    # learn's defaults moved (the fitted model control, its restarts, the model gradient);
+    # a race row must still mean what it measured: the table unless it names the model
+    from scarce.experiments.race import CONFIGS
+    from scarce.experiments.sweep import series_options
+
+    series = {s.series.split("/")[1]: s for s in race_series(default_problems()[:1], CONFIGS, 5)}
+    expect = {  # name: (control, model restarts, model gradient)
+        "proxy-gradient-dr": ("table", None, 0.0),
+        "proxy-gradient-dr-model": ("model", 0, 0.0),
+        "proxy-gradient-dr-restarts": ("model", 3, 0.0),
+        "proxy-gradient-dr-blend": ("model", 3, 0.5),
+    }
+    for name, (control, restarts, blend) in expect.items():
+        s = series[name]
+        config = scarce.LearnConfig(
+            estimator=s.estimator, algorithm=s.algorithm, lr=s.lr, **series_options(s)
+        )
+        assert config.control == control and config.model_gradient == blend, name
+        if restarts is not None:
+            assert config.model_restarts == restarts, name
+    paper = scarce.LearnConfig(**series_options(series["paper"]))
+    assert paper.control == "table" and paper.explore == "uniform" and paper.gate == 0.0
+
+
 def test_benchmark_script_runs_a_tiny_race(tmp_path: Path) -> None:
     spec = importlib.util.spec_from_file_location("race_script", ROOT / "benchmarks" / "race.py")
     assert spec is not None and spec.loader is not None

@@ -152,6 +152,12 @@ def learn_cmd(
         help="Random starts each time the model is fitted afresh (--control model; 0: only "
         "warm-started refits).",
     ),
+    model_gradient: float | None = typer.Option(
+        None,
+        "--model-gradient",
+        help="Share α of the fitted model's exact gradient in each Adam step (proxy-gradient "
+        "with --control model; 0: the estimate's gradient alone); default: the algorithm's.",
+    ),
     floor: float = typer.Option(0.0, "--floor", help="Probability floor ε (each ≥ ε/K)."),
     horizon: int | None = typer.Option(None, "--horizon", help="Steps per trial."),
     seed: int = typer.Option(0, "--seed", help="Random seed."),
@@ -219,6 +225,7 @@ def learn_cmd(
         control=control,
         model_states=model_states,
         model_restarts=model_restarts,
+        model_gradient=model_gradient,
     )
     n_obs, n_actions = env_sizes(env)
     policy = parse_policy(policy_spec, n_obs, n_actions, floor=floor)

@@ -118,6 +118,21 @@ def _recorded(series: Series) -> np.ndarray:
     return n[keep]
 
 
+def series_options(series: Series) -> dict[str, Any]:
+    """``series.options`` with what a series leaves unsaid pinned to what it meant when it
+    was measured, whatever :func:`scarce.learn`'s defaults are now: the paper's uniform
+    exploration, no evidence gate, coordinate search in random order, and ``pdwis-dr``'s
+    table control variate with the estimate's gradient alone (the fitted model only where
+    a series names it), so a series' numbers never change with those defaults."""
+    options = dict(series.options)
+    options.setdefault("explore", "uniform")
+    options.setdefault("gate", 0.0)
+    options.setdefault("explore_bonus", None)
+    options.setdefault("control", "table")
+    options.setdefault("model_gradient", 0.0)
+    return options
+
+
 def run_one(series: Series, run: int, base_seed: int = 0) -> list[Row]:
     """Execute one run and return its rows (exact value of θ* at each recorded n)."""
     rng = np.random.default_rng(run_seed(base_seed, series, run))
@@ -127,12 +142,7 @@ def run_one(series: Series, run: int, base_seed: int = 0) -> list[Row]:
         raise ValueError(f"{series.problem!r} has no model: sweeps record exact values")
     policy = parse_policy(series.policy, model.n_observations, model.n_actions, floor=series.floor)
     ns = _recorded(series)
-    options = dict(series.options)
-    # a series means the paper's exploration unless it says otherwise, whatever
-    # learn's default is (so a series' numbers never change with that default)
-    options.setdefault("explore", "uniform")
-    options.setdefault("gate", 0.0)  # and plain maximisation: no evidence gate
-    options.setdefault("explore_bonus", None)  # and coordinate search in random order
+    options = series_options(series)
     if (
         series.algorithm == "proxy"
         and series.estimator == "wis"

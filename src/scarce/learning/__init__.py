@@ -28,6 +28,7 @@ from scarce.learning.optimize import (
     GridSearch,
     Optimize,
     first_near_max,
+    fitted_model_gradient,
     is_one_dimensional,
 )
 from scarce.learning.pick_sample import (
@@ -79,6 +80,7 @@ __all__ = [
     "UniformExplore",
     "explorer",
     "first_near_max",
+    "fitted_model_gradient",
     "is_one_dimensional",
     "iter_learn",
     "keep_all",

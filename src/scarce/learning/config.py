@@ -64,14 +64,15 @@ LEARN_ESTIMATORS: tuple[str, ...] = (*ESTIMATORS, "auto")
 
 
 class AlgorithmDefaults(NamedTuple):
-    """What ``estimator``, ``lr``, ``gate``, ``window`` and ``control`` left at None mean for one
-    algorithm."""
+    """What ``estimator``, ``lr``, ``gate``, ``window``, ``control`` and ``model_gradient`` left
+    at None mean for one algorithm (``model_gradient``: with the model control only)."""
 
     estimator: EstimatorName
     lr: float
     gate: float
     window: int = 0
     control: str = "table"
+    model_gradient: float = 0.0
 
 
 #: ``learn``'s algorithm when none is named: chosen on the race's tuning seeds (issue 15).
@@ -147,7 +148,11 @@ class LearnConfig:
     of ``model_states`` hidden states fitted to the trials by EM,
     :class:`scarce.ModelControl`, ``model_restarts`` random starts each time
     it fits afresh); None: the algorithm's own — ``model`` for
-    ``proxy-gradient`` with ``pdwis-dr``, else ``table``.
+    ``proxy-gradient`` with ``pdwis-dr``, else ``table``; ``model_gradient``:
+    α, the share of the fitted model's exact gradient in each Adam step
+    (``proxy-gradient`` with ``control="model"`` only; 0: the estimate's
+    gradient alone; None: the algorithm's own with the model control, else 0;
+    see :class:`~scarce.learning.AdamStep`).
     """
 
     p_star: float | None = None
@@ -171,6 +176,7 @@ class LearnConfig:
     control: str | None = None
     model_states: int = 8
     model_restarts: int = 3
+    model_gradient: float | None = None
 
     def __post_init__(self) -> None:
         if self.algorithm not in ALGORITHMS:
@@ -193,6 +199,9 @@ class LearnConfig:
                 object.__setattr__(self, name, getattr(own, name))
         if not control_given and self.estimator != "pdwis-dr":
             object.__setattr__(self, "control", "table")  # the model needs pdwis-dr
+        if self.model_gradient is None:  # the model's gradient needs the model control
+            own_blend = own.model_gradient if self.control == "model" else 0.0
+            object.__setattr__(self, "model_gradient", own_blend)
         if self.p_star is not None:
             check_probability("p_star", self.p_star)
         if self.estimator not in LEARN_ESTIMATORS:
@@ -249,6 +258,13 @@ class LearnConfig:
             )
         check_positive_int("model_states", self.model_states)
         check_non_negative_int("model_restarts", self.model_restarts)
+        check_probability("model_gradient", self.blend)
+        if self.blend and (self.algorithm != "proxy-gradient" or self.control != "model"):
+            raise ValueError(
+                f"model_gradient={self.model_gradient!r} blends the fitted model's gradient "
+                "into proxy-gradient's Adam steps: it needs algorithm='proxy-gradient' with "
+                "control='model' (estimator pdwis-dr); pass model_gradient=0 otherwise"
+            )
         if self.control == "model" and (
             self.estimator != "pdwis-dr" or self.algorithm not in ("proxy", "proxy-gradient")
         ):
@@ -267,6 +283,12 @@ class LearnConfig:
         """``lr`` as resolved (never None after construction)."""
         assert self.lr is not None
         return self.lr
+
+    @property
+    def blend(self) -> float:
+        """``model_gradient`` as resolved (never None after construction)."""
+        assert self.model_gradient is not None
+        return self.model_gradient
 
     @property
     def evidence_z(self) -> float:
@@ -288,7 +310,7 @@ class LearnConfig:
             optimizer: Optimize
             if self.algorithm == "proxy-gradient":  # every trial θ*'s, one Adam step after it
                 pick = UniformExplore(1.0 if self.p_star is None else self.p_star)
-                optimizer = AdamStep(self.step_size)
+                optimizer = AdamStep(self.step_size, model_gradient=self.blend)
             else:
                 optimizer = FullOptimizer(self.restarts, self.max_iter, tol=self.tol, lcb=self.lcb)
                 if policy is not None and is_one_dimensional(policy):
@@ -349,6 +371,7 @@ class LearnOptions(TypedDict, total=False):
     control: str | None
     model_states: int
     model_restarts: int
+    model_gradient: float | None
 
 
 #: The names :class:`LearnOptions` must list (a test keeps the two in step).

@@ -276,7 +276,7 @@ def iter_learn(
         ``tol``, ``lr``, ``baseline``, ``explore``, ``explore_scale``,
         ``explore_bonus``, ``lcb``,
         ``horizon``, ``exact_every``, ``gate``, ``p_challenge``, ``max_trials``,
-        ``window``, ``control``, ``model_states``, ``model_restarts``;
+        ``window``, ``control``, ``model_states``, ``model_restarts``, ``model_gradient``;
         see :class:`~scarce.learning.LearnConfig`).
         An unknown keyword is a ``TypeError``.
     seed:

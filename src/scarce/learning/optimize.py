@@ -18,7 +18,14 @@ import numpy as np
 from scipy.optimize import Bounds, minimize
 
 from scarce._types import FloatArray
-from scarce._validate import check_non_negative_int, check_positive, check_positive_int
+from scarce._validate import (
+    check_non_negative_int,
+    check_positive,
+    check_positive_int,
+    check_probability,
+)
+from scarce.fitting import ModelControl
+from scarce.planning import exact_value_and_gradient
 from scarce.policies.fsc import FiniteStateController
 from scarce.policies.likelihood import action_entropy
 from scarce.proxy import Estimate, Proxy
@@ -30,6 +37,7 @@ __all__ = [
     "GridSearch",
     "Optimize",
     "first_near_max",
+    "fitted_model_gradient",
     "is_one_dimensional",
 ]
 
@@ -132,6 +140,26 @@ class FullOptimizer:
             if better and est.ess >= ess_floor:
                 best_theta, best_est = theta, est
         return best_theta, proxy.evaluate(best_theta)
+
+
+def fitted_model_gradient(proxy: Proxy, theta: FloatArray) -> FloatArray:
+    r""":math:`\nabla V_{\hat M}(\theta)`, shape ``(P,)``: the exact gradient of θ's value in
+    the model of the proxy's control variate (the known one, or the current fit) over the
+    longest stored trial's steps."""
+    control = proxy.control
+    if not isinstance(control, ModelControl):
+        raise ValueError(
+            "model_gradient needs the proxy's model control: estimator='pdwis-dr' with "
+            "control='model' (a ModelControl), or model_gradient=0"
+        )
+    model = control.model
+    if model is None:
+        proxy.model_action_values()  # the fit to the stored trials, refitted if they grew
+        fit = proxy.fitted_model
+        assert fit is not None
+        model = fit.model
+    horizon = int(proxy.experience.lengths.max())
+    return exact_value_and_gradient(model, proxy.policy, theta, horizon)[1]
 
 
 @dataclass(frozen=True)
@@ -240,7 +268,20 @@ class AdamStep:
     :math:`\tau\,\mathrm{sd}(R)\,\nabla H(\theta)` to each gradient: the mean
     entropy of the action choice (:func:`scarce.policies.likelihood.action_entropy`)
     in the units of the stored returns' spread, against settling early on a
-    deterministic policy whose trials all say the same. The moments and the step count
+    deterministic policy whose trials all say the same. ``model_gradient`` = α > 0
+    (needs the proxy's model control, ``pdwis-dr`` with
+    :class:`~scarce.ModelControl`) climbs the blend
+
+    .. math:: g = (1-\alpha)\,\nabla\hat V_{\mathrm{DR}}(\theta)
+              + \alpha\,\nabla V_{\hat M}(\theta)
+
+    of the estimate's gradient and the exact gradient of θ's value in the
+    fitted model :math:`\hat M` over the trials' horizon
+    (:func:`scarce.planning.exact_value_and_gradient`): the model's gradient
+    has no sampling noise but the model's bias, the estimate's the reverse —
+    a fixed-weight shrinkage of the one toward the other, as MAGIC (Thomas &
+    Brunskill 2016) blends model and importance sampling for values. The
+    estimate returned stays the proxy's. The moments and the step count
     t persist across the trials of a run; :func:`scarce.learn` calls
     :meth:`reset` at the start of each. A gradient that is not finite leaves θ*
     where it is. Offline learning (stored trials, none new) is one call, a
@@ -251,6 +292,7 @@ class AdamStep:
     steps: int = 1
     bound: float = 5.0
     entropy: float = 0.0
+    model_gradient: float = 0.0
     _m: FloatArray | None = field(default=None, init=False, repr=False, compare=False)
     _v: FloatArray | None = field(default=None, init=False, repr=False, compare=False)
     _t: int = field(default=0, init=False, repr=False, compare=False)
@@ -261,6 +303,7 @@ class AdamStep:
         check_positive("bound", self.bound)
         if not self.entropy >= 0.0:
             raise ValueError(f"entropy must be >= 0, got {self.entropy!r}")
+        check_probability("model_gradient", self.model_gradient)
 
     def reset(self) -> None:
         """Forget the moments (a new run starts)."""
@@ -276,7 +319,10 @@ class AdamStep:
         # the entropy bonus in the returns' own units: the same τ on every problem
         tau = self.entropy * float(np.std(proxy.experience.returns)) if self.entropy else 0.0
         for _ in range(self.steps):
-            g = proxy.evaluate(theta).gradient
+            g = proxy.evaluate(theta).gradient  # (fits the model control first, if due)
+            if self.model_gradient:
+                a = self.model_gradient
+                g = (1.0 - a) * g + a * fitted_model_gradient(proxy, theta)
             if tau > 0.0:
                 g = g + tau * action_entropy(proxy.policy, theta)[1]
             if not np.all(np.isfinite(g)):
