@@ -1,9 +1,14 @@
-"""Wall time of one learn run (issue 4): load-unload, FSC-2, 200 trials, one core.
+"""Time of one learn run on one core (issues 4 and 15): FSC-2, the paper's learner and the defaults.
 
 Times the paper's learner (full optimisation, uniform exploration, p* = 0.5;
-issue 4's target: <= 20 s) and learn's defaults (proxy-gradient, pdwis-dr).
+issue 4's target on load-unload, 200 trials: <= 20 s wall) and learn's
+defaults (issue 15's target on tiger, 100 trials: <= 10 s). Prints wall and
+CPU seconds (``time.process_time``: not inflated by other processes) and θ*'s
+exact value, for each seed.
 
-    python benchmarks/learn_speed.py [--samples 200] [--seed 0]
+    python benchmarks/learn_speed.py [--problem load-unload] [--samples 200] [--seeds 0,1,2]
+        [--only defaults]
+    python benchmarks/learn_speed.py --problem tiger --samples 100 --seeds 0,1,2 --only defaults
 """
 
 from __future__ import annotations
@@ -11,26 +16,36 @@ from __future__ import annotations
 import argparse
 import time
 
+from threadpoolctl import threadpool_limits
+
 import scarce
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__)
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--problem", default="load-unload")
     parser.add_argument("--samples", type=int, default=200)
-    parser.add_argument("--seed", type=int, default=0)
-    args = parser.parse_args()
-    env = scarce.make("load-unload")
-    policy = scarce.FiniteStateController(5, 2, 2)
+    parser.add_argument("--seeds", default="0", help="comma-separated")
+    parser.add_argument("--only", choices=("paper", "defaults"), default=None)
+    args = parser.parse_args(argv)
+    env = scarce.make(args.problem)
+    policy = scarce.FiniteStateController(env.observation_space.n, env.action_space.n, 2)
     paper = scarce.LearnConfig(algorithm="proxy", explore="uniform", p_star=0.5, gate=0.0)
-    for name, config in (("paper's", paper), ("defaults", scarce.LearnConfig())):
-        scarce.learn(env, policy, 3, config, seed=args.seed)  # compile the kernels first
-        t0 = time.perf_counter()
-        result = scarce.learn(env, policy, args.samples, config, seed=args.seed)
-        seconds = time.perf_counter() - t0
-        print(
-            f"learn load-unload FSC-2, {name}, {args.samples} trials, seed {args.seed}: "
-            f"{seconds:.1f} s (target <= 20 s); exact value of θ* = {result.exact_value:.3f}"
-        )
+    configs = {"paper": paper, "defaults": scarce.LearnConfig()}
+    with threadpool_limits(1):
+        for name, config in configs.items():
+            if args.only not in (None, name):
+                continue
+            scarce.learn(env, policy, 3, config, seed=0)  # compile the kernels first
+            for seed in (int(s) for s in args.seeds.split(",")):
+                t0, c0 = time.perf_counter(), time.process_time()
+                result = scarce.learn(env, policy, args.samples, config, seed=seed)
+                wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+                print(
+                    f"learn {args.problem} FSC-2, {name}, {args.samples} trials, seed {seed}: "
+                    f"{wall:.1f} s wall, {cpu:.1f} s CPU; exact value of θ* = "
+                    f"{result.exact_value:.3f}"
+                )
 
 
 if __name__ == "__main__":

@@ -100,6 +100,18 @@ CONFIGS: dict[str, dict[str, Any]] = {
         "control": "model",
         "model_restarts": 1,
     },
+    # the defaults (3 random starts) with the ratios over each step's last w decisions only
+    **{
+        f"proxy-gradient-dr-restarts-win{w}": {
+            "algorithm": "proxy-gradient",
+            "estimator": "pdwis-dr",
+            "lr": 0.15,
+            "control": "model",
+            "model_restarts": 3,
+            "window": w,
+        }
+        for w in (4, 10, 15, 20)
+    },
     # each Adam step up (1 - a) the estimate's gradient + a the fitted model's exact gradient
     **{
         f"proxy-gradient-dr-blend{a}": {
@@ -185,7 +197,9 @@ def _run(problem: str, options: dict[str, Any], seed: int, trials: int) -> dict[
     if options["algorithm"] == "proxy-gradient":
         options.setdefault("estimator", "pdwis-floor")
         options.setdefault("lr", 0.1)
-    # and pdwis-dr's table control variate, the estimate's gradient alone, unless it names more
+    # and every decision's ratio, pdwis-dr's table control variate, the estimate's gradient
+    # alone, unless it names more
+    options.setdefault("window", 0)
     options.setdefault("control", "table")
     options.setdefault("model_gradient", 0.0)
     config = scarce.LearnConfig(exact_every=1, **options)

@@ -642,9 +642,13 @@ def test_window_reaches_the_proxy_and_changes_the_run(short_env: gym.Env[Any, An
     policy = FiniteStateController(5, 2, 2)
     learner = scarce.Learner(policy, scarce.LearnConfig(window=3), seed=0)
     assert learner.data.window == 3 and learner.config.window == 3
-    assert scarce.Learner(policy, seed=0).data.window is None  # default: every decision
+    # the default: every decision (an algorithm's own window goes with the model control only)
+    assert scarce.Learner(policy, seed=0).data.window is None
     assert scarce.LearnConfig().window == 0
+    assert scarce.LearnConfig(control="table").window == 0
+    assert scarce.LearnConfig(estimator="pdwis").window == 0
     assert scarce.LearnConfig(algorithm="proxy").window == 0
-    full = learn(short_env, policy, 6, seed=4)
+    assert scarce.LearnConfig(control="table", window=4).window == 4  # one given is kept
+    full = learn(short_env, policy, 6, seed=4, window=0)
     windowed = learn(short_env, policy, 6, seed=4, window=2)
     assert not np.array_equal(full.theta, windowed.theta)

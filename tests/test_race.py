@@ -77,6 +77,7 @@ def test_race_configs_keep_the_control_they_were_measured_with() -> None:
             estimator=s.estimator, algorithm=s.algorithm, lr=s.lr, **series_options(s)
         )
         assert config.control == control and config.model_gradient == blend, name
+        assert config.window == 0, name  # every decision's ratio
         if restarts is not None:
             assert config.model_restarts == restarts, name
     paper = scarce.LearnConfig(**series_options(series["paper"]))
@@ -317,3 +318,14 @@ def test_control_screen_runs_each_control_and_refuses_an_unknown_one() -> None:
     assert not np.array_equal(runs["table"][0], runs["true:0.5"][0])  # the control acts
     with pytest.raises(SystemExit, match="unknown control 'oracle'"):
         screen.run("tiger", "oracle", 0, 3)
+
+
+def test_learn_speed_times_the_defaults_on_a_named_problem(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    _script("learn_speed").main(
+        ["--problem", "tiger", "--samples", "4", "--seeds", "0,1", "--only", "defaults"]
+    )
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert len(lines) == 2 and all("learn tiger FSC-2, defaults, 4 trials" in x for x in lines)
+    assert "seed 1:" in lines[1] and "s CPU; exact value of θ* = -" in lines[1]

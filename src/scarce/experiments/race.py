@@ -135,6 +135,13 @@ CONFIGS: tuple[Config, ...] = (
     _dr("proxy-gradient-dr-model", ("control", "model"), ("model_restarts", 0)),
     # and fitted afresh from three random starts whenever the trials grow by half
     _dr("proxy-gradient-dr-restarts", ("control", "model"), ("model_restarts", 3)),
+    # and the per-decision ratios over each step's last 10 decisions only
+    _dr(
+        "proxy-gradient-dr-window",
+        ("control", "model"),
+        ("model_restarts", 3),
+        ("window", 10),
+    ),
     # and each Adam step up half the estimate's gradient, half the fitted model's exact one
     _dr(
         "proxy-gradient-dr-blend",

@@ -121,13 +121,15 @@ def _recorded(series: Series) -> np.ndarray:
 def series_options(series: Series) -> dict[str, Any]:
     """``series.options`` with what a series leaves unsaid pinned to what it meant when it
     was measured, whatever :func:`scarce.learn`'s defaults are now: the paper's uniform
-    exploration, no evidence gate, coordinate search in random order, and ``pdwis-dr``'s
-    table control variate with the estimate's gradient alone (the fitted model only where
-    a series names it), so a series' numbers never change with those defaults."""
+    exploration, no evidence gate, coordinate search in random order, per-decision ratios
+    over every decision, and ``pdwis-dr``'s table control variate with the estimate's
+    gradient alone (the fitted model only where a series names it), so a series' numbers
+    never change with those defaults."""
     options = dict(series.options)
     options.setdefault("explore", "uniform")
     options.setdefault("gate", 0.0)
     options.setdefault("explore_bonus", None)
+    options.setdefault("window", 0)
     options.setdefault("control", "table")
     options.setdefault("model_gradient", 0.0)
     return options

@@ -65,7 +65,8 @@ LEARN_ESTIMATORS: tuple[str, ...] = (*ESTIMATORS, "auto")
 
 class AlgorithmDefaults(NamedTuple):
     """What ``estimator``, ``lr``, ``gate``, ``window``, ``control`` and ``model_gradient`` left
-    at None mean for one algorithm (``model_gradient``: with the model control only)."""
+    at None mean for one algorithm (``window`` and ``model_gradient``: with the model control;
+    0 with the table)."""
 
     estimator: EstimatorName
     lr: float
@@ -141,8 +142,9 @@ class LearnConfig:
     this many trials (:class:`~scarce.learning.KeepRelevant`; None: all, the
     paper's); ``window``: the proxy's per-decision ratios cover each step's
     last ``window`` decisions (:class:`scarce.Proxy`; 0: all of them, the
-    consistent estimator; None: the algorithm's own; ``proxy`` and
-    ``proxy-gradient`` with a per-decision estimator only); ``control``:
+    consistent estimator; None: the algorithm's own with the model control,
+    else 0; ``proxy`` and ``proxy-gradient`` with a per-decision estimator
+    only); ``control``:
     where ``pdwis-dr``'s control variate comes from — ``"table"`` (the
     stored returns-to-go per observation and action) or ``"model"`` (a POMDP
     of ``model_states`` hidden states fitted to the trials by EM,
@@ -193,15 +195,19 @@ class LearnConfig:
                         "pass algorithm='proxy'"
                     )
         # None: the algorithm's own (frozen, so set through object.__setattr__)
-        control_given = self.control is not None
+        control_given, window_given = self.control is not None, self.window is not None
         for name in ("estimator", "lr", "gate", "window", "control"):
             if getattr(self, name) is None:
                 object.__setattr__(self, name, getattr(own, name))
         if not control_given and self.estimator != "pdwis-dr":
             object.__setattr__(self, "control", "table")  # the model needs pdwis-dr
-        if self.model_gradient is None:  # the model's gradient needs the model control
-            own_blend = own.model_gradient if self.control == "model" else 0.0
-            object.__setattr__(self, "model_gradient", own_blend)
+        if self.control != "model":  # the algorithm's window and blend go with the model
+            if not window_given:
+                object.__setattr__(self, "window", 0)
+            if self.model_gradient is None:
+                object.__setattr__(self, "model_gradient", 0.0)
+        if self.model_gradient is None:
+            object.__setattr__(self, "model_gradient", own.model_gradient)
         if self.p_star is not None:
             check_probability("p_star", self.p_star)
         if self.estimator not in LEARN_ESTIMATORS:
