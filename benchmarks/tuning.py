@@ -36,6 +36,7 @@ from joblib import Parallel, delayed
 
 import scarce
 from scarce.experiments.race import default_problems
+from scarce.experiments.sweep import AS_MEASURED
 
 #: Configurations compared (LearnConfig fields); ``coord-wis`` is the default before the gate.
 CONFIGS: dict[str, dict[str, Any]] = {
@@ -199,9 +200,7 @@ def _run(problem: str, options: dict[str, Any], seed: int, trials: int) -> dict[
         options.setdefault("lr", 0.1)
     # and every decision's ratio, pdwis-dr's table control variate, the estimate's gradient
     # alone, unless it names more
-    options.setdefault("window", 0)
-    options.setdefault("control", "table")
-    options.setdefault("model_gradient", 0.0)
+    options = {**AS_MEASURED, **options}
     config = scarce.LearnConfig(exact_every=1, **options)
     routines = config.routines(policy)
     if noisy is not None:  # estimator="auto" with another per-decision estimator when noisy

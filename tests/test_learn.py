@@ -576,10 +576,8 @@ def test_adam_step_blends_the_model_gradient_into_the_estimate_gradient(
         AdamStep(model_gradient=0.5)(table, theta, 1, rng)
     with pytest.raises(ValueError, match=r"model_gradient must be in \[0, 1\], got -0.1"):
         AdamStep(model_gradient=-0.1)
-    # LearnConfig: the algorithm's own with the model control, 0 where it cannot apply
-    own = scarce.learning.config.ALGORITHM_DEFAULTS["proxy-gradient"].model_gradient
-    assert scarce.LearnConfig().model_gradient == own
-    assert scarce.LearnConfig(control="table").model_gradient == 0.0
+    # LearnConfig: off by default, and reaches proxy-gradient's Adam step when given
+    assert scarce.LearnConfig().model_gradient == 0.0
     assert scarce.LearnConfig(algorithm="proxy").model_gradient == 0.0
     step = scarce.LearnConfig(model_gradient=0.25).routines(policy).optimize
     assert isinstance(step, AdamStep) and step.model_gradient == 0.25
@@ -642,7 +640,7 @@ def test_window_reaches_the_proxy_and_changes_the_run(short_env: gym.Env[Any, An
     policy = FiniteStateController(5, 2, 2)
     learner = scarce.Learner(policy, scarce.LearnConfig(window=3), seed=0)
     assert learner.data.window == 3 and learner.config.window == 3
-    # the default: every decision (an algorithm's own window goes with the model control only)
+    # the default: every decision
     assert scarce.Learner(policy, seed=0).data.window is None
     assert scarce.LearnConfig().window == 0
     assert scarce.LearnConfig(control="table").window == 0

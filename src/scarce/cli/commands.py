@@ -152,11 +152,11 @@ def learn_cmd(
         help="Random starts each time the model is fitted afresh (--control model; 0: only "
         "warm-started refits).",
     ),
-    model_gradient: float | None = typer.Option(
-        None,
+    model_gradient: float = typer.Option(
+        0.0,
         "--model-gradient",
         help="Share α of the fitted model's exact gradient in each Adam step (proxy-gradient "
-        "with --control model; 0: the estimate's gradient alone); default: the algorithm's.",
+        "with --control model; 0, the default: the estimate's gradient alone).",
     ),
     floor: float = typer.Option(0.0, "--floor", help="Probability floor ε (each ≥ ε/K)."),
     horizon: int | None = typer.Option(None, "--horizon", help="Steps per trial."),

@@ -38,6 +38,7 @@ from scarce.learning import LearnConfig, learn
 from scarce.policies.fsc import parse_policy
 
 __all__ = [
+    "AS_MEASURED",
     "COLUMNS",
     "Row",
     "Series",
@@ -118,6 +119,12 @@ def _recorded(series: Series) -> np.ndarray:
     return n[keep]
 
 
+#: What a learning option a series (or a tuning row) leaves unsaid meant when the rows were
+#: measured, whatever :func:`scarce.learn`'s default is now: every decision's ratio, and
+#: ``pdwis-dr``'s table control variate with the estimate's gradient alone.
+AS_MEASURED: dict[str, Any] = {"window": 0, "control": "table", "model_gradient": 0.0}
+
+
 def series_options(series: Series) -> dict[str, Any]:
     """``series.options`` with what a series leaves unsaid pinned to what it meant when it
     was measured, whatever :func:`scarce.learn`'s defaults are now: the paper's uniform
@@ -129,10 +136,7 @@ def series_options(series: Series) -> dict[str, Any]:
     options.setdefault("explore", "uniform")
     options.setdefault("gate", 0.0)
     options.setdefault("explore_bonus", None)
-    options.setdefault("window", 0)
-    options.setdefault("control", "table")
-    options.setdefault("model_gradient", 0.0)
-    return options
+    return {**AS_MEASURED, **options}
 
 
 def run_one(series: Series, run: int, base_seed: int = 0) -> list[Row]:

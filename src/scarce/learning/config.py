@@ -64,16 +64,14 @@ LEARN_ESTIMATORS: tuple[str, ...] = (*ESTIMATORS, "auto")
 
 
 class AlgorithmDefaults(NamedTuple):
-    """What ``estimator``, ``lr``, ``gate``, ``window``, ``control`` and ``model_gradient`` left
-    at None mean for one algorithm (``window`` and ``model_gradient``: with the model control;
-    0 with the table)."""
+    """What ``estimator``, ``lr``, ``gate``, ``window`` and ``control`` left at None mean for one
+    algorithm."""
 
     estimator: EstimatorName
     lr: float
     gate: float
     window: int = 0
     control: str = "table"
-    model_gradient: float = 0.0
 
 
 #: ``learn``'s algorithm when none is named: chosen on the race's tuning seeds (issue 15).
@@ -142,9 +140,8 @@ class LearnConfig:
     this many trials (:class:`~scarce.learning.KeepRelevant`; None: all, the
     paper's); ``window``: the proxy's per-decision ratios cover each step's
     last ``window`` decisions (:class:`scarce.Proxy`; 0: all of them, the
-    consistent estimator; None: the algorithm's own with the model control,
-    else 0; ``proxy`` and ``proxy-gradient`` with a per-decision estimator
-    only); ``control``:
+    consistent estimator; None: the algorithm's own; ``proxy`` and
+    ``proxy-gradient`` with a per-decision estimator only); ``control``:
     where ``pdwis-dr``'s control variate comes from — ``"table"`` (the
     stored returns-to-go per observation and action) or ``"model"`` (a POMDP
     of ``model_states`` hidden states fitted to the trials by EM,
@@ -153,8 +150,7 @@ class LearnConfig:
     ``proxy-gradient`` with ``pdwis-dr``, else ``table``; ``model_gradient``:
     α, the share of the fitted model's exact gradient in each Adam step
     (``proxy-gradient`` with ``control="model"`` only; 0: the estimate's
-    gradient alone; None: the algorithm's own with the model control, else 0;
-    see :class:`~scarce.learning.AdamStep`).
+    gradient alone, the default; see :class:`~scarce.learning.AdamStep`).
     """
 
     p_star: float | None = None
@@ -178,7 +174,7 @@ class LearnConfig:
     control: str | None = None
     model_states: int = 8
     model_restarts: int = 3
-    model_gradient: float | None = None
+    model_gradient: float = 0.0
 
     def __post_init__(self) -> None:
         if self.algorithm not in ALGORITHMS:
@@ -195,19 +191,12 @@ class LearnConfig:
                         "pass algorithm='proxy'"
                     )
         # None: the algorithm's own (frozen, so set through object.__setattr__)
-        control_given, window_given = self.control is not None, self.window is not None
+        control_given = self.control is not None
         for name in ("estimator", "lr", "gate", "window", "control"):
             if getattr(self, name) is None:
                 object.__setattr__(self, name, getattr(own, name))
         if not control_given and self.estimator != "pdwis-dr":
             object.__setattr__(self, "control", "table")  # the model needs pdwis-dr
-        if self.control != "model":  # the algorithm's window and blend go with the model
-            if not window_given:
-                object.__setattr__(self, "window", 0)
-            if self.model_gradient is None:
-                object.__setattr__(self, "model_gradient", 0.0)
-        if self.model_gradient is None:
-            object.__setattr__(self, "model_gradient", own.model_gradient)
         if self.p_star is not None:
             check_probability("p_star", self.p_star)
         if self.estimator not in LEARN_ESTIMATORS:
@@ -264,8 +253,8 @@ class LearnConfig:
             )
         check_positive_int("model_states", self.model_states)
         check_non_negative_int("model_restarts", self.model_restarts)
-        check_probability("model_gradient", self.blend)
-        if self.blend and (self.algorithm != "proxy-gradient" or self.control != "model"):
+        check_probability("model_gradient", self.model_gradient)
+        if self.model_gradient and (self.algorithm != "proxy-gradient" or self.control != "model"):
             raise ValueError(
                 f"model_gradient={self.model_gradient!r} blends the fitted model's gradient "
                 "into proxy-gradient's Adam steps: it needs algorithm='proxy-gradient' with "
@@ -291,12 +280,6 @@ class LearnConfig:
         return self.lr
 
     @property
-    def blend(self) -> float:
-        """``model_gradient`` as resolved (never None after construction)."""
-        assert self.model_gradient is not None
-        return self.model_gradient
-
-    @property
     def evidence_z(self) -> float:
         """``gate`` as resolved (never None after construction)."""
         assert self.gate is not None
@@ -316,7 +299,7 @@ class LearnConfig:
             optimizer: Optimize
             if self.algorithm == "proxy-gradient":  # every trial θ*'s, one Adam step after it
                 pick = UniformExplore(1.0 if self.p_star is None else self.p_star)
-                optimizer = AdamStep(self.step_size, model_gradient=self.blend)
+                optimizer = AdamStep(self.step_size, model_gradient=self.model_gradient)
             else:
                 optimizer = FullOptimizer(self.restarts, self.max_iter, tol=self.tol, lcb=self.lcb)
                 if policy is not None and is_one_dimensional(policy):
@@ -377,7 +360,7 @@ class LearnOptions(TypedDict, total=False):
     control: str | None
     model_states: int
     model_restarts: int
-    model_gradient: float | None
+    model_gradient: float
 
 
 #: The names :class:`LearnOptions` must list (a test keeps the two in step).
