@@ -94,6 +94,17 @@ CONFIGS: dict[str, dict[str, Any]] = {
         "control": "model",
         "model_restarts": 3,
     },
+    # the defaults' step size again, now that the fitted model is the control
+    **{
+        f"proxy-gradient-dr-restarts-lr{lr}": {
+            "algorithm": "proxy-gradient",
+            "estimator": "pdwis-dr",
+            "lr": float(lr),
+            "control": "model",
+            "model_restarts": 3,
+        }
+        for lr in (".1", ".2", ".25")
+    },
     "proxy-gradient-dr-restarts1": {
         "algorithm": "proxy-gradient",
         "estimator": "pdwis-dr",
@@ -124,6 +135,42 @@ CONFIGS: dict[str, dict[str, Any]] = {
             "model_gradient": float(a),
         }
         for a in (".3", ".5", ".7", "1")
+    },
+    # the model's share chosen each step from the gradient's noise (James-Stein, c = 0.5, 1, 2)
+    **{
+        f"proxy-gradient-dr-shrink{c}": {
+            "algorithm": "proxy-gradient",
+            "estimator": "pdwis-dr",
+            "lr": 0.15,
+            "control": "model",
+            "model_restarts": 3,
+            "model_shrink": float(c),
+        }
+        for c in (".5", "1", "2")
+    },
+    # each coordinate's step scaled by g^2 / (g^2 + c var): noise-dominated logits move less
+    **{
+        f"proxy-gradient-dr-snr{c}": {
+            "algorithm": "proxy-gradient",
+            "estimator": "pdwis-dr",
+            "lr": 0.15,
+            "control": "model",
+            "model_restarts": 3,
+            "snr": float(c),
+        }
+        for c in ("1", "3")
+    },
+    # the same with twice the step size: the signal's coordinates as fast as before
+    **{
+        f"proxy-gradient-dr-snr{c}-lr.3": {
+            "algorithm": "proxy-gradient",
+            "estimator": "pdwis-dr",
+            "lr": 0.3,
+            "control": "model",
+            "model_restarts": 3,
+            "snr": float(c),
+        }
+        for c in ("1", "3")
     },
     "dr-gate1": {"estimator": "pdwis-dr", "gate": 1.0},
     "proxy-gradient-dr-lr.2": {"algorithm": "proxy-gradient", "estimator": "pdwis-dr", "lr": 0.2},
@@ -192,6 +239,8 @@ def _run(problem: str, options: dict[str, Any], seed: int, trials: int) -> dict[
     noise = options.pop("noise", None)
     adam_steps = options.pop("adam_steps", None)
     adam_bound = options.pop("adam_bound", None)
+    # AdamStep's use of the gradient's noise: the model's share, each coordinate's step
+    noisy_step = {k: options.pop(k) for k in ("model_shrink", "snr") if k in options}
     # a row means what it meant when it was measured, whatever learn's defaults are now:
     # the coordinate learner unless it names proxy-gradient, whose rows meant pdwis-floor, lr 0.1
     options.setdefault("algorithm", "proxy")
@@ -220,6 +269,9 @@ def _run(problem: str, options: dict[str, Any], seed: int, trials: int) -> dict[
         assert isinstance(routines.optimize, scarce.AdamStep)
         routines.optimize.steps = adam_steps or routines.optimize.steps
         routines.optimize.bound = adam_bound or routines.optimize.bound
+    for key, value in noisy_step.items():
+        assert isinstance(routines.optimize, scarce.AdamStep)
+        setattr(routines.optimize, key, value)
     result = scarce.learn(
         env,
         policy,
@@ -230,7 +282,10 @@ def _run(problem: str, options: dict[str, Any], seed: int, trials: int) -> dict[
         add_data=routines.add_data,
         optimize=routines.optimize,
     )
-    return {"values": result.curve.tolist(), "seconds": time.perf_counter() - t0}
+    out: dict[str, Any] = {"values": result.curve.tolist(), "seconds": time.perf_counter() - t0}
+    if isinstance(routines.optimize, scarce.AdamStep) and routines.optimize.alphas:
+        out["alphas"] = list(routines.optimize.alphas)
+    return out
 
 
 def main(argv: list[str] | None = None) -> None:

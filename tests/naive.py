@@ -143,12 +143,15 @@ def naive_dr(
     beta: float = 0.5,
     window: int | None = None,
     q_of: Callable[[int, int], np.ndarray] | None = None,
+    u: np.ndarray | None = None,
 ) -> float:
     r"""``pdwis-dr`` by its definition: explicit prefix weights, the control variate's
     :math:`V_{i,t} = \sum_a \hat Q_{i,t}(a)\,\Phi(h_{<t}, o_t, a)/\Phi(h_{<t})` by
     re-scoring each history with every action at step t, and :math:`\hat Q` by averaging
     returns-to-go per (o, a) times ``beta`` — or ``q_of(i, t)``, trial i's β·Q̂ at step t
-    ``(A,)``, if given."""
+    ``(A,)``, if given. ``u`` ``(N,)``: the weight each trial carries in every step's weighted
+    sums (1s by default; Q̂ and the mixture denominators do not see it)."""
+    u = np.ones(len(data)) if u is None else np.asarray(u, dtype=float)
     n_obs, n_act = policy.n_obs, policy.n_actions
     total, count = np.zeros((n_obs, n_act)), np.zeros((n_obs, n_act))
     for _, _, h in data:
@@ -188,6 +191,6 @@ def naive_dr(
                 alt += q[b] * phi_and_gradient(policy, theta, other, t + 1)[0] / past
             v.append(gamma_t * alt)
             x.append(gamma_t * (h.rewards[t] - q[a]))
-        wb, wa = np.array(before), np.array(after)
+        wb, wa = u * np.array(before), u * np.array(after)
         value += float(wb @ np.array(v)) / wb.sum() + float(wa @ np.array(x)) / wa.sum()
     return value

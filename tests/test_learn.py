@@ -583,6 +583,57 @@ def test_adam_step_blends_the_model_gradient_into_the_estimate_gradient(
     assert isinstance(step, AdamStep) and step.model_gradient == 0.25
 
 
+def test_adam_step_weighs_each_step_by_the_gradient_noise(short_env: gym.Env[Any, Any]) -> None:
+    from scarce.learning import AdamStep, fitted_model_gradient
+
+    rng = np.random.default_rng(4)
+    model = scarce.envs.registry.model_of(short_env)
+    assert model is not None
+    proxy = scarce.Proxy(
+        FiniteStateController(5, 2, 2),
+        estimator="pdwis-dr",
+        control=scarce.ModelControl(model=model),
+    )
+    add_random_trials(proxy, short_env, 8, rng)
+    policy = proxy.policy
+    theta = policy.random_params(rng).clip(-4.0, 4.0)
+    noise = proxy.gradient_noise(theta, np.random.default_rng(9), draws=8)
+    g, var = noise.gradient, noise.variance
+    # snr = c: the first step is lr · sign(g) · g² / (g² + c·var), the same sign draws
+    step = AdamStep(lr=0.2, bound=4.0, snr=2.0)
+    got, _ = step(proxy, theta, 1, np.random.default_rng(9))
+    share = g * g / (g * g + 2.0 * var)
+    assert share.min() < 0.1 and share.max() > 0.5  # some coordinates are mostly noise here
+    adam = 0.2 * share * g / (np.abs(g) + 1e-12)  # t = 1: Adam's m / sqrt(v) is g / |g|
+    np.testing.assert_allclose(got, np.clip(theta + adam, -4, 4), atol=1e-9)
+    # model_shrink = c: alpha = min(1, c·tr(var) / |g - g_M|²) toward the model's gradient
+    g_model = fitted_model_gradient(proxy, theta)
+    gap = float(np.sum((g - g_model) ** 2))
+    for c in (0.1, 1e6):
+        shrink = AdamStep(lr=0.2, bound=4.0, model_shrink=c)
+        got, _ = shrink(proxy, theta, 1, np.random.default_rng(9))
+        a = min(1.0, c * noise.trace / gap)
+        assert shrink.alphas == (a,)
+        b = g + a * (g_model - g)
+        np.testing.assert_allclose(
+            got, np.clip(theta + 0.2 * b / (np.abs(b) + 1e-12), -4, 4), atol=1e-9
+        )
+        shrink.reset()
+        assert shrink.alphas == ()
+    assert 0.0 < min(1.0, 0.1 * noise.trace / gap) < 1.0  # c = 0.1 blends, 1e6 takes the model
+    for bad, match in [
+        ({"snr": -1.0}, r"snr must be >= 0, got -1.0"),
+        ({"model_shrink": -1.0}, r"model_shrink must be >= 0, got -1.0"),
+        (
+            {"model_shrink": 1.0, "model_gradient": 0.5},
+            r"model_gradient fixes the model's share and model_shrink chooses it",
+        ),
+        ({"noise_draws": 0}, r"noise_draws must be a positive integer, got 0"),
+    ]:
+        with pytest.raises(ValueError, match=match):
+            AdamStep(**bad)  # type: ignore[arg-type]
+
+
 def test_proxy_gradient_tries_theta_star_and_learns_load_unload() -> None:
     env = scarce.make("load-unload")
     policy = FiniteStateController(5, 2, 2)

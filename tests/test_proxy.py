@@ -805,3 +805,69 @@ def test_windowed_proxy_keeps_its_window_and_refuses_what_it_cannot_do() -> None
     full = Proxy(policy, "pdwis-dr")
     full.extend(np.array(thetas), exp)
     np.testing.assert_allclose(proxy.value(theta), full.value(theta), rtol=1e-12)
+
+
+def test_trial_influences_match_finite_differences_of_the_definition() -> None:
+    # phi_j = d/du_j of the gradient, u_j trial j's weight in pdwis-dr's weighted sums:
+    # mixed central differences of the naive routine, 2 behaviour policies x 3 trials
+    policy = FiniteStateController(3, 3, 2)
+    thetas, exp = make_data(policy, 2, 3, 3, seed=41, env_name="tiger")
+    proxy = Proxy(policy, "pdwis-dr")
+    proxy.extend(np.array(thetas), exp)
+    data = [(th, e.ret, e) for th, e in zip(thetas, exp, strict=True)]
+    target = policy.random_params(np.random.default_rng(42))
+    phi = proxy.trial_influences(target)
+    assert phi.shape == (6, policy.n_params)
+    h, eps = 1e-4, 1e-4
+    dirs = np.random.default_rng(47).normal(size=(3, policy.n_params))  # phi along 3 directions
+    naive = np.empty((6, 3))
+    for j in range(6):
+        du = eps * np.eye(6)[j]
+        for k, d in enumerate(dirs):
+            vals = [
+                naive_dr(policy, data, target + a * h * d, u=1 + b * du)
+                for a, b in ((1, 1), (-1, 1), (1, -1), (-1, -1))
+            ]
+            naive[j, k] = (vals[0] - vals[1] - vals[2] + vals[3]) / (4 * h * eps)
+    np.testing.assert_allclose(phi @ dirs.T, naive, rtol=1e-4, atol=1e-5 * np.abs(naive).max())
+    assert np.abs(phi).max() > 1e-2  # the influences are not all 0
+
+
+def test_gradient_noise_estimates_the_trace_of_the_influences() -> None:
+    # E over random signs of (sum_j s_j phi_j)^2 = sum_j phi_j^2 per coordinate: the trace of
+    # 2000 draws within 8 % (the draws' relative sd here is about 2 %), the diagonal within
+    # 5 % of the largest entry; the gradient is evaluate's
+    policy = FiniteStateController(3, 3, 2)
+    thetas, exp = make_data(policy, 3, 4, 5, seed=43, env_name="tiger")
+    proxy = Proxy(policy, "pdwis-dr")
+    proxy.extend(np.array(thetas), exp)
+    target = policy.random_params(np.random.default_rng(44))
+    diagonal = (proxy.trial_influences(target) ** 2).sum(axis=0)
+    exact = float(diagonal.sum())
+    noise = proxy.gradient_noise(target, np.random.default_rng(45), draws=2000)
+    assert noise.draws == 2000 and noise.variance.shape == (policy.n_params,)
+    np.testing.assert_allclose(noise.variance, diagonal, atol=0.05 * diagonal.max())
+    np.testing.assert_allclose(noise.gradient, proxy.evaluate(target).gradient, rtol=1e-12)
+    assert abs(noise.trace - exact) <= 0.08 * exact, (noise.trace, exact)
+
+
+@pytest.mark.parametrize(
+    ("estimator", "draws", "message"),
+    [
+        ("pdwis", 8, "gradient_noise is for estimator='pdwis-dr', not 'pdwis'; call proxy.use"),
+        ("pdwis-dr", 0, "draws must be a positive integer"),
+    ],
+)
+def test_gradient_noise_refuses_bad_input(estimator: str, draws: int, message: str) -> None:
+    policy = FiniteStateController(3, 3, 2)
+    thetas, exp = make_data(policy, 1, 2, 3, seed=46, env_name="tiger")
+    proxy = Proxy(policy, estimator)
+    proxy.extend(np.array(thetas), exp)
+    with pytest.raises(ValueError, match=message):
+        proxy.gradient_noise(thetas[0], np.random.default_rng(0), draws=draws)
+
+
+def test_gradient_noise_needs_trials() -> None:
+    proxy = Proxy(FiniteStateController(3, 3, 2), "pdwis-dr")
+    with pytest.raises(ValueError, match="the proxy holds no trials yet"):
+        proxy.gradient_noise(np.zeros(proxy.policy.n_params), np.random.default_rng(0))

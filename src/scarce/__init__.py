@@ -59,7 +59,7 @@ from scarce.planning import Optimum, exact_optimum, exact_value_and_gradient
 from scarce.policies import FiniteStateController, ReactivePolicy, parse_policy
 from scarce.policies.likelihood import log_likelihood, weighted_score
 from scarce.policy_io import load_policy, save_policy
-from scarce.proxy import Estimate, Proxy, ReturnGroups
+from scarce.proxy import Estimate, GradientNoise, Proxy, ReturnGroups
 from scarce.sampling import MonteCarloEstimate, monte_carlo_value, rollouts, sample
 
 __version__ = "0.1.0"
@@ -81,6 +81,7 @@ __all__ = [
     "FiniteStateController",
     "FittedModel",
     "FullOptimizer",
+    "GradientNoise",
     "GradientStep",
     "GridSearch",
     "KeepRelevant",

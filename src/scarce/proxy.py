@@ -10,12 +10,13 @@ one compiled call (:func:`scarce.policies.kernels.marginal_objective`).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike
 
 from scarce._types import FloatArray, IntArray
+from scarce._validate import check_positive_int
 from scarce.estimators import (
     estimate,
     spec,
@@ -36,7 +37,7 @@ from scarce.policies.kernels import (
 from scarce.policies.likelihood import forward, log_likelihood_matrix, logits_gradient, score
 from scarce.trials import TrialStore, window_differences
 
-__all__ = ["Estimate", "Proxy", "ReturnGroups", "combine_groups", "group_returns"]
+__all__ = ["Estimate", "GradientNoise", "Proxy", "ReturnGroups", "combine_groups", "group_returns"]
 
 
 @dataclass(frozen=True)
@@ -69,6 +70,42 @@ class Estimate:
     def lower_bound(self, lam: float) -> float:
         r""":math:`\hat V - \lambda\,\widehat{se}` (the plain value for λ = 0)."""
         return self.value - lam * self.se if lam else self.value
+
+
+@dataclass(frozen=True)
+class GradientNoise:
+    r"""The proxy's gradient at one policy and its noise (:meth:`Proxy.gradient_noise`).
+
+    ``gradient``: the estimate's gradient, shape ``(P,)``; ``variance``: the
+    diagonal of its estimated sampling covariance :math:`\hat\Sigma`, shape
+    ``(P,)``; ``draws``: the number of random sign vectors it was estimated from.
+    """
+
+    gradient: FloatArray
+    variance: FloatArray
+    draws: int
+
+    @property
+    def trace(self) -> float:
+        r""":math:`\mathrm{tr}\,\hat\Sigma`: the expected squared distance of the gradient
+        from its mean."""
+        return float(self.variance.sum())
+
+
+class _DRPieces(NamedTuple):
+    """What ``pdwis-dr``'s value and gradient are assembled from (all per trial)."""
+
+    fwd: Any  # the prefix forward pass
+    log_w: FloatArray  # (N, T) log weights after each decision
+    out: Any  # the PDWIS output for the rewards less the control
+    p: FloatArray  # (N, T) step weights before each decision
+    disc: FloatArray  # (T,) discounts
+    v_bar: FloatArray  # (T,) the control term per step
+    control: FloatArray  # (N, T) each trial's influence through the control term
+    coef: FloatArray  # (N, T) coefficients on the prefix log-likelihoods
+    pi: FloatArray  # the policy's probabilities
+    q: FloatArray  # the control's action values
+    alpha: FloatArray  # control_values' beliefs
 
 
 def group_returns(
@@ -607,13 +644,9 @@ class Proxy:
             return self.control.weight * self.model_action_values()
         return self.spec.control * self.action_values()
 
-    def _evaluate_dr(self, theta: ArrayLike, gradient: bool, lcb: float) -> Estimate:
-        r"""``pdwis-dr``: PDWIS of :math:`\gamma^t(r - \beta\hat Q)` plus the control
-        variate :math:`\sum_t \sum_i \bar w_{i,t-1}\gamma^t\beta V_{i,t}`
-        (:mod:`scarce.policies.control`; see :mod:`scarce.estimators`)."""
+    def _dr_pieces(self, theta: ArrayLike) -> _DRPieces:
+        """The forward pass and per-trial pieces of ``pdwis-dr`` at ``theta``."""
         policy = self.policy
-        if lcb:
-            raise ValueError("lcb is not available with pdwis-dr; use pdwis or pdwis-floor")
         if policy.n_memory > 1 and policy.memory == "observed":
             raise ValueError('pdwis-dr needs memory="marginal" (or a reactive policy)')
         theta = policy.check_theta(theta)
@@ -625,7 +658,7 @@ class Proxy:
         log_w = self._prefix_log_weights(fwd)
         block = data.block
         q = self._control_q()
-        disc = store.discount ** np.arange(t)
+        disc = np.asarray(store.discount ** np.arange(t), dtype=np.float64)
         if q.ndim == 2:  # the table, read at each step's (o, a)
             q_taken_rows = np.where(block >= 0, q.reshape(-1)[np.maximum(block, 0)], 0.0)
         else:
@@ -638,21 +671,102 @@ class Proxy:
         v = store.scatter(v_rows)  # (N, T): E_theta[Q(o_t, a_t) | h_<t, o_t]
         p = step_weights(np.concatenate([np.zeros((n, 1)), log_w[:, :-1]], axis=1))  # before a_t
         v_bar = (p * v).sum(axis=0)
-        value = out.value + float(disc @ v_bar)
-        log_mean = _log_mean_exp(log_w[:, -1]) if t else 0.0
         control = disc * p * (v - v_bar)  # each trial's influence through the control term
-        se = _delta_se(out.coef.sum(axis=1) + control.sum(axis=1), out.ess, store)
-        if not gradient:
-            return Estimate(value, np.zeros(0), out.ess, n, log_mean, se)
         coef = out.coef.copy()
         coef[:, :-1] += control[:, 1:]  # through the weights before a_t
-        kappa = store.gather(disc * p)  # per trial -> per distinct history
-        pibar = control_adjoint(block, data.lengths, pi, q, alpha, kappa)
-        n_mem, n_obs, k = policy.shape
-        xi = (pi * pibar).reshape(n_mem, n_obs, k)
+        return _DRPieces(fwd, log_w, out, p, disc, v_bar, control, coef, pi, q, alpha)
+
+    def _dr_gradient(self, pieces: _DRPieces, coef: FloatArray, kappa: FloatArray) -> FloatArray:
+        r""":math:`\sum_{i,t} c_{i,t}\nabla\log\Phi_{i,t} + \sum_{i,t}\kappa_{i,t}\nabla V_{i,t}`,
+        ``coef`` and ``kappa`` per trial ``(N, T)``."""
+        policy, store = self.policy, self._store
+        data = store.encoded()
+        fwd = pieces.fwd
+        pibar = control_adjoint(
+            data.block, data.lengths, pieces.pi, pieces.q, pieces.alpha, store.gather(kappa)
+        )
+        xi = (pieces.pi * pibar).reshape(policy.shape)
         grad = score(fwd, store.gather(self._prefix_coefficients(coef)))
-        grad += logits_gradient(policy, fwd.log_pi, xi)
+        return grad + logits_gradient(policy, fwd.log_pi, xi)
+
+    def _evaluate_dr(self, theta: ArrayLike, gradient: bool, lcb: float) -> Estimate:
+        r"""``pdwis-dr``: PDWIS of :math:`\gamma^t(r - \beta\hat Q)` plus the control
+        variate :math:`\sum_t \sum_i \bar w_{i,t-1}\gamma^t\beta V_{i,t}`
+        (:mod:`scarce.policies.control`; see :mod:`scarce.estimators`)."""
+        if lcb:
+            raise ValueError("lcb is not available with pdwis-dr; use pdwis or pdwis-floor")
+        pieces = self._dr_pieces(theta)
+        out, n = pieces.out, len(self)
+        value = out.value + float(pieces.disc @ pieces.v_bar)
+        log_w = pieces.log_w
+        log_mean = _log_mean_exp(log_w[:, -1]) if log_w.shape[1] else 0.0
+        se = _delta_se(out.coef.sum(axis=1) + pieces.control.sum(axis=1), out.ess, self._store)
+        if not gradient:
+            return Estimate(value, np.zeros(0), out.ess, n, log_mean, se)
+        grad = self._dr_gradient(pieces, pieces.coef, pieces.disc * pieces.p)
         return Estimate(value, grad, out.ess, n, log_mean, se)
+
+    def _signed_influence(self, pieces: _DRPieces, s: FloatArray) -> FloatArray:
+        r""":math:`\sum_j s_j\phi_j` ``(P,)``: the derivative of the ``pdwis-dr`` gradient along
+        trial weights :math:`u = 1 + \epsilon s`, ``s`` ``(N,)``; the control's model fixed."""
+        # coef's column t carries step t's weights: the estimate's at a_t and the
+        # control term's of step t + 1, whose weights are those before a_{t+1};
+        # d/du_j of sum_i u_i w_i y_i / sum_i u_i w_i per step, its gradient signed and summed
+        c, p_now = pieces.coef, step_weights(pieces.log_w)
+        signed = s[:, None] * c - (s @ p_now)[None, :] * c - (s @ c)[None, :] * p_now
+        kappa = pieces.disc * pieces.p * (s[:, None] - (s @ pieces.p)[None, :])
+        return self._dr_gradient(pieces, signed, kappa)
+
+    def trial_influences(self, theta: ArrayLike) -> FloatArray:
+        r"""Each stored trial's influence :math:`\phi_i` on the ``pdwis-dr`` gradient, ``(N, P)``.
+
+        :math:`\phi_i = \partial\nabla\hat V / \partial u_i` at :math:`u = 1`, where
+        :math:`u_i` is the weight trial i carries in every step's weighted sums
+        (the mixture denominators and the control's model held fixed). One
+        gradient pass per trial; :meth:`gradient_noise` needs only a few.
+        """
+        self._check_dr("trial_influences")
+        pieces = self._dr_pieces(theta)
+        eye = np.eye(len(self))
+        return np.stack([self._signed_influence(pieces, e) for e in eye])
+
+    def _check_dr(self, name: str) -> None:
+        if self.estimator != "pdwis-dr":
+            raise ValueError(
+                f"{name} is for estimator='pdwis-dr', not {self.estimator!r}; "
+                "call proxy.use('pdwis-dr') first"
+            )
+        if len(self) == 0:
+            raise ValueError(
+                "the proxy holds no trials yet; add some with proxy.add(theta, episode)"
+            )
+
+    def gradient_noise(
+        self, theta: ArrayLike, rng: np.random.Generator, *, draws: int = 8
+    ) -> GradientNoise:
+        r"""The ``pdwis-dr`` gradient at ``theta`` and the diagonal of its sampling covariance.
+
+        The gradient is a smooth function of the weight each stored trial
+        carries; linearised around equal weights (the sandwich, or
+        infinitesimal-jackknife, covariance), its covariance is
+        :math:`\Sigma = \sum_i \phi_i\phi_i^\top` over the trials' influences
+        :math:`\phi_i` ``(P,)`` on it. ``draws`` Rademacher sign vectors
+        :math:`s` give its diagonal unbiasedly as the mean of
+        :math:`(\sum_i s_i\phi_i)^2`, each for the price of one more
+        gradient pass (the control variate's model held fixed). The
+        linearisation understates small-sample noise (by 19–32 % at 30 trials
+        on tiger, cheese, 4x3 and shuttle: ``benchmarks/gradient_noise.py``);
+        :class:`~scarce.AdamStep` can weigh its steps by it.
+        """
+        self._check_dr("gradient_noise")
+        check_positive_int("draws", draws)
+        pieces = self._dr_pieces(theta)
+        grad = self._dr_gradient(pieces, pieces.coef, pieces.disc * pieces.p)
+        total = np.zeros_like(grad)
+        for _ in range(draws):
+            phi = self._signed_influence(pieces, rng.choice(np.array([-1.0, 1.0]), size=len(self)))
+            total += phi * phi
+        return GradientNoise(grad, total / draws, draws)
 
     def log_weights(self, theta: ArrayLike) -> FloatArray:
         r"""Log importance weights :math:`\log\Phi(h_i|\theta) - \log\Phi'_i`, shape ``(N,)``."""

@@ -280,7 +280,21 @@ class AdamStep:
     (:func:`scarce.planning.exact_value_and_gradient`): the model's gradient
     has no sampling noise but the model's bias, the estimate's the reverse —
     a fixed-weight shrinkage of the one toward the other, as MAGIC (Thomas &
-    Brunskill 2016) blends model and importance sampling for values. The
+    Brunskill 2016) blends model and importance sampling for values.
+    ``model_shrink`` = c > 0 chooses α at each step from the data instead, as
+    James and Stein's positive-part estimator shrinks toward a target:
+
+    .. math:: \alpha = \min\Big(1, \frac{c\,\mathrm{tr}\,\hat\Sigma}
+              {\|\nabla\hat V_{\mathrm{DR}} - \nabla V_{\hat M}\|^2}\Big),
+
+    :math:`\hat\Sigma` the estimate's gradient covariance from
+    ``noise_draws`` random sign vectors (:meth:`scarce.Proxy.gradient_noise`):
+    a noisy estimate close to the model's leans on the model, a precise one
+    far from it keeps its own direction (:attr:`alphas` records each α).
+    ``snr`` = c > 0 scales each coordinate's Adam step by
+    :math:`g_k^2 / (g_k^2 + c\,\hat\Sigma_{kk})`, so logits whose gradient is
+    mostly noise move less (Adam's normalised step otherwise moves every logit
+    by about ``lr``, signal or not). The
     estimate returned stays the proxy's. The moments and the step count
     t persist across the trials of a run; :func:`scarce.learn` calls
     :meth:`reset` at the start of each. A gradient that is not finite leaves θ*
@@ -293,9 +307,13 @@ class AdamStep:
     bound: float = 5.0
     entropy: float = 0.0
     model_gradient: float = 0.0
+    model_shrink: float = 0.0
+    snr: float = 0.0
+    noise_draws: int = 8
     _m: FloatArray | None = field(default=None, init=False, repr=False, compare=False)
     _v: FloatArray | None = field(default=None, init=False, repr=False, compare=False)
     _t: int = field(default=0, init=False, repr=False, compare=False)
+    _alphas: list[float] = field(default_factory=list, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         check_positive("lr", self.lr)
@@ -304,10 +322,46 @@ class AdamStep:
         if not self.entropy >= 0.0:
             raise ValueError(f"entropy must be >= 0, got {self.entropy!r}")
         check_probability("model_gradient", self.model_gradient)
+        if not self.model_shrink >= 0.0:
+            raise ValueError(f"model_shrink must be >= 0, got {self.model_shrink!r}")
+        if self.model_shrink and self.model_gradient:
+            raise ValueError(
+                "model_gradient fixes the model's share and model_shrink chooses it from the "
+                "gradient's noise: pass one of them, the other 0"
+            )
+        if not self.snr >= 0.0:
+            raise ValueError(f"snr must be >= 0, got {self.snr!r}")
+        check_positive_int("noise_draws", self.noise_draws)
+
+    @property
+    def alphas(self) -> tuple[float, ...]:
+        """The model's share α in each step of this run (``model_shrink`` only)."""
+        return tuple(self._alphas)
 
     def reset(self) -> None:
         """Forget the moments (a new run starts)."""
         self._m, self._v, self._t = None, None, 0
+        self._alphas = []
+
+    def _noisy_gradient(
+        self, proxy: Proxy, theta: FloatArray, rng: np.random.Generator
+    ) -> tuple[FloatArray, FloatArray]:
+        """The gradient to climb and the share of each coordinate's step to take."""
+        noise = proxy.gradient_noise(theta, rng, draws=self.noise_draws)
+        g = noise.gradient
+        share = np.ones_like(g)
+        if self.snr:  # a coordinate whose gradient is mostly noise moves less
+            signal = g * g
+            total = signal + self.snr * noise.variance
+            share = np.divide(signal, total, out=np.ones_like(g), where=total > 0)
+        if self.model_shrink:
+            g_model = fitted_model_gradient(proxy, theta)
+            gap = float(np.sum((g - g_model) ** 2))
+            c = self.model_shrink * noise.trace
+            a = 1.0 if gap <= c else c / gap
+            self._alphas.append(a)
+            g = g + a * (g_model - g)
+        return g, share
 
     def __call__(
         self, proxy: Proxy, theta_star: FloatArray, i: int, rng: np.random.Generator
@@ -319,7 +373,11 @@ class AdamStep:
         # the entropy bonus in the returns' own units: the same τ on every problem
         tau = self.entropy * float(np.std(proxy.experience.returns)) if self.entropy else 0.0
         for _ in range(self.steps):
-            g = proxy.evaluate(theta).gradient  # (fits the model control first, if due)
+            share: FloatArray | float = 1.0
+            if self.model_shrink or self.snr:
+                g, share = self._noisy_gradient(proxy, theta, rng)
+            else:
+                g = proxy.evaluate(theta).gradient  # (fits the model control first, if due)
             if self.model_gradient:
                 a = self.model_gradient
                 g = (1.0 - a) * g + a * fitted_model_gradient(proxy, theta)
@@ -333,6 +391,8 @@ class AdamStep:
             m_hat = self._m / (1 - b1**self._t)
             v_hat = self._v / (1 - b2**self._t)
             theta = np.clip(
-                theta + self.lr * m_hat / (np.sqrt(v_hat) + 1e-12), -self.bound, self.bound
+                theta + self.lr * share * m_hat / (np.sqrt(v_hat) + 1e-12),
+                -self.bound,
+                self.bound,
             )
         return theta, proxy.evaluate(theta, gradient=False)  # the next call takes the gradient
