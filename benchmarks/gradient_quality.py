@@ -56,6 +56,13 @@ def _scale(problem: str) -> tuple[float, float]:
     return float(scales[problem][0]), float(scales[problem][1])
 
 
+def _memoryless(problem: str) -> float:
+    """The best memoryless controller's value (the race's scales file)."""
+    scales = json.loads(SCALES.read_text())
+    key = next(k for k in scales if k.startswith(f"{problem}|") and k.endswith("|memoryless"))
+    return float(scales[key][2])
+
+
 def _fsc2(problem: str) -> tuple[Any, TabularPOMDP, scarce.FiniteStateController]:
     """The problem's environment, its model and an FSC-2 for it."""
     env = scarce.make(problem)
@@ -66,13 +73,22 @@ def _fsc2(problem: str) -> tuple[Any, TabularPOMDP, scarce.FiniteStateController
 
 
 def exact_adam(
-    problem: str, rng: np.random.Generator, steps: int, lr: float = 0.1, bound: float = 10.0
+    problem: str,
+    rng: np.random.Generator,
+    steps: int,
+    lr: float = 0.1,
+    bound: float = 10.0,
+    random_start: bool = False,
 ) -> np.ndarray:
-    """Scores of θ after each of ``steps`` Adam steps on the exact gradient, shape ``(steps,)``."""
+    """Scores of θ after each of ``steps`` Adam steps on the exact gradient, shape ``(steps,)``,
+    from near uniform or (``random_start``) from ``policy.random_params``, as learn starts."""
     _, model, policy = _fsc2(problem)
     horizon = trial_horizon(model)
     lo, hi = _scale(problem)
-    x = policy.uniform_params() + 0.1 * rng.standard_normal(policy.n_params)
+    if random_start:
+        x = policy.random_params(rng)
+    else:
+        x = policy.uniform_params() + 0.1 * rng.standard_normal(policy.n_params)
     m, v = np.zeros_like(x), np.zeros_like(x)
     curve = np.empty(steps)
     for t in range(1, steps + 1):
@@ -172,6 +188,12 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--lr", type=float, default=0.1)
     parser.add_argument("--bound", type=float, default=10.0)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--random-starts",
+        action="store_true",
+        help="exact-gradient Adam from random_params (learn's first θ*), not near uniform; "
+        "the table adds the mean value and how many starts beat the best memoryless policy",
+    )
     parser.add_argument("--path-seeds", type=int, default=0)
     parser.add_argument("--path-trials", type=int, default=100)
     args = parser.parse_args(argv)
@@ -186,16 +208,32 @@ def main(argv: list[str] | None = None) -> None:
 
 def exact_table(problems: list[str], args: argparse.Namespace) -> None:
     """Print the exact-gradient Adam table."""
-    print(f"exact-gradient Adam (lr {args.lr}, box ±{args.bound}, {args.starts} starts)")
-    print("| problem | " + " | ".join(f"score @{c}" for c in CHECKPOINTS) + " |")
-    print("|---|" + "---:|" * len(CHECKPOINTS))
+    where = "random starts" if args.random_starts else "starts near uniform"
+    print(f"exact-gradient Adam (lr {args.lr}, box ±{args.bound}, {args.starts} {where})")
+    checkpoints = sorted({*CHECKPOINTS, args.steps})
+    heads = [f"score @{c}" for c in checkpoints]
+    if args.random_starts:
+        heads += [f"value @{c} (beat memoryless)" for c in checkpoints]
+    print("| problem | " + " | ".join(heads) + " |")
+    print("|---|" + "---:|" * len(heads))
     for problem in problems:
         rng = np.random.default_rng([args.seed, zlib.crc32(problem.encode())])
         curves = np.array(
-            [exact_adam(problem, rng, args.steps, args.lr, args.bound) for _ in range(args.starts)]
+            [
+                exact_adam(problem, rng, args.steps, args.lr, args.bound, args.random_starts)
+                for _ in range(args.starts)
+            ]
         )
         mean = curves.mean(axis=0)
-        cells = [f"{mean[min(c, args.steps) - 1]:.2f}" for c in CHECKPOINTS]
+        at = [min(c, args.steps) - 1 for c in checkpoints]
+        cells = [f"{mean[k]:.2f}" for k in at]
+        if args.random_starts:
+            lo, hi = _scale(problem)
+            values = lo + curves * (hi - lo)
+            reactive = _memoryless(problem)
+            cells += [
+                f"{values[:, k].mean():.4g} ({int((values[:, k] > reactive).sum())})" for k in at
+            ]
         print(f"| {problem} | " + " | ".join(cells) + " |")
 
 

@@ -84,6 +84,11 @@ def test_learn_control_option_reaches_the_config() -> None:
     blend = runner.invoke(app, [*args, "--model-states", "3", "--model-gradient", "0.9"])
     assert blend.exit_code == 0, blend.output
     assert json.loads(blend.stdout)["theta"] != doc["theta"]  # and reaches the steps
+    noisy = runner.invoke(app, [*args, "--model-states", "3", "--snr", "3"])
+    assert noisy.exit_code == 0, noisy.output
+    assert json.loads(noisy.stdout)["theta"] != doc["theta"]  # --snr reaches the steps
+    off = runner.invoke(app, [*args, "--estimator", "pdwis", "--snr", "3"])
+    assert off.exit_code != 0 and "snr=3.0 weighs" in " ".join(off.output.split())
     mixed = runner.invoke(app, [*args, "--control", "table", "--model-gradient", "0.5"])
     assert mixed.exit_code != 0 and "model_gradient=0.5 blends" in " ".join(mixed.output.split())
     bad = runner.invoke(app, [*args, "--control", "model", "--estimator", "pdwis"])

@@ -242,6 +242,13 @@ def test_model_free_env_reports_no_exact_value(short_env: gym.Env[Any, Any]) -> 
             {"model_gradient": 0.5, "algorithm": "proxy", "estimator": "pdwis-dr"},
             r"model_gradient=0.5 blends",
         ),
+        ({"snr": -1.0}, r"snr must be >= 0, got -1.0"),
+        (
+            {"snr": 3.0, "estimator": "pdwis"},
+            r"snr=3.0 weighs proxy-gradient's Adam steps by the pdwis-dr gradient's noise: it "
+            r"needs algorithm='proxy-gradient' with estimator='pdwis-dr'; pass snr=0 otherwise",
+        ),
+        ({"snr": 3.0, "algorithm": "proxy", "estimator": "pdwis-dr"}, r"snr=3.0 weighs"),
     ],
 )
 def test_bad_input(kwargs: dict[str, Any], message: str, short_env: gym.Env[Any, Any]) -> None:
@@ -581,6 +588,9 @@ def test_adam_step_blends_the_model_gradient_into_the_estimate_gradient(
     assert scarce.LearnConfig(algorithm="proxy").model_gradient == 0.0
     step = scarce.LearnConfig(model_gradient=0.25).routines(policy).optimize
     assert isinstance(step, AdamStep) and step.model_gradient == 0.25
+    assert scarce.LearnConfig().snr == 0.0
+    step = scarce.LearnConfig(snr=3.0).routines(policy).optimize
+    assert isinstance(step, AdamStep) and step.snr == 3.0
 
 
 def test_adam_step_weighs_each_step_by_the_gradient_noise(short_env: gym.Env[Any, Any]) -> None:

@@ -65,18 +65,20 @@ def test_race_configs_keep_the_control_they_were_measured_with() -> None:
     from scarce.experiments.sweep import series_options
 
     series = {s.series.split("/")[1]: s for s in race_series(default_problems()[:1], CONFIGS, 5)}
-    expect = {  # name: (control, model restarts, model gradient)
-        "proxy-gradient-dr": ("table", None, 0.0),
-        "proxy-gradient-dr-model": ("model", 0, 0.0),
-        "proxy-gradient-dr-restarts": ("model", 3, 0.0),
-        "proxy-gradient-dr-blend": ("model", 3, 0.5),
+    expect = {  # name: (control, model restarts, model gradient, snr)
+        "proxy-gradient-dr": ("table", None, 0.0, 0.0),
+        "proxy-gradient-dr-model": ("model", 0, 0.0, 0.0),
+        "proxy-gradient-dr-restarts": ("model", 3, 0.0, 0.0),
+        "proxy-gradient-dr-blend": ("model", 3, 0.5, 0.0),
+        "proxy-gradient-dr-snr": ("model", 3, 0.0, 3.0),
     }
-    for name, (control, restarts, blend) in expect.items():
+    for name, (control, restarts, blend, snr) in expect.items():
         s = series[name]
         config = scarce.LearnConfig(
             estimator=s.estimator, algorithm=s.algorithm, lr=s.lr, **series_options(s)
         )
         assert config.control == control and config.model_gradient == blend, name
+        assert config.snr == snr, name
         assert config.window == 0, name  # every decision's ratio
         if restarts is not None:
             assert config.model_restarts == restarts, name

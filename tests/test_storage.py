@@ -257,6 +257,14 @@ def test_a_study_stored_before_model_gradient_existed_resumes_with_the_estimate_
     assert isinstance(again.opt, scarce.AdamStep) and again.opt.model_gradient == 0.0
 
 
+def test_a_study_stored_before_snr_existed_resumes_with_unweighted_steps(
+    tmp_path: Path, short_env: gym.Env[Any, Any], fsc2: FiniteStateController
+) -> None:
+    again = study_without(tmp_path, short_env, fsc2, "snr")
+    assert again.config.snr == 0.0
+    assert isinstance(again.opt, scarce.AdamStep) and again.opt.snr == 0.0
+
+
 def test_a_study_with_a_model_control_resumes_with_it(
     tmp_path: Path, short_env: gym.Env[Any, Any], fsc2: FiniteStateController
 ) -> None:

@@ -158,6 +158,12 @@ def learn_cmd(
         help="Share α of the fitted model's exact gradient in each Adam step (proxy-gradient "
         "with --control model; 0, the default: the estimate's gradient alone).",
     ),
+    snr: float = typer.Option(
+        0.0,
+        "--snr",
+        help="Scale each logit's Adam step by its gradient's share of signal, "
+        "g²/(g²+c·var) (proxy-gradient with pdwis-dr; 0, the default: off).",
+    ),
     floor: float = typer.Option(0.0, "--floor", help="Probability floor ε (each ≥ ε/K)."),
     horizon: int | None = typer.Option(None, "--horizon", help="Steps per trial."),
     seed: int = typer.Option(0, "--seed", help="Random seed."),
@@ -226,6 +232,7 @@ def learn_cmd(
         model_states=model_states,
         model_restarts=model_restarts,
         model_gradient=model_gradient,
+        snr=snr,
     )
     n_obs, n_actions = env_sizes(env)
     policy = parse_policy(policy_spec, n_obs, n_actions, floor=floor)

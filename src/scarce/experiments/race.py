@@ -71,10 +71,10 @@ class Config:
 _GATED = (("explore", "coordinate"), ("gate", 1.0))
 
 
-def _dr(name: str, *options: tuple[str, Any]) -> Config:
-    """``proxy-gradient`` with ``pdwis-dr`` (every trial θ*'s, Adam step 0.15) and ``options``."""
+def _dr(name: str, *options: tuple[str, Any], lr: float = 0.15) -> Config:
+    """``proxy-gradient`` with ``pdwis-dr`` (every trial θ*'s, Adam step ``lr``) and ``options``."""
     return Config(
-        name, algorithm="proxy-gradient", p_star=1.0, lr=0.15, estimator="pdwis-dr", options=options
+        name, algorithm="proxy-gradient", p_star=1.0, lr=lr, estimator="pdwis-dr", options=options
     )
 
 
@@ -148,6 +148,14 @@ CONFIGS: tuple[Config, ...] = (
         ("control", "model"),
         ("model_restarts", 3),
         ("model_gradient", 0.5),
+    ),
+    # and each logit's step scaled by its gradient's share of signal (c = 3), at lr 0.3
+    _dr(
+        "proxy-gradient-dr-snr",
+        ("control", "model"),
+        ("model_restarts", 3),
+        ("snr", 3.0),
+        lr=0.3,
     ),
 )
 

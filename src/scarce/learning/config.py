@@ -150,7 +150,10 @@ class LearnConfig:
     ``proxy-gradient`` with ``pdwis-dr``, else ``table``; ``model_gradient``:
     α, the share of the fitted model's exact gradient in each Adam step
     (``proxy-gradient`` with ``control="model"`` only; 0: the estimate's
-    gradient alone, the default; see :class:`~scarce.learning.AdamStep`).
+    gradient alone, the default; see :class:`~scarce.learning.AdamStep`);
+    ``snr``: c, each logit's Adam step scaled by its gradient's share of
+    signal, g² / (g² + c·var) from :meth:`scarce.Proxy.gradient_noise`
+    (``proxy-gradient`` with ``pdwis-dr`` only; 0: off, the default).
     """
 
     p_star: float | None = None
@@ -175,6 +178,7 @@ class LearnConfig:
     model_states: int = 8
     model_restarts: int = 3
     model_gradient: float = 0.0
+    snr: float = 0.0
 
     def __post_init__(self) -> None:
         if self.algorithm not in ALGORITHMS:
@@ -260,6 +264,14 @@ class LearnConfig:
                 "into proxy-gradient's Adam steps: it needs algorithm='proxy-gradient' with "
                 "control='model' (estimator pdwis-dr); pass model_gradient=0 otherwise"
             )
+        if not self.snr >= 0.0:
+            raise ValueError(f"snr must be >= 0, got {self.snr!r}")
+        if self.snr and (self.algorithm != "proxy-gradient" or self.estimator != "pdwis-dr"):
+            raise ValueError(
+                f"snr={self.snr!r} weighs proxy-gradient's Adam steps by the pdwis-dr "
+                "gradient's noise: it needs algorithm='proxy-gradient' with "
+                "estimator='pdwis-dr'; pass snr=0 otherwise"
+            )
         if self.control == "model" and (
             self.estimator != "pdwis-dr" or self.algorithm not in ("proxy", "proxy-gradient")
         ):
@@ -299,7 +311,9 @@ class LearnConfig:
             optimizer: Optimize
             if self.algorithm == "proxy-gradient":  # every trial θ*'s, one Adam step after it
                 pick = UniformExplore(1.0 if self.p_star is None else self.p_star)
-                optimizer = AdamStep(self.step_size, model_gradient=self.model_gradient)
+                optimizer = AdamStep(
+                    self.step_size, model_gradient=self.model_gradient, snr=self.snr
+                )
             else:
                 optimizer = FullOptimizer(self.restarts, self.max_iter, tol=self.tol, lcb=self.lcb)
                 if policy is not None and is_one_dimensional(policy):
@@ -361,6 +375,7 @@ class LearnOptions(TypedDict, total=False):
     model_states: int
     model_restarts: int
     model_gradient: float
+    snr: float
 
 
 #: The names :class:`LearnOptions` must list (a test keeps the two in step).

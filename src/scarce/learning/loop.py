@@ -276,7 +276,8 @@ def iter_learn(
         ``tol``, ``lr``, ``baseline``, ``explore``, ``explore_scale``,
         ``explore_bonus``, ``lcb``,
         ``horizon``, ``exact_every``, ``gate``, ``p_challenge``, ``max_trials``,
-        ``window``, ``control``, ``model_states``, ``model_restarts``, ``model_gradient``;
+        ``window``, ``control``, ``model_states``, ``model_restarts``, ``model_gradient``,
+        ``snr``;
         see :class:`~scarce.learning.LearnConfig`).
         An unknown keyword is a ``TypeError``.
     seed:
