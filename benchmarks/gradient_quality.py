@@ -5,8 +5,10 @@ Two measurements on an FSC-2 per race problem:
 * **exact-gradient Adam**: the learner's Adam steps (β₁ 0.9, β₂ 0.999, lr
   ``--lr``, logits boxed to ±``--bound``) on the *exact* value gradient
   (:func:`scarce.planning.exact_value_and_gradient`) from ``--starts`` starts
-  near uniform; prints the mean score (0 uniform, 1 the FSC-2 optimum, the
-  race's scales) after 25, 50 and 100 steps. Where these are high and the
+  near uniform (``--random-starts``: from ``random_params``, as learn starts);
+  prints the mean score (0 uniform, 1 the FSC-2 optimum, the race's scales)
+  and the mean value after 25, 50, 100 and ``--steps`` steps, with how many
+  starts beat the best memoryless policy. Where these are high and the
   learner's scores after as many trials are not, the optimiser is not what
   limits.
 * **gradient direction**: for ``--datasets`` data sets of ``--trials`` trials
@@ -191,8 +193,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument(
         "--random-starts",
         action="store_true",
-        help="exact-gradient Adam from random_params (learn's first θ*), not near uniform; "
-        "the table adds the mean value and how many starts beat the best memoryless policy",
+        help="exact-gradient Adam from random_params (learn's first θ*), not near uniform",
     )
     parser.add_argument("--path-seeds", type=int, default=0)
     parser.add_argument("--path-trials", type=int, default=100)
@@ -212,8 +213,7 @@ def exact_table(problems: list[str], args: argparse.Namespace) -> None:
     print(f"exact-gradient Adam (lr {args.lr}, box ±{args.bound}, {args.starts} {where})")
     checkpoints = sorted({*CHECKPOINTS, args.steps})
     heads = [f"score @{c}" for c in checkpoints]
-    if args.random_starts:
-        heads += [f"value @{c} (beat memoryless)" for c in checkpoints]
+    heads += [f"value @{c} (beat memoryless)" for c in checkpoints]
     print("| problem | " + " | ".join(heads) + " |")
     print("|---|" + "---:|" * len(heads))
     for problem in problems:
@@ -227,13 +227,10 @@ def exact_table(problems: list[str], args: argparse.Namespace) -> None:
         mean = curves.mean(axis=0)
         at = [min(c, args.steps) - 1 for c in checkpoints]
         cells = [f"{mean[k]:.2f}" for k in at]
-        if args.random_starts:
-            lo, hi = _scale(problem)
-            values = lo + curves * (hi - lo)
-            reactive = _memoryless(problem)
-            cells += [
-                f"{values[:, k].mean():.4g} ({int((values[:, k] > reactive).sum())})" for k in at
-            ]
+        lo, hi = _scale(problem)
+        values = lo + curves * (hi - lo)
+        reactive = _memoryless(problem)
+        cells += [f"{values[:, k].mean():.4g} ({int((values[:, k] > reactive).sum())})" for k in at]
         print(f"| {problem} | " + " | ".join(cells) + " |")
 
 

@@ -201,14 +201,23 @@ def main(argv: list[str] | None = None) -> str:
     return table
 
 
+def _same_scale(a: dict[str, float], b: dict[str, float]) -> bool:
+    """The same yardsticks to a relative 1e-6 (NaN, not computed, equal to NaN)."""
+    return a.keys() == b.keys() and all(
+        bool(np.isclose(a[k], b[k], rtol=1e-6, equal_nan=True)) for k in a
+    )
+
+
 def merged_lines(doc: dict[str, Any], other: dict[str, Any]) -> list[dict[str, Any]]:
-    """``doc``'s race lines with ``other``'s added (same seeds, trials and scales required);
+    """``doc``'s race lines with ``other``'s added (same seeds, trials and scales, to 1e-6,
+    required);
     a line of ``other`` replaces ``doc``'s of the same problem and configuration."""
     for key in ("seeds", "base_seed", "trials", "pomdp_trials"):
         if doc[key] != other[key]:
             raise SystemExit(f"cannot merge: {key} is {other[key]} there, {doc[key]} here")
     for name, sc in other["scales"].items():
-        if name in doc["scales"] and doc["scales"][name] != sc:
+        # recomputed on another machine the optima agree to rounding, not to the last bit
+        if name in doc["scales"] and not _same_scale(doc["scales"][name], sc):
             raise SystemExit(f"cannot merge: the scales of {name} differ")
     new = {(ln["problem"], ln["config"]): ln for ln in other["lines"]}
     kept = [ln for ln in doc["lines"] if (ln["problem"], ln["config"]) not in new]

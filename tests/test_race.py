@@ -129,6 +129,15 @@ def test_benchmark_script_runs_a_tiny_race(tmp_path: Path) -> None:
     merged = module.main([*argv, "--from-json", "--merge", str(other), "--no-plot"])
     assert merged.count("| tiger |") == 3 and "| reinforce |" in merged
     assert json.loads((out / "race.json").read_text())["lines"][-1]["config"] == "reinforce"
+    # scales recomputed elsewhere agree to rounding: merged; any real difference is refused
+    doc_other = json.loads((other / "race.json").read_text())
+    doc_other["scales"]["tiger"]["optimum"] *= 1 + 1e-9
+    (other / "race.json").write_text(json.dumps(doc_other))
+    assert module.main([*argv, "--from-json", "--merge", str(other), "--no-plot"]) == merged
+    doc_other["scales"]["tiger"]["optimum"] *= 1 + 1e-3
+    (other / "race.json").write_text(json.dumps(doc_other))
+    with pytest.raises(SystemExit, match="cannot merge: the scales of tiger differ"):
+        module.main([*argv, "--from-json", "--merge", str(other)])
     shorter = json.loads((other / "race.json").read_text())
     shorter["trials"] = 7
     (other / "race.json").write_text(json.dumps(shorter))
