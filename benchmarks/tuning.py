@@ -172,6 +172,19 @@ CONFIGS: dict[str, dict[str, Any]] = {
         }
         for c in ("1", "3")
     },
+    # and every logit keeping a share f of its step: the noise still moves θ* off a plateau
+    **{
+        f"proxy-gradient-dr-snr3-lr.3-floor{f}": {
+            "algorithm": "proxy-gradient",
+            "estimator": "pdwis-dr",
+            "lr": 0.3,
+            "control": "model",
+            "model_restarts": 3,
+            "snr": 3.0,
+            "snr_floor": float(f),
+        }
+        for f in (".25", ".5")
+    },
     "dr-gate1": {"estimator": "pdwis-dr", "gate": 1.0},
     "proxy-gradient-dr-lr.2": {"algorithm": "proxy-gradient", "estimator": "pdwis-dr", "lr": 0.2},
     "proxy-gradient-dr-lr.3": {"algorithm": "proxy-gradient", "estimator": "pdwis-dr", "lr": 0.3},
@@ -240,7 +253,7 @@ def _run(problem: str, options: dict[str, Any], seed: int, trials: int) -> dict[
     adam_steps = options.pop("adam_steps", None)
     adam_bound = options.pop("adam_bound", None)
     # AdamStep's use of the gradient's noise: the model's share, each coordinate's step
-    noisy_step = {k: options.pop(k) for k in ("model_shrink", "snr") if k in options}
+    noisy_step = {k: options.pop(k) for k in ("model_shrink", "snr_floor") if k in options}
     # a row means what it meant when it was measured, whatever learn's defaults are now:
     # the coordinate learner unless it names proxy-gradient, whose rows meant pdwis-floor, lr 0.1
     options.setdefault("algorithm", "proxy")

@@ -616,6 +616,11 @@ def test_adam_step_weighs_each_step_by_the_gradient_noise(short_env: gym.Env[Any
     assert share.min() < 0.1 and share.max() > 0.5  # some coordinates are mostly noise here
     adam = 0.2 * share * g / (np.abs(g) + 1e-12)  # t = 1: Adam's m / sqrt(v) is g / |g|
     np.testing.assert_allclose(got, np.clip(theta + adam, -4, 4), atol=1e-9)
+    floored, _ = AdamStep(lr=0.2, bound=4.0, snr=2.0, snr_floor=0.25)(
+        proxy, theta, 1, np.random.default_rng(9)
+    )  # at least a quarter of every step
+    adam = 0.2 * (0.25 + 0.75 * share) * g / (np.abs(g) + 1e-12)
+    np.testing.assert_allclose(floored, np.clip(theta + adam, -4, 4), atol=1e-9)
     # model_shrink = c: alpha = min(1, c·tr(var) / |g - g_M|²) toward the model's gradient
     g_model = fitted_model_gradient(proxy, theta)
     gap = float(np.sum((g - g_model) ** 2))
@@ -639,6 +644,7 @@ def test_adam_step_weighs_each_step_by_the_gradient_noise(short_env: gym.Env[Any
             r"model_gradient fixes the model's share and model_shrink chooses it",
         ),
         ({"noise_draws": 0}, r"noise_draws must be a positive integer, got 0"),
+        ({"snr_floor": 1.5}, r"snr_floor must be in \[0, 1\], got 1.5"),
     ]:
         with pytest.raises(ValueError, match=match):
             AdamStep(**bad)  # type: ignore[arg-type]

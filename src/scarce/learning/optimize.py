@@ -294,7 +294,8 @@ class AdamStep:
     ``snr`` = c > 0 scales each coordinate's Adam step by
     :math:`g_k^2 / (g_k^2 + c\,\hat\Sigma_{kk})`, so logits whose gradient is
     mostly noise move less (Adam's normalised step otherwise moves every logit
-    by about ``lr``, signal or not). The
+    by about ``lr``, signal or not); ``snr_floor`` = f keeps at least the share
+    f of every step, :math:`f + (1 - f)\,g_k^2/(g_k^2 + c\,\hat\Sigma_{kk})`. The
     estimate returned stays the proxy's. The moments and the step count
     t persist across the trials of a run; :func:`scarce.learn` calls
     :meth:`reset` at the start of each. A gradient that is not finite leaves θ*
@@ -309,6 +310,7 @@ class AdamStep:
     model_gradient: float = 0.0
     model_shrink: float = 0.0
     snr: float = 0.0
+    snr_floor: float = 0.0
     noise_draws: int = 8
     _m: FloatArray | None = field(default=None, init=False, repr=False, compare=False)
     _v: FloatArray | None = field(default=None, init=False, repr=False, compare=False)
@@ -331,6 +333,7 @@ class AdamStep:
             )
         if not self.snr >= 0.0:
             raise ValueError(f"snr must be >= 0, got {self.snr!r}")
+        check_probability("snr_floor", self.snr_floor)
         check_positive_int("noise_draws", self.noise_draws)
 
     @property
@@ -354,6 +357,7 @@ class AdamStep:
             signal = g * g
             total = signal + self.snr * noise.variance
             share = np.divide(signal, total, out=np.ones_like(g), where=total > 0)
+            share = self.snr_floor + (1.0 - self.snr_floor) * share
         if self.model_shrink:
             g_model = fitted_model_gradient(proxy, theta)
             gap = float(np.sum((g - g_model) ** 2))
