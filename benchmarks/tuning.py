@@ -38,6 +38,20 @@ import scarce
 from scarce.experiments.race import default_problems
 from scarce.experiments.sweep import AS_MEASURED
 
+
+def _model_row(**extra: Any) -> dict[str, Any]:
+    """``proxy-gradient`` with ``pdwis-dr``, lr 0.15 and the fitted model's control from 3
+    random starts (the defaults' row), with ``extra`` on top."""
+    row: dict[str, Any] = {
+        "algorithm": "proxy-gradient",
+        "estimator": "pdwis-dr",
+        "lr": 0.15,
+        "control": "model",
+        "model_restarts": 3,
+    }
+    return {**row, **extra}
+
+
 #: Configurations compared (LearnConfig fields); ``coord-wis`` is the default before the gate.
 CONFIGS: dict[str, dict[str, Any]] = {
     "coord-wis": {"estimator": "wis", "gate": 0.0},
@@ -79,110 +93,30 @@ CONFIGS: dict[str, dict[str, Any]] = {
     "proxy-gradient-pdwis": {"algorithm": "proxy-gradient", "estimator": "pdwis"},
     "proxy-gradient-lr.05": {"algorithm": "proxy-gradient", "lr": 0.05},
     "proxy-gradient-dr": {"algorithm": "proxy-gradient", "estimator": "pdwis-dr"},
-    "proxy-gradient-dr-model": {
-        "algorithm": "proxy-gradient",
-        "estimator": "pdwis-dr",
-        "lr": 0.15,
-        "control": "model",
-        "model_restarts": 0,
-    },
+    "proxy-gradient-dr-model": _model_row(model_restarts=0),
     # the model fitted afresh from 3 (1) random starts whenever the trials grow by half
-    "proxy-gradient-dr-restarts": {
-        "algorithm": "proxy-gradient",
-        "estimator": "pdwis-dr",
-        "lr": 0.15,
-        "control": "model",
-        "model_restarts": 3,
-    },
+    "proxy-gradient-dr-restarts": _model_row(),
+    "proxy-gradient-dr-restarts1": _model_row(model_restarts=1),
     # the defaults' step size again, now that the fitted model is the control
     **{
-        f"proxy-gradient-dr-restarts-lr{lr}": {
-            "algorithm": "proxy-gradient",
-            "estimator": "pdwis-dr",
-            "lr": float(lr),
-            "control": "model",
-            "model_restarts": 3,
-        }
-        for lr in (".1", ".2", ".25")
-    },
-    "proxy-gradient-dr-restarts1": {
-        "algorithm": "proxy-gradient",
-        "estimator": "pdwis-dr",
-        "lr": 0.15,
-        "control": "model",
-        "model_restarts": 1,
+        f"proxy-gradient-dr-restarts-lr{lr}": _model_row(lr=float(lr)) for lr in (".1", ".2", ".25")
     },
     # the defaults (3 random starts) with the ratios over each step's last w decisions only
-    **{
-        f"proxy-gradient-dr-restarts-win{w}": {
-            "algorithm": "proxy-gradient",
-            "estimator": "pdwis-dr",
-            "lr": 0.15,
-            "control": "model",
-            "model_restarts": 3,
-            "window": w,
-        }
-        for w in (4, 10, 15, 20)
-    },
+    **{f"proxy-gradient-dr-restarts-win{w}": _model_row(window=w) for w in (4, 10, 15, 20)},
     # each Adam step up (1 - a) the estimate's gradient + a the fitted model's exact gradient
     **{
-        f"proxy-gradient-dr-blend{a}": {
-            "algorithm": "proxy-gradient",
-            "estimator": "pdwis-dr",
-            "lr": 0.15,
-            "control": "model",
-            "model_restarts": 3,
-            "model_gradient": float(a),
-        }
+        f"proxy-gradient-dr-blend{a}": _model_row(model_gradient=float(a))
         for a in (".3", ".5", ".7", "1")
     },
     # the model's share chosen each step from the gradient's noise (James-Stein, c = 0.5, 1, 2)
-    **{
-        f"proxy-gradient-dr-shrink{c}": {
-            "algorithm": "proxy-gradient",
-            "estimator": "pdwis-dr",
-            "lr": 0.15,
-            "control": "model",
-            "model_restarts": 3,
-            "model_shrink": float(c),
-        }
-        for c in (".5", "1", "2")
-    },
-    # each coordinate's step scaled by g^2 / (g^2 + c var): noise-dominated logits move less
-    **{
-        f"proxy-gradient-dr-snr{c}": {
-            "algorithm": "proxy-gradient",
-            "estimator": "pdwis-dr",
-            "lr": 0.15,
-            "control": "model",
-            "model_restarts": 3,
-            "snr": float(c),
-        }
-        for c in ("1", "3")
-    },
-    # the same with twice the step size: the signal's coordinates as fast as before
-    **{
-        f"proxy-gradient-dr-snr{c}-lr.3": {
-            "algorithm": "proxy-gradient",
-            "estimator": "pdwis-dr",
-            "lr": 0.3,
-            "control": "model",
-            "model_restarts": 3,
-            "snr": float(c),
-        }
-        for c in ("1", "3")
-    },
+    **{f"proxy-gradient-dr-shrink{c}": _model_row(model_shrink=float(c)) for c in (".5", "1", "2")},
+    # each coordinate's step scaled by g^2 / (g^2 + c var): noise-dominated logits move less,
+    # at the defaults' step size and at twice it (the signal's logits as fast as before)
+    **{f"proxy-gradient-dr-snr{c}": _model_row(snr=float(c)) for c in ("1", "3")},
+    **{f"proxy-gradient-dr-snr{c}-lr.3": _model_row(lr=0.3, snr=float(c)) for c in ("1", "3")},
     # and every logit keeping a share f of its step: the noise still moves θ* off a plateau
     **{
-        f"proxy-gradient-dr-snr3-lr.3-floor{f}": {
-            "algorithm": "proxy-gradient",
-            "estimator": "pdwis-dr",
-            "lr": 0.3,
-            "control": "model",
-            "model_restarts": 3,
-            "snr": 3.0,
-            "snr_floor": float(f),
-        }
+        f"proxy-gradient-dr-snr3-lr.3-floor{f}": _model_row(lr=0.3, snr=3.0, snr_floor=float(f))
         for f in (".25", ".5")
     },
     "dr-gate1": {"estimator": "pdwis-dr", "gate": 1.0},

@@ -1,0 +1,40 @@
+"""benchmarks/tuning.py: every row builds a valid learn configuration, and a tiny run works."""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+from types import ModuleType
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _tuning() -> ModuleType:
+    spec = importlib.util.spec_from_file_location(
+        "tuning_script", ROOT / "benchmarks" / "tuning.py"
+    )
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_a_tiny_tuning_run_prints_its_table(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    tuning = _tuning()
+    rows = (
+        "proxy-gradient-dr-restarts,proxy-gradient-dr-snr3-lr.3-floor.5,proxy-gradient-dr-shrink1"
+    )
+    argv = ["--trials", "3", "--seeds", "1", "--jobs", "1", "--problems", "tiger"]
+    tuning.main([*argv, "--configs", rows, "--cache", str(tmp_path)])
+    out = capsys.readouterr().out
+    assert out.count("| tiger |") == 3
+    assert len(list(tmp_path.glob("tiger-0-3-*.json"))) == 3  # one cached run per row
+    # the model-share row records its alphas, one per Adam step
+    run = tuning.run("tiger", tuning.CONFIGS["proxy-gradient-dr-shrink1"], 0, 3, tmp_path)
+    assert len(run["alphas"]) == 3 and all(0.0 <= a <= 1.0 for a in run["alphas"])
+    with pytest.raises(SystemExit):
+        tuning.main([*argv, "--configs", "no-such-row"])
