@@ -97,6 +97,11 @@ CONFIGS: dict[str, dict[str, Any]] = {
     # the model fitted afresh from 3 (1) random starts whenever the trials grow by half
     "proxy-gradient-dr-restarts": _model_row(),
     "proxy-gradient-dr-restarts1": _model_row(model_restarts=1),
+    # the first θ* nearer the uniform controller: s · random_params
+    **{
+        f"proxy-gradient-dr-restarts-init{s}": _model_row(init_scale=float(s))
+        for s in (".1", ".3", ".5")
+    },
     # the defaults' step size again, now that the fitted model is the control
     **{
         f"proxy-gradient-dr-restarts-lr{lr}": _model_row(lr=float(lr)) for lr in (".1", ".2", ".25")

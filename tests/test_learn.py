@@ -244,6 +244,12 @@ def test_model_free_env_reports_no_exact_value(short_env: gym.Env[Any, Any]) -> 
         ),
         ({"snr": -1.0}, r"snr must be >= 0, got -1.0"),
         (
+            {"init_scale": 0.0},
+            r"init_scale must be a positive number, got 0.0 \(the uniform controller, 0, is a "
+            r"saddle: its memory states cannot be told apart\)",
+        ),
+        ({"init_scale": float("inf")}, r"init_scale must be a positive number, got inf"),
+        (
             {"snr": 3.0, "estimator": "pdwis"},
             r"snr=3.0 weighs proxy-gradient's Adam steps by the pdwis-dr gradient's noise: it "
             r"needs algorithm='proxy-gradient' with estimator='pdwis-dr'; pass snr=0 otherwise",
@@ -674,6 +680,17 @@ def test_proxy_gradient_tries_theta_star_and_learns_load_unload() -> None:
     routines = config.routines(policy)
     assert config.algorithm == "proxy-gradient" and config.lr == 0.15
     assert routines.estimator == "pdwis-dr" and isinstance(routines.optimize, scarce.AdamStep)
+
+
+def test_init_scale_shrinks_the_first_theta_star_toward_uniform() -> None:
+    # the first trial runs s · random_params(rng) of the learner's own stream
+    env = scarce.make("load-unload")
+    policy = FiniteStateController(5, 2, 2)
+    drawn = policy.random_params(np.random.default_rng(7))
+    for s in (1.0, 0.3):
+        result = learn(env, policy, 2, scarce.LearnConfig(init_scale=s), seed=7)
+        np.testing.assert_allclose(result.records[0].theta, s * drawn, rtol=1e-12)
+    assert scarce.LearnConfig().init_scale == 1.0
 
 
 def test_model_control_reaches_the_proxy_and_changes_the_run(

@@ -265,6 +265,15 @@ def test_a_study_stored_before_snr_existed_resumes_with_unweighted_steps(
     assert isinstance(again.opt, scarce.AdamStep) and again.opt.snr == 0.0
 
 
+def test_a_study_stored_before_init_scale_existed_resumes_from_the_same_first_theta(
+    tmp_path: Path, short_env: gym.Env[Any, Any], fsc2: FiniteStateController
+) -> None:
+    first = scarce.learn(short_env, fsc2, 3, seed=2)
+    again = study_without(tmp_path, short_env, fsc2, "init_scale")
+    assert again.config.init_scale == 1.0
+    np.testing.assert_array_equal(again.theta_star, first.theta)
+
+
 def test_a_study_with_a_model_control_resumes_with_it(
     tmp_path: Path, short_env: gym.Env[Any, Any], fsc2: FiniteStateController
 ) -> None:

@@ -164,6 +164,11 @@ def learn_cmd(
         help="Scale each logit's Adam step by its gradient's share of signal, "
         "g²/(g²+c·var) (proxy-gradient with pdwis-dr; 0, the default: off).",
     ),
+    init_scale: float = typer.Option(
+        1.0,
+        "--init-scale",
+        help="The first θ* is this times a random policy's logits (< 1: nearer uniform).",
+    ),
     floor: float = typer.Option(0.0, "--floor", help="Probability floor ε (each ≥ ε/K)."),
     horizon: int | None = typer.Option(None, "--horizon", help="Steps per trial."),
     seed: int = typer.Option(0, "--seed", help="Random seed."),
@@ -233,6 +238,7 @@ def learn_cmd(
         model_restarts=model_restarts,
         model_gradient=model_gradient,
         snr=snr,
+        init_scale=init_scale,
     )
     n_obs, n_actions = env_sizes(env)
     policy = parse_policy(policy_spec, n_obs, n_actions, floor=floor)

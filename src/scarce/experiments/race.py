@@ -149,6 +149,13 @@ CONFIGS: tuple[Config, ...] = (
         ("model_restarts", 3),
         ("model_gradient", 0.5),
     ),
+    # and the first θ* at 0.3 times a random policy's logits, nearer the uniform controller
+    _dr(
+        "proxy-gradient-dr-init",
+        ("control", "model"),
+        ("model_restarts", 3),
+        ("init_scale", 0.3),
+    ),
     # and each logit's step scaled by its gradient's share of signal (c = 3), at lr 0.3
     _dr(
         "proxy-gradient-dr-snr",

@@ -153,7 +153,11 @@ class LearnConfig:
     gradient alone, the default; see :class:`~scarce.learning.AdamStep`);
     ``snr``: c, each logit's Adam step scaled by its gradient's share of
     signal, g² / (g² + c·var) from :meth:`scarce.Proxy.gradient_noise`
-    (``proxy-gradient`` with ``pdwis-dr`` only; 0: off, the default).
+    (``proxy-gradient`` with ``pdwis-dr`` only; 0: off, the default);
+    ``init_scale``: s, the first θ* is s times a policy drawn uniformly from
+    the policy space (``policy.random_params``; s < 1 moves it toward the
+    uniform controller, whose memory states are interchangeable: s must be
+    > 0; 1, the default, the draw itself).
     """
 
     p_star: float | None = None
@@ -179,6 +183,7 @@ class LearnConfig:
     model_restarts: int = 3
     model_gradient: float = 0.0
     snr: float = 0.0
+    init_scale: float = 1.0
 
     def __post_init__(self) -> None:
         if self.algorithm not in ALGORITHMS:
@@ -266,6 +271,11 @@ class LearnConfig:
             )
         if not self.snr >= 0.0:
             raise ValueError(f"snr must be >= 0, got {self.snr!r}")
+        if not 0.0 < self.init_scale < float("inf"):
+            raise ValueError(
+                f"init_scale must be a positive number, got {self.init_scale!r} (the uniform "
+                "controller, 0, is a saddle: its memory states cannot be told apart)"
+            )
         if self.snr and (self.algorithm != "proxy-gradient" or self.estimator != "pdwis-dr"):
             raise ValueError(
                 f"snr={self.snr!r} weighs proxy-gradient's Adam steps by the pdwis-dr "
@@ -376,6 +386,7 @@ class LearnOptions(TypedDict, total=False):
     model_restarts: int
     model_gradient: float
     snr: float
+    init_scale: float
 
 
 #: The names :class:`LearnOptions` must list (a test keeps the two in step).

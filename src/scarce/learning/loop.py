@@ -277,7 +277,7 @@ def iter_learn(
         ``explore_bonus``, ``lcb``,
         ``horizon``, ``exact_every``, ``gate``, ``p_challenge``, ``max_trials``,
         ``window``, ``control``, ``model_states``, ``model_restarts``, ``model_gradient``,
-        ``snr``;
+        ``snr``, ``init_scale``;
         see :class:`~scarce.learning.LearnConfig`).
         An unknown keyword is a ``TypeError``.
     seed:
