@@ -690,7 +690,10 @@ def test_init_scale_shrinks_the_first_theta_star_toward_uniform() -> None:
     for s in (1.0, 0.3):
         result = learn(env, policy, 2, scarce.LearnConfig(init_scale=s), seed=7)
         np.testing.assert_allclose(result.records[0].theta, s * drawn, rtol=1e-12)
-    assert scarce.LearnConfig().init_scale == 1.0
+    # the algorithm's own: 0.3 for proxy-gradient (the default), the draw itself otherwise
+    assert scarce.LearnConfig().init_scale == 0.3
+    assert scarce.LearnConfig(algorithm="proxy").init_scale == 1.0
+    assert scarce.LearnConfig(algorithm="reinforce").init_scale == 1.0
 
 
 def test_model_control_reaches_the_proxy_and_changes_the_run(

@@ -209,11 +209,15 @@ def test_one_writer_at_a_time(tmp_path: Path) -> None:
 
 
 def study_without(
-    path: Path, env: gym.Env[Any, Any], policy: FiniteStateController, *keys: str
+    path: Path,
+    env: gym.Env[Any, Any],
+    policy: FiniteStateController,
+    *keys: str,
+    init_scale: float | None = None,
 ) -> scarce.Learner:
-    """A 3-trial study whose stored config lacks ``keys`` (as one made before they existed),
-    reopened."""
-    scarce.learn(env, policy, 3, seed=2, storage=path)
+    """A 3-trial study (``init_scale`` as given) whose stored config lacks ``keys`` (as one
+    made before they existed), reopened."""
+    scarce.learn(env, policy, 3, seed=2, storage=path, init_scale=init_scale)
     meta_path = path / "study.json"
     meta = json.loads(meta_path.read_text())
     for key in keys:
@@ -268,10 +272,12 @@ def test_a_study_stored_before_snr_existed_resumes_with_unweighted_steps(
 def test_a_study_stored_before_init_scale_existed_resumes_from_the_same_first_theta(
     tmp_path: Path, short_env: gym.Env[Any, Any], fsc2: FiniteStateController
 ) -> None:
-    first = scarce.learn(short_env, fsc2, 3, seed=2)
-    again = study_without(tmp_path, short_env, fsc2, "init_scale")
+    # a study made before init_scale existed started from the draw itself (1)
+    first = scarce.learn(short_env, fsc2, 3, seed=2, init_scale=1.0)
+    again = study_without(tmp_path, short_env, fsc2, "init_scale", init_scale=1.0)
     assert again.config.init_scale == 1.0
     np.testing.assert_array_equal(again.theta_star, first.theta)
+    assert not np.array_equal(scarce.learn(short_env, fsc2, 3, seed=2).theta, first.theta)
 
 
 def test_a_study_with_a_model_control_resumes_with_it(

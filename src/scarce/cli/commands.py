@@ -164,10 +164,11 @@ def learn_cmd(
         help="Scale each logit's Adam step by its gradient's share of signal, "
         "g²/(g²+c·var) (proxy-gradient with pdwis-dr; 0, the default: off).",
     ),
-    init_scale: float = typer.Option(
-        1.0,
+    init_scale: float | None = typer.Option(
+        None,
         "--init-scale",
-        help="The first θ* is this times a random policy's logits (< 1: nearer uniform).",
+        help="The first θ* is this times a random policy's logits (< 1: nearer uniform; "
+        "default: the algorithm's own, 0.3 for proxy-gradient, else 1).",
     ),
     floor: float = typer.Option(0.0, "--floor", help="Probability floor ε (each ≥ ε/K)."),
     horizon: int | None = typer.Option(None, "--horizon", help="Steps per trial."),

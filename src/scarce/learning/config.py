@@ -64,14 +64,15 @@ LEARN_ESTIMATORS: tuple[str, ...] = (*ESTIMATORS, "auto")
 
 
 class AlgorithmDefaults(NamedTuple):
-    """What ``estimator``, ``lr``, ``gate``, ``window`` and ``control`` left at None mean for one
-    algorithm."""
+    """What ``estimator``, ``lr``, ``gate``, ``window``, ``control`` and ``init_scale`` left at
+    None mean for one algorithm."""
 
     estimator: EstimatorName
     lr: float
     gate: float
     window: int = 0
     control: str = "table"
+    init_scale: float = 1.0
 
 
 #: ``learn``'s algorithm when none is named: chosen on the race's tuning seeds (issue 15).
@@ -82,7 +83,7 @@ DEFAULT_ALGORITHM = "proxy-gradient"
 #: eight problems after 100 trials) and reported on the disjoint report seeds (README);
 #: ``pdwis-dr`` is not ``proxy``'s: optimised fully, its control variate is exploited.
 ALGORITHM_DEFAULTS: dict[str, AlgorithmDefaults] = {
-    "proxy-gradient": AlgorithmDefaults("pdwis-dr", 0.15, 0.0, control="model"),
+    "proxy-gradient": AlgorithmDefaults("pdwis-dr", 0.15, 0.0, control="model", init_scale=0.3),
     "proxy": AlgorithmDefaults("pdwis-floor", 0.1, 1.0),
     "reinforce": AlgorithmDefaults("is", 0.1, 0.0),
     "reinforce-explore": AlgorithmDefaults("is", 0.1, 0.0),
@@ -157,7 +158,8 @@ class LearnConfig:
     ``init_scale``: s, the first θ* is s times a policy drawn uniformly from
     the policy space (``policy.random_params``; s < 1 moves it toward the
     uniform controller, whose memory states are interchangeable: s must be
-    > 0; 1, the default, the draw itself).
+    > 0); None: the algorithm's own — 0.3 for ``proxy-gradient`` (chosen on
+    the tuning seeds, issue 15), else 1, the draw itself.
     """
 
     p_star: float | None = None
@@ -183,7 +185,7 @@ class LearnConfig:
     model_restarts: int = 3
     model_gradient: float = 0.0
     snr: float = 0.0
-    init_scale: float = 1.0
+    init_scale: float | None = None
 
     def __post_init__(self) -> None:
         if self.algorithm not in ALGORITHMS:
@@ -201,7 +203,7 @@ class LearnConfig:
                     )
         # None: the algorithm's own (frozen, so set through object.__setattr__)
         control_given = self.control is not None
-        for name in ("estimator", "lr", "gate", "window", "control"):
+        for name in ("estimator", "lr", "gate", "window", "control", "init_scale"):
             if getattr(self, name) is None:
                 object.__setattr__(self, name, getattr(own, name))
         if not control_given and self.estimator != "pdwis-dr":
@@ -271,7 +273,7 @@ class LearnConfig:
             )
         if not self.snr >= 0.0:
             raise ValueError(f"snr must be >= 0, got {self.snr!r}")
-        if not 0.0 < self.init_scale < float("inf"):
+        if not 0.0 < self.scale_of_start < float("inf"):
             raise ValueError(
                 f"init_scale must be a positive number, got {self.init_scale!r} (the uniform "
                 "controller, 0, is a saddle: its memory states cannot be told apart)"
@@ -294,6 +296,12 @@ class LearnConfig:
     def effective_estimator(self) -> EstimatorName:
         """The estimator the proxy uses (REINFORCE's variants use ``is``)."""
         return self.routines(None).estimator
+
+    @property
+    def scale_of_start(self) -> float:
+        """``init_scale`` as resolved (never None after construction)."""
+        assert self.init_scale is not None
+        return self.init_scale
 
     @property
     def step_size(self) -> float:
@@ -386,7 +394,7 @@ class LearnOptions(TypedDict, total=False):
     model_restarts: int
     model_gradient: float
     snr: float
-    init_scale: float
+    init_scale: float | None
 
 
 #: The names :class:`LearnOptions` must list (a test keeps the two in step).
