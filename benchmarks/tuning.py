@@ -18,7 +18,9 @@ It chose ``proxy-gradient-dr-lr.15`` (``algorithm="proxy-gradient"``,
 learner with the gate and ``pdwis-floor``), then the same with
 ``control="model"`` (``benchmarks/control_screen.py``: 0.807 against 0.770 on
 k = 0–15), then with the model fitted afresh from 3 random starts as the trials
-grow (``proxy-gradient-dr-restarts``: 0.812 against 0.807). A row without an
+grow (``proxy-gradient-dr-restarts``: 0.812 against 0.807), then with the first
+θ* at 0.3 times a random controller (``proxy-gradient-dr-restarts-init.3``:
+0.827 against 0.812). A row without an
 ``algorithm`` is the coordinate learner (``algorithm="proxy"``), whatever the defaults.
 """
 
