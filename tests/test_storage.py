@@ -253,20 +253,14 @@ def test_a_study_stored_before_model_restarts_existed_resumes_with_warm_refits(
     assert again.data.control == scarce.ModelControl(restarts=0)
 
 
-def test_a_study_stored_before_model_gradient_existed_resumes_with_the_estimate_gradient(
-    tmp_path: Path, short_env: gym.Env[Any, Any], fsc2: FiniteStateController
+@pytest.mark.parametrize("key", ["model_gradient", "snr"])
+def test_a_study_stored_before_an_adam_option_existed_resumes_without_it(
+    key: str, tmp_path: Path, short_env: gym.Env[Any, Any], fsc2: FiniteStateController
 ) -> None:
-    again = study_without(tmp_path, short_env, fsc2, "model_gradient")
-    assert again.config.model_gradient == 0.0
-    assert isinstance(again.opt, scarce.AdamStep) and again.opt.model_gradient == 0.0
-
-
-def test_a_study_stored_before_snr_existed_resumes_with_unweighted_steps(
-    tmp_path: Path, short_env: gym.Env[Any, Any], fsc2: FiniteStateController
-) -> None:
-    again = study_without(tmp_path, short_env, fsc2, "snr")
-    assert again.config.snr == 0.0
-    assert isinstance(again.opt, scarce.AdamStep) and again.opt.snr == 0.0
+    # model_gradient 0: the estimate's gradient alone; snr 0: Adam's steps unweighted
+    again = study_without(tmp_path, short_env, fsc2, key)
+    assert getattr(again.config, key) == 0.0
+    assert isinstance(again.opt, scarce.AdamStep) and getattr(again.opt, key) == 0.0
 
 
 def test_a_study_stored_before_init_scale_existed_resumes_from_the_same_first_theta(
