@@ -104,6 +104,9 @@ CONFIGS: dict[str, dict[str, Any]] = {
         f"proxy-gradient-dr-restarts-init{s}": _model_row(init_scale=float(s))
         for s in (".1", ".3", ".5")
     },
+    # the softer start with a larger step, and with the noise-weighted step at lr 0.3
+    "proxy-gradient-dr-restarts-init.3-lr.2": _model_row(init_scale=0.3, lr=0.2),
+    "proxy-gradient-dr-restarts-init.3-snr3-lr.3": _model_row(init_scale=0.3, lr=0.3, snr=3.0),
     # the defaults' step size again, now that the fitted model is the control
     **{
         f"proxy-gradient-dr-restarts-lr{lr}": _model_row(lr=float(lr)) for lr in (".1", ".2", ".25")

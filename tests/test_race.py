@@ -72,6 +72,7 @@ def test_race_configs_keep_the_control_they_were_measured_with() -> None:
         "proxy-gradient-dr-blend": ("model", 3, 0.5, 0.0),
         "proxy-gradient-dr-snr": ("model", 3, 0.0, 3.0),
         "proxy-gradient-dr-init": ("model", 3, 0.0, 0.0),
+        "proxy-gradient-dr-init-snr": ("model", 3, 0.0, 3.0),
     }
     for name, (control, restarts, blend, snr) in expect.items():
         s = series[name]
@@ -80,7 +81,7 @@ def test_race_configs_keep_the_control_they_were_measured_with() -> None:
         )
         assert config.control == control and config.model_gradient == blend, name
         assert config.snr == snr, name
-        assert config.init_scale == (0.3 if name == "proxy-gradient-dr-init" else 1.0), name
+        assert config.init_scale == (0.3 if "-init" in name else 1.0), name
         assert config.window == 0, name  # every decision's ratio
         if restarts is not None:
             assert config.model_restarts == restarts, name

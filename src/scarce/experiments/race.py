@@ -156,6 +156,15 @@ CONFIGS: tuple[Config, ...] = (
         ("model_restarts", 3),
         ("init_scale", 0.3),
     ),
+    # the softer start with the noise-weighted step (c = 3) at lr 0.3
+    _dr(
+        "proxy-gradient-dr-init-snr",
+        ("control", "model"),
+        ("model_restarts", 3),
+        ("init_scale", 0.3),
+        ("snr", 3.0),
+        lr=0.3,
+    ),
     # and each logit's step scaled by its gradient's share of signal (c = 3), at lr 0.3
     _dr(
         "proxy-gradient-dr-snr",
