@@ -53,16 +53,18 @@ FRESH = (30, 100, 300)
 ESS_STEPS = (0, 5, 20)
 
 
-def _scale(problem: str) -> tuple[float, float]:
-    scales = {k.split("|")[0]: v for k, v in json.loads(SCALES.read_text()).items()}
-    return float(scales[problem][0]), float(scales[problem][1])
-
-
-def _memoryless(problem: str) -> float:
-    """The best memoryless controller's value (the race's scales file)."""
+def _yardsticks(problem: str) -> tuple[float, float, float]:
+    """The uniform controller's, the FSC-2 optimum's and the best memoryless controller's
+    values (the race's scales file, whose ``|memoryless`` entry holds all three)."""
     scales = json.loads(SCALES.read_text())
     key = next(k for k in scales if k.startswith(f"{problem}|") and k.endswith("|memoryless"))
-    return float(scales[key][2])
+    uniform, optimum, memoryless = (float(x) for x in scales[key])
+    return uniform, optimum, memoryless
+
+
+def _scale(problem: str) -> tuple[float, float]:
+    uniform, optimum, _ = _yardsticks(problem)
+    return uniform, optimum
 
 
 def _fsc2(problem: str) -> tuple[Any, TabularPOMDP, scarce.FiniteStateController]:
@@ -227,9 +229,8 @@ def exact_table(problems: list[str], args: argparse.Namespace) -> None:
         mean = curves.mean(axis=0)
         at = [min(c, args.steps) - 1 for c in checkpoints]
         cells = [f"{mean[k]:.2f}" for k in at]
-        lo, hi = _scale(problem)
+        lo, hi, reactive = _yardsticks(problem)
         values = lo + curves * (hi - lo)
-        reactive = _memoryless(problem)
         cells += [f"{values[:, k].mean():.4g} ({int((values[:, k] > reactive).sum())})" for k in at]
         print(f"| {problem} | " + " | ".join(cells) + " |")
 

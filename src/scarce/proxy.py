@@ -426,10 +426,7 @@ class Proxy:
         nothing is stored or theta has the wrong length.
         """
         n = len(self)
-        if n == 0:
-            raise ValueError(
-                "the proxy holds no trials yet; add some with proxy.add(theta, episode)"
-            )
+        self._require_trials()
         if not lcb >= 0.0:
             raise ValueError(f"lcb must be >= 0, got {lcb!r}")
         if self.spec.control:
@@ -586,10 +583,7 @@ class Proxy:
         if not isinstance(control, ModelControl):
             raise ValueError("model_action_values needs control=ModelControl(...)")
         n = len(self)
-        if n == 0:
-            raise ValueError(
-                "the proxy holds no trials yet; add some with proxy.add(theta, episode)"
-            )
+        self._require_trials()
         if self._q_model is None or self._q_model[0] != n:
             policy, store = self.policy, self._store
             model = control.model
@@ -706,13 +700,14 @@ class Proxy:
         grad = self._dr_gradient(pieces, pieces.coef, pieces.disc * pieces.p)
         return Estimate(value, grad, out.ess, n, log_mean, se)
 
-    def _signed_influence(self, pieces: _DRPieces, s: FloatArray) -> FloatArray:
+    def _signed_influence(self, pieces: _DRPieces, p_now: FloatArray, s: FloatArray) -> FloatArray:
         r""":math:`\sum_j s_j\phi_j` ``(P,)``: the derivative of the ``pdwis-dr`` gradient along
-        trial weights :math:`u = 1 + \epsilon s`, ``s`` ``(N,)``; the control's model fixed."""
+        trial weights :math:`u = 1 + \epsilon s`, ``s`` ``(N,)``; the control's model fixed;
+        ``p_now`` ``(N, T)``: the step weights after each decision."""
         # coef's column t carries step t's weights: the estimate's at a_t and the
         # control term's of step t + 1, whose weights are those before a_{t+1};
         # d/du_j of sum_i u_i w_i y_i / sum_i u_i w_i per step, its gradient signed and summed
-        c, p_now = pieces.coef, step_weights(pieces.log_w)
+        c = pieces.coef
         signed = s[:, None] * c - (s @ p_now)[None, :] * c - (s @ c)[None, :] * p_now
         kappa = pieces.disc * pieces.p * (s[:, None] - (s @ pieces.p)[None, :])
         return self._dr_gradient(pieces, signed, kappa)
@@ -727,8 +722,14 @@ class Proxy:
         """
         self._check_dr("trial_influences")
         pieces = self._dr_pieces(theta)
-        eye = np.eye(len(self))
-        return np.stack([self._signed_influence(pieces, e) for e in eye])
+        p_now = step_weights(pieces.log_w)
+        return np.stack([self._signed_influence(pieces, p_now, e) for e in np.eye(len(self))])
+
+    def _require_trials(self) -> None:
+        if len(self) == 0:
+            raise ValueError(
+                "the proxy holds no trials yet; add some with proxy.add(theta, episode)"
+            )
 
     def _check_dr(self, name: str) -> None:
         if self.estimator != "pdwis-dr":
@@ -736,10 +737,7 @@ class Proxy:
                 f"{name} is for estimator='pdwis-dr', not {self.estimator!r}; "
                 "call proxy.use('pdwis-dr') first"
             )
-        if len(self) == 0:
-            raise ValueError(
-                "the proxy holds no trials yet; add some with proxy.add(theta, episode)"
-            )
+        self._require_trials()
 
     def gradient_noise(
         self, theta: ArrayLike, rng: np.random.Generator, *, draws: int = 8
@@ -762,9 +760,11 @@ class Proxy:
         check_positive_int("draws", draws)
         pieces = self._dr_pieces(theta)
         grad = self._dr_gradient(pieces, pieces.coef, pieces.disc * pieces.p)
+        p_now = step_weights(pieces.log_w)
         total = np.zeros_like(grad)
         for _ in range(draws):
-            phi = self._signed_influence(pieces, rng.choice(np.array([-1.0, 1.0]), size=len(self)))
+            signs = rng.choice(np.array([-1.0, 1.0]), size=len(self))
+            phi = self._signed_influence(pieces, p_now, signs)
             total += phi * phi
         return GradientNoise(grad, total / draws, draws)
 
@@ -797,10 +797,7 @@ class Proxy:
         th = np.atleast_2d(np.asarray(thetas, dtype=np.float64))
         if th.shape[1] != self.policy.n_params:
             raise ValueError(f"thetas must have shape (G, {self.policy.n_params}), got {th.shape}")
-        if len(self) == 0:
-            raise ValueError(
-                "the proxy holds no trials yet; add some with proxy.add(theta, episode)"
-            )
+        self._require_trials()
         if self.spec.per_decision:
             return np.array([self.value(x) for x in th])
         store = self._store
