@@ -129,6 +129,12 @@ CONFIGS: dict[str, dict[str, Any]] = {
         f"proxy-gradient-dr-snr3-lr.3-floor{f}": _model_row(lr=0.3, snr=3.0, snr_floor=float(f))
         for f in (".25", ".5")
     },
+    # the fitted model's gradient as a proposal: its Adam step taken where the trials confirm
+    # that the estimate rises along it by z standard errors, else the estimate's own step
+    **{
+        f"proxy-gradient-dr-init.3-test{z}": _model_row(init_scale=0.3, model_test=float(z))
+        for z in ("1", "2", "3")
+    },
     "dr-gate1": {"estimator": "pdwis-dr", "gate": 1.0},
     "proxy-gradient-dr-lr.2": {"algorithm": "proxy-gradient", "estimator": "pdwis-dr", "lr": 0.2},
     "proxy-gradient-dr-lr.3": {"algorithm": "proxy-gradient", "estimator": "pdwis-dr", "lr": 0.3},
@@ -197,7 +203,9 @@ def _run(problem: str, options: dict[str, Any], seed: int, trials: int) -> dict[
     adam_steps = options.pop("adam_steps", None)
     adam_bound = options.pop("adam_bound", None)
     # AdamStep's use of the gradient's noise: the model's share, each coordinate's step
-    noisy_step = {k: options.pop(k) for k in ("model_shrink", "snr_floor") if k in options}
+    noisy_step = {
+        k: options.pop(k) for k in ("model_shrink", "snr_floor", "model_test") if k in options
+    }
     # a row means what it meant when it was measured, whatever learn's defaults are now:
     # the coordinate learner unless it names proxy-gradient, whose rows meant pdwis-floor, lr 0.1
     options.setdefault("algorithm", "proxy")

@@ -656,6 +656,41 @@ def test_adam_step_weighs_each_step_by_the_gradient_noise(short_env: gym.Env[Any
             AdamStep(**bad)  # type: ignore[arg-type]
 
 
+def test_adam_step_model_test_takes_the_models_step_only_when_the_trials_confirm_it(
+    short_env: gym.Env[Any, Any],
+) -> None:
+    from scarce.learning import AdamStep, fitted_model_gradient
+
+    rng = np.random.default_rng(6)
+    model = scarce.envs.registry.model_of(short_env)
+    assert model is not None
+    proxy = scarce.Proxy(
+        FiniteStateController(5, 2, 2),
+        estimator="pdwis-dr",
+        control=scarce.ModelControl(model=model),
+    )
+    add_random_trials(proxy, short_env, 12, rng)
+    theta = proxy.policy.random_params(rng).clip(-4.0, 4.0)
+    g_model = fitted_model_gradient(proxy, theta)  # the true model's: the exact gradient
+    noise = proxy.gradient_noise(theta, np.random.default_rng(9), draws=8)
+    d = g_model / (np.abs(g_model) + 1e-12)  # t = 1: Adam's step along g is sign(g)
+    z = float(noise.gradient @ d) / np.sqrt(noise.along(d))
+    assert z > 0.5  # the trials agree with the exact gradient here
+    plain, _ = AdamStep(lr=0.2, bound=4.0)(proxy, theta, 1, np.random.default_rng(9))
+    for z0, expect, share in ((z / 2, np.clip(theta + 0.2 * d, -4, 4), 1.0), (2 * z, plain, 0.0)):
+        step = AdamStep(lr=0.2, bound=4.0, model_test=z0)
+        got, _ = step(proxy, theta, 1, np.random.default_rng(9))
+        np.testing.assert_allclose(got, expect, atol=1e-9)
+        assert step.alphas == (share,)
+    assert not np.allclose(plain, np.clip(theta + 0.2 * d, -4, 4))  # the two steps differ
+    for bad, match in [
+        ({"model_test": -1.0}, r"model_test must be >= 0, got -1.0"),
+        ({"model_test": 2.0, "snr": 1.0}, r"model_test chooses between the model's step"),
+    ]:
+        with pytest.raises(ValueError, match=match):
+            AdamStep(**bad)  # type: ignore[arg-type]
+
+
 def test_proxy_gradient_tries_theta_star_and_learns_load_unload() -> None:
     env = scarce.make("load-unload")
     policy = FiniteStateController(5, 2, 2)

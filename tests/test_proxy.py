@@ -849,6 +849,16 @@ def test_gradient_noise_estimates_the_trace_of_the_influences() -> None:
     np.testing.assert_allclose(noise.variance, diagonal, atol=0.05 * diagonal.max())
     np.testing.assert_allclose(noise.gradient, proxy.evaluate(target).gradient, rtol=1e-12)
     assert abs(noise.trace - exact) <= 0.08 * exact, (noise.trace, exact)
+    # along(d) estimates d' Sigma d = sum_j (phi_j . d)^2 from the same draws: along a
+    # coordinate it is that coordinate's variance, along a random direction within 8 %
+    phi = proxy.trial_influences(target)
+    d = np.random.default_rng(48).normal(size=policy.n_params)
+    quad = float(np.sum((phi @ d) ** 2))
+    assert abs(noise.along(d) - quad) <= 0.08 * quad, (noise.along(d), quad)
+    k = int(np.argmax(diagonal))
+    assert noise.along(np.eye(policy.n_params)[k]) == pytest.approx(noise.variance[k], rel=1e-12)
+    with pytest.raises(ValueError, match=r"direction must have shape \(36,\), got \(3,\)"):
+        noise.along(np.ones(3))
 
 
 @pytest.mark.parametrize(

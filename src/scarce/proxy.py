@@ -78,18 +78,31 @@ class GradientNoise:
 
     ``gradient``: the estimate's gradient, shape ``(P,)``; ``variance``: the
     diagonal of its estimated sampling covariance :math:`\hat\Sigma`, shape
-    ``(P,)``; ``draws``: the number of random sign vectors it was estimated from.
+    ``(P,)``; ``draws``: the number of random sign vectors it was estimated from;
+    ``signed``: each draw's signed sum of the trials' influences
+    :math:`\sum_i s_i\phi_i`, shape ``(draws, P)``.
     """
 
     gradient: FloatArray
     variance: FloatArray
     draws: int
+    signed: FloatArray | None = None
 
     @property
     def trace(self) -> float:
         r""":math:`\mathrm{tr}\,\hat\Sigma`: the expected squared distance of the gradient
         from its mean."""
         return float(self.variance.sum())
+
+    def along(self, direction: ArrayLike) -> float:
+        r""":math:`d^\top\hat\Sigma d`: the variance of the gradient's component along
+        ``direction`` ``(P,)`` (the mean of :math:`(d\cdot\sum_i s_i\phi_i)^2`)."""
+        if self.signed is None:
+            raise ValueError("along needs the draws' signed influences (Proxy.gradient_noise)")
+        d = np.asarray(direction, dtype=np.float64)
+        if d.shape != self.gradient.shape:
+            raise ValueError(f"direction must have shape {self.gradient.shape}, got {d.shape}")
+        return float(np.mean((self.signed @ d) ** 2))
 
 
 class _DRPieces(NamedTuple):
@@ -761,12 +774,15 @@ class Proxy:
         pieces = self._dr_pieces(theta)
         grad = self._dr_gradient(pieces, pieces.coef, pieces.disc * pieces.p)
         p_now = step_weights(pieces.log_w)
-        total = np.zeros_like(grad)
-        for _ in range(draws):
-            signs = rng.choice(np.array([-1.0, 1.0]), size=len(self))
-            phi = self._signed_influence(pieces, p_now, signs)
-            total += phi * phi
-        return GradientNoise(grad, total / draws, draws)
+        signed = np.stack(
+            [
+                self._signed_influence(
+                    pieces, p_now, rng.choice(np.array([-1.0, 1.0]), size=len(self))
+                )
+                for _ in range(draws)
+            ]
+        )
+        return GradientNoise(grad, np.mean(signed * signed, axis=0), draws, signed)
 
     def log_weights(self, theta: ArrayLike) -> FloatArray:
         r"""Log importance weights :math:`\log\Phi(h_i|\theta) - \log\Phi'_i`, shape ``(N,)``."""

@@ -246,6 +246,9 @@ class GradientStep:
         )
 
 
+_B1, _B2 = 0.9, 0.999  # Adam's moment decays
+
+
 @dataclass
 class AdamStep:
     r"""Adam steps up the proxy's estimate at θ* (``algorithm="proxy-gradient"``).
@@ -295,12 +298,19 @@ class AdamStep:
     :math:`g_k^2 / (g_k^2 + c\,\hat\Sigma_{kk})`, so logits whose gradient is
     mostly noise move less (Adam's normalised step otherwise moves every logit
     by about ``lr``, signal or not); ``snr_floor`` = f keeps at least the share
-    f of every step, :math:`f + (1 - f)\,g_k^2/(g_k^2 + c\,\hat\Sigma_{kk})`. The
-    estimate returned stays the proxy's. The moments and the step count
-    t persist across the trials of a run; :func:`scarce.learn` calls
-    :meth:`reset` at the start of each. A gradient that is not finite leaves θ*
-    where it is. Offline learning (stored trials, none new) is one call, a
-    few steps: to optimise logged data fully use ``algorithm="proxy"``.
+    f of every step, :math:`f + (1 - f)\,g_k^2/(g_k^2 + c\,\hat\Sigma_{kk})`.
+    ``model_test`` = z₀ > 0 uses the fitted model as a proposal the trials must
+    confirm: the step Adam would take along the model's gradient, d, is taken
+    (the moments fed :math:`\nabla V_{\hat M}`) if the estimate's slope along
+    it is significantly positive,
+    :math:`\nabla\hat V_{\mathrm{DR}}\cdot d > z_0\sqrt{d^\top\hat\Sigma d}`
+    (:meth:`scarce.GradientNoise.along`), else the estimate's own step
+    (:attr:`alphas` records 1 or 0). The estimate returned stays the proxy's.
+    The moments and the step count t persist across the trials of a run;
+    :func:`scarce.learn` calls :meth:`reset` at the start of each. A gradient
+    that is not finite leaves θ* where it is. Offline learning (stored trials,
+    none new) is one call, a few steps: to optimise logged data fully use
+    ``algorithm="proxy"``.
     """
 
     lr: float = 0.1
@@ -312,6 +322,7 @@ class AdamStep:
     snr: float = 0.0
     snr_floor: float = 0.0
     noise_draws: int = 8
+    model_test: float = 0.0
     _m: FloatArray | None = field(default=None, init=False, repr=False, compare=False)
     _v: FloatArray | None = field(default=None, init=False, repr=False, compare=False)
     _t: int = field(default=0, init=False, repr=False, compare=False)
@@ -335,10 +346,17 @@ class AdamStep:
             raise ValueError(f"snr must be >= 0, got {self.snr!r}")
         check_probability("snr_floor", self.snr_floor)
         check_positive_int("noise_draws", self.noise_draws)
+        if not self.model_test >= 0.0:
+            raise ValueError(f"model_test must be >= 0, got {self.model_test!r}")
+        if self.model_test and (self.model_gradient or self.model_shrink or self.snr):
+            raise ValueError(
+                "model_test chooses between the model's step and the estimate's: pass "
+                "model_gradient, model_shrink and snr as 0 with it"
+            )
 
     @property
     def alphas(self) -> tuple[float, ...]:
-        """The model's share α in each step of this run (``model_shrink`` only)."""
+        """The model's share α in each step of this run (``model_shrink`` or ``model_test``)."""
         return tuple(self._alphas)
 
     def reset(self) -> None:
@@ -367,18 +385,36 @@ class AdamStep:
             g = g + a * (g_model - g)
         return g, share
 
+    def _tested_gradient(
+        self, proxy: Proxy, theta: FloatArray, rng: np.random.Generator
+    ) -> FloatArray:
+        """The model's gradient if the trials confirm Adam's step along it, else the estimate's."""
+        assert self._m is not None and self._v is not None
+        noise = proxy.gradient_noise(theta, rng, draws=self.noise_draws)
+        g_model = fitted_model_gradient(proxy, theta)
+        t = self._t + 1
+        m = (_B1 * self._m + (1 - _B1) * g_model) / (1 - _B1**t)
+        v = (_B2 * self._v + (1 - _B2) * g_model * g_model) / (1 - _B2**t)
+        d = m / (np.sqrt(v) + 1e-12)
+        slope, spread = float(noise.gradient @ d), np.sqrt(noise.along(d))
+        confirmed = bool(slope > self.model_test * spread) and np.all(np.isfinite(g_model))
+        self._alphas.append(1.0 if confirmed else 0.0)
+        return g_model if confirmed else noise.gradient
+
     def __call__(
         self, proxy: Proxy, theta_star: FloatArray, i: int, rng: np.random.Generator
     ) -> tuple[FloatArray, Estimate]:
         theta = np.asarray(theta_star, dtype=np.float64).copy()
         if self._m is None or self._v is None:
             self._m, self._v = np.zeros_like(theta), np.zeros_like(theta)
-        b1, b2 = 0.9, 0.999
+        b1, b2 = _B1, _B2
         # the entropy bonus in the returns' own units: the same τ on every problem
         tau = self.entropy * float(np.std(proxy.experience.returns)) if self.entropy else 0.0
         for _ in range(self.steps):
             share: FloatArray | float = 1.0
-            if self.model_shrink or self.snr:
+            if self.model_test:
+                g = self._tested_gradient(proxy, theta, rng)
+            elif self.model_shrink or self.snr:
                 g, share = self._noisy_gradient(proxy, theta, rng)
             else:
                 g = proxy.evaluate(theta).gradient  # (fits the model control first, if due)
