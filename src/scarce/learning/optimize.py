@@ -300,8 +300,9 @@ class AdamStep:
     by about ``lr``, signal or not); ``snr_floor`` = f keeps at least the share
     f of every step, :math:`f + (1 - f)\,g_k^2/(g_k^2 + c\,\hat\Sigma_{kk})`.
     ``model_test`` = z₀ > 0 uses the fitted model as a proposal the trials must
-    confirm: the step Adam would take along the model's gradient, d, is taken
-    (the moments fed :math:`\nabla V_{\hat M}`) if the estimate's slope along
+    confirm: the step Adam would take along the model's gradient (rescaled to
+    the estimate's gradient's length), d, is taken (the moments fed that
+    gradient) if the estimate's slope along
     it is significantly positive,
     :math:`\nabla\hat V_{\mathrm{DR}}\cdot d > z_0\sqrt{d^\top\hat\Sigma d}`
     (:meth:`scarce.GradientNoise.along`), else the estimate's own step
@@ -392,6 +393,10 @@ class AdamStep:
         assert self._m is not None and self._v is not None
         noise = proxy.gradient_noise(theta, rng, draws=self.noise_draws)
         g_model = fitted_model_gradient(proxy, theta)
+        # the model's direction at the estimate's length: Adam's moments stay in one scale
+        size = float(np.linalg.norm(g_model))
+        if size > 0.0:
+            g_model = g_model * (float(np.linalg.norm(noise.gradient)) / size)
         t = self._t + 1
         m = (_B1 * self._m + (1 - _B1) * g_model) / (1 - _B1**t)
         v = (_B2 * self._v + (1 - _B2) * g_model * g_model) / (1 - _B2**t)
