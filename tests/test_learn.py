@@ -673,7 +673,9 @@ def test_adam_step_model_test_takes_the_models_step_only_when_the_trials_confirm
     theta = proxy.policy.random_params(rng).clip(-4.0, 4.0)
     g_model = fitted_model_gradient(proxy, theta)  # the true model's: the exact gradient
     noise = proxy.gradient_noise(theta, np.random.default_rng(9), draws=8)
-    d = g_model / (np.abs(g_model) + 1e-12)  # t = 1: Adam's step along g is sign(g)
+    # the model's direction at the estimate's length; t = 1: Adam's step along g is sign(g)
+    g_model = g_model * np.linalg.norm(noise.gradient) / np.linalg.norm(g_model)
+    d = g_model / (np.abs(g_model) + 1e-12)
     z = float(noise.gradient @ d) / np.sqrt(noise.along(d))
     assert z > 0.5  # the trials agree with the exact gradient here
     plain, _ = AdamStep(lr=0.2, bound=4.0)(proxy, theta, 1, np.random.default_rng(9))
