@@ -135,6 +135,11 @@ CONFIGS: dict[str, dict[str, Any]] = {
         f"proxy-gradient-dr-init.3-test{z}": _model_row(init_scale=0.3, model_test=float(z))
         for z in ("1", "2", "3")
     },
+    # Adam's second moment over a shorter memory: later steps not held back by early gradients
+    **{
+        f"proxy-gradient-dr-init.3-b2{b}": _model_row(init_scale=0.3, beta2=float(b))
+        for b in (".99", ".9")
+    },
     "dr-gate1": {"estimator": "pdwis-dr", "gate": 1.0},
     "proxy-gradient-dr-lr.2": {"algorithm": "proxy-gradient", "estimator": "pdwis-dr", "lr": 0.2},
     "proxy-gradient-dr-lr.3": {"algorithm": "proxy-gradient", "estimator": "pdwis-dr", "lr": 0.3},
@@ -204,7 +209,9 @@ def _run(problem: str, options: dict[str, Any], seed: int, trials: int) -> dict[
     adam_bound = options.pop("adam_bound", None)
     # AdamStep's use of the gradient's noise: the model's share, each coordinate's step
     noisy_step = {
-        k: options.pop(k) for k in ("model_shrink", "snr_floor", "model_test") if k in options
+        k: options.pop(k)
+        for k in ("model_shrink", "snr_floor", "model_test", "beta1")
+        if k in options
     }
     # a row means what it meant when it was measured, whatever learn's defaults are now:
     # the coordinate learner unless it names proxy-gradient, whose rows meant pdwis-floor, lr 0.1

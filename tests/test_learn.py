@@ -255,6 +255,12 @@ def test_model_free_env_reports_no_exact_value(short_env: gym.Env[Any, Any]) -> 
             r"needs algorithm='proxy-gradient' with estimator='pdwis-dr'; pass snr=0 otherwise",
         ),
         ({"snr": 3.0, "algorithm": "proxy", "estimator": "pdwis-dr"}, r"snr=3.0 weighs"),
+        ({"beta2": 1.0}, r"beta2 must be in \[0, 1\), got 1.0"),
+        (
+            {"beta2": 0.9, "algorithm": "proxy"},
+            r"beta2=0.9 is the decay of proxy-gradient's Adam steps; proxy takes no Adam "
+            r"steps: leave it unset",
+        ),
     ],
 )
 def test_bad_input(kwargs: dict[str, Any], message: str, short_env: gym.Env[Any, Any]) -> None:
@@ -597,6 +603,9 @@ def test_adam_step_blends_the_model_gradient_into_the_estimate_gradient(
     assert scarce.LearnConfig().snr == 0.0
     step = scarce.LearnConfig(snr=3.0).routines(policy).optimize
     assert isinstance(step, AdamStep) and step.snr == 3.0
+    step = scarce.LearnConfig(beta2=0.5).routines(policy).optimize
+    assert isinstance(step, AdamStep) and step.beta2 == 0.5
+    assert scarce.LearnConfig(algorithm="proxy", beta2=0.999).beta2 == 0.999  # Adam's: allowed
 
 
 def test_adam_step_weighs_each_step_by_the_gradient_noise(short_env: gym.Env[Any, Any]) -> None:
@@ -687,10 +696,32 @@ def test_adam_step_model_test_takes_the_models_step_only_when_the_trials_confirm
     assert not np.allclose(plain, np.clip(theta + 0.2 * d, -4, 4))  # the two steps differ
     for bad, match in [
         ({"model_test": -1.0}, r"model_test must be >= 0, got -1.0"),
+        ({"beta2": 1.0}, r"beta2 must be in \[0, 1\), got 1.0"),
+        ({"beta1": -0.1}, r"beta1 must be in \[0, 1\), got -0.1"),
         ({"model_test": 2.0, "snr": 1.0}, r"model_test chooses between the model's step"),
     ]:
         with pytest.raises(ValueError, match=match):
             AdamStep(**bad)  # type: ignore[arg-type]
+
+
+def test_adam_step_without_memory_is_a_sign_step(short_env: gym.Env[Any, Any]) -> None:
+    # beta1 = beta2 = 0: m = g and v = g^2 at every step, so each step is lr * sign(g);
+    # with the defaults the second step already differs
+    from scarce.learning import AdamStep
+
+    rng = np.random.default_rng(7)
+    proxy = scarce.Proxy(FiniteStateController(5, 2, 2), estimator="pdwis-dr")
+    add_random_trials(proxy, short_env, 8, rng)
+    theta = proxy.policy.random_params(rng).clip(-4.0, 4.0)
+    sign_step, adam = AdamStep(lr=0.2, bound=4.0, beta1=0.0, beta2=0.0), AdamStep(lr=0.2, bound=4.0)
+    x, y = theta, theta
+    for _ in range(2):
+        g = proxy.evaluate(x).gradient
+        expect = np.clip(x + 0.2 * g / (np.abs(g) + 1e-12), -4.0, 4.0)
+        x, _ = sign_step(proxy, x, 1, rng)
+        np.testing.assert_allclose(x, expect, atol=1e-9)
+        y, _ = adam(proxy, y, 1, rng)
+    assert not np.allclose(x, y)
 
 
 def test_proxy_gradient_tries_theta_star_and_learns_load_unload() -> None:

@@ -170,6 +170,12 @@ def learn_cmd(
         help="The first θ* is this times a random policy's logits (< 1: nearer uniform; "
         "default: the algorithm's own, 0.3 for proxy-gradient, else 1).",
     ),
+    beta2: float | None = typer.Option(
+        None,
+        "--beta2",
+        help="β₂ of proxy-gradient's Adam steps, the decay of the second moment "
+        "(default: the algorithm's own, 0.999).",
+    ),
     floor: float = typer.Option(0.0, "--floor", help="Probability floor ε (each ≥ ε/K)."),
     horizon: int | None = typer.Option(None, "--horizon", help="Steps per trial."),
     seed: int = typer.Option(0, "--seed", help="Random seed."),
@@ -240,6 +246,7 @@ def learn_cmd(
         model_gradient=model_gradient,
         snr=snr,
         init_scale=init_scale,
+        beta2=beta2,
     )
     n_obs, n_actions = env_sizes(env)
     policy = parse_policy(policy_spec, n_obs, n_actions, floor=floor)

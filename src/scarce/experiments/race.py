@@ -156,6 +156,14 @@ CONFIGS: tuple[Config, ...] = (
         ("model_restarts", 3),
         ("init_scale", 0.3),
     ),
+    # the softer start with a shorter memory of Adam's second moment (beta2 0.9)
+    _dr(
+        "proxy-gradient-dr-init-b2",
+        ("control", "model"),
+        ("model_restarts", 3),
+        ("init_scale", 0.3),
+        ("beta2", 0.9),
+    ),
     # the softer start with the noise-weighted step (c = 3) at lr 0.3
     _dr(
         "proxy-gradient-dr-init-snr",

@@ -64,8 +64,8 @@ LEARN_ESTIMATORS: tuple[str, ...] = (*ESTIMATORS, "auto")
 
 
 class AlgorithmDefaults(NamedTuple):
-    """What ``estimator``, ``lr``, ``gate``, ``window``, ``control`` and ``init_scale`` left at
-    None mean for one algorithm."""
+    """What ``estimator``, ``lr``, ``gate``, ``window``, ``control``, ``init_scale`` and
+    ``beta2`` left at None mean for one algorithm."""
 
     estimator: EstimatorName
     lr: float
@@ -73,6 +73,7 @@ class AlgorithmDefaults(NamedTuple):
     window: int = 0
     control: str = "table"
     init_scale: float = 1.0
+    beta2: float = 0.999
 
 
 #: ``learn``'s algorithm when none is named: chosen on the race's tuning seeds (issue 15).
@@ -159,7 +160,9 @@ class LearnConfig:
     the policy space (``policy.random_params``; s < 1 moves it toward the
     uniform controller, whose memory states are interchangeable: s must be
     > 0); None: the algorithm's own — 0.3 for ``proxy-gradient`` (chosen on
-    the tuning seeds, issue 15), else 1, the draw itself.
+    the tuning seeds, issue 15), else 1, the draw itself; ``beta2``: β₂ of
+    ``proxy-gradient``'s Adam steps, the decay of its second moment (in [0, 1);
+    None: the algorithm's own, 0.999, Kingma and Ba's).
     """
 
     p_star: float | None = None
@@ -186,6 +189,7 @@ class LearnConfig:
     model_gradient: float = 0.0
     snr: float = 0.0
     init_scale: float | None = None
+    beta2: float | None = None
 
     def __post_init__(self) -> None:
         if self.algorithm not in ALGORITHMS:
@@ -202,8 +206,8 @@ class LearnConfig:
                         "pass algorithm='proxy'"
                     )
         # None: the algorithm's own (frozen, so set through object.__setattr__)
-        control_given = self.control is not None
-        for name in ("estimator", "lr", "gate", "window", "control", "init_scale"):
+        control_given, beta2_given = self.control is not None, self.beta2 is not None
+        for name in ("estimator", "lr", "gate", "window", "control", "init_scale", "beta2"):
             if getattr(self, name) is None:
                 object.__setattr__(self, name, getattr(own, name))
         if not control_given and self.estimator != "pdwis-dr":
@@ -227,6 +231,13 @@ class LearnConfig:
             )
         self._check_window()
         self._check_control()
+        if not 0.0 <= self.adam_beta2 < 1.0:
+            raise ValueError(f"beta2 must be in [0, 1), got {self.beta2!r}")
+        if beta2_given and self.algorithm != "proxy-gradient" and self.beta2 != own.beta2:
+            raise ValueError(
+                f"beta2={self.beta2!r} is the decay of proxy-gradient's Adam steps; "
+                f"{self.algorithm} takes no Adam steps: leave it unset"
+            )
         if not self.evidence_z >= 0:
             raise ValueError(f"gate must be >= 0 (a number of standard errors), got {self.gate!r}")
         # the proxy's routines check the rest (restarts, max_iter, tol, lcb, explore, scale);
@@ -304,6 +315,12 @@ class LearnConfig:
         return self.init_scale
 
     @property
+    def adam_beta2(self) -> float:
+        """``beta2`` as resolved (never None after construction)."""
+        assert self.beta2 is not None
+        return self.beta2
+
+    @property
     def step_size(self) -> float:
         """``lr`` as resolved (never None after construction)."""
         assert self.lr is not None
@@ -330,7 +347,10 @@ class LearnConfig:
             if self.algorithm == "proxy-gradient":  # every trial θ*'s, one Adam step after it
                 pick = UniformExplore(1.0 if self.p_star is None else self.p_star)
                 optimizer = AdamStep(
-                    self.step_size, model_gradient=self.model_gradient, snr=self.snr
+                    self.step_size,
+                    model_gradient=self.model_gradient,
+                    snr=self.snr,
+                    beta2=self.adam_beta2,
                 )
             else:
                 optimizer = FullOptimizer(self.restarts, self.max_iter, tol=self.tol, lcb=self.lcb)
@@ -395,6 +415,7 @@ class LearnOptions(TypedDict, total=False):
     model_gradient: float
     snr: float
     init_scale: float | None
+    beta2: float | None
 
 
 #: The names :class:`LearnOptions` must list (a test keeps the two in step).

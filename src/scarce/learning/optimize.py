@@ -246,16 +246,13 @@ class GradientStep:
         )
 
 
-_B1, _B2 = 0.9, 0.999  # Adam's moment decays
-
-
 @dataclass
 class AdamStep:
     r"""Adam steps up the proxy's estimate at θ* (``algorithm="proxy-gradient"``).
 
     Off-policy policy gradient that keeps every trial: each call takes
-    ``steps`` Adam steps (β₁ = 0.9, β₂ = 0.999; Kingma & Ba 2015) of size
-    ``lr`` along the gradient of the proxy's estimate — the estimator over
+    ``steps`` Adam steps (β₁ = ``beta1``, 0.9, and β₂ = ``beta2``, 0.999;
+    Kingma & Ba 2015) of size ``lr`` along the gradient of the proxy's estimate — the estimator over
     the mixture of *all* behaviour policies tried, paper §3, not only the last
     trial as REINFORCE — and clips the logits to ±``bound``:
 
@@ -324,6 +321,8 @@ class AdamStep:
     snr_floor: float = 0.0
     noise_draws: int = 8
     model_test: float = 0.0
+    beta1: float = 0.9
+    beta2: float = 0.999
     _m: FloatArray | None = field(default=None, init=False, repr=False, compare=False)
     _v: FloatArray | None = field(default=None, init=False, repr=False, compare=False)
     _t: int = field(default=0, init=False, repr=False, compare=False)
@@ -347,6 +346,9 @@ class AdamStep:
             raise ValueError(f"snr must be >= 0, got {self.snr!r}")
         check_probability("snr_floor", self.snr_floor)
         check_positive_int("noise_draws", self.noise_draws)
+        for name in ("beta1", "beta2"):
+            if not 0.0 <= getattr(self, name) < 1.0:
+                raise ValueError(f"{name} must be in [0, 1), got {getattr(self, name)!r}")
         if not self.model_test >= 0.0:
             raise ValueError(f"model_test must be >= 0, got {self.model_test!r}")
         if self.model_test and (self.model_gradient or self.model_shrink or self.snr):
@@ -398,8 +400,9 @@ class AdamStep:
         if size > 0.0:
             g_model = g_model * (float(np.linalg.norm(noise.gradient)) / size)
         t = self._t + 1
-        m = (_B1 * self._m + (1 - _B1) * g_model) / (1 - _B1**t)
-        v = (_B2 * self._v + (1 - _B2) * g_model * g_model) / (1 - _B2**t)
+        b1, b2 = self.beta1, self.beta2
+        m = (b1 * self._m + (1 - b1) * g_model) / (1 - b1**t)
+        v = (b2 * self._v + (1 - b2) * g_model * g_model) / (1 - b2**t)
         d = m / (np.sqrt(v) + 1e-12)
         slope, spread = float(noise.gradient @ d), np.sqrt(noise.along(d))
         confirmed = bool(slope > self.model_test * spread) and np.all(np.isfinite(g_model))
@@ -412,7 +415,7 @@ class AdamStep:
         theta = np.asarray(theta_star, dtype=np.float64).copy()
         if self._m is None or self._v is None:
             self._m, self._v = np.zeros_like(theta), np.zeros_like(theta)
-        b1, b2 = _B1, _B2
+        b1, b2 = self.beta1, self.beta2
         # the entropy bonus in the returns' own units: the same τ on every problem
         tau = self.entropy * float(np.std(proxy.experience.returns)) if self.entropy else 0.0
         for _ in range(self.steps):

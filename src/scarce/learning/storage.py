@@ -123,8 +123,8 @@ def stored_config(config: dict[str, Any]) -> LearnConfig:
     """The :class:`LearnConfig` a study stored; options it predates take the values they had
     then (``window``: 0, every decision; ``control``: the table; ``model_restarts``: 0, the
     warm-started fit alone; ``model_gradient``: 0, the estimate's gradient alone; ``snr``: 0,
-    Adam's steps unweighted; ``init_scale``: 1, the first θ* as drawn), so an old study
-    resumes as it was made."""
+    Adam's steps unweighted; ``init_scale``: 1, the first θ* as drawn; ``beta2``: 0.999,
+    Adam's), so an old study resumes as it was made."""
     old = {
         "window": 0,
         "control": "table",
@@ -132,6 +132,7 @@ def stored_config(config: dict[str, Any]) -> LearnConfig:
         "model_gradient": 0.0,
         "snr": 0.0,
         "init_scale": 1.0,
+        "beta2": 0.999,
     }
     return LearnConfig(**{**old, **config})
 
