@@ -608,18 +608,24 @@ def test_adam_step_blends_the_model_gradient_into_the_estimate_gradient(
     assert scarce.LearnConfig(algorithm="proxy", beta2=0.999).beta2 == 0.999  # Adam's: allowed
 
 
-def test_adam_step_weighs_each_step_by_the_gradient_noise(short_env: gym.Env[Any, Any]) -> None:
-    from scarce.learning import AdamStep, fitted_model_gradient
-
-    rng = np.random.default_rng(4)
-    model = scarce.envs.registry.model_of(short_env)
+def _true_model_proxy(env: gym.Env[Any, Any], k: int, rng: np.random.Generator) -> scarce.Proxy:
+    """A pdwis-dr proxy of an FSC-2 with the true model as its control, ``k`` random trials."""
+    model = scarce.envs.registry.model_of(env)
     assert model is not None
     proxy = scarce.Proxy(
         FiniteStateController(5, 2, 2),
         estimator="pdwis-dr",
         control=scarce.ModelControl(model=model),
     )
-    add_random_trials(proxy, short_env, 8, rng)
+    add_random_trials(proxy, env, k, rng)
+    return proxy
+
+
+def test_adam_step_weighs_each_step_by_the_gradient_noise(short_env: gym.Env[Any, Any]) -> None:
+    from scarce.learning import AdamStep, fitted_model_gradient
+
+    rng = np.random.default_rng(4)
+    proxy = _true_model_proxy(short_env, 8, rng)
     policy = proxy.policy
     theta = policy.random_params(rng).clip(-4.0, 4.0)
     noise = proxy.gradient_noise(theta, np.random.default_rng(9), draws=8)
@@ -671,14 +677,7 @@ def test_adam_step_model_test_takes_the_models_step_only_when_the_trials_confirm
     from scarce.learning import AdamStep, fitted_model_gradient
 
     rng = np.random.default_rng(6)
-    model = scarce.envs.registry.model_of(short_env)
-    assert model is not None
-    proxy = scarce.Proxy(
-        FiniteStateController(5, 2, 2),
-        estimator="pdwis-dr",
-        control=scarce.ModelControl(model=model),
-    )
-    add_random_trials(proxy, short_env, 12, rng)
+    proxy = _true_model_proxy(short_env, 12, rng)
     theta = proxy.policy.random_params(rng).clip(-4.0, 4.0)
     g_model = fitted_model_gradient(proxy, theta)  # the true model's: the exact gradient
     noise = proxy.gradient_noise(theta, np.random.default_rng(9), draws=8)
