@@ -138,7 +138,7 @@ CONFIGS: dict[str, dict[str, Any]] = {
     # Adam's second moment over a shorter memory: later steps not held back by early gradients
     **{
         f"proxy-gradient-dr-init.3-b2{b}": _model_row(init_scale=0.3, beta2=float(b))
-        for b in (".99", ".9")
+        for b in (".99", ".95", ".9", ".8")
     },
     "dr-gate1": {"estimator": "pdwis-dr", "gate": 1.0},
     "proxy-gradient-dr-lr.2": {"algorithm": "proxy-gradient", "estimator": "pdwis-dr", "lr": 0.2},

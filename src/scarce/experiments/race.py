@@ -164,6 +164,14 @@ CONFIGS: tuple[Config, ...] = (
         ("init_scale", 0.3),
         ("beta2", 0.9),
     ),
+    # and a little longer (beta2 0.95)
+    _dr(
+        "proxy-gradient-dr-init-b2.95",
+        ("control", "model"),
+        ("model_restarts", 3),
+        ("init_scale", 0.3),
+        ("beta2", 0.95),
+    ),
     # the softer start with the noise-weighted step (c = 3) at lr 0.3
     _dr(
         "proxy-gradient-dr-init-snr",
