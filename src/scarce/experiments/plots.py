@@ -128,8 +128,17 @@ def plot_load_unload(path: str | Path, summary: list, optimum: float) -> Path:
 
 
 def plot_race(path: str | Path, lines: list, threshold: float = 0.9) -> Path:
-    """One panel per problem: mean score of θ* vs trials, one line per configuration."""
+    """One panel per problem: mean score of θ* vs trials, one line per configuration.
+
+    Each configuration keeps one colour in every panel: tab20's ten dark hues, then its
+    ten light ones (dashed beyond twenty, and for the paper's and REINFORCE's rows).
+    """
     problems = list(dict.fromkeys(ln.problem for ln in lines))
+    configs = list(dict.fromkeys(ln.config for ln in lines))
+    tab20 = plt.get_cmap("tab20")
+    order = [*range(0, 20, 2), *range(1, 20, 2)]  # dark hues first, then their light pairs
+    color = {c: tab20(order[i % 20]) for i, c in enumerate(configs)}
+    dashed = {c for i, c in enumerate(configs) if i >= 20 or c in ("paper", "reinforce")}
     cols = min(3, len(problems))
     rows = -(-len(problems) // cols)
     fig, axes = plt.subplots(
@@ -138,8 +147,8 @@ def plot_race(path: str | Path, lines: list, threshold: float = 0.9) -> Path:
     for ax, problem in zip(axes.flat, problems, strict=False):
         for ln in (x for x in lines if x.problem == problem):
             n = np.arange(1, ln.mean_curve.size + 1)
-            style = "--" if ln.config in ("paper", "reinforce") else "-"
-            ax.plot(n, ln.mean_curve, style, lw=1.4, label=ln.config)
+            style = "--" if ln.config in dashed else "-"
+            ax.plot(n, ln.mean_curve, style, lw=1.4, color=color[ln.config], label=ln.config)
         ax.axhline(threshold, color="k", ls=":", lw=1)
         ax.set_title(problem, fontsize=10)
         ax.set_xlabel("number of trials")
