@@ -207,11 +207,10 @@ def _run(problem: str, options: dict[str, Any], seed: int, trials: int) -> dict[
     noise = options.pop("noise", None)
     adam_steps = options.pop("adam_steps", None)
     adam_bound = options.pop("adam_bound", None)
-    # AdamStep's use of the gradient's noise: the model's share, each coordinate's step
+    # AdamStep's options that LearnConfig does not carry: the model's share chosen from the
+    # gradient's noise, the floor of each coordinate's step, the test of the model's step
     noisy_step = {
-        k: options.pop(k)
-        for k in ("model_shrink", "snr_floor", "model_test", "beta1")
-        if k in options
+        k: options.pop(k) for k in ("model_shrink", "snr_floor", "model_test") if k in options
     }
     # a row means what it meant when it was measured, whatever learn's defaults are now:
     # the coordinate learner unless it names proxy-gradient, whose rows meant pdwis-floor, lr 0.1

@@ -76,17 +76,24 @@ class Estimate:
 class GradientNoise:
     r"""The proxy's gradient at one policy and its noise (:meth:`Proxy.gradient_noise`).
 
-    ``gradient``: the estimate's gradient, shape ``(P,)``; ``variance``: the
-    diagonal of its estimated sampling covariance :math:`\hat\Sigma`, shape
-    ``(P,)``; ``draws``: the number of random sign vectors it was estimated from;
-    ``signed``: each draw's signed sum of the trials' influences
-    :math:`\sum_i s_i\phi_i`, shape ``(draws, P)``.
+    ``gradient``: the estimate's gradient, shape ``(P,)``; ``signed``: each
+    random sign vector's signed sum of the trials' influences
+    :math:`\sum_i s_i\phi_i`, shape ``(draws, P)``, from which the sampling
+    covariance :math:`\hat\Sigma` is estimated (:attr:`variance`, :meth:`along`).
     """
 
     gradient: FloatArray
-    variance: FloatArray
-    draws: int
-    signed: FloatArray | None = None
+    signed: FloatArray
+
+    @property
+    def draws(self) -> int:
+        """The number of random sign vectors."""
+        return int(self.signed.shape[0])
+
+    @property
+    def variance(self) -> FloatArray:
+        r"""The diagonal of :math:`\hat\Sigma`, shape ``(P,)``."""
+        return np.asarray(np.mean(self.signed * self.signed, axis=0))
 
     @property
     def trace(self) -> float:
@@ -97,8 +104,6 @@ class GradientNoise:
     def along(self, direction: ArrayLike) -> float:
         r""":math:`d^\top\hat\Sigma d`: the variance of the gradient's component along
         ``direction`` ``(P,)`` (the mean of :math:`(d\cdot\sum_i s_i\phi_i)^2`)."""
-        if self.signed is None:
-            raise ValueError("along needs the draws' signed influences (Proxy.gradient_noise)")
         d = np.asarray(direction, dtype=np.float64)
         if d.shape != self.gradient.shape:
             raise ValueError(f"direction must have shape {self.gradient.shape}, got {d.shape}")
@@ -782,7 +787,7 @@ class Proxy:
                 for _ in range(draws)
             ]
         )
-        return GradientNoise(grad, np.mean(signed * signed, axis=0), draws, signed)
+        return GradientNoise(grad, signed)
 
     def log_weights(self, theta: ArrayLike) -> FloatArray:
         r"""Log importance weights :math:`\log\Phi(h_i|\theta) - \log\Phi'_i`, shape ``(N,)``."""

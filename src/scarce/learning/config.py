@@ -231,8 +231,7 @@ class LearnConfig:
             )
         self._check_window()
         self._check_control()
-        if not 0.0 <= self.adam_beta2 < 1.0:
-            raise ValueError(f"beta2 must be in [0, 1), got {self.beta2!r}")
+        # (AdamStep checks beta2's range when the routines are built below)
         if beta2_given and self.algorithm != "proxy-gradient" and self.beta2 != own.beta2:
             raise ValueError(
                 f"beta2={self.beta2!r} is the decay of proxy-gradient's Adam steps; "

@@ -252,9 +252,10 @@ class AdamStep:
 
     Off-policy policy gradient that keeps every trial: each call takes
     ``steps`` Adam steps (β₁ = ``beta1``, 0.9, and β₂ = ``beta2``, 0.999;
-    Kingma & Ba 2015) of size ``lr`` along the gradient of the proxy's estimate — the estimator over
-    the mixture of *all* behaviour policies tried, paper §3, not only the last
-    trial as REINFORCE — and clips the logits to ±``bound``:
+    Kingma & Ba 2015) of size ``lr`` along the gradient of the proxy's
+    estimate — the estimator over the mixture of *all* behaviour policies
+    tried, paper §3, not only the last trial as REINFORCE — and clips the
+    logits to ±``bound``:
 
     .. math:: m \leftarrow \beta_1 m + (1-\beta_1) g, \quad
               v \leftarrow \beta_2 v + (1-\beta_2) g^2, \quad
@@ -388,22 +389,27 @@ class AdamStep:
             g = g + a * (g_model - g)
         return g, share
 
+    def _moments(self, g: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+        """Adam's moments after one more gradient ``g``, the bias-corrected m̂ and the
+        step's denominator √v̂ + 10⁻¹² (the direction is m̂ over it); the state is not changed."""
+        assert self._m is not None and self._v is not None
+        b1, b2, t = self.beta1, self.beta2, self._t + 1
+        m = b1 * self._m + (1 - b1) * g
+        v = b2 * self._v + (1 - b2) * g * g
+        return m, v, m / (1 - b1**t), np.sqrt(v / (1 - b2**t)) + 1e-12
+
     def _tested_gradient(
         self, proxy: Proxy, theta: FloatArray, rng: np.random.Generator
     ) -> FloatArray:
         """The model's gradient if the trials confirm Adam's step along it, else the estimate's."""
-        assert self._m is not None and self._v is not None
         noise = proxy.gradient_noise(theta, rng, draws=self.noise_draws)
         g_model = fitted_model_gradient(proxy, theta)
         # the model's direction at the estimate's length: Adam's moments stay in one scale
         size = float(np.linalg.norm(g_model))
         if size > 0.0:
             g_model = g_model * (float(np.linalg.norm(noise.gradient)) / size)
-        t = self._t + 1
-        b1, b2 = self.beta1, self.beta2
-        m = (b1 * self._m + (1 - b1) * g_model) / (1 - b1**t)
-        v = (b2 * self._v + (1 - b2) * g_model * g_model) / (1 - b2**t)
-        d = m / (np.sqrt(v) + 1e-12)
+        _, _, m_hat, denominator = self._moments(g_model)
+        d = m_hat / denominator
         slope, spread = float(noise.gradient @ d), np.sqrt(noise.along(d))
         confirmed = bool(slope > self.model_test * spread) and np.all(np.isfinite(g_model))
         self._alphas.append(1.0 if confirmed else 0.0)
@@ -415,7 +421,6 @@ class AdamStep:
         theta = np.asarray(theta_star, dtype=np.float64).copy()
         if self._m is None or self._v is None:
             self._m, self._v = np.zeros_like(theta), np.zeros_like(theta)
-        b1, b2 = self.beta1, self.beta2
         # the entropy bonus in the returns' own units: the same τ on every problem
         tau = self.entropy * float(np.std(proxy.experience.returns)) if self.entropy else 0.0
         for _ in range(self.steps):
@@ -433,14 +438,7 @@ class AdamStep:
                 g = g + tau * action_entropy(proxy.policy, theta)[1]
             if not np.all(np.isfinite(g)):
                 break
+            self._m, self._v, m_hat, denominator = self._moments(g)
             self._t += 1
-            self._m = b1 * self._m + (1 - b1) * g
-            self._v = b2 * self._v + (1 - b2) * g * g
-            m_hat = self._m / (1 - b1**self._t)
-            v_hat = self._v / (1 - b2**self._t)
-            theta = np.clip(
-                theta + self.lr * share * m_hat / (np.sqrt(v_hat) + 1e-12),
-                -self.bound,
-                self.bound,
-            )
+            theta = np.clip(theta + self.lr * share * m_hat / denominator, -self.bound, self.bound)
         return theta, proxy.evaluate(theta, gradient=False)  # the next call takes the gradient
