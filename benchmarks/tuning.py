@@ -30,6 +30,7 @@ import argparse
 import json
 import time
 import zlib
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -140,6 +141,22 @@ CONFIGS: dict[str, dict[str, Any]] = {
         f"proxy-gradient-dr-init.3-b2{b}": _model_row(init_scale=0.3, beta2=float(b))
         for b in (".99", ".95", ".9", ".8")
     },
+    # defensive sampling: each trial runs (1 - eps) pi(theta*) + eps uniform, so every action
+    # keeps probability eps / |A| and the per-decision weights of later policies stay bounded
+    **{
+        f"proxy-gradient-dr-init.3-def{e}": _model_row(init_scale=0.3, defensive=float(e))
+        for e in (".1", ".25")
+    },
+    # the fitted model: more hidden states (cheese and 4x3 have 11), more random starts
+    "proxy-gradient-dr-init.3-states12": _model_row(init_scale=0.3, model_states=12),
+    "proxy-gradient-dr-init.3-restarts6": _model_row(init_scale=0.3, model_restarts=6),
+    # k Adam streams from k first θ*s, every stream stepping after every trial on all of them,
+    # the trials run by each in turn; after `until` trials the one the estimate ranks first
+    # goes on alone (a race against bad starts: 4x3's loops, loadunload's plateaus)
+    **{
+        f"proxy-gradient-dr-init.3-streams{k}-{u}": _model_row(init_scale=0.3, streams=(k, u))
+        for k, u in ((2, 20), (3, 20), (2, 40))
+    },
     "dr-gate1": {"estimator": "pdwis-dr", "gate": 1.0},
     "proxy-gradient-dr-lr.2": {"algorithm": "proxy-gradient", "estimator": "pdwis-dr", "lr": 0.2},
     "proxy-gradient-dr-lr.3": {"algorithm": "proxy-gradient", "estimator": "pdwis-dr", "lr": 0.3},
@@ -196,6 +213,60 @@ def run(
     return out
 
 
+class _Defensive:
+    """``inner``'s trial policy mixed with the uniform one: (1 − eps)·π + eps·uniform."""
+
+    def __init__(self, inner: Any, eps: float) -> None:
+        self.inner, self.eps = inner, eps
+
+    def __call__(
+        self,
+        policy: scarce.FiniteStateController,
+        proxy: scarce.Proxy,
+        theta_star: np.ndarray,
+        i: int,
+        rng: np.random.Generator,
+    ) -> tuple[np.ndarray, bool]:
+        theta, exploit = self.inner(policy, proxy, theta_star, i, rng)
+        uniform = policy.probabilities(policy.uniform_params())
+        mixed = (1 - self.eps) * policy.probabilities(theta) + self.eps * uniform
+        return policy.params(mixed), exploit
+
+
+class _Streams:
+    """``k`` copies of ``step`` from ``k`` first θ*s; θ* is the next stream to run until
+    trial ``until``, then the stream with the highest estimate, alone."""
+
+    def __init__(
+        self, step: scarce.AdamStep, policy: Any, scale: float, k: int, until: int
+    ) -> None:
+        self.step, self.policy, self.scale, self.k, self.until = step, policy, scale, k, until
+        self.reset()
+
+    def reset(self) -> None:
+        self.thetas: list[np.ndarray] = []
+        self.steps: list[scarce.AdamStep] = []
+
+    def __call__(
+        self, proxy: scarce.Proxy, theta_star: np.ndarray, i: int, rng: np.random.Generator
+    ) -> tuple[np.ndarray, Any]:
+        if not self.thetas:  # the learner's first θ* and k − 1 more drawn the same way
+            extra = [self.scale * self.policy.random_params(rng) for _ in range(self.k - 1)]
+            self.thetas = [np.asarray(theta_star, dtype=np.float64), *extra]
+            self.steps = [replace(self.step) for _ in range(self.k)]
+            for step in self.steps:
+                step.reset()
+        out = [step(proxy, th, i, rng) for step, th in zip(self.steps, self.thetas, strict=True)]
+        self.thetas = [theta for theta, _ in out]
+        if len(out) == 1:
+            return out[0]
+        if i >= self.until:  # the stream the estimate ranks first goes on alone
+            j = int(np.argmax([est.value for _, est in out]))
+            self.thetas, self.steps = [self.thetas[j]], [self.steps[j]]
+            return out[j]
+        return out[i % len(out)]
+
+
 def _run(problem: str, options: dict[str, Any], seed: int, trials: int) -> dict[str, Any]:
     env = scarce.make(problem)
     policy = scarce.FiniteStateController(env.observation_space.n, env.action_space.n, 2)
@@ -207,6 +278,8 @@ def _run(problem: str, options: dict[str, Any], seed: int, trials: int) -> dict[
     noise = options.pop("noise", None)
     adam_steps = options.pop("adam_steps", None)
     adam_bound = options.pop("adam_bound", None)
+    defensive = options.pop("defensive", None)
+    streams = options.pop("streams", None)
     # AdamStep's options that LearnConfig does not carry: the model's share chosen from the
     # gradient's noise, the floor of each coordinate's step, the test of the model's step
     noisy_step = {
@@ -241,17 +314,24 @@ def _run(problem: str, options: dict[str, Any], seed: int, trials: int) -> dict[
         routines.optimize.steps = adam_steps or routines.optimize.steps
         routines.optimize.bound = adam_bound or routines.optimize.bound
     for key, value in noisy_step.items():
-        assert isinstance(routines.optimize, scarce.AdamStep)
+        assert isinstance(routines.optimize, scarce.AdamStep) and hasattr(routines.optimize, key)
         setattr(routines.optimize, key, value)
+    optimize = routines.optimize
+    if streams is not None:
+        assert isinstance(optimize, scarce.AdamStep)
+        optimize = _Streams(optimize, policy, config.scale_of_start, *streams)
+    pick = routines.pick_sample
+    if defensive is not None:  # each trial's policy mixed with the uniform one
+        pick = _Defensive(pick, defensive)
     result = scarce.learn(
         env,
         policy,
         trials,
         config,
         seed=rng,
-        pick_sample=routines.pick_sample,
+        pick_sample=pick,
         add_data=routines.add_data,
-        optimize=routines.optimize,
+        optimize=optimize,
     )
     out: dict[str, Any] = {"values": result.curve.tolist(), "seconds": time.perf_counter() - t0}
     if isinstance(routines.optimize, scarce.AdamStep) and routines.optimize.alphas:

@@ -26,13 +26,14 @@ def test_a_tiny_tuning_run_prints_its_table(
 ) -> None:
     tuning = _tuning()
     rows = (
-        "proxy-gradient-dr-restarts,proxy-gradient-dr-snr3-lr.3-floor.5,proxy-gradient-dr-shrink1"
+        "proxy-gradient-dr-restarts,proxy-gradient-dr-snr3-lr.3-floor.5,proxy-gradient-dr-shrink1,"
+        "proxy-gradient-dr-init.3-def.1,proxy-gradient-dr-init.3-streams2-20"
     )
     argv = ["--trials", "3", "--seeds", "1", "--jobs", "1", "--problems", "tiger"]
     tuning.main([*argv, "--configs", rows, "--cache", str(tmp_path)])
     out = capsys.readouterr().out
-    assert out.count("| tiger |") == 3
-    assert len(list(tmp_path.glob("tiger-0-3-*.json"))) == 3  # one cached run per row
+    assert out.count("| tiger |") == 5
+    assert len(list(tmp_path.glob("tiger-0-3-*.json"))) == 5  # one cached run per row
     # the model-share row records its alphas, one per Adam step
     run = tuning.run("tiger", tuning.CONFIGS["proxy-gradient-dr-shrink1"], 0, 3, tmp_path)
     assert len(run["alphas"]) == 3 and all(0.0 <= a <= 1.0 for a in run["alphas"])

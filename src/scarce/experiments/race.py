@@ -172,6 +172,14 @@ CONFIGS: tuple[Config, ...] = (
         ("init_scale", 0.3),
         ("beta2", 0.95),
     ),
+    # the softer start with a larger fitted model: 12 hidden states (cheese and 4x3 have 11)
+    _dr(
+        "proxy-gradient-dr-init-s12",
+        ("control", "model"),
+        ("model_restarts", 3),
+        ("init_scale", 0.3),
+        ("model_states", 12),
+    ),
     # the softer start with the noise-weighted step (c = 3) at lr 0.3
     _dr(
         "proxy-gradient-dr-init-snr",
