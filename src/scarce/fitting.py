@@ -40,7 +40,8 @@ RESTART_GROWTH = 1.5
 class ModelControl:
     """``pdwis-dr``'s control variate from a model fitted to the stored trials.
 
-    ``states``: hidden states of the fitted model; ``first_iterations`` EM
+    ``states``: hidden states of the fitted model (12, chosen on the tuning
+    seeds of issue 15; 8 before); ``first_iterations`` EM
     steps on a fit from random starts, ``iterations`` on each refit
     (warm-started from the last fit when trials are added); ``restarts``:
     how many random starts each fresh fit tries (the one of highest
@@ -54,7 +55,7 @@ class ModelControl:
     model can give; the fitting fields are then unused).
     """
 
-    states: int = 8
+    states: int = 12
     iterations: int = 10
     first_iterations: int = 20
     restarts: int = 3

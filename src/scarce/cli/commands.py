@@ -144,7 +144,7 @@ def learn_cmd(
         "model (a POMDP fitted to the trials by EM); default: the algorithm's.",
     ),
     model_states: int = typer.Option(
-        8, "--model-states", help="Hidden states of the fitted model (--control model)."
+        12, "--model-states", help="Hidden states of the fitted model (--control model)."
     ),
     model_restarts: int = typer.Option(
         3,

@@ -172,7 +172,8 @@ CONFIGS: tuple[Config, ...] = (
         ("init_scale", 0.3),
         ("beta2", 0.95),
     ),
-    # the softer start with a larger fitted model: 12 hidden states (cheese and 4x3 have 11)
+    # the softer start with a larger fitted model, 12 hidden states (cheese and 4x3 have 11):
+    # the defaults
     _dr(
         "proxy-gradient-dr-init-s12",
         ("control", "model"),

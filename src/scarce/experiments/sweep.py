@@ -121,11 +121,13 @@ def _recorded(series: Series) -> np.ndarray:
 
 #: What a learning option a series (or a tuning row) leaves unsaid meant when the rows were
 #: measured, whatever :func:`scarce.learn`'s default is now: every decision's ratio, and
-#: ``pdwis-dr``'s table control variate with the estimate's gradient alone, Adam's steps
-#: unweighted by the noise with Adam's own β₂, the first θ* as drawn.
+#: ``pdwis-dr``'s table control variate with the estimate's gradient alone (a fitted model,
+#: where a row names one, of 8 hidden states), Adam's steps unweighted by the noise with
+#: Adam's own β₂, the first θ* as drawn.
 AS_MEASURED: dict[str, Any] = {
     "window": 0,
     "control": "table",
+    "model_states": 8,
     "model_gradient": 0.0,
     "snr": 0.0,
     "init_scale": 1.0,

@@ -146,7 +146,7 @@ class LearnConfig:
     ``proxy-gradient`` with a per-decision estimator only); ``control``:
     where ``pdwis-dr``'s control variate comes from — ``"table"`` (the
     stored returns-to-go per observation and action) or ``"model"`` (a POMDP
-    of ``model_states`` hidden states fitted to the trials by EM,
+    of ``model_states`` hidden states, 12, fitted to the trials by EM,
     :class:`scarce.ModelControl`, ``model_restarts`` random starts each time
     it fits afresh); None: the algorithm's own — ``model`` for
     ``proxy-gradient`` with ``pdwis-dr``, else ``table``; ``model_gradient``:
@@ -184,7 +184,7 @@ class LearnConfig:
     max_trials: int | None = None
     window: int | None = None
     control: str | None = None
-    model_states: int = 8
+    model_states: int = 12
     model_restarts: int = 3
     model_gradient: float = 0.0
     snr: float = 0.0
