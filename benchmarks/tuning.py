@@ -150,6 +150,9 @@ CONFIGS: dict[str, dict[str, Any]] = {
     # the fitted model: more hidden states (cheese and 4x3 have 11), more random starts
     "proxy-gradient-dr-init.3-states12": _model_row(init_scale=0.3, model_states=12),
     "proxy-gradient-dr-init.3-states16": _model_row(init_scale=0.3, model_states=16),
+    "proxy-gradient-dr-init.3-states12-b2.9": _model_row(
+        init_scale=0.3, model_states=12, beta2=0.9
+    ),
     "proxy-gradient-dr-init.3-restarts6": _model_row(init_scale=0.3, model_restarts=6),
     # k Adam streams from k first θ*s, every stream stepping after every trial on all of them,
     # the trials run by each in turn; after `until` trials the one the estimate ranks first

@@ -181,6 +181,15 @@ CONFIGS: tuple[Config, ...] = (
         ("init_scale", 0.3),
         ("model_states", 12),
     ),
+    # the 12-state model with Adam's shorter second-moment memory (beta2 0.9)
+    _dr(
+        "proxy-gradient-dr-init-s12-b2",
+        ("control", "model"),
+        ("model_restarts", 3),
+        ("init_scale", 0.3),
+        ("model_states", 12),
+        ("beta2", 0.9),
+    ),
     # the softer start with the noise-weighted step (c = 3) at lr 0.3
     _dr(
         "proxy-gradient-dr-init-snr",
