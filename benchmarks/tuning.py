@@ -238,13 +238,13 @@ class _Defensive:
 
 
 class _Streams:
-    """``k`` copies of ``step`` from ``k`` first θ*s; θ* is the next stream to run until
-    trial ``until``, then the stream with the highest estimate, alone."""
+    """``k`` copies of ``step`` from ``k`` first θ*s (``config.first_theta``); θ* is the next
+    stream to run until trial ``until``, then the stream with the highest estimate, alone."""
 
     def __init__(
-        self, step: scarce.AdamStep, policy: Any, scale: float, k: int, until: int
+        self, step: scarce.AdamStep, policy: Any, config: scarce.LearnConfig, k: int, until: int
     ) -> None:
-        self.step, self.policy, self.scale, self.k, self.until = step, policy, scale, k, until
+        self.step, self.policy, self.config, self.k, self.until = step, policy, config, k, until
         self.reset()
 
     def reset(self) -> None:
@@ -255,11 +255,9 @@ class _Streams:
         self, proxy: scarce.Proxy, theta_star: np.ndarray, i: int, rng: np.random.Generator
     ) -> tuple[np.ndarray, Any]:
         if not self.thetas:  # the learner's first θ* and k − 1 more drawn the same way
-            extra = [self.scale * self.policy.random_params(rng) for _ in range(self.k - 1)]
+            extra = [self.config.first_theta(self.policy, rng) for _ in range(self.k - 1)]
             self.thetas = [np.asarray(theta_star, dtype=np.float64), *extra]
-            self.steps = [replace(self.step) for _ in range(self.k)]
-            for step in self.steps:
-                step.reset()
+            self.steps = [replace(self.step) for _ in range(self.k)]  # fresh moments each
         out = [step(proxy, th, i, rng) for step, th in zip(self.steps, self.thetas, strict=True)]
         self.thetas = [theta for theta, _ in out]
         if len(out) == 1:
@@ -323,7 +321,7 @@ def _run(problem: str, options: dict[str, Any], seed: int, trials: int) -> dict[
     optimize = routines.optimize
     if streams is not None:
         assert isinstance(optimize, scarce.AdamStep)
-        optimize = _Streams(optimize, policy, config.scale_of_start, *streams)
+        optimize = _Streams(optimize, policy, config, *streams)
     pick = routines.pick_sample
     if defensive is not None:  # each trial's policy mixed with the uniform one
         pick = _Defensive(pick, defensive)

@@ -78,6 +78,13 @@ def _dr(name: str, *options: tuple[str, Any], lr: float = 0.15) -> Config:
     )
 
 
+def _init(name: str, *options: tuple[str, Any], lr: float = 0.15) -> Config:
+    """:func:`_dr` with the fitted model's control (3 random starts) and the first θ* at 0.3
+    times a random policy's logits — the ``proxy-gradient-dr-init`` rows — and ``options``."""
+    model = (("control", "model"), ("model_restarts", 3), ("init_scale", 0.3))
+    return _dr(name, *model, *options, lr=lr)
+
+
 #: The configurations raced by ``benchmarks/race.py`` (``paper`` is the paper's).
 CONFIGS: tuple[Config, ...] = (
     Config("paper", options=(("explore", "uniform"), ("lcb", 0.0))),
@@ -150,55 +157,18 @@ CONFIGS: tuple[Config, ...] = (
         ("model_gradient", 0.5),
     ),
     # and the first θ* at 0.3 times a random policy's logits, nearer the uniform controller
-    _dr(
-        "proxy-gradient-dr-init",
-        ("control", "model"),
-        ("model_restarts", 3),
-        ("init_scale", 0.3),
-    ),
+    _init("proxy-gradient-dr-init"),
     # the softer start with a shorter memory of Adam's second moment (beta2 0.9)
-    _dr(
-        "proxy-gradient-dr-init-b2",
-        ("control", "model"),
-        ("model_restarts", 3),
-        ("init_scale", 0.3),
-        ("beta2", 0.9),
-    ),
+    _init("proxy-gradient-dr-init-b2", ("beta2", 0.9)),
     # and a little longer (beta2 0.95)
-    _dr(
-        "proxy-gradient-dr-init-b2.95",
-        ("control", "model"),
-        ("model_restarts", 3),
-        ("init_scale", 0.3),
-        ("beta2", 0.95),
-    ),
+    _init("proxy-gradient-dr-init-b2.95", ("beta2", 0.95)),
     # the softer start with a larger fitted model, 12 hidden states (cheese and 4x3 have 11):
     # the defaults
-    _dr(
-        "proxy-gradient-dr-init-s12",
-        ("control", "model"),
-        ("model_restarts", 3),
-        ("init_scale", 0.3),
-        ("model_states", 12),
-    ),
+    _init("proxy-gradient-dr-init-s12", ("model_states", 12)),
     # the 12-state model with Adam's shorter second-moment memory (beta2 0.9)
-    _dr(
-        "proxy-gradient-dr-init-s12-b2",
-        ("control", "model"),
-        ("model_restarts", 3),
-        ("init_scale", 0.3),
-        ("model_states", 12),
-        ("beta2", 0.9),
-    ),
+    _init("proxy-gradient-dr-init-s12-b2", ("model_states", 12), ("beta2", 0.9)),
     # the softer start with the noise-weighted step (c = 3) at lr 0.3
-    _dr(
-        "proxy-gradient-dr-init-snr",
-        ("control", "model"),
-        ("model_restarts", 3),
-        ("init_scale", 0.3),
-        ("snr", 3.0),
-        lr=0.3,
-    ),
+    _init("proxy-gradient-dr-init-snr", ("snr", 3.0), lr=0.3),
     # and each logit's step scaled by its gradient's share of signal (c = 3), at lr 0.3
     _dr(
         "proxy-gradient-dr-snr",

@@ -152,7 +152,7 @@ class Learner:
                 policy, routines.estimator, window=routines.window, control=routines.control
             )
         self.data = proxy
-        self.theta_star = self.config.scale_of_start * policy.random_params(self.rng)
+        self.theta_star = self.config.first_theta(policy, self.rng)
         self.estimate: Estimate | None = None
         self._started = False
         self._asked = 0

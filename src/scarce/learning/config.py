@@ -11,6 +11,9 @@ from __future__ import annotations
 from dataclasses import dataclass, fields
 from typing import Literal, NamedTuple, TypedDict
 
+import numpy as np
+
+from scarce._types import FloatArray
 from scarce._validate import (
     check_non_negative_int,
     check_positive,
@@ -312,6 +315,10 @@ class LearnConfig:
         """``init_scale`` as resolved (never None after construction)."""
         assert self.init_scale is not None
         return self.init_scale
+
+    def first_theta(self, policy: FiniteStateController, rng: np.random.Generator) -> FloatArray:
+        """A first θ*: ``init_scale`` times ``policy.random_params(rng)``, shape ``(P,)``."""
+        return self.scale_of_start * policy.random_params(rng)
 
     @property
     def adam_beta2(self) -> float:
