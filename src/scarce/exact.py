@@ -185,7 +185,7 @@ class Chain:
     def forward(self, d: FloatArray) -> FloatArray:
         """One step of the occupancy, :math:`P^T d`: (S, M, O) to (S, M, O)."""
         q = self.act(d).transpose(1, 0, 2).reshape(self.n_a * self.n_s, self.n_m)
-        nxt = self.to.T @ q  # (S·O, M)
+        nxt = self.model.observation_transition @ q  # (S·O, M)
         return nxt.reshape(self.n_s, self.n_o, self.n_m).transpose(0, 2, 1)
 
     def lookahead(self, v: FloatArray) -> FloatArray:

@@ -316,6 +316,12 @@ class TabularPOMDP:
         out.sort_indices()
         return out
 
+    @functools.cached_property
+    def observation_transition(self) -> sparse.csr_array:
+        """:attr:`transition_observation` transposed, CSR of shape ``(S·O, A·S)``: the
+        occupancy's step (built once per model, not once per step)."""
+        return sparse.csr_array(self.transition_observation.T)
+
     def _row(self, a: int, s: int) -> tuple[tuple[int, ...], tuple[float, ...]]:
         csr = self.transition_matrix
         lo, hi = csr.indptr[a * self.n_states + s], csr.indptr[a * self.n_states + s + 1]
