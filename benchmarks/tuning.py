@@ -154,6 +154,27 @@ CONFIGS: dict[str, dict[str, Any]] = {
         init_scale=0.3, model_states=12, beta2=0.9
     ),
     "proxy-gradient-dr-init.3-restarts6": _model_row(init_scale=0.3, model_restarts=6),
+    # the model's tested step with the 12-state fit (the 8-state fits misplan cheese)
+    **{
+        f"proxy-gradient-dr-init.3-states12-test{z}": _model_row(
+            init_scale=0.3, model_states=12, model_test=float(z)
+        )
+        for z in ("3", "4")
+    },
+    "proxy-gradient-dr-init.3-states12-test3-b2.9": _model_row(
+        init_scale=0.3, model_states=12, model_test=3.0, beta2=0.9
+    ),
+    # an entropy bonus against early commitment (cheese's stuck runs: the action entropy
+    # falls from 1.36 to 0.3 while the value stays a quarter of the optimum's)
+    **{
+        f"proxy-gradient-dr-init.3-states12-ent{t}": _model_row(
+            init_scale=0.3, model_states=12, entropy=float(t)
+        )
+        for t in (".01", ".03")
+    },
+    "proxy-gradient-dr-init.3-states12-test3-ent.03": _model_row(
+        init_scale=0.3, model_states=12, model_test=3.0, entropy=0.03
+    ),
     # k Adam streams from k first θ*s, every stream stepping after every trial on all of them,
     # the trials run by each in turn; after `until` trials the one the estimate ranks first
     # goes on alone (a race against bad starts: 4x3's loops, loadunload's plateaus)
@@ -285,7 +306,7 @@ def _run(problem: str, options: dict[str, Any], seed: int, trials: int) -> dict[
     # AdamStep's options that LearnConfig does not carry: the model's share chosen from the
     # gradient's noise, the floor of each coordinate's step, the test of the model's step
     noisy_step = {
-        k: options.pop(k) for k in ("model_shrink", "snr_floor", "model_test") if k in options
+        k: options.pop(k) for k in ("model_shrink", "snr_floor", "entropy") if k in options
     }
     # a row means what it meant when it was measured, whatever learn's defaults are now:
     # the coordinate learner unless it names proxy-gradient, whose rows meant pdwis-floor, lr 0.1

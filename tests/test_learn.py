@@ -261,6 +261,23 @@ def test_model_free_env_reports_no_exact_value(short_env: gym.Env[Any, Any]) -> 
             r"beta2=0.9 is the decay of proxy-gradient's Adam steps; proxy takes no Adam "
             r"steps: leave it unset",
         ),
+        ({"model_test": -1.0}, r"model_test must be a number >= 0 \(0: off\), got -1.0"),
+        ({"model_test": float("nan")}, r"model_test must be a number >= 0 \(0: off\), got nan"),
+        (
+            {"model_test": 3.0, "control": "table"},
+            r"model_test=3.0 tests the fitted model's gradient in proxy-gradient's Adam steps: "
+            r"it needs algorithm='proxy-gradient' with control='model' \(estimator pdwis-dr\); "
+            r"pass model_test=0 otherwise",
+        ),
+        (
+            {"model_test": 3.0, "algorithm": "proxy", "estimator": "pdwis-dr"},
+            r"model_test=3.0 tests",
+        ),
+        (
+            {"model_test": 3.0, "snr": 3.0},
+            r"model_test=3.0 chooses between the model's step and the estimate's; "
+            r"model_gradient and snr change the step another way: pass them as 0 with it",
+        ),
     ],
 )
 def test_bad_input(kwargs: dict[str, Any], message: str, short_env: gym.Env[Any, Any]) -> None:
@@ -606,6 +623,14 @@ def test_adam_step_blends_the_model_gradient_into_the_estimate_gradient(
     step = scarce.LearnConfig(beta2=0.5).routines(policy).optimize
     assert isinstance(step, AdamStep) and step.beta2 == 0.5
     assert scarce.LearnConfig(algorithm="proxy", beta2=0.999).beta2 == 0.999  # Adam's: allowed
+    step = scarce.LearnConfig(model_test=3.0).routines(policy).optimize
+    assert isinstance(step, AdamStep) and step.model_test == 3.0
+    own = scarce.learning.config.ALGORITHM_DEFAULTS["proxy-gradient"].model_test
+    assert scarce.LearnConfig().model_test == own
+    # off wherever the model's test cannot run: no model, or a blend of it asked for
+    assert scarce.LearnConfig(control="table").model_test == 0.0
+    assert scarce.LearnConfig(algorithm="proxy").model_test == 0.0
+    assert scarce.LearnConfig(snr=3.0).model_test == 0.0
 
 
 def _true_model_proxy(env: gym.Env[Any, Any], k: int, rng: np.random.Generator) -> scarce.Proxy:

@@ -176,6 +176,13 @@ def learn_cmd(
         help="β₂ of proxy-gradient's Adam steps, the decay of the second moment "
         "(default: the algorithm's own, 0.999).",
     ),
+    model_test: float | None = typer.Option(
+        None,
+        "--model-test",
+        help="z: take the fitted model's gradient step where the trials confirm the "
+        "estimate rises along it by z standard errors, else the estimate's own "
+        "(proxy-gradient with --control model; 0: off; default: the algorithm's own, 0).",
+    ),
     floor: float = typer.Option(0.0, "--floor", help="Probability floor ε (each ≥ ε/K)."),
     horizon: int | None = typer.Option(None, "--horizon", help="Steps per trial."),
     seed: int = typer.Option(0, "--seed", help="Random seed."),
@@ -247,6 +254,7 @@ def learn_cmd(
         snr=snr,
         init_scale=init_scale,
         beta2=beta2,
+        model_test=model_test,
     )
     n_obs, n_actions = env_sizes(env)
     policy = parse_policy(policy_spec, n_obs, n_actions, floor=floor)

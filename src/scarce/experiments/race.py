@@ -167,6 +167,14 @@ CONFIGS: tuple[Config, ...] = (
     _init("proxy-gradient-dr-init-s12", ("model_states", 12)),
     # the 12-state model with Adam's shorter second-moment memory (beta2 0.9)
     _init("proxy-gradient-dr-init-s12-b2", ("model_states", 12), ("beta2", 0.9)),
+    # the 12-state model's gradient as each step's proposal, taken where the trials confirm it
+    # by 3 standard errors, with beta2 0.9
+    _init(
+        "proxy-gradient-dr-init-s12-test-b2",
+        ("model_states", 12),
+        ("model_test", 3.0),
+        ("beta2", 0.9),
+    ),
     # the softer start with the noise-weighted step (c = 3) at lr 0.3
     _init("proxy-gradient-dr-init-snr", ("snr", 3.0), lr=0.3),
     # and each logit's step scaled by its gradient's share of signal (c = 3), at lr 0.3

@@ -67,8 +67,9 @@ LEARN_ESTIMATORS: tuple[str, ...] = (*ESTIMATORS, "auto")
 
 
 class AlgorithmDefaults(NamedTuple):
-    """What ``estimator``, ``lr``, ``gate``, ``window``, ``control``, ``init_scale`` and
-    ``beta2`` left at None mean for one algorithm."""
+    """What ``estimator``, ``lr``, ``gate``, ``window``, ``control``, ``init_scale``,
+    ``beta2`` and ``model_test`` left at None mean for one algorithm (``model_test`` only
+    with the fitted model's control: 0 otherwise)."""
 
     estimator: EstimatorName
     lr: float
@@ -77,6 +78,7 @@ class AlgorithmDefaults(NamedTuple):
     control: str = "table"
     init_scale: float = 1.0
     beta2: float = 0.999
+    model_test: float = 0.0
 
 
 #: ``learn``'s algorithm when none is named: chosen on the race's tuning seeds (issue 15).
@@ -165,7 +167,11 @@ class LearnConfig:
     > 0); None: the algorithm's own — 0.3 for ``proxy-gradient`` (chosen on
     the tuning seeds, issue 15), else 1, the draw itself; ``beta2``: β₂ of
     ``proxy-gradient``'s Adam steps, the decay of its second moment (in [0, 1);
-    None: the algorithm's own, 0.999, Kingma and Ba's).
+    None: the algorithm's own, 0.999, Kingma and Ba's); ``model_test``: z, the
+    fitted model's exact gradient proposes each Adam step and is taken where the trials
+    confirm the estimate rises along it by z standard errors, else the estimate's own
+    step (:class:`~scarce.learning.AdamStep`; ``proxy-gradient`` with ``control="model"``
+    only, not with ``model_gradient`` or ``snr``; 0: off; None: the algorithm's own, 0).
     """
 
     p_star: float | None = None
@@ -193,6 +199,7 @@ class LearnConfig:
     snr: float = 0.0
     init_scale: float | None = None
     beta2: float | None = None
+    model_test: float | None = None
 
     def __post_init__(self) -> None:
         if self.algorithm not in ALGORITHMS:
@@ -210,11 +217,15 @@ class LearnConfig:
                     )
         # None: the algorithm's own (frozen, so set through object.__setattr__)
         control_given, beta2_given = self.control is not None, self.beta2 is not None
+        test_given = self.model_test is not None
         for name in ("estimator", "lr", "gate", "window", "control", "init_scale", "beta2"):
             if getattr(self, name) is None:
                 object.__setattr__(self, name, getattr(own, name))
         if not control_given and self.estimator != "pdwis-dr":
             object.__setattr__(self, "control", "table")  # the model needs pdwis-dr
+        if not test_given:  # the model's test needs the model, and takes no blend of it
+            quiet = self.control != "model" or self.model_gradient or self.snr
+            object.__setattr__(self, "model_test", 0.0 if quiet else own.model_test)
         if self.p_star is not None:
             check_probability("p_star", self.p_star)
         if self.estimator not in LEARN_ESTIMATORS:
@@ -286,6 +297,20 @@ class LearnConfig:
             )
         if not self.snr >= 0.0:
             raise ValueError(f"snr must be >= 0, got {self.snr!r}")
+        z = self.model_test
+        if not (isinstance(z, (int, float)) and 0.0 <= z < float("inf")):
+            raise ValueError(f"model_test must be a number >= 0 (0: off), got {z!r}")
+        if z and (self.algorithm != "proxy-gradient" or self.control != "model"):
+            raise ValueError(
+                f"model_test={z!r} tests the fitted model's gradient in proxy-gradient's "
+                "Adam steps: it needs algorithm='proxy-gradient' with control='model' "
+                "(estimator pdwis-dr); pass model_test=0 otherwise"
+            )
+        if z and (self.model_gradient or self.snr):
+            raise ValueError(
+                f"model_test={z!r} chooses between the model's step and the estimate's; "
+                "model_gradient and snr change the step another way: pass them as 0 with it"
+            )
         if not 0.0 < self.scale_of_start < float("inf"):
             raise ValueError(
                 f"init_scale must be a positive number, got {self.init_scale!r} (the uniform "
@@ -327,6 +352,12 @@ class LearnConfig:
         return self.beta2
 
     @property
+    def test_z(self) -> float:
+        """``model_test`` as resolved (never None after construction)."""
+        assert self.model_test is not None
+        return self.model_test
+
+    @property
     def step_size(self) -> float:
         """``lr`` as resolved (never None after construction)."""
         assert self.lr is not None
@@ -357,6 +388,7 @@ class LearnConfig:
                     model_gradient=self.model_gradient,
                     snr=self.snr,
                     beta2=self.adam_beta2,
+                    model_test=self.test_z,
                 )
             else:
                 optimizer = FullOptimizer(self.restarts, self.max_iter, tol=self.tol, lcb=self.lcb)
@@ -422,6 +454,7 @@ class LearnOptions(TypedDict, total=False):
     snr: float
     init_scale: float | None
     beta2: float | None
+    model_test: float | None
 
 
 #: The names :class:`LearnOptions` must list (a test keeps the two in step).
