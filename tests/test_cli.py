@@ -87,9 +87,9 @@ def test_learn_control_option_reaches_the_config() -> None:
     noisy = runner.invoke(app, [*args, "--model-states", "3", "--snr", "3"])
     assert noisy.exit_code == 0, noisy.output
     assert json.loads(noisy.stdout)["theta"] != doc["theta"]  # --snr reaches the steps
-    tested = runner.invoke(app, [*args, "--model-states", "3", "--model-test", "1"])
-    assert tested.exit_code == 0, tested.output
-    assert json.loads(tested.stdout)["theta"] != doc["theta"]  # --model-test reaches the steps
+    untested = runner.invoke(app, [*args, "--model-states", "3", "--model-test", "0"])
+    assert untested.exit_code == 0, untested.output
+    assert json.loads(untested.stdout)["theta"] != doc["theta"]  # --model-test reaches the steps
     memory = runner.invoke(app, [*args, "--beta2", "0.5"])
     assert memory.exit_code == 0 and json.loads(memory.stdout)["theta"] != doc["theta"]
     soft = runner.invoke(app, [*args, "--model-states", "3", "--init-scale", "1"])

@@ -1,5 +1,6 @@
 from __future__ import annotations
 
+import dataclasses
 import importlib.util
 import json
 from pathlib import Path
@@ -85,6 +86,17 @@ def test_race_configs_keep_the_control_they_were_measured_with() -> None:
         assert config.window == 0, name  # every decision's ratio
         if restarts is not None:
             assert config.model_restarts == restarts, name
+        assert config.model_test == 0.0 and config.beta2 == 0.999, name  # before the test
+    # the row of learn's defaults means them: every field the same (proxy-gradient runs every
+    # trial by θ*, p* = 1 whatever it is given as, and takes no explore strategy)
+    s = series["proxy-gradient-dr-init-s12-test-b2"]
+    row = scarce.LearnConfig(
+        estimator=s.estimator, algorithm=s.algorithm, lr=s.lr, **series_options(s)
+    )
+    assert s.p_star == 1.0
+    same = dataclasses.replace(row, p_star=None, explore=scarce.LearnConfig().explore)
+    assert same == scarce.LearnConfig()
+    assert (row.model_test, row.beta2, row.model_states) == (3.0, 0.9, 12)
     paper = scarce.LearnConfig(**series_options(series["paper"]))
     assert paper.control == "table" and paper.explore == "uniform" and paper.gate == 0.0
 

@@ -240,7 +240,8 @@ def test_a_study_stored_before_control_existed_resumes_with_the_table(
     tmp_path: Path, short_env: gym.Env[Any, Any], fsc2: FiniteStateController
 ) -> None:
     # the default control is the fitted model now; a study made before ran with the table
-    again = study_without(tmp_path, short_env, fsc2, "control", "model_states")
+    # (nor did it store the options that came after: the model's size, the model's test)
+    again = study_without(tmp_path, short_env, fsc2, "control", "model_states", "model_test")
     assert again.config.control == "table" and again.data.control == "table"
     assert len(again.resumed) == 3
 
@@ -253,11 +254,12 @@ def test_a_study_stored_before_model_restarts_existed_resumes_with_warm_refits(
     assert again.data.control == scarce.ModelControl(restarts=0)
 
 
-@pytest.mark.parametrize("key", ["model_gradient", "snr"])
+@pytest.mark.parametrize("key", ["model_gradient", "snr", "model_test"])
 def test_a_study_stored_before_an_adam_option_existed_resumes_without_it(
     key: str, tmp_path: Path, short_env: gym.Env[Any, Any], fsc2: FiniteStateController
 ) -> None:
-    # model_gradient 0: the estimate's gradient alone; snr 0: Adam's steps unweighted
+    # model_gradient 0: the estimate's gradient alone; snr 0: Adam's steps unweighted;
+    # model_test 0: no test of the model's step
     again = study_without(tmp_path, short_env, fsc2, key)
     assert getattr(again.config, key) == 0.0
     assert isinstance(again.opt, scarce.AdamStep) and getattr(again.opt, key) == 0.0

@@ -174,14 +174,15 @@ def learn_cmd(
         None,
         "--beta2",
         help="β₂ of proxy-gradient's Adam steps, the decay of the second moment "
-        "(default: the algorithm's own, 0.999).",
+        "(default: the algorithm's own, 0.9 for proxy-gradient, else 0.999).",
     ),
     model_test: float | None = typer.Option(
         None,
         "--model-test",
         help="z: take the fitted model's gradient step where the trials confirm the "
         "estimate rises along it by z standard errors, else the estimate's own "
-        "(proxy-gradient with --control model; 0: off; default: the algorithm's own, 0).",
+        "(proxy-gradient with --control model; 0: off; default: the algorithm's own, 3 "
+        "for proxy-gradient with the model control, else 0).",
     ),
     floor: float = typer.Option(0.0, "--floor", help="Probability floor ε (each ≥ ε/K)."),
     horizon: int | None = typer.Option(None, "--horizon", help="Steps per trial."),

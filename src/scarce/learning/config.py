@@ -89,7 +89,9 @@ DEFAULT_ALGORITHM = "proxy-gradient"
 #: eight problems after 100 trials) and reported on the disjoint report seeds (README);
 #: ``pdwis-dr`` is not ``proxy``'s: optimised fully, its control variate is exploited.
 ALGORITHM_DEFAULTS: dict[str, AlgorithmDefaults] = {
-    "proxy-gradient": AlgorithmDefaults("pdwis-dr", 0.15, 0.0, control="model", init_scale=0.3),
+    "proxy-gradient": AlgorithmDefaults(
+        "pdwis-dr", 0.15, 0.0, control="model", init_scale=0.3, beta2=0.9, model_test=3.0
+    ),
     "proxy": AlgorithmDefaults("pdwis-floor", 0.1, 1.0),
     "reinforce": AlgorithmDefaults("is", 0.1, 0.0),
     "reinforce-explore": AlgorithmDefaults("is", 0.1, 0.0),
@@ -167,11 +169,13 @@ class LearnConfig:
     > 0); None: the algorithm's own — 0.3 for ``proxy-gradient`` (chosen on
     the tuning seeds, issue 15), else 1, the draw itself; ``beta2``: β₂ of
     ``proxy-gradient``'s Adam steps, the decay of its second moment (in [0, 1);
-    None: the algorithm's own, 0.999, Kingma and Ba's); ``model_test``: z, the
+    None: the algorithm's own — 0.9 for ``proxy-gradient``, chosen on the tuning seeds
+    with ``model_test`` — else 0.999, Kingma and Ba's); ``model_test``: z, the
     fitted model's exact gradient proposes each Adam step and is taken where the trials
     confirm the estimate rises along it by z standard errors, else the estimate's own
     step (:class:`~scarce.learning.AdamStep`; ``proxy-gradient`` with ``control="model"``
-    only, not with ``model_gradient`` or ``snr``; 0: off; None: the algorithm's own, 0).
+    only, not with ``model_gradient`` or ``snr``; 0: off; None: the algorithm's own — 3
+    for ``proxy-gradient`` with the model control, chosen on the tuning seeds, else 0).
     """
 
     p_star: float | None = None
