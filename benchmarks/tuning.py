@@ -164,6 +164,13 @@ CONFIGS: dict[str, dict[str, Any]] = {
     "proxy-gradient-dr-init.3-states12-test3-b2.9": _model_row(
         init_scale=0.3, model_states=12, model_test=3.0, beta2=0.9
     ),
+    # around the defaults (the row above): a stricter test, a smaller step
+    "proxy-gradient-dr-init.3-states12-test4-b2.9": _model_row(
+        init_scale=0.3, model_states=12, model_test=4.0, beta2=0.9
+    ),
+    "proxy-gradient-dr-init.3-states12-test3-b2.9-lr.1": _model_row(
+        init_scale=0.3, model_states=12, model_test=3.0, beta2=0.9, lr=0.1
+    ),
     # an entropy bonus against early commitment (cheese's stuck runs: the action entropy
     # falls from 1.36 to 0.3 while the value stays a quarter of the optimum's)
     **{
