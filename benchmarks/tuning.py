@@ -171,6 +171,13 @@ CONFIGS: dict[str, dict[str, Any]] = {
     "proxy-gradient-dr-init.3-states12-test3-b2.9-lr.1": _model_row(
         init_scale=0.3, model_states=12, model_test=3.0, beta2=0.9, lr=0.1
     ),
+    # the proposal is only as good as the fit; the test only as sharp as its noise estimate
+    "proxy-gradient-dr-init.3-states12-test3-b2.9-restarts6": _model_row(
+        init_scale=0.3, model_states=12, model_test=3.0, beta2=0.9, model_restarts=6
+    ),
+    "proxy-gradient-dr-init.3-states12-test3-b2.9-draws16": _model_row(
+        init_scale=0.3, model_states=12, model_test=3.0, beta2=0.9, noise_draws=16
+    ),
     # an entropy bonus against early commitment (cheese's stuck runs: the action entropy
     # falls from 1.36 to 0.3 while the value stays a quarter of the optimum's)
     **{
@@ -313,7 +320,9 @@ def _run(problem: str, options: dict[str, Any], seed: int, trials: int) -> dict[
     # AdamStep's options that LearnConfig does not carry: the model's share chosen from the
     # gradient's noise, the floor of each coordinate's step, the test of the model's step
     noisy_step = {
-        k: options.pop(k) for k in ("model_shrink", "snr_floor", "entropy") if k in options
+        k: options.pop(k)
+        for k in ("model_shrink", "snr_floor", "entropy", "noise_draws")
+        if k in options
     }
     # a row means what it meant when it was measured, whatever learn's defaults are now:
     # the coordinate learner unless it names proxy-gradient, whose rows meant pdwis-floor, lr 0.1
