@@ -320,9 +320,7 @@ def _run(problem: str, options: dict[str, Any], seed: int, trials: int) -> dict[
     # AdamStep's options that LearnConfig does not carry: the model's share chosen from the
     # gradient's noise, the floor of each coordinate's step, the test of the model's step
     noisy_step = {
-        k: options.pop(k)
-        for k in ("model_shrink", "snr_floor", "entropy", "noise_draws")
-        if k in options
+        k: options.pop(k) for k in ("model_shrink", "snr_floor", "entropy") if k in options
     }
     # a row means what it meant when it was measured, whatever learn's defaults are now:
     # the coordinate learner unless it names proxy-gradient, whose rows meant pdwis-floor, lr 0.1

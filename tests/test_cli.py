@@ -90,6 +90,9 @@ def test_learn_control_option_reaches_the_config() -> None:
     untested = runner.invoke(app, [*args, "--model-states", "3", "--model-test", "0"])
     assert untested.exit_code == 0, untested.output
     assert json.loads(untested.stdout)["theta"] != doc["theta"]  # --model-test reaches the steps
+    drawn = runner.invoke(app, [*args, "--model-states", "3", "--noise-draws", "2"])
+    assert drawn.exit_code == 0, drawn.output
+    assert json.loads(drawn.stdout)["theta"] != doc["theta"]  # --noise-draws reaches the test
     memory = runner.invoke(app, [*args, "--beta2", "0.5"])
     assert memory.exit_code == 0 and json.loads(memory.stdout)["theta"] != doc["theta"]
     soft = runner.invoke(app, [*args, "--model-states", "3", "--init-scale", "1"])

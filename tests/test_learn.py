@@ -262,6 +262,8 @@ def test_model_free_env_reports_no_exact_value(short_env: gym.Env[Any, Any]) -> 
             r"steps: leave it unset",
         ),
         ({"model_test": -1.0}, r"model_test must be a number >= 0 \(0: off\), got -1.0"),
+        ({"noise_draws": 0}, r"noise_draws must be a positive integer, got 0"),
+        ({"noise_draws": 0, "algorithm": "proxy"}, r"noise_draws must be a positive integer"),
         ({"model_test": float("nan")}, r"model_test must be a number >= 0 \(0: off\), got nan"),
         (
             {"model_test": 3.0, "control": "table"},
@@ -631,6 +633,8 @@ def test_adam_step_blends_the_model_gradient_into_the_estimate_gradient(
     assert scarce.LearnConfig(control="table").model_test == 0.0
     assert scarce.LearnConfig(algorithm="proxy").model_test == 0.0
     assert scarce.LearnConfig(snr=3.0).model_test == 0.0
+    step = scarce.LearnConfig(noise_draws=3).routines(policy).optimize
+    assert isinstance(step, AdamStep) and step.noise_draws == 3
 
 
 def _true_model_proxy(env: gym.Env[Any, Any], k: int, rng: np.random.Generator) -> scarce.Proxy:

@@ -184,6 +184,12 @@ def learn_cmd(
         "(proxy-gradient with --control model; 0: off; default: the algorithm's own, 3 "
         "for proxy-gradient with the model control, else 0).",
     ),
+    noise_draws: int = typer.Option(
+        8,
+        "--noise-draws",
+        help="Random sign vectors behind the gradient's noise estimate that --model-test "
+        "and --snr read (more: a sharper test at more CPU).",
+    ),
     floor: float = typer.Option(0.0, "--floor", help="Probability floor ε (each ≥ ε/K)."),
     horizon: int | None = typer.Option(None, "--horizon", help="Steps per trial."),
     seed: int = typer.Option(0, "--seed", help="Random seed."),
@@ -256,6 +262,7 @@ def learn_cmd(
         init_scale=init_scale,
         beta2=beta2,
         model_test=model_test,
+        noise_draws=noise_draws,
     )
     n_obs, n_actions = env_sizes(env)
     policy = parse_policy(policy_spec, n_obs, n_actions, floor=floor)

@@ -175,6 +175,14 @@ CONFIGS: tuple[Config, ...] = (
         ("model_test", 3.0),
         ("beta2", 0.9),
     ),
+    # and the test's noise estimate from 16 sign draws rather than 8
+    _init(
+        "proxy-gradient-dr-init-s12-test-b2-d16",
+        ("model_states", 12),
+        ("model_test", 3.0),
+        ("beta2", 0.9),
+        ("noise_draws", 16),
+    ),
     # the softer start with the noise-weighted step (c = 3) at lr 0.3
     _init("proxy-gradient-dr-init-snr", ("snr", 3.0), lr=0.3),
     # and each logit's step scaled by its gradient's share of signal (c = 3), at lr 0.3

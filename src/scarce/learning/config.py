@@ -175,7 +175,10 @@ class LearnConfig:
     confirm the estimate rises along it by z standard errors, else the estimate's own
     step (:class:`~scarce.learning.AdamStep`; ``proxy-gradient`` with ``control="model"``
     only, not with ``model_gradient`` or ``snr``; 0: off; None: the algorithm's own — 3
-    for ``proxy-gradient`` with the model control, chosen on the tuning seeds, else 0).
+    for ``proxy-gradient`` with the model control, chosen on the tuning seeds, else 0);
+    ``noise_draws``: the random sign vectors behind the gradient's noise estimate that
+    ``model_test`` and ``snr`` read (:meth:`scarce.Proxy.gradient_noise`; more: a
+    sharper test at more CPU).
     """
 
     p_star: float | None = None
@@ -204,6 +207,7 @@ class LearnConfig:
     init_scale: float | None = None
     beta2: float | None = None
     model_test: float | None = None
+    noise_draws: int = 8
 
     def __post_init__(self) -> None:
         if self.algorithm not in ALGORITHMS:
@@ -237,6 +241,7 @@ class LearnConfig:
                 f"unknown estimator {self.estimator!r}; choose one of {', '.join(LEARN_ESTIMATORS)}"
             )
         check_positive_int("exact_every", self.exact_every)
+        check_positive_int("noise_draws", self.noise_draws)
         if self.horizon is not None:
             check_positive_int("horizon", self.horizon)
         check_positive("lr", self.step_size)
@@ -393,6 +398,7 @@ class LearnConfig:
                     snr=self.snr,
                     beta2=self.adam_beta2,
                     model_test=self.test_z,
+                    noise_draws=self.noise_draws,
                 )
             else:
                 optimizer = FullOptimizer(self.restarts, self.max_iter, tol=self.tol, lcb=self.lcb)
@@ -459,6 +465,7 @@ class LearnOptions(TypedDict, total=False):
     init_scale: float | None
     beta2: float | None
     model_test: float | None
+    noise_draws: int
 
 
 #: The names :class:`LearnOptions` must list (a test keeps the two in step).

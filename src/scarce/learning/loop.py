@@ -277,7 +277,7 @@ def iter_learn(
         ``explore_bonus``, ``lcb``,
         ``horizon``, ``exact_every``, ``gate``, ``p_challenge``, ``max_trials``,
         ``window``, ``control``, ``model_states``, ``model_restarts``, ``model_gradient``,
-        ``snr``, ``init_scale``, ``beta2``, ``model_test``;
+        ``snr``, ``init_scale``, ``beta2``, ``model_test``, ``noise_draws``;
         see :class:`~scarce.learning.LearnConfig`).
         An unknown keyword is a ``TypeError``.
     seed:
