@@ -171,6 +171,13 @@ CONFIGS: dict[str, dict[str, Any]] = {
     "proxy-gradient-dr-init.3-states12-test3-b2.9-lr.1": _model_row(
         init_scale=0.3, model_states=12, model_test=3.0, beta2=0.9, lr=0.1
     ),
+    # a stalled run (its last k returns alike) tries θ* softened toward uniform
+    **{
+        f"proxy-gradient-dr-init.3-states12-test3-b2.9-soften{k}-{c}": _model_row(
+            init_scale=0.3, model_states=12, model_test=3.0, beta2=0.9, soften=(k, float(c))
+        )
+        for k, c in ((5, ".5"), (3, ".3"))
+    },
     # the proposal is only as good as the fit; the test only as sharp as its noise estimate
     "proxy-gradient-dr-init.3-states12-test3-b2.9-restarts6": _model_row(
         init_scale=0.3, model_states=12, model_test=3.0, beta2=0.9, model_restarts=6
@@ -272,6 +279,31 @@ class _Defensive:
         return policy.params(mixed), exploit
 
 
+class _Soften:
+    """``inner``'s trial, unless the last ``k`` returns say the same (their spread at most 1 %
+    of every return's so far): then θ* times ``scale``, a softer controller whose trial can
+    tell what θ*'s identical ones cannot (a stalled run on a near-deterministic loop)."""
+
+    def __init__(self, inner: Any, k: int, scale: float) -> None:
+        self.inner, self.k, self.scale = inner, k, scale
+
+    def __call__(
+        self,
+        policy: scarce.FiniteStateController,
+        proxy: scarce.Proxy,
+        theta_star: np.ndarray,
+        i: int,
+        rng: np.random.Generator,
+    ) -> tuple[np.ndarray, bool]:
+        theta, exploit = self.inner(policy, proxy, theta_star, i, rng)
+        returns = np.asarray(proxy.experience.returns, dtype=np.float64)
+        if len(returns) >= self.k:
+            last = returns[-self.k :]
+            if np.ptp(last) <= 0.01 * np.ptp(returns):
+                return self.scale * np.asarray(theta_star, dtype=np.float64), False
+        return theta, exploit
+
+
 class _Streams:
     """``k`` copies of ``step`` from ``k`` first θ*s (``config.first_theta``); θ* is the next
     stream to run until trial ``until``, then the stream with the highest estimate, alone."""
@@ -316,6 +348,7 @@ def _run(problem: str, options: dict[str, Any], seed: int, trials: int) -> dict[
     adam_steps = options.pop("adam_steps", None)
     adam_bound = options.pop("adam_bound", None)
     defensive = options.pop("defensive", None)
+    soften = options.pop("soften", None)
     streams = options.pop("streams", None)
     # AdamStep's options that LearnConfig does not carry: the model's share chosen from the
     # gradient's noise, the floor of each coordinate's step, the test of the model's step
@@ -360,6 +393,8 @@ def _run(problem: str, options: dict[str, Any], seed: int, trials: int) -> dict[
     pick = routines.pick_sample
     if defensive is not None:  # each trial's policy mixed with the uniform one
         pick = _Defensive(pick, defensive)
+    if soften is not None:  # a softened θ* after k trials that said the same
+        pick = _Soften(pick, *soften)
     result = scarce.learn(
         env,
         policy,

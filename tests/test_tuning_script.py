@@ -39,3 +39,28 @@ def test_a_tiny_tuning_run_prints_its_table(
     assert len(run["alphas"]) == 3 and all(0.0 <= a <= 1.0 for a in run["alphas"])
     with pytest.raises(SystemExit):
         tuning.main([*argv, "--configs", "no-such-row"])
+
+
+def test_the_soften_row_tries_a_softer_theta_only_after_k_alike_returns() -> None:
+    from types import SimpleNamespace
+
+    import numpy as np
+
+    tuning = _tuning()
+    theta = np.array([2.0, -4.0])
+    inner = lambda policy, proxy, theta_star, i, rng: (theta_star + 1.0, True)  # noqa: E731
+    soften = tuning._Soften(inner, 3, 0.5)
+    rng = np.random.default_rng(0)
+
+    def pick(returns: list[float]) -> tuple[np.ndarray, bool]:
+        proxy = SimpleNamespace(experience=SimpleNamespace(returns=np.array(returns)))
+        return soften(None, proxy, theta, 4, rng)  # type: ignore[no-any-return]
+
+    got, exploit = pick([0.0, 5.0, 2.0, 2.0, 2.0])  # the last three alike
+    np.testing.assert_allclose(got, 0.5 * theta)
+    assert not exploit
+    got, exploit = pick([0.0, 5.0, 2.0, 2.5, 2.0])  # they differ: inner's trial
+    np.testing.assert_allclose(got, theta + 1.0)
+    assert exploit
+    got, _ = pick([2.0, 2.0])  # fewer than k trials: inner's
+    np.testing.assert_allclose(got, theta + 1.0)
