@@ -297,10 +297,8 @@ class _Soften:
     ) -> tuple[np.ndarray, bool]:
         theta, exploit = self.inner(policy, proxy, theta_star, i, rng)
         returns = np.asarray(proxy.experience.returns, dtype=np.float64)
-        if len(returns) >= self.k:
-            last = returns[-self.k :]
-            if np.ptp(last) <= 0.01 * np.ptp(returns):
-                return self.scale * np.asarray(theta_star, dtype=np.float64), False
+        if len(returns) >= self.k and np.ptp(returns[-self.k :]) <= 0.01 * np.ptp(returns):
+            return self.scale * np.asarray(theta_star, dtype=np.float64), False
         return theta, exploit
 
 

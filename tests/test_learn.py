@@ -261,10 +261,10 @@ def test_model_free_env_reports_no_exact_value(short_env: gym.Env[Any, Any]) -> 
             r"beta2=0.9 is the decay of proxy-gradient's Adam steps; proxy takes no Adam "
             r"steps: leave it unset",
         ),
-        ({"model_test": -1.0}, r"model_test must be a number >= 0 \(0: off\), got -1.0"),
+        ({"model_test": -1.0}, r"model_test must be >= 0, got -1.0"),
         ({"noise_draws": 0}, r"noise_draws must be a positive integer, got 0"),
         ({"noise_draws": 0, "algorithm": "proxy"}, r"noise_draws must be a positive integer"),
-        ({"model_test": float("nan")}, r"model_test must be a number >= 0 \(0: off\), got nan"),
+        ({"model_test": float("nan")}, r"model_test must be >= 0, got nan"),
         (
             {"model_test": 3.0, "control": "table"},
             r"model_test=3.0 tests the fitted model's gradient in proxy-gradient's Adam steps: "
@@ -277,8 +277,8 @@ def test_model_free_env_reports_no_exact_value(short_env: gym.Env[Any, Any]) -> 
         ),
         (
             {"model_test": 3.0, "snr": 3.0},
-            r"model_test=3.0 chooses between the model's step and the estimate's; "
-            r"model_gradient and snr change the step another way: pass them as 0 with it",
+            r"model_test chooses between the model's step and the estimate's: pass "
+            r"model_gradient, model_shrink and snr as 0 with it",
         ),
     ],
 )

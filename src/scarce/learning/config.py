@@ -298,28 +298,21 @@ class LearnConfig:
         check_positive_int("model_states", self.model_states)
         check_non_negative_int("model_restarts", self.model_restarts)
         check_probability("model_gradient", self.model_gradient)
-        if self.model_gradient and (self.algorithm != "proxy-gradient" or self.control != "model"):
-            raise ValueError(
-                f"model_gradient={self.model_gradient!r} blends the fitted model's gradient "
-                "into proxy-gradient's Adam steps: it needs algorithm='proxy-gradient' with "
-                "control='model' (estimator pdwis-dr); pass model_gradient=0 otherwise"
-            )
+        # the fitted model's gradient in the Adam steps: proxy-gradient with the model only
+        # (AdamStep checks the rest — model_test's range, and that it takes no blend)
+        for name, use in (
+            ("model_gradient", "blends the fitted model's gradient into"),
+            ("model_test", "tests the fitted model's gradient in"),
+        ):
+            value = getattr(self, name)
+            if value and (self.algorithm != "proxy-gradient" or self.control != "model"):
+                raise ValueError(
+                    f"{name}={value!r} {use} proxy-gradient's Adam steps: it needs "
+                    "algorithm='proxy-gradient' with control='model' (estimator pdwis-dr); "
+                    f"pass {name}=0 otherwise"
+                )
         if not self.snr >= 0.0:
             raise ValueError(f"snr must be >= 0, got {self.snr!r}")
-        z = self.model_test
-        if not (isinstance(z, (int, float)) and 0.0 <= z < float("inf")):
-            raise ValueError(f"model_test must be a number >= 0 (0: off), got {z!r}")
-        if z and (self.algorithm != "proxy-gradient" or self.control != "model"):
-            raise ValueError(
-                f"model_test={z!r} tests the fitted model's gradient in proxy-gradient's "
-                "Adam steps: it needs algorithm='proxy-gradient' with control='model' "
-                "(estimator pdwis-dr); pass model_test=0 otherwise"
-            )
-        if z and (self.model_gradient or self.snr):
-            raise ValueError(
-                f"model_test={z!r} chooses between the model's step and the estimate's; "
-                "model_gradient and snr change the step another way: pass them as 0 with it"
-            )
         if not 0.0 < self.scale_of_start < float("inf"):
             raise ValueError(
                 f"init_scale must be a positive number, got {self.init_scale!r} (the uniform "
