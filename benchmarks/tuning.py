@@ -20,7 +20,10 @@ learner with the gate and ``pdwis-floor``), then the same with
 k = 0–15), then with the model fitted afresh from 3 random starts as the trials
 grow (``proxy-gradient-dr-restarts``: 0.812 against 0.807), then with the first
 θ* at 0.3 times a random controller (``proxy-gradient-dr-restarts-init.3``:
-0.827 against 0.812). A row without an
+0.827 against 0.812), then a fitted model of 12 hidden states
+(``proxy-gradient-dr-init.3-states12``: 0.849), then the model's tested step with
+β₂ 0.9 (``…-states12-test3-b2.9``: 0.875), then that step also where the test
+lacks power (``…-states12-test3-b2.9-fb1.5``: 0.890). A row without an
 ``algorithm`` is the coordinate learner (``algorithm="proxy"``), whatever the defaults.
 """
 
@@ -181,6 +184,17 @@ CONFIGS: dict[str, dict[str, Any]] = {
     # the proposal is only as good as the fit; the test only as sharp as its noise estimate
     "proxy-gradient-dr-init.3-states12-test3-b2.9-restarts6": _model_row(
         init_scale=0.3, model_states=12, model_test=3.0, beta2=0.9, model_restarts=6
+    ),
+    # where the test fails for want of power (the estimate's gradient no longer than c times
+    # its noise, its slope along the model's step not negative), the model's step all the same
+    **{
+        f"proxy-gradient-dr-init.3-states12-test3-b2.9-fb{c}": _model_row(
+            init_scale=0.3, model_states=12, model_test=3.0, beta2=0.9, model_fallback=float(c)
+        )
+        for c in ("1", "1.5")
+    },
+    "proxy-gradient-dr-init.3-states12-test2-b2.9-fb1": _model_row(
+        init_scale=0.3, model_states=12, model_test=2.0, beta2=0.9, model_fallback=1.0
     ),
     "proxy-gradient-dr-init.3-states12-test3-b2.9-draws16": _model_row(
         init_scale=0.3, model_states=12, model_test=3.0, beta2=0.9, noise_draws=16

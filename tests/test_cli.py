@@ -90,6 +90,12 @@ def test_learn_control_option_reaches_the_config() -> None:
     untested = runner.invoke(app, [*args, "--model-states", "3", "--model-test", "0"])
     assert untested.exit_code == 0, untested.output
     assert json.loads(untested.stdout)["theta"] != doc["theta"]  # --model-test reaches the steps
+    strict = [*args, "--model-states", "3", "--model-test", "50"]  # a test nothing passes
+    unaided = runner.invoke(app, [*strict, "--model-fallback", "0"])
+    aided = runner.invoke(app, [*strict, "--model-fallback", "100"])
+    assert unaided.exit_code == 0 and aided.exit_code == 0, unaided.output + aided.output
+    # --model-fallback reaches the steps: the model's step all the same where the test fails
+    assert json.loads(aided.stdout)["theta"] != json.loads(unaided.stdout)["theta"]
     drawn = runner.invoke(app, [*args, "--model-states", "3", "--noise-draws", "2"])
     assert drawn.exit_code == 0, drawn.output
     assert json.loads(drawn.stdout)["theta"] != doc["theta"]  # --noise-draws reaches the test

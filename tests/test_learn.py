@@ -280,6 +280,19 @@ def test_model_free_env_reports_no_exact_value(short_env: gym.Env[Any, Any]) -> 
             r"model_test chooses between the model's step and the estimate's: pass "
             r"model_gradient, model_shrink and snr as 0 with it",
         ),
+        ({"model_fallback": -1.0}, r"model_fallback must be >= 0, got -1.0"),
+        ({"model_fallback": float("nan")}, r"model_fallback must be >= 0, got nan"),
+        (
+            {"model_fallback": 1.0, "model_test": 0.0},
+            r"model_fallback takes the model's step where model_test cannot confirm it: "
+            r"pass model_test > 0 with it, or model_fallback=0",
+        ),
+        (
+            {"model_fallback": 1.0, "control": "table"},
+            r"model_fallback=1.0 takes the fitted model's untested gradient in "
+            r"proxy-gradient's Adam steps: it needs algorithm='proxy-gradient' with "
+            r"control='model' \(estimator pdwis-dr\); pass model_fallback=0 otherwise",
+        ),
     ],
 )
 def test_bad_input(kwargs: dict[str, Any], message: str, short_env: gym.Env[Any, Any]) -> None:
@@ -635,6 +648,16 @@ def test_adam_step_blends_the_model_gradient_into_the_estimate_gradient(
     assert scarce.LearnConfig(snr=3.0).model_test == 0.0
     step = scarce.LearnConfig(noise_draws=3).routines(policy).optimize
     assert isinstance(step, AdamStep) and step.noise_draws == 3
+    # the fallback: the algorithm's own with the test, off without it
+    own_c = scarce.learning.config.ALGORITHM_DEFAULTS["proxy-gradient"].model_fallback
+    assert own_c > 0 and scarce.LearnConfig().model_fallback == own_c
+    assert scarce.LearnConfig(model_test=0.0).model_fallback == 0.0
+    assert scarce.LearnConfig(control="table").model_fallback == 0.0
+    assert scarce.LearnConfig(algorithm="proxy").model_fallback == 0.0
+    step = scarce.LearnConfig(model_fallback=2.5).routines(policy).optimize
+    assert isinstance(step, AdamStep) and step.model_fallback == 2.5
+    step = scarce.LearnConfig(model_fallback=0.0).routines(policy).optimize
+    assert isinstance(step, AdamStep) and (step.model_test, step.model_fallback) == (3.0, 0.0)
 
 
 def _true_model_proxy(env: gym.Env[Any, Any], k: int, rng: np.random.Generator) -> scarce.Proxy:
@@ -727,6 +750,46 @@ def test_adam_step_model_test_takes_the_models_step_only_when_the_trials_confirm
         ({"beta2": 1.0}, r"beta2 must be in \[0, 1\), got 1.0"),
         ({"beta1": -0.1}, r"beta1 must be in \[0, 1\), got -0.1"),
         ({"model_test": 2.0, "snr": 1.0}, r"model_test chooses between the model's step"),
+    ]:
+        with pytest.raises(ValueError, match=match):
+            AdamStep(**bad)  # type: ignore[arg-type]
+
+
+def test_adam_step_model_fallback_takes_the_models_step_where_the_test_lacks_power(
+    short_env: gym.Env[Any, Any], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import scarce.learning.optimize as optimize
+    from scarce.learning import AdamStep, fitted_model_gradient
+
+    rng = np.random.default_rng(6)
+    proxy = _true_model_proxy(short_env, 12, rng)
+    theta = proxy.policy.random_params(rng).clip(-4.0, 4.0)
+    g_model = fitted_model_gradient(proxy, theta)
+    noise = proxy.gradient_noise(theta, np.random.default_rng(9), draws=8)
+    g_model = g_model * np.linalg.norm(noise.gradient) / np.linalg.norm(g_model)
+    d = g_model / (np.abs(g_model) + 1e-12)  # t = 1: Adam's step along the model is sign(g)
+    z = float(noise.gradient @ d) / np.sqrt(noise.along(d))
+    ratio = float(noise.gradient @ noise.gradient) / noise.trace  # the estimate's length
+    assert z > 0.5
+    plain, _ = AdamStep(lr=0.2, bound=4.0)(proxy, theta, 1, np.random.default_rng(9))
+    model_step = np.clip(theta + 0.2 * d, -4, 4)
+    assert not np.allclose(plain, model_step)
+    # the test (z0 = 2z) fails; the fallback takes the model's step iff ‖g‖² <= c tr Σ
+    for c, expect, share in ((2 * ratio, model_step, 0.5), (ratio / 2, plain, 0.0)):
+        step = AdamStep(lr=0.2, bound=4.0, model_test=2 * z, model_fallback=c)
+        got, _ = step(proxy, theta, 1, np.random.default_rng(9))
+        np.testing.assert_allclose(got, expect, atol=1e-9)
+        assert step.alphas == (share,)
+    # a model whose step the estimate slopes against is not taken, however weak the estimate
+    flipped = lambda p, t: -fitted_model_gradient(p, t)  # noqa: E731
+    monkeypatch.setattr(optimize, "fitted_model_gradient", flipped)
+    step = AdamStep(lr=0.2, bound=4.0, model_test=2 * z, model_fallback=2 * ratio)
+    got, _ = step(proxy, theta, 1, np.random.default_rng(9))
+    np.testing.assert_allclose(got, plain, atol=1e-9)
+    assert step.alphas == (0.0,)
+    for bad, match in [
+        ({"model_test": 1.0, "model_fallback": -0.5}, r"model_fallback must be >= 0, got -0.5"),
+        ({"model_fallback": 1.0}, r"model_fallback takes the model's step where model_test"),
     ]:
         with pytest.raises(ValueError, match=match):
             AdamStep(**bad)  # type: ignore[arg-type]

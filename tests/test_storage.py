@@ -240,8 +240,10 @@ def test_a_study_stored_before_control_existed_resumes_with_the_table(
     tmp_path: Path, short_env: gym.Env[Any, Any], fsc2: FiniteStateController
 ) -> None:
     # the default control is the fitted model now; a study made before ran with the table
-    # (nor did it store the options that came after: the model's size, the model's test)
-    again = study_without(tmp_path, short_env, fsc2, "control", "model_states", "model_test")
+    # (nor did it store the options that came after: the model's size, its test, the fallback)
+    again = study_without(
+        tmp_path, short_env, fsc2, "control", "model_states", "model_test", "model_fallback"
+    )
     assert again.config.control == "table" and again.data.control == "table"
     assert len(again.resumed) == 3
 
@@ -254,15 +256,19 @@ def test_a_study_stored_before_model_restarts_existed_resumes_with_warm_refits(
     assert again.data.control == scarce.ModelControl(restarts=0)
 
 
-@pytest.mark.parametrize("key", ["model_gradient", "snr", "model_test"])
+@pytest.mark.parametrize(
+    "keys", [("model_gradient",), ("snr",), ("model_test", "model_fallback"), ("model_fallback",)]
+)
 def test_a_study_stored_before_an_adam_option_existed_resumes_without_it(
-    key: str, tmp_path: Path, short_env: gym.Env[Any, Any], fsc2: FiniteStateController
+    keys: tuple[str, ...], tmp_path: Path, short_env: gym.Env[Any, Any], fsc2: FiniteStateController
 ) -> None:
     # model_gradient 0: the estimate's gradient alone; snr 0: Adam's steps unweighted;
-    # model_test 0: no test of the model's step
-    again = study_without(tmp_path, short_env, fsc2, key)
-    assert getattr(again.config, key) == 0.0
-    assert isinstance(again.opt, scarce.AdamStep) and getattr(again.opt, key) == 0.0
+    # model_test 0: no test of the model's step (a study before it had no fallback either);
+    # model_fallback 0: none taken untested
+    again = study_without(tmp_path, short_env, fsc2, *keys)
+    for key in keys:
+        assert getattr(again.config, key) == 0.0
+        assert isinstance(again.opt, scarce.AdamStep) and getattr(again.opt, key) == 0.0
 
 
 def test_a_study_stored_before_init_scale_existed_resumes_from_the_same_first_theta(

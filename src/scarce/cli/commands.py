@@ -184,6 +184,14 @@ def learn_cmd(
         "(proxy-gradient with --control model; 0: off; default: the algorithm's own, 3 "
         "for proxy-gradient with the model control, else 0).",
     ),
+    model_fallback: float | None = typer.Option(
+        None,
+        "--model-fallback",
+        help="c: with --model-test, take the model's step also where the test lacks power "
+        "(the estimate's gradient no longer than c times its noise, its slope along the "
+        "step not negative; 0: off; default: the algorithm's own, 1.5 with the model test, "
+        "else 0).",
+    ),
     noise_draws: int = typer.Option(
         8,
         "--noise-draws",
@@ -262,6 +270,7 @@ def learn_cmd(
         init_scale=init_scale,
         beta2=beta2,
         model_test=model_test,
+        model_fallback=model_fallback,
         noise_draws=noise_draws,
     )
     n_obs, n_actions = env_sizes(env)

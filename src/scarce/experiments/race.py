@@ -162,13 +162,12 @@ CONFIGS: tuple[Config, ...] = (
     _init("proxy-gradient-dr-init-b2", ("beta2", 0.9)),
     # and a little longer (beta2 0.95)
     _init("proxy-gradient-dr-init-b2.95", ("beta2", 0.95)),
-    # the softer start with a larger fitted model, 12 hidden states (cheese and 4x3 have 11):
-    # the defaults
+    # the softer start with a larger fitted model, 12 hidden states (cheese and 4x3 have 11)
     _init("proxy-gradient-dr-init-s12", ("model_states", 12)),
     # the 12-state model with Adam's shorter second-moment memory (beta2 0.9)
     _init("proxy-gradient-dr-init-s12-b2", ("model_states", 12), ("beta2", 0.9)),
     # the 12-state model's gradient as each step's proposal, taken where the trials confirm it
-    # by 3 standard errors, with beta2 0.9
+    # by 3 standard errors, with beta2 0.9 (the defaults before the fallback)
     _init(
         "proxy-gradient-dr-init-s12-test-b2",
         ("model_states", 12),
@@ -182,6 +181,15 @@ CONFIGS: tuple[Config, ...] = (
         ("model_test", 3.0),
         ("beta2", 0.9),
         ("noise_draws", 16),
+    ),
+    # the defaults: the test's model step taken also where the test lacks power (the
+    # estimate's gradient no longer than its noise, its slope along the step not negative)
+    _init(
+        "proxy-gradient-dr-init-s12-test-b2-fb",
+        ("model_states", 12),
+        ("model_test", 3.0),
+        ("beta2", 0.9),
+        ("model_fallback", 1.5),
     ),
     # the softer start with the noise-weighted step (c = 3) at lr 0.3
     _init("proxy-gradient-dr-init-snr", ("snr", 3.0), lr=0.3),

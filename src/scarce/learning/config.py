@@ -68,8 +68,9 @@ LEARN_ESTIMATORS: tuple[str, ...] = (*ESTIMATORS, "auto")
 
 class AlgorithmDefaults(NamedTuple):
     """What ``estimator``, ``lr``, ``gate``, ``window``, ``control``, ``init_scale``,
-    ``beta2`` and ``model_test`` left at None mean for one algorithm (``model_test`` only
-    with the fitted model's control: 0 otherwise)."""
+    ``beta2``, ``model_test`` and ``model_fallback`` left at None mean for one algorithm
+    (``model_test`` only with the fitted model's control, ``model_fallback`` only with
+    ``model_test``: 0 otherwise)."""
 
     estimator: EstimatorName
     lr: float
@@ -79,6 +80,7 @@ class AlgorithmDefaults(NamedTuple):
     init_scale: float = 1.0
     beta2: float = 0.999
     model_test: float = 0.0
+    model_fallback: float = 0.0
 
 
 #: ``learn``'s algorithm when none is named: chosen on the race's tuning seeds (issue 15).
@@ -90,7 +92,14 @@ DEFAULT_ALGORITHM = "proxy-gradient"
 #: ``pdwis-dr`` is not ``proxy``'s: optimised fully, its control variate is exploited.
 ALGORITHM_DEFAULTS: dict[str, AlgorithmDefaults] = {
     "proxy-gradient": AlgorithmDefaults(
-        "pdwis-dr", 0.15, 0.0, control="model", init_scale=0.3, beta2=0.9, model_test=3.0
+        "pdwis-dr",
+        0.15,
+        0.0,
+        control="model",
+        init_scale=0.3,
+        beta2=0.9,
+        model_test=3.0,
+        model_fallback=1.5,
     ),
     "proxy": AlgorithmDefaults("pdwis-floor", 0.1, 1.0),
     "reinforce": AlgorithmDefaults("is", 0.1, 0.0),
@@ -176,6 +185,11 @@ class LearnConfig:
     step (:class:`~scarce.learning.AdamStep`; ``proxy-gradient`` with ``control="model"``
     only, not with ``model_gradient`` or ``snr``; 0: off; None: the algorithm's own — 3
     for ``proxy-gradient`` with the model control, chosen on the tuning seeds, else 0);
+    ``model_fallback``: c, with ``model_test`` the model's step is taken also where the
+    test fails for want of power — the estimate's gradient no longer than its noise
+    (‖ĝ‖² ≤ c·tr Σ̂) and its slope along the model's step not negative (0: off; None:
+    the algorithm's own — 1.5 for ``proxy-gradient`` with ``model_test``, chosen on
+    the tuning seeds, else 0);
     ``noise_draws``: the random sign vectors behind the gradient's noise estimate that
     ``model_test`` and ``snr`` read (:meth:`scarce.Proxy.gradient_noise`; more: a
     sharper test at more CPU).
@@ -207,6 +221,7 @@ class LearnConfig:
     init_scale: float | None = None
     beta2: float | None = None
     model_test: float | None = None
+    model_fallback: float | None = None
     noise_draws: int = 8
 
     def __post_init__(self) -> None:
@@ -234,6 +249,9 @@ class LearnConfig:
         if not test_given:  # the model's test needs the model, and takes no blend of it
             quiet = self.control != "model" or self.model_gradient or self.snr
             object.__setattr__(self, "model_test", 0.0 if quiet else own.model_test)
+        if self.model_fallback is None:  # the fallback needs the test
+            fallback = own.model_fallback if self.model_test else 0.0
+            object.__setattr__(self, "model_fallback", fallback)
         if self.p_star is not None:
             check_probability("p_star", self.p_star)
         if self.estimator not in LEARN_ESTIMATORS:
@@ -303,6 +321,7 @@ class LearnConfig:
         for name, use in (
             ("model_gradient", "blends the fitted model's gradient into"),
             ("model_test", "tests the fitted model's gradient in"),
+            ("model_fallback", "takes the fitted model's untested gradient in"),
         ):
             value = getattr(self, name)
             if value and (self.algorithm != "proxy-gradient" or self.control != "model"):
@@ -360,6 +379,12 @@ class LearnConfig:
         return self.model_test
 
     @property
+    def fallback_c(self) -> float:
+        """``model_fallback`` as resolved (never None after construction)."""
+        assert self.model_fallback is not None
+        return self.model_fallback
+
+    @property
     def step_size(self) -> float:
         """``lr`` as resolved (never None after construction)."""
         assert self.lr is not None
@@ -391,6 +416,7 @@ class LearnConfig:
                     snr=self.snr,
                     beta2=self.adam_beta2,
                     model_test=self.test_z,
+                    model_fallback=self.fallback_c,
                     noise_draws=self.noise_draws,
                 )
             else:
@@ -458,6 +484,7 @@ class LearnOptions(TypedDict, total=False):
     init_scale: float | None
     beta2: float | None
     model_test: float | None
+    model_fallback: float | None
     noise_draws: int
 
 

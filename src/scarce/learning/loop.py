@@ -277,7 +277,8 @@ def iter_learn(
         ``explore_bonus``, ``lcb``,
         ``horizon``, ``exact_every``, ``gate``, ``p_challenge``, ``max_trials``,
         ``window``, ``control``, ``model_states``, ``model_restarts``, ``model_gradient``,
-        ``snr``, ``init_scale``, ``beta2``, ``model_test``, ``noise_draws``;
+        ``snr``, ``init_scale``, ``beta2``, ``model_test``, ``model_fallback``,
+        ``noise_draws``;
         see :class:`~scarce.learning.LearnConfig`).
         An unknown keyword is a ``TypeError``.
     seed:

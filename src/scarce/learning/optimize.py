@@ -304,7 +304,12 @@ class AdamStep:
     it is significantly positive,
     :math:`\nabla\hat V_{\mathrm{DR}}\cdot d > z_0\sqrt{d^\top\hat\Sigma d}`
     (:meth:`scarce.GradientNoise.along`), else the estimate's own step
-    (:attr:`alphas` records 1 or 0). The estimate returned stays the proxy's.
+    (:attr:`alphas` records 1 or 0). ``model_fallback`` = c > 0 takes the model's
+    step also where the test fails for want of power: the estimate's gradient no
+    longer than its noise, :math:`\|\nabla\hat V_{\mathrm{DR}}\|^2 \le c\,\mathrm{tr}\,\hat\Sigma`,
+    and its slope along d not negative (:attr:`alphas` records ½) — late in a run the
+    fitted model's gradient points nearer the true one than a gradient estimated
+    from weights that have degenerated along the trials. The estimate returned stays the proxy's.
     The moments and the step count t persist across the trials of a run;
     :func:`scarce.learn` calls :meth:`reset` at the start of each. A gradient
     that is not finite leaves θ* where it is. Offline learning (stored trials,
@@ -322,6 +327,7 @@ class AdamStep:
     snr_floor: float = 0.0
     noise_draws: int = 8
     model_test: float = 0.0
+    model_fallback: float = 0.0
     beta1: float = 0.9
     beta2: float = 0.999
     _m: FloatArray | None = field(default=None, init=False, repr=False, compare=False)
@@ -352,6 +358,13 @@ class AdamStep:
                 raise ValueError(f"{name} must be in [0, 1), got {getattr(self, name)!r}")
         if not self.model_test >= 0.0:
             raise ValueError(f"model_test must be >= 0, got {self.model_test!r}")
+        if not self.model_fallback >= 0.0:
+            raise ValueError(f"model_fallback must be >= 0, got {self.model_fallback!r}")
+        if self.model_fallback and not self.model_test:
+            raise ValueError(
+                "model_fallback takes the model's step where model_test cannot confirm it: "
+                "pass model_test > 0 with it, or model_fallback=0"
+            )
         if self.model_test and (self.model_gradient or self.model_shrink or self.snr):
             raise ValueError(
                 "model_test chooses between the model's step and the estimate's: pass "
@@ -360,7 +373,8 @@ class AdamStep:
 
     @property
     def alphas(self) -> tuple[float, ...]:
-        """The model's share α in each step of this run (``model_shrink`` or ``model_test``)."""
+        """The model's share α in each step of this run (``model_shrink`` or ``model_test``:
+        1 confirmed, ½ taken by ``model_fallback``, 0 the estimate's step)."""
         return tuple(self._alphas)
 
     def reset(self) -> None:
@@ -411,9 +425,16 @@ class AdamStep:
         _, _, m_hat, denominator = self._moments(g_model)
         d = m_hat / denominator
         slope, spread = float(noise.gradient @ d), np.sqrt(noise.along(d))
-        confirmed = bool(slope > self.model_test * spread) and np.all(np.isfinite(g_model))
-        self._alphas.append(1.0 if confirmed else 0.0)
-        return g_model if confirmed else noise.gradient
+        if not np.all(np.isfinite(g_model)):
+            self._alphas.append(0.0)
+            return noise.gradient
+        share = 1.0 if slope > self.model_test * spread else 0.0
+        if not share and self.model_fallback and slope >= 0.0:
+            # unconfirmed for want of power: the estimate's gradient no longer than its noise
+            g = noise.gradient
+            share = 0.5 if float(g @ g) <= self.model_fallback * noise.trace else 0.0
+        self._alphas.append(share)
+        return g_model if share else noise.gradient
 
     def __call__(
         self, proxy: Proxy, theta_star: FloatArray, i: int, rng: np.random.Generator
