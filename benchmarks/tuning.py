@@ -193,6 +193,18 @@ CONFIGS: dict[str, dict[str, Any]] = {
         )
         for c in ("1", "1.5")
     },
+    # around the defaults with the fallback: two Adam steps per trial, a longer step
+    "proxy-gradient-dr-init.3-states12-test3-b2.9-fb1.5-steps2": _model_row(
+        init_scale=0.3,
+        model_states=12,
+        model_test=3.0,
+        beta2=0.9,
+        model_fallback=1.5,
+        adam_steps=2,
+    ),
+    "proxy-gradient-dr-init.3-states12-test3-b2.9-fb1.5-lr.2": _model_row(
+        init_scale=0.3, model_states=12, model_test=3.0, beta2=0.9, model_fallback=1.5, lr=0.2
+    ),
     "proxy-gradient-dr-init.3-states12-test2-b2.9-fb1": _model_row(
         init_scale=0.3, model_states=12, model_test=2.0, beta2=0.9, model_fallback=1.0
     ),

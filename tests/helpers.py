@@ -1,8 +1,13 @@
-"""Shared test fixtures: hand-built controllers for the built-in problems."""
+"""Shared test fixtures: hand-built controllers for the built-in problems, and the
+benchmark scripts as modules."""
 
 from __future__ import annotations
 
+import importlib.util
 import itertools
+import sys
+from pathlib import Path
+from types import ModuleType
 from typing import Any
 
 import gymnasium as gym
@@ -81,3 +86,18 @@ def random_trials_proxy(
     proxy = scarce.Proxy(scarce.FiniteStateController(5, 2, 2), estimator=estimator)
     add_random_trials(proxy, env, k, rng)
     return proxy
+
+
+#: The project's root: the benchmark scripts are in its ``benchmarks/``.
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def benchmark_script(name: str) -> ModuleType:
+    """``benchmarks/<name>.py`` as a module (registered, so its dataclasses can be made)."""
+    path = ROOT / "benchmarks" / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(f"{name}_script", path)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module
+    spec.loader.exec_module(module)
+    return module

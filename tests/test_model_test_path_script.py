@@ -2,32 +2,15 @@
 
 from __future__ import annotations
 
-import importlib.util
-import sys
-from pathlib import Path
-from types import ModuleType
-
 import numpy as np
 import pytest
 
 import scarce
-
-ROOT = Path(__file__).resolve().parents[1]
-
-
-def _script() -> ModuleType:
-    spec = importlib.util.spec_from_file_location(
-        "model_test_path_script", ROOT / "benchmarks" / "model_test_path.py"
-    )
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # its dataclass looks its module up while it is made
-    spec.loader.exec_module(module)
-    return module
+from tests.helpers import benchmark_script
 
 
 def test_the_recorded_run_is_learns_own(capsys: pytest.CaptureFixture[str]) -> None:
-    script = _script()
+    script = benchmark_script("model_test_path")
     steps, final = script.path("tiger", 0, 6, None)
     assert [s.trials for s in steps] == list(range(1, 7))  # one tested step per trial
     assert all(s.share in (0.0, 0.5, 1.0) for s in steps)

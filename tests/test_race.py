@@ -1,7 +1,6 @@
 from __future__ import annotations
 
 import dataclasses
-import importlib.util
 import json
 from pathlib import Path
 
@@ -11,6 +10,7 @@ import pytest
 import scarce
 from scarce.experiments.race import Scale, analyse, default_problems, format_table, race_series
 from scarce.experiments.sweep import Row
+from tests.helpers import benchmark_script
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -105,10 +105,7 @@ def test_race_configs_keep_the_control_they_were_measured_with() -> None:
 
 
 def test_benchmark_script_runs_a_tiny_race(tmp_path: Path) -> None:
-    spec = importlib.util.spec_from_file_location("race_script", ROOT / "benchmarks" / "race.py")
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
+    module = benchmark_script("race")
     out = tmp_path / "race"
     argv = [
         "--seeds",
@@ -221,11 +218,7 @@ def test_the_ppo_fingerprint_changes_with_every_setting() -> None:
 
 def _script(name: str):  # type: ignore[no-untyped-def]
     """The benchmark script ``benchmarks/<name>.py`` as a module."""
-    spec = importlib.util.spec_from_file_location(name, ROOT / "benchmarks" / f"{name}.py")
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return benchmark_script(name)
 
 
 def _oracle_script():  # type: ignore[no-untyped-def]

@@ -2,23 +2,16 @@
 
 from __future__ import annotations
 
-import importlib.util
 from pathlib import Path
 from types import ModuleType
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
+from tests.helpers import benchmark_script
 
 
 def _tuning() -> ModuleType:
-    spec = importlib.util.spec_from_file_location(
-        "tuning_script", ROOT / "benchmarks" / "tuning.py"
-    )
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return benchmark_script("tuning")
 
 
 def test_a_tiny_tuning_run_prints_its_table(
