@@ -186,7 +186,7 @@ class LearnConfig:
     only, not with ``model_gradient`` or ``snr``; 0: off; None: the algorithm's own — 3
     for ``proxy-gradient`` with the model control, chosen on the tuning seeds, else 0);
     ``model_fallback``: c, with ``model_test`` the model's step is taken also where the
-    test fails for want of power — the estimate's gradient no longer than its noise
+    test fails for want of power — the estimate's gradient short next to its noise
     (‖ĝ‖² ≤ c·tr Σ̂) and its slope along the model's step not negative (0: off; None:
     the algorithm's own — 1.5 for ``proxy-gradient`` with ``model_test``, chosen on
     the tuning seeds, else 0);

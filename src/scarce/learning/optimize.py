@@ -305,8 +305,8 @@ class AdamStep:
     :math:`\nabla\hat V_{\mathrm{DR}}\cdot d > z_0\sqrt{d^\top\hat\Sigma d}`
     (:meth:`scarce.GradientNoise.along`), else the estimate's own step
     (:attr:`alphas` records 1 or 0). ``model_fallback`` = c > 0 takes the model's
-    step also where the test fails for want of power: the estimate's gradient no
-    longer than its noise, :math:`\|\nabla\hat V_{\mathrm{DR}}\|^2 \le c\,\mathrm{tr}\,\hat\Sigma`,
+    step also where the test fails for want of power: the estimate's gradient short
+    next to its noise, :math:`\|\nabla\hat V_{\mathrm{DR}}\|^2 \le c\,\mathrm{tr}\,\hat\Sigma`,
     and its slope along d not negative (:attr:`alphas` records ½) — late in a run the
     fitted model's gradient points nearer the true one than a gradient estimated
     from weights that have degenerated along the trials. The estimate returned stays the proxy's.
@@ -430,7 +430,7 @@ class AdamStep:
             return noise.gradient
         share = 1.0 if slope > self.model_test * spread else 0.0
         if not share and self.model_fallback and slope >= 0.0:
-            # unconfirmed for want of power: the estimate's gradient no longer than its noise
+            # unconfirmed for want of power: the estimate's gradient short next to its noise
             g = noise.gradient
             share = 0.5 if float(g @ g) <= self.model_fallback * noise.trace else 0.0
         self._alphas.append(share)
