@@ -185,8 +185,8 @@ CONFIGS: dict[str, dict[str, Any]] = {
     "proxy-gradient-dr-init.3-states12-test3-b2.9-restarts6": _model_row(
         init_scale=0.3, model_states=12, model_test=3.0, beta2=0.9, model_restarts=6
     ),
-    # where the test fails for want of power (the estimate's gradient no longer than c times
-    # its noise, its slope along the model's step not negative), the model's step all the same
+    # where the test fails for want of power (the estimate's gradient short next to its noise,
+    # |g|² <= c tr Σ, its slope along the model's step not negative), the model's step anyway
     **{
         f"proxy-gradient-dr-init.3-states12-test3-b2.9-fb{c}": _model_row(
             init_scale=0.3, model_states=12, model_test=3.0, beta2=0.9, model_fallback=float(c)

@@ -188,8 +188,8 @@ def learn_cmd(
         None,
         "--model-fallback",
         help="c: with --model-test, take the model's step also where the test lacks power "
-        "(the estimate's gradient no longer than c times its noise, its slope along the "
-        "step not negative; 0: off; default: the algorithm's own, 1.5 with the model test, "
+        "(the estimate's gradient short next to its noise, |g|² <= c·tr Σ, its slope along "
+        "the step not negative; 0: off; default: the algorithm's own, 1.5 with the model test, "
         "else 0).",
     ),
     noise_draws: int = typer.Option(

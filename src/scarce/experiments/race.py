@@ -183,7 +183,7 @@ CONFIGS: tuple[Config, ...] = (
         ("noise_draws", 16),
     ),
     # the defaults: the test's model step taken also where the test lacks power (the
-    # estimate's gradient no longer than its noise, its slope along the step not negative)
+    # estimate's gradient short next to its noise, its slope along the step not negative)
     _init(
         "proxy-gradient-dr-init-s12-test-b2-fb",
         ("model_states", 12),

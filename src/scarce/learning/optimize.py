@@ -417,24 +417,24 @@ class AdamStep:
     ) -> FloatArray:
         """The model's gradient if the trials confirm Adam's step along it, else the estimate's."""
         noise = proxy.gradient_noise(theta, rng, draws=self.noise_draws)
+        g = noise.gradient
         g_model = fitted_model_gradient(proxy, theta)
+        if not np.all(np.isfinite(g_model)):  # no proposal to test
+            self._alphas.append(0.0)
+            return g
         # the model's direction at the estimate's length: Adam's moments stay in one scale
         size = float(np.linalg.norm(g_model))
         if size > 0.0:
-            g_model = g_model * (float(np.linalg.norm(noise.gradient)) / size)
+            g_model = g_model * (float(np.linalg.norm(g)) / size)
         _, _, m_hat, denominator = self._moments(g_model)
         d = m_hat / denominator
-        slope, spread = float(noise.gradient @ d), np.sqrt(noise.along(d))
-        if not np.all(np.isfinite(g_model)):
-            self._alphas.append(0.0)
-            return noise.gradient
+        slope, spread = float(g @ d), np.sqrt(noise.along(d))
         share = 1.0 if slope > self.model_test * spread else 0.0
         if not share and self.model_fallback and slope >= 0.0:
             # unconfirmed for want of power: the estimate's gradient short next to its noise
-            g = noise.gradient
             share = 0.5 if float(g @ g) <= self.model_fallback * noise.trace else 0.0
         self._alphas.append(share)
-        return g_model if share else noise.gradient
+        return g_model if share else g
 
     def __call__(
         self, proxy: Proxy, theta_star: FloatArray, i: int, rng: np.random.Generator
