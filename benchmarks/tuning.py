@@ -202,6 +202,16 @@ CONFIGS: dict[str, dict[str, Any]] = {
         model_fallback=1.5,
         adam_steps=2,
     ),
+    # up to two fresh starts where θ*'s trials have stalled (the last five returns alike and
+    # short of the best before them), judged by the estimate (scarce.learning.StallRestart)
+    "proxy-gradient-dr-init.3-states12-test3-b2.9-fb1.5-sr2": _model_row(
+        init_scale=0.3,
+        model_states=12,
+        model_test=3.0,
+        beta2=0.9,
+        model_fallback=1.5,
+        stall_restarts=2,
+    ),
     "proxy-gradient-dr-init.3-states12-test3-b2.9-fb1.5-lr.2": _model_row(
         init_scale=0.3, model_states=12, model_test=3.0, beta2=0.9, model_fallback=1.5, lr=0.2
     ),

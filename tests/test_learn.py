@@ -1,5 +1,6 @@
 from __future__ import annotations
 
+import copy
 from typing import Any
 
 import gymnasium as gym
@@ -292,6 +293,13 @@ def test_model_free_env_reports_no_exact_value(short_env: gym.Env[Any, Any]) -> 
             r"model_fallback=1.0 takes the fitted model's untested gradient in "
             r"proxy-gradient's Adam steps: it needs algorithm='proxy-gradient' with "
             r"control='model' \(estimator pdwis-dr\); pass model_fallback=0 otherwise",
+        ),
+        ({"stall_restarts": -1}, r"stall_restarts must be a non-negative integer, got -1"),
+        ({"stall_restarts": 1.5}, r"stall_restarts must be a non-negative integer, got 1.5"),
+        (
+            {"stall_restarts": 2, "algorithm": "proxy"},
+            r"stall_restarts=2 restarts proxy-gradient's Adam climb; proxy takes no Adam "
+            r"steps: pass stall_restarts=0 or algorithm='proxy-gradient'",
         ),
     ],
 )
@@ -896,3 +904,122 @@ def test_window_reaches_the_proxy_and_changes_the_run(short_env: gym.Env[Any, An
     full = learn(short_env, policy, 6, seed=4, window=0)
     windowed = learn(short_env, policy, 6, seed=4, window=2)
     assert not np.array_equal(full.theta, windowed.theta)
+
+
+class _Bowl:
+    """A stand-in proxy for :class:`StallRestart`: stored returns as given, and an estimate
+    of -|θ - centre|² (its gradient exact) with a fixed standard error."""
+
+    def __init__(self, returns: list[float], n_params: int, se: float = 0.1) -> None:
+        self.policy = FiniteStateController(2, 2, 2)
+        assert self.policy.n_params == n_params
+        self.experience = type("Stored", (), {"returns": returns})()
+        self.centre = np.linspace(-1.0, 1.0, n_params)
+        self.se = se
+
+    def evaluate(self, theta: Any, *, gradient: bool = True) -> scarce.Estimate:
+        d = np.asarray(theta, dtype=np.float64) - self.centre
+        g = -2.0 * d if gradient else np.empty(0)
+        return scarce.Estimate(float(-d @ d), g, 1.0, len(self.experience.returns), se=self.se)
+
+
+def test_stall_restart_tries_a_fresh_start_after_alike_returns_and_keeps_the_better() -> None:
+    from scarce.learning import AdamStep, StallRestart
+
+    n_params = FiniteStateController(2, 2, 2).n_params
+    theta = np.full(n_params, 0.5)
+    stalled = [-3.0, 1.0, -2.0, *([-1.5] * 5)]  # alike, and short of the 1.0 before them
+    wrapped = StallRestart(AdamStep(lr=0.2), scale=0.3, limit=1)
+    # θ* went some way first: the moments the incumbent keeps
+    proxy = _Bowl(stalled[:3], n_params)
+    theta, _ = wrapped(proxy, theta, 0, np.random.default_rng(0))
+    incumbent, moments = theta.copy(), copy.deepcopy(wrapped.inner)
+    proxy.experience.returns = list(stalled)
+    got, _ = wrapped(proxy, theta, 1, np.random.default_rng(1))
+    fresh = 0.3 * proxy.policy.random_params(np.random.default_rng(1))
+    expect, _ = AdamStep(lr=0.2)(proxy, fresh, 1, np.random.default_rng(1))
+    np.testing.assert_allclose(got, expect)
+    assert wrapped.challengers == 1
+    # the challenger's first trial: not judged yet (early = 2)
+    proxy.experience.returns.append(-1.0)
+    theta, _ = wrapped(proxy, got, 2, np.random.default_rng(2))
+    # its second, where the incumbent's estimate is far above: back to it and its moments
+    proxy.experience.returns.append(-1.2)
+    challenger = proxy.centre + 5.0  # far from the bowl's top
+    back, _ = wrapped(proxy, challenger, 3, np.random.default_rng(3))
+    expect, _ = moments(proxy, incumbent, 3, np.random.default_rng(3))
+    np.testing.assert_allclose(back, expect)
+    # the limit is spent: five more alike returns start nothing
+    proxy.experience.returns.extend([-1.5] * 6)
+    twin = copy.deepcopy(wrapped.inner)
+    again, _ = wrapped(proxy, back, 4, np.random.default_rng(4))
+    np.testing.assert_allclose(again, twin(proxy, back, 4, np.random.default_rng(4))[0])
+    assert wrapped.challengers == 1
+    wrapped.reset()
+    assert wrapped.challengers == 0 and wrapped.alphas == ()
+
+
+def test_stall_restart_keeps_a_challenger_the_estimate_prefers_and_leaves_optima() -> None:
+    from scarce.learning import AdamStep, StallRestart
+
+    n_params = FiniteStateController(2, 2, 2).n_params
+    wrapped = StallRestart(AdamStep(lr=0.2), scale=0.3, trials=3, z=float("inf"))
+    proxy = _Bowl([-3.0, 1.0, -2.0, *([-1.5] * 5)], n_params)
+    far = proxy.centre + 3.0  # the stalled θ*, well below the challenger near the top
+    challenger, _ = wrapped(proxy, far, 0, np.random.default_rng(0))
+    for i in range(1, 4):  # three trials later the higher estimate, the challenger's, goes on
+        proxy.experience.returns.append(-1.0 - i)
+        twin = copy.deepcopy(wrapped.inner)
+        step, _ = wrapped(proxy, challenger, i, np.random.default_rng(i))
+        expect, _ = twin(proxy, challenger, i, np.random.default_rng(i))
+        np.testing.assert_allclose(step, expect)  # the challenger's own step: never back
+        challenger = step
+    assert wrapped.challengers == 1
+    # alike returns that are the best so far (a deterministic problem's optimum): no restart;
+    # nor after `until` trials
+    for returns, until in (([-3.0, -2.0, *([1.0] * 5)], 50), ([-3.0, 1.0, *([-1.5] * 5)], 7)):
+        quiet = StallRestart(AdamStep(lr=0.2), until=until)
+        theta = np.full(n_params, 0.5)
+        got, _ = quiet(_Bowl(returns, n_params), theta, 0, np.random.default_rng(0))
+        expect, _ = AdamStep(lr=0.2)(_Bowl(returns, n_params), theta, 0, np.random.default_rng(0))
+        np.testing.assert_allclose(got, expect)
+        assert quiet.challengers == 0
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "error", "message"),
+    [
+        ({"inner": "adam"}, TypeError, r"StallRestart wraps an AdamStep \(proxy-gradient's "),
+        ({"scale": 0.0}, ValueError, r"scale must be > 0, got 0.0"),
+        ({"limit": -1}, ValueError, r"limit must be a non-negative integer, got -1"),
+        ({"alike": 0}, ValueError, r"alike must be a positive integer, got 0"),
+        ({"z": -1.0}, ValueError, r"z must be >= 0 \(a number of standard errors\), got -1.0"),
+        (
+            {"early": 5, "trials": 3},
+            ValueError,
+            r"early=5 must not exceed trials=3: the challenger is judged at the latest after "
+            r"its trials",
+        ),
+    ],
+)
+def test_stall_restart_bad_input(kwargs: dict[str, Any], error: type, message: str) -> None:
+    from scarce.learning import AdamStep, StallRestart
+
+    args: dict[str, Any] = {"inner": AdamStep()}
+    args.update(kwargs)
+    with pytest.raises(error, match=message):
+        StallRestart(**args)
+
+
+def test_stall_restarts_option_wraps_the_adam_step(short_env: gym.Env[Any, Any]) -> None:
+    from scarce.learning import AdamStep, StallRestart
+
+    policy = FiniteStateController(5, 2, 2)
+    step = scarce.LearnConfig(stall_restarts=2).routines(policy).optimize
+    assert isinstance(step, StallRestart) and isinstance(step.inner, AdamStep)
+    assert (step.limit, step.scale) == (2, scarce.LearnConfig().scale_of_start)
+    off = scarce.LearnConfig(stall_restarts=0).routines(policy).optimize
+    assert isinstance(off, AdamStep)
+    # same seed, same run, with the wrapper in the loop
+    runs = [scarce.learn(short_env, policy, 12, stall_restarts=2, seed=5).curve for _ in range(2)]
+    np.testing.assert_array_equal(runs[0], runs[1])

@@ -198,6 +198,14 @@ def learn_cmd(
         help="Random sign vectors behind the gradient's noise estimate that --model-test "
         "and --snr read (more: a sharper test at more CPU).",
     ),
+    stall_restarts: int | None = typer.Option(
+        None,
+        "--stall-restarts",
+        help="At most this many fresh starts a run where θ*'s trials have stalled (the last "
+        "five returns alike and short of the best before them), each kept only if the "
+        "trials' estimate prefers it (proxy-gradient only; 0: off; default: the "
+        "algorithm's own, 0).",
+    ),
     floor: float = typer.Option(0.0, "--floor", help="Probability floor ε (each ≥ ε/K)."),
     horizon: int | None = typer.Option(None, "--horizon", help="Steps per trial."),
     seed: int = typer.Option(0, "--seed", help="Random seed."),
@@ -272,6 +280,7 @@ def learn_cmd(
         model_test=model_test,
         model_fallback=model_fallback,
         noise_draws=noise_draws,
+        stall_restarts=stall_restarts,
     )
     n_obs, n_actions = env_sizes(env)
     policy = parse_policy(policy_spec, n_obs, n_actions, floor=floor)

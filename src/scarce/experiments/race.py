@@ -191,6 +191,16 @@ CONFIGS: tuple[Config, ...] = (
         ("beta2", 0.9),
         ("model_fallback", 1.5),
     ),
+    # and up to two fresh starts where the trials have stalled (the last five returns alike
+    # and short of the best before them), each kept only if the estimate prefers it
+    _init(
+        "proxy-gradient-dr-init-s12-test-b2-fb-sr",
+        ("model_states", 12),
+        ("model_test", 3.0),
+        ("beta2", 0.9),
+        ("model_fallback", 1.5),
+        ("stall_restarts", 2),
+    ),
     # the softer start with the noise-weighted step (c = 3) at lr 0.3
     _init("proxy-gradient-dr-init-snr", ("snr", 3.0), lr=0.3),
     # and each logit's step scaled by its gradient's share of signal (c = 3), at lr 0.3

@@ -123,7 +123,8 @@ def _recorded(series: Series) -> np.ndarray:
 #: measured, whatever :func:`scarce.learn`'s default is now: every decision's ratio, and
 #: ``pdwis-dr``'s table control variate with the estimate's gradient alone (a fitted model,
 #: where a row names one, of 8 hidden states), Adam's steps unweighted by the noise with
-#: Adam's own β₂, the first θ* as drawn, no test of the model's step (nor its fallback).
+#: Adam's own β₂, the first θ* as drawn, no test of the model's step (nor its fallback),
+#: no fresh start after a stall.
 AS_MEASURED: dict[str, Any] = {
     "window": 0,
     "control": "table",
@@ -134,6 +135,7 @@ AS_MEASURED: dict[str, Any] = {
     "beta2": 0.999,
     "model_test": 0.0,
     "model_fallback": 0.0,
+    "stall_restarts": 0,
 }
 
 

@@ -30,6 +30,7 @@ from scarce.learning.optimize import (
     GradientStep,
     GridSearch,
     Optimize,
+    StallRestart,
     is_one_dimensional,
 )
 from scarce.learning.pick_sample import (
@@ -68,7 +69,8 @@ LEARN_ESTIMATORS: tuple[str, ...] = (*ESTIMATORS, "auto")
 
 class AlgorithmDefaults(NamedTuple):
     """What ``estimator``, ``lr``, ``gate``, ``window``, ``control``, ``init_scale``,
-    ``beta2``, ``model_test`` and ``model_fallback`` left at None mean for one algorithm
+    ``beta2``, ``model_test``, ``model_fallback`` and ``stall_restarts`` left at None mean
+    for one algorithm
     (``model_test`` only with the fitted model's control, ``model_fallback`` only with
     ``model_test``: 0 otherwise)."""
 
@@ -81,6 +83,7 @@ class AlgorithmDefaults(NamedTuple):
     beta2: float = 0.999
     model_test: float = 0.0
     model_fallback: float = 0.0
+    stall_restarts: int = 0
 
 
 #: ``learn``'s algorithm when none is named: chosen on the race's tuning seeds (issue 15).
@@ -192,7 +195,11 @@ class LearnConfig:
     the tuning seeds, else 0);
     ``noise_draws``: the random sign vectors behind the gradient's noise estimate that
     ``model_test`` and ``snr`` read (:meth:`scarce.Proxy.gradient_noise`; more: a
-    sharper test at more CPU).
+    sharper test at more CPU); ``stall_restarts``: at most this many fresh starts a run
+    where θ*'s trials have stalled — the last five returns alike and short of the best
+    before them — each kept only if the trials' estimate prefers it
+    (:class:`~scarce.learning.StallRestart`; ``proxy-gradient`` only; 0: off; None: the
+    algorithm's own, 0).
     """
 
     p_star: float | None = None
@@ -223,6 +230,7 @@ class LearnConfig:
     model_test: float | None = None
     model_fallback: float | None = None
     noise_draws: int = 8
+    stall_restarts: int | None = None
 
     def __post_init__(self) -> None:
         if self.algorithm not in ALGORITHMS:
@@ -252,6 +260,15 @@ class LearnConfig:
         if self.model_fallback is None:  # the fallback needs the test
             fallback = own.model_fallback if self.model_test else 0.0
             object.__setattr__(self, "model_fallback", fallback)
+        if self.stall_restarts is None:
+            object.__setattr__(self, "stall_restarts", own.stall_restarts)
+        check_non_negative_int("stall_restarts", self.stall_restarts)
+        if self.stall_restarts and self.algorithm != "proxy-gradient":
+            raise ValueError(
+                f"stall_restarts={self.stall_restarts!r} restarts proxy-gradient's Adam climb; "
+                f"{self.algorithm} takes no Adam steps: pass stall_restarts=0 or "
+                "algorithm='proxy-gradient'"
+            )
         if self.p_star is not None:
             check_probability("p_star", self.p_star)
         if self.estimator not in LEARN_ESTIMATORS:
@@ -419,6 +436,10 @@ class LearnConfig:
                     model_fallback=self.fallback_c,
                     noise_draws=self.noise_draws,
                 )
+                if self.stall_restarts:
+                    optimizer = StallRestart(
+                        optimizer, scale=self.scale_of_start, limit=self.stall_restarts
+                    )
             else:
                 optimizer = FullOptimizer(self.restarts, self.max_iter, tol=self.tol, lcb=self.lcb)
                 if policy is not None and is_one_dimensional(policy):
@@ -486,6 +507,7 @@ class LearnOptions(TypedDict, total=False):
     model_test: float | None
     model_fallback: float | None
     noise_draws: int
+    stall_restarts: int | None
 
 
 #: The names :class:`LearnOptions` must list (a test keeps the two in step).
