@@ -17,8 +17,8 @@ test lacks power (issue 15: what ``model_fallback`` answers).
 from __future__ import annotations
 
 import argparse
-from dataclasses import dataclass, field, fields
-from typing import NamedTuple
+from dataclasses import dataclass, field, fields, replace
+from typing import NamedTuple, cast
 
 import numpy as np
 
@@ -26,7 +26,7 @@ import scarce
 from scarce._types import FloatArray
 from scarce.envs.model import TabularPOMDP
 from scarce.envs.registry import model_of
-from scarce.learning import AdamStep, fitted_model_gradient
+from scarce.learning import AdamStep, StallExplore, StallRestart, fitted_model_gradient
 from scarce.planning import exact_value_and_gradient
 
 PHASES = ((0, 30), (30, 70), (70, 100))
@@ -78,10 +78,16 @@ def path(problem: str, seed: int, trials: int, fallback: float | None) -> tuple[
         raise SystemExit(f"{problem} has no model to take the exact gradient in")
     config = scarce.LearnConfig(exact_every=trials, model_fallback=fallback)
     routines = config.routines(policy)
-    base = routines.optimize
-    assert isinstance(base, AdamStep) and base.model_test > 0
-    step = _Recording(**{f.name: getattr(base, f.name) for f in fields(AdamStep) if f.init})
+    base, pick = routines.optimize, routines.pick_sample
+    restart = base if isinstance(base, StallRestart) else None
+    adam = base.inner if isinstance(base, StallRestart) else base
+    assert isinstance(adam, AdamStep) and adam.model_test > 0
+    step = _Recording(**{f.name: getattr(adam, f.name) for f in fields(AdamStep) if f.init})
     step.truth = truth
+    optimize: AdamStep | StallRestart = step
+    if restart is not None:  # learn's stall restarts, around the recording step
+        restart = replace(restart, inner=step)
+        optimize, pick = restart, StallExplore(cast(StallExplore, pick).inner, restart)
     rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(7,)))
     result = scarce.learn(
         env,
@@ -89,12 +95,15 @@ def path(problem: str, seed: int, trials: int, fallback: float | None) -> tuple[
         trials,
         config,
         seed=rng,
-        pick_sample=routines.pick_sample,
+        pick_sample=pick,
         add_data=routines.add_data,
-        optimize=step,
+        optimize=optimize,
     )
     assert result.exact_value is not None
-    return step.record, result.exact_value
+    # the steps of the θ* the run ended with (a challenger adopted took its own record along)
+    final = restart.inner if restart is not None else step
+    assert isinstance(final, _Recording)
+    return final.record, result.exact_value
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -23,7 +23,8 @@ grow (``proxy-gradient-dr-restarts``: 0.812 against 0.807), then with the first
 0.827 against 0.812), then a fitted model of 12 hidden states
 (``proxy-gradient-dr-init.3-states12``: 0.849), then the model's tested step with
 β₂ 0.9 (``…-states12-test3-b2.9``: 0.875), then that step also where the test
-lacks power (``…-states12-test3-b2.9-fb1.5``: 0.890). A row without an
+lacks power (``…-states12-test3-b2.9-fb1.5``: 0.890), then up to two challengers
+from fresh starts where the trials have stalled (``…-fb1.5-sr2-go``: 0.912). A row without an
 ``algorithm`` is the coordinate learner (``algorithm="proxy"``), whatever the defaults.
 """
 
@@ -43,6 +44,15 @@ from joblib import Parallel, delayed
 import scarce
 from scarce.experiments.race import default_problems
 from scarce.experiments.sweep import AS_MEASURED
+
+#: The defaults' options on top of :func:`_model_row` since the fallback (issue 15).
+_FB: dict[str, Any] = {
+    "init_scale": 0.3,
+    "model_states": 12,
+    "model_test": 3.0,
+    "beta2": 0.9,
+    "model_fallback": 1.5,
+}
 
 
 def _model_row(**extra: Any) -> dict[str, Any]:
@@ -205,12 +215,11 @@ CONFIGS: dict[str, dict[str, Any]] = {
     # up to two fresh starts where θ*'s trials have stalled (the last five returns alike and
     # short of the best before them), judged by the estimate (scarce.learning.StallRestart)
     "proxy-gradient-dr-init.3-states12-test3-b2.9-fb1.5-sr2": _model_row(
-        init_scale=0.3,
-        model_states=12,
-        model_test=3.0,
-        beta2=0.9,
-        model_fallback=1.5,
-        stall_restarts=2,
+        **_FB, stall_restarts=2, stall_hold=True
+    ),
+    # and θ* stepping on while the challenger runs
+    "proxy-gradient-dr-init.3-states12-test3-b2.9-fb1.5-sr2-go": _model_row(
+        **_FB, stall_restarts=2, stall_hold=False
     ),
     "proxy-gradient-dr-init.3-states12-test3-b2.9-fb1.5-lr.2": _model_row(
         init_scale=0.3, model_states=12, model_test=3.0, beta2=0.9, model_fallback=1.5, lr=0.2
@@ -382,6 +391,7 @@ def _run(problem: str, options: dict[str, Any], seed: int, trials: int) -> dict[
     adam_steps = options.pop("adam_steps", None)
     adam_bound = options.pop("adam_bound", None)
     defensive = options.pop("defensive", None)
+    stall_hold = options.pop("stall_hold", None)
     soften = options.pop("soften", None)
     streams = options.pop("streams", None)
     # AdamStep's options that LearnConfig does not carry: the model's share chosen from the
@@ -420,6 +430,9 @@ def _run(problem: str, options: dict[str, Any], seed: int, trials: int) -> dict[
     for key, value in noisy_step.items():
         assert isinstance(routines.optimize, scarce.AdamStep) and hasattr(routines.optimize, key)
         setattr(routines.optimize, key, value)
+    if stall_hold is not None:  # StallRestart: θ* steps on while the challenger runs
+        assert isinstance(routines.optimize, scarce.StallRestart)
+        routines.optimize.hold = stall_hold
     optimize = routines.optimize
     if streams is not None:
         assert isinstance(optimize, scarce.AdamStep)

@@ -259,10 +259,23 @@ def test_a_cold_kernel_cache_is_announced(tmp_path: Path) -> None:
     assert "compiling kernels" not in warm.stderr
 
 
+def test_learn_stall_restarts_option_reaches_the_loop() -> None:
+    # a 4x3 run that stalls by trial 20 (seed 6, the table control): the challenger's trials
+    args = ["learn", "4x3", "--samples", "30", "--seed", "6", "--control", "table", "--json"]
+    runs = [runner.invoke(app, [*args, "--stall-restarts", k]) for k in ("0", "2")]
+    assert all(r.exit_code == 0 for r in runs), runs[0].output + runs[1].output
+    assert json.loads(runs[0].stdout)["theta"] != json.loads(runs[1].stdout)["theta"]
+
+
 def test_bad_options_fail_before_any_trial_with_command_line_names() -> None:
     for args, message in (
         (["--lr", "-1"], "lr must be > 0, got -1.0"),
         (["--restarts", "-1"], "restarts must be a non-negative integer"),
+        (["--stall-restarts", "-1"], "stall_restarts must be a non-negative integer, got -1"),
+        (
+            ["--algorithm", "proxy", "--stall-restarts", "1"],
+            "stall_restarts=1 restarts proxy-gradient's Adam climb",
+        ),
         (["--horizon", "0"], "--horizon must be a positive integer, got 0"),
         (["--save", "no/such/folder/p.json"], "the folder no/such/folder does not exist"),
     ):

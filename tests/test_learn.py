@@ -1,6 +1,7 @@
 from __future__ import annotations
 
 import copy
+import itertools
 from typing import Any
 
 import gymnasium as gym
@@ -638,15 +639,15 @@ def test_adam_step_blends_the_model_gradient_into_the_estimate_gradient(
     # LearnConfig: off by default, and reaches proxy-gradient's Adam step when given
     assert scarce.LearnConfig().model_gradient == 0.0
     assert scarce.LearnConfig(algorithm="proxy").model_gradient == 0.0
-    step = scarce.LearnConfig(model_gradient=0.25).routines(policy).optimize
+    step = _adam_of(scarce.LearnConfig(model_gradient=0.25), policy)
     assert isinstance(step, AdamStep) and step.model_gradient == 0.25
     assert scarce.LearnConfig().snr == 0.0
-    step = scarce.LearnConfig(snr=3.0).routines(policy).optimize
+    step = _adam_of(scarce.LearnConfig(snr=3.0), policy)
     assert isinstance(step, AdamStep) and step.snr == 3.0
-    step = scarce.LearnConfig(beta2=0.5).routines(policy).optimize
+    step = _adam_of(scarce.LearnConfig(beta2=0.5), policy)
     assert isinstance(step, AdamStep) and step.beta2 == 0.5
     assert scarce.LearnConfig(algorithm="proxy", beta2=0.999).beta2 == 0.999  # Adam's: allowed
-    step = scarce.LearnConfig(model_test=3.0).routines(policy).optimize
+    step = _adam_of(scarce.LearnConfig(model_test=3.0), policy)
     assert isinstance(step, AdamStep) and step.model_test == 3.0
     own = scarce.learning.config.ALGORITHM_DEFAULTS["proxy-gradient"].model_test
     assert scarce.LearnConfig().model_test == own
@@ -654,7 +655,7 @@ def test_adam_step_blends_the_model_gradient_into_the_estimate_gradient(
     assert scarce.LearnConfig(control="table").model_test == 0.0
     assert scarce.LearnConfig(algorithm="proxy").model_test == 0.0
     assert scarce.LearnConfig(snr=3.0).model_test == 0.0
-    step = scarce.LearnConfig(noise_draws=3).routines(policy).optimize
+    step = _adam_of(scarce.LearnConfig(noise_draws=3), policy)
     assert isinstance(step, AdamStep) and step.noise_draws == 3
     # the fallback: the algorithm's own with the test, off without it
     own_c = scarce.learning.config.ALGORITHM_DEFAULTS["proxy-gradient"].model_fallback
@@ -662,10 +663,18 @@ def test_adam_step_blends_the_model_gradient_into_the_estimate_gradient(
     assert scarce.LearnConfig(model_test=0.0).model_fallback == 0.0
     assert scarce.LearnConfig(control="table").model_fallback == 0.0
     assert scarce.LearnConfig(algorithm="proxy").model_fallback == 0.0
-    step = scarce.LearnConfig(model_fallback=2.5).routines(policy).optimize
+    step = _adam_of(scarce.LearnConfig(model_fallback=2.5), policy)
     assert isinstance(step, AdamStep) and step.model_fallback == 2.5
-    step = scarce.LearnConfig(model_fallback=0.0).routines(policy).optimize
+    step = _adam_of(scarce.LearnConfig(model_fallback=0.0), policy)
     assert isinstance(step, AdamStep) and (step.model_test, step.model_fallback) == (3.0, 0.0)
+
+
+def _adam_of(config: scarce.LearnConfig, policy: FiniteStateController) -> Any:
+    """The AdamStep of ``config``'s routines (inside the default StallRestart)."""
+    from scarce.learning import StallRestart
+
+    step = config.routines(policy).optimize
+    return step.inner if isinstance(step, StallRestart) else step
 
 
 def _true_model_proxy(env: gym.Env[Any, Any], k: int, rng: np.random.Generator) -> scarce.Proxy:
@@ -846,7 +855,8 @@ def test_proxy_gradient_tries_theta_star_and_learns_load_unload() -> None:
     assert again.records[-1].exact_value == values[0]  # same seed, same run
     routines = config.routines(policy)
     assert config.algorithm == "proxy-gradient" and config.lr == 0.15
-    assert routines.estimator == "pdwis-dr" and isinstance(routines.optimize, scarce.AdamStep)
+    assert routines.estimator == "pdwis-dr" and isinstance(routines.optimize, scarce.StallRestart)
+    assert isinstance(routines.optimize.inner, scarce.AdamStep)
 
 
 def test_init_scale_shrinks_the_first_theta_star_toward_uniform() -> None:
@@ -923,60 +933,75 @@ class _Bowl:
         return scarce.Estimate(float(-d @ d), g, 1.0, len(self.experience.returns), se=self.se)
 
 
-def test_stall_restart_tries_a_fresh_start_after_alike_returns_and_keeps_the_better() -> None:
+def test_stall_restart_climbs_a_challenger_beside_theta_star_and_drops_a_worse_one() -> None:
     from scarce.learning import AdamStep, StallRestart
 
     n_params = FiniteStateController(2, 2, 2).n_params
     theta = np.full(n_params, 0.5)
     stalled = [-3.0, 1.0, -2.0, *([-1.5] * 5)]  # alike, and short of the 1.0 before them
-    wrapped = StallRestart(AdamStep(lr=0.2), scale=0.3, limit=1)
-    # θ* went some way first: the moments the incumbent keeps
+    wrapped = StallRestart(AdamStep(lr=0.2), scale=0.3, limit=1, hold=True)
+    # θ* went some way first: the moments it keeps
     proxy = _Bowl(stalled[:3], n_params)
     theta, _ = wrapped(proxy, theta, 0, np.random.default_rng(0))
-    incumbent, moments = theta.copy(), copy.deepcopy(wrapped.inner)
+    moments = copy.deepcopy(wrapped.inner)
+    assert wrapped.challenger is None
     proxy.experience.returns = list(stalled)
-    got, _ = wrapped(proxy, theta, 1, np.random.default_rng(1))
+    same, estimate = wrapped(proxy, theta, 1, np.random.default_rng(1))
+    np.testing.assert_array_equal(same, theta)  # θ* waits
+    assert estimate.value == proxy.evaluate(theta).value
     fresh = 0.3 * proxy.policy.random_params(np.random.default_rng(1))
     expect, _ = AdamStep(lr=0.2)(proxy, fresh, 1, np.random.default_rng(1))
-    np.testing.assert_allclose(got, expect)
+    assert wrapped.challenger is not None
+    np.testing.assert_allclose(wrapped.challenger, expect)  # one fresh Adam step
     assert wrapped.challengers == 1
-    # the challenger's first trial: not judged yet (early = 2)
+    # the challenger's first trial: not judged yet (early = 2), climbed again
     proxy.experience.returns.append(-1.0)
-    theta, _ = wrapped(proxy, got, 2, np.random.default_rng(2))
-    # its second, where the incumbent's estimate is far above: back to it and its moments
+    twin = AdamStep(lr=0.2)
+    twin(proxy, fresh, 1, np.random.default_rng(1))
+    expect, _ = twin(proxy, expect, 2, np.random.default_rng(2))
+    same, _ = wrapped(proxy, theta, 2, np.random.default_rng(2))
+    np.testing.assert_array_equal(same, theta)
+    np.testing.assert_allclose(wrapped.challenger, expect)
+    # its second, with θ*'s estimate far above it: dropped, θ* steps on with its own moments
     proxy.experience.returns.append(-1.2)
-    challenger = proxy.centre + 5.0  # far from the bowl's top
-    back, _ = wrapped(proxy, challenger, 3, np.random.default_rng(3))
-    expect, _ = moments(proxy, incumbent, 3, np.random.default_rng(3))
+    wrapped._challenger = (proxy.centre + 5.0, wrapped._challenger[1])  # far from the top
+    back, _ = wrapped(proxy, theta, 3, np.random.default_rng(3))
+    expect, _ = moments(proxy, theta, 3, np.random.default_rng(3))
     np.testing.assert_allclose(back, expect)
+    assert wrapped.challenger is None
     # the limit is spent: five more alike returns start nothing
     proxy.experience.returns.extend([-1.5] * 6)
     twin = copy.deepcopy(wrapped.inner)
     again, _ = wrapped(proxy, back, 4, np.random.default_rng(4))
     np.testing.assert_allclose(again, twin(proxy, back, 4, np.random.default_rng(4))[0])
-    assert wrapped.challengers == 1
+    assert wrapped.challengers == 1 and wrapped.challenger is None
     wrapped.reset()
     assert wrapped.challengers == 0 and wrapped.alphas == ()
 
 
-def test_stall_restart_keeps_a_challenger_the_estimate_prefers_and_leaves_optima() -> None:
+def test_stall_restart_adopts_a_challenger_the_estimate_prefers_and_leaves_optima() -> None:
     from scarce.learning import AdamStep, StallRestart
 
     n_params = FiniteStateController(2, 2, 2).n_params
-    wrapped = StallRestart(AdamStep(lr=0.2), scale=0.3, trials=3, z=float("inf"))
+    wrapped = StallRestart(AdamStep(lr=0.2), scale=0.3, trials=3, z=float("inf"), hold=True)
     proxy = _Bowl([-3.0, 1.0, -2.0, *([-1.5] * 5)], n_params)
     far = proxy.centre + 3.0  # the stalled θ*, well below the challenger near the top
-    challenger, _ = wrapped(proxy, far, 0, np.random.default_rng(0))
-    for i in range(1, 4):  # three trials later the higher estimate, the challenger's, goes on
+    star, _ = wrapped(proxy, far, 0, np.random.default_rng(0))
+    for i in (1, 2):  # the challenger's first two trials: θ* waits
         proxy.experience.returns.append(-1.0 - i)
-        twin = copy.deepcopy(wrapped.inner)
-        step, _ = wrapped(proxy, challenger, i, np.random.default_rng(i))
-        expect, _ = twin(proxy, challenger, i, np.random.default_rng(i))
-        np.testing.assert_allclose(step, expect)  # the challenger's own step: never back
-        challenger = step
-    assert wrapped.challengers == 1
-    # alike returns that are the best so far (a deterministic problem's optimum): no restart;
-    # nor after `until` trials
+        star, _ = wrapped(proxy, star, i, np.random.default_rng(i))
+        np.testing.assert_array_equal(star, far)
+    # after its third the higher estimate, the challenger's, is θ*, with the challenger's
+    # moments
+    proxy.experience.returns.append(-4.0)
+    challenger = wrapped.challenger
+    assert challenger is not None
+    twin = copy.deepcopy(wrapped._challenger[1])  # type: ignore[index]
+    star, _ = wrapped(proxy, far, 3, np.random.default_rng(3))
+    np.testing.assert_allclose(star, twin(proxy, challenger, 3, np.random.default_rng(3))[0])
+    assert wrapped.challenger is None and wrapped.challengers == 1
+    # alike returns that are the best so far (a deterministic problem's optimum): no
+    # challenger; nor after `until` trials
     for returns, until in (([-3.0, -2.0, *([1.0] * 5)], 50), ([-3.0, 1.0, *([-1.5] * 5)], 7)):
         quiet = StallRestart(AdamStep(lr=0.2), until=until)
         theta = np.full(n_params, 0.5)
@@ -984,6 +1009,79 @@ def test_stall_restart_keeps_a_challenger_the_estimate_prefers_and_leaves_optima
         expect, _ = AdamStep(lr=0.2)(_Bowl(returns, n_params), theta, 0, np.random.default_rng(0))
         np.testing.assert_allclose(got, expect)
         assert quiet.challengers == 0
+
+
+def test_stall_restart_without_hold_steps_theta_star_beside_the_challenger() -> None:
+    from scarce.learning import AdamStep, StallRestart
+
+    n_params = FiniteStateController(2, 2, 2).n_params
+    proxy = _Bowl([-3.0, 1.0, -2.0, *([-1.5] * 5)], n_params)
+    theta = np.full(n_params, 0.5)
+    for hold in (True, False):
+        wrapped = StallRestart(AdamStep(lr=0.2), hold=hold)
+        twin = copy.deepcopy(wrapped.inner)
+        star, _ = wrapped(proxy, theta, 0, np.random.default_rng(0))
+        assert wrapped.challenger is not None
+        if hold:
+            np.testing.assert_array_equal(star, theta)
+        else:  # its own step beside the challenger's (the bowl's steps draw nothing)
+            expect, _ = twin(proxy, theta, 0, np.random.default_rng(0))
+            assert not np.allclose(star, theta)
+            np.testing.assert_allclose(star, expect)
+
+
+def test_stall_explore_runs_the_challengers_trials_and_draws_as_its_inner() -> None:
+    from scarce.learning import AdamStep, StallExplore, StallRestart, UniformExplore
+
+    policy = FiniteStateController(2, 2, 2)
+    restart = StallRestart(AdamStep(lr=0.2))
+    pick = StallExplore(UniformExplore(0.5), restart)
+    theta = np.full(policy.n_params, 0.5)
+    proxy: Any = _Bowl([0.0], policy.n_params)
+    rngs = [np.random.default_rng(7) for _ in range(3)]
+    alone = UniformExplore(0.5)(policy, proxy, theta, 0, rngs[0])
+    got = pick(policy, proxy, theta, 0, rngs[1])
+    np.testing.assert_array_equal(got[0], alone[0])
+    assert got[1] == alone[1]
+    restart._challenger = (np.full(policy.n_params, -1.0), AdamStep())
+    tried, exploit = pick(policy, proxy, theta, 0, rngs[2])
+    np.testing.assert_array_equal(tried, np.full(policy.n_params, -1.0))
+    assert not exploit
+    assert rngs[2].random() == rngs[1].random()  # the same draws with and without it
+
+
+def test_stall_restarts_in_learn_run_the_challenger_beside_theta_star() -> None:
+    from scarce.learning import AdamStep, StallExplore, StallRestart
+
+    env = scarce.make("4x3")
+    policy = FiniteStateController(env.observation_space.n, env.action_space.n, 2)
+    routines = scarce.LearnConfig(stall_restarts=2).routines(policy)
+    assert isinstance(routines.optimize, StallRestart)
+    assert isinstance(routines.optimize.inner, AdamStep)
+    assert isinstance(routines.pick_sample, StallExplore)
+    assert routines.pick_sample.restart is routines.optimize
+    assert (routines.optimize.limit, routines.optimize.scale) == (2, 0.3)
+    off = scarce.LearnConfig(stall_restarts=0).routines(policy)
+    assert isinstance(off.optimize, AdamStep) and not isinstance(off.pick_sample, StallExplore)
+    # a 4x3 run that stalls by trial 20 (seed 6, the table control: fast)
+    runs = [
+        scarce.learn(env, policy, 30, stall_restarts=2, seed=6, control="table") for _ in range(2)
+    ]
+    np.testing.assert_array_equal(runs[0].curve, runs[1].curve)  # same seed, same run
+    records = runs[0].records
+    tried = [k for k, r in enumerate(records) if not r.exploit]
+    assert len(tried) >= 2 and tried == list(range(tried[0], tried[0] + len(tried)))
+    # the stall is seen after trial `first` (0-based index first - 1): from there the
+    # challenger's trials run in θ*'s place while θ* climbs on, and until then the run is
+    # the plain one
+    first, last = tried[0], tried[-1]
+    for k in range(first - 1, last):
+        assert not np.allclose(records[k + 1].theta, records[k].theta_star)
+    stars = [records[k].theta_star for k in range(first - 1, last)]
+    assert any(not np.array_equal(a, b) for a, b in itertools.pairwise(stars))
+    plain = scarce.learn(env, policy, 30, seed=6, control="table", stall_restarts=0)
+    np.testing.assert_array_equal(plain.curve[: first - 1], runs[0].curve[: first - 1])
+    assert not np.array_equal(plain.curve, runs[0].curve)
 
 
 @pytest.mark.parametrize(
@@ -1009,17 +1107,3 @@ def test_stall_restart_bad_input(kwargs: dict[str, Any], error: type, message: s
     args.update(kwargs)
     with pytest.raises(error, match=message):
         StallRestart(**args)
-
-
-def test_stall_restarts_option_wraps_the_adam_step(short_env: gym.Env[Any, Any]) -> None:
-    from scarce.learning import AdamStep, StallRestart
-
-    policy = FiniteStateController(5, 2, 2)
-    step = scarce.LearnConfig(stall_restarts=2).routines(policy).optimize
-    assert isinstance(step, StallRestart) and isinstance(step.inner, AdamStep)
-    assert (step.limit, step.scale) == (2, scarce.LearnConfig().scale_of_start)
-    off = scarce.LearnConfig(stall_restarts=0).routines(policy).optimize
-    assert isinstance(off, AdamStep)
-    # same seed, same run, with the wrapper in the loop
-    runs = [scarce.learn(short_env, policy, 12, stall_restarts=2, seed=5).curve for _ in range(2)]
-    np.testing.assert_array_equal(runs[0], runs[1])

@@ -89,7 +89,7 @@ def test_race_configs_keep_the_control_they_were_measured_with() -> None:
         assert config.model_test == 0.0 and config.beta2 == 0.999, name  # before the test
     # the row of learn's defaults means them: every field the same (proxy-gradient runs every
     # trial by θ*, p* = 1 whatever it is given as, and takes no explore strategy)
-    s = series["proxy-gradient-dr-init-s12-test-b2-fb"]
+    s = series["proxy-gradient-dr-init-s12-test-b2-fb-sr"]
     row = scarce.LearnConfig(
         estimator=s.estimator, algorithm=s.algorithm, lr=s.lr, **series_options(s)
     )
@@ -97,9 +97,11 @@ def test_race_configs_keep_the_control_they_were_measured_with() -> None:
     same = dataclasses.replace(row, p_star=None, explore=scarce.LearnConfig().explore)
     assert same == scarce.LearnConfig()
     assert (row.model_test, row.beta2, row.model_states) == (3.0, 0.9, 12)
-    assert row.model_fallback == 1.5
+    assert row.model_fallback == 1.5 and row.stall_restarts == 2
     before = series["proxy-gradient-dr-init-s12-test-b2"]  # measured before the fallback
     assert scarce.LearnConfig(**series_options(before)).model_fallback == 0.0
+    fallback = series["proxy-gradient-dr-init-s12-test-b2-fb"]  # before the stall restarts
+    assert scarce.LearnConfig(**series_options(fallback)).stall_restarts == 0
     paper = scarce.LearnConfig(**series_options(series["paper"]))
     assert paper.control == "table" and paper.explore == "uniform" and paper.gate == 0.0
 

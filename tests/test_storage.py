@@ -268,7 +268,8 @@ def test_a_study_stored_before_an_adam_option_existed_resumes_without_it(
     again = study_without(tmp_path, short_env, fsc2, *keys)
     for key in keys:
         assert getattr(again.config, key) == 0.0
-        assert isinstance(again.opt, scarce.AdamStep) and getattr(again.opt, key) == 0.0
+        step = again.opt.inner if isinstance(again.opt, scarce.StallRestart) else again.opt
+        assert isinstance(step, scarce.AdamStep) and getattr(step, key) == 0.0
 
 
 def test_a_study_stored_before_init_scale_existed_resumes_from_the_same_first_theta(

@@ -182,8 +182,9 @@ CONFIGS: tuple[Config, ...] = (
         ("beta2", 0.9),
         ("noise_draws", 16),
     ),
-    # the defaults: the test's model step taken also where the test lacks power (the
-    # estimate's gradient short next to its noise, its slope along the step not negative)
+    # the test's model step taken also where the test lacks power (the estimate's gradient
+    # short next to its noise, its slope along the step not negative): the defaults before
+    # the stall restarts
     _init(
         "proxy-gradient-dr-init-s12-test-b2-fb",
         ("model_states", 12),
@@ -191,8 +192,9 @@ CONFIGS: tuple[Config, ...] = (
         ("beta2", 0.9),
         ("model_fallback", 1.5),
     ),
-    # and up to two fresh starts where the trials have stalled (the last five returns alike
-    # and short of the best before them), each kept only if the estimate prefers it
+    # the defaults: and up to two challengers from fresh starts where the trials have stalled
+    # (the last five returns alike and short of the best before them), each θ* only if the
+    # estimate prefers it
     _init(
         "proxy-gradient-dr-init-s12-test-b2-fb-sr",
         ("model_states", 12),

@@ -4,6 +4,7 @@ r"""Learning from scarce experience: the ``learn`` loop and its three replaceabl
 * :mod:`~scarce.learning.add_data` — what to keep of each trial;
 * :mod:`~scarce.learning.optimize` — the new θ* from the stored trials;
 * :mod:`~scarce.learning.evidence` — adopt a new θ* only on evidence, and gather it;
+* :mod:`~scarce.learning.stall` — a fresh start beside a stalled θ*, kept on evidence;
 * :mod:`~scarce.learning.config` — :class:`LearnConfig`, every named option, validated;
 * :mod:`~scarce.learning.ask_tell` — :class:`Learner`: the loop as ask/tell, for trials run
   elsewhere;
@@ -27,7 +28,6 @@ from scarce.learning.optimize import (
     GradientStep,
     GridSearch,
     Optimize,
-    StallRestart,
     first_near_max,
     fitted_model_gradient,
     is_one_dimensional,
@@ -46,6 +46,7 @@ from scarce.learning.pick_sample import (
     UniformExplore,
     explorer,
 )
+from scarce.learning.stall import StallExplore, StallRestart
 
 __all__ = [
     "ALGORITHMS",
@@ -75,6 +76,7 @@ __all__ = [
     "Routines",
     "RowExplore",
     "ScheduledExplore",
+    "StallExplore",
     "StallRestart",
     "Stateful",
     "Suggestion",

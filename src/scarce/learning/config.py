@@ -30,7 +30,6 @@ from scarce.learning.optimize import (
     GradientStep,
     GridSearch,
     Optimize,
-    StallRestart,
     is_one_dimensional,
 )
 from scarce.learning.pick_sample import (
@@ -40,6 +39,7 @@ from scarce.learning.pick_sample import (
     UniformExplore,
     explorer,
 )
+from scarce.learning.stall import StallExplore, StallRestart
 from scarce.policies.fsc import FiniteStateController
 from scarce.proxy import check_window
 
@@ -103,6 +103,7 @@ ALGORITHM_DEFAULTS: dict[str, AlgorithmDefaults] = {
         beta2=0.9,
         model_test=3.0,
         model_fallback=1.5,
+        stall_restarts=2,
     ),
     "proxy": AlgorithmDefaults("pdwis-floor", 0.1, 1.0),
     "reinforce": AlgorithmDefaults("is", 0.1, 0.0),
@@ -195,11 +196,12 @@ class LearnConfig:
     the tuning seeds, else 0);
     ``noise_draws``: the random sign vectors behind the gradient's noise estimate that
     ``model_test`` and ``snr`` read (:meth:`scarce.Proxy.gradient_noise`; more: a
-    sharper test at more CPU); ``stall_restarts``: at most this many fresh starts a run
+    sharper test at more CPU); ``stall_restarts``: at most this many challengers a run
     where θ*'s trials have stalled — the last five returns alike and short of the best
-    before them — each kept only if the trials' estimate prefers it
-    (:class:`~scarce.learning.StallRestart`; ``proxy-gradient`` only; 0: off; None: the
-    algorithm's own, 0).
+    before them — each a fresh start whose trials run while θ* waits, θ* only if the
+    trials' estimate prefers it (:class:`~scarce.learning.StallRestart`,
+    :class:`~scarce.learning.StallExplore`; ``proxy-gradient`` only; 0: off; None: the
+    algorithm's own — 2 for ``proxy-gradient``, chosen on the tuning seeds, else 0).
     """
 
     p_star: float | None = None
@@ -436,10 +438,11 @@ class LearnConfig:
                     model_fallback=self.fallback_c,
                     noise_draws=self.noise_draws,
                 )
-                if self.stall_restarts:
-                    optimizer = StallRestart(
+                if self.stall_restarts:  # a challenger's trials, beside θ*
+                    restart = StallRestart(
                         optimizer, scale=self.scale_of_start, limit=self.stall_restarts
                     )
+                    optimizer, pick = restart, StallExplore(pick, restart)
             else:
                 optimizer = FullOptimizer(self.restarts, self.max_iter, tol=self.tol, lcb=self.lcb)
                 if policy is not None and is_one_dimensional(policy):

@@ -5,13 +5,11 @@ previous θ*, the best trial's behaviour policy and random restarts), as the
 paper does; :class:`GridSearch` is exhaustive over one-dimensional policy
 spaces (the bandits); :class:`GradientStep` is REINFORCE's single step;
 :class:`AdamStep` climbs the full-history estimate by Adam steps
-(``algorithm="proxy-gradient"``); :class:`StallRestart` wraps it with a fresh
-start against a run stalled on a near-deterministic local optimum.
+(``algorithm="proxy-gradient"``).
 """
 
 from __future__ import annotations
 
-import copy
 import functools
 from dataclasses import dataclass, field
 from typing import Protocol
@@ -38,7 +36,6 @@ __all__ = [
     "GradientStep",
     "GridSearch",
     "Optimize",
-    "StallRestart",
     "first_near_max",
     "fitted_model_gradient",
     "is_one_dimensional",
@@ -466,106 +463,3 @@ class AdamStep:
             self._t += 1
             theta = np.clip(theta + self.lr * share * m_hat / denominator, -self.bound, self.bound)
         return theta, proxy.evaluate(theta, gradient=False)  # the next call takes the gradient
-
-
-@dataclass
-class StallRestart:
-    r"""A fresh start against a stalled run, kept only if the trials prefer it (issue 15).
-
-    Wraps ``inner``, the run's :class:`AdamStep`. A run can settle within a few
-    dozen trials on a near-deterministic local optimum whose trials all say the
-    same — on 4x3 a loop that never reaches a terminal, worth −0.8, where the
-    true gradient is about 0 — while the exact climb from a fresh start gets
-    past it. So when the last ``alike`` returns agree (their spread at most 1 %
-    of every stored return's) and fall short of the best return before them,
-    and fewer than ``until`` trials are stored, the next θ* is a fresh draw,
-    ``scale`` times ``policy.random_params(rng)`` (learn's own first θ*), climbed
-    by ``inner`` with fresh moments; the stalled θ* and its moments wait as the
-    *incumbent*. From the challenger's ``early``-th trial on, the run goes back
-    to the incumbent as soon as the challenger's estimate falls more than ``z``
-    of its standard errors below the incumbent's (on tiger a fresh start is
-    worth −500 against always-listen's −20: it lasts two trials); after
-    ``trials`` of its trials the higher estimate goes on. At most ``limit``
-    challengers a run. Every trial stays in the proxy, so each informs both
-    (paper §6 names exploration as the open question; this is one answer).
-    """
-
-    inner: AdamStep
-    scale: float = 1.0
-    limit: int = 2
-    alike: int = 5
-    trials: int = 15
-    until: int = 50
-    z: float = 3.0
-    early: int = 2
-    _incumbent: tuple[FloatArray, AdamStep] | None = field(
-        default=None, init=False, repr=False, compare=False
-    )
-    _since: int = field(default=0, init=False, repr=False, compare=False)
-    _count: int = field(default=0, init=False, repr=False, compare=False)
-
-    def __post_init__(self) -> None:
-        if not isinstance(self.inner, AdamStep):
-            raise TypeError(
-                f"StallRestart wraps an AdamStep (proxy-gradient's steps), got "
-                f"{type(self.inner).__name__}"
-            )
-        check_positive("scale", self.scale)
-        check_non_negative_int("limit", self.limit)
-        check_positive_int("alike", self.alike)
-        check_positive_int("trials", self.trials)
-        check_positive_int("until", self.until)
-        if not self.z >= 0.0:
-            raise ValueError(f"z must be >= 0 (a number of standard errors), got {self.z!r}")
-        check_positive_int("early", self.early)
-        if self.early > self.trials:
-            raise ValueError(
-                f"early={self.early} must not exceed trials={self.trials}: the challenger "
-                "is judged at the latest after its trials"
-            )
-
-    @property
-    def alphas(self) -> tuple[float, ...]:
-        """The running :class:`AdamStep`'s :attr:`~AdamStep.alphas`."""
-        return self.inner.alphas
-
-    @property
-    def challengers(self) -> int:
-        """Fresh starts tried so far in this run."""
-        return self._count
-
-    def reset(self) -> None:
-        """Forget the moments, the incumbent and the count (a new run starts)."""
-        self.inner.reset()
-        self._incumbent, self._since, self._count = None, 0, 0
-
-    def _stalled(self, returns: FloatArray) -> bool:
-        """The last ``alike`` returns agree and fall short of the best before them."""
-        n = len(returns)
-        if self._count >= self.limit or n >= self.until or n <= self.alike:
-            return False
-        if n - self._since < self.alike:  # each of them after the last switch
-            return False
-        last, before = returns[-self.alike :], returns[: -self.alike]
-        spread = float(np.ptp(returns))
-        return float(np.ptp(last)) <= 0.01 * spread and float(last.mean()) < float(before.max())
-
-    def __call__(
-        self, proxy: Proxy, theta_star: FloatArray, i: int, rng: np.random.Generator
-    ) -> tuple[FloatArray, Estimate]:
-        returns = np.asarray(proxy.experience.returns, dtype=np.float64)
-        n = len(returns)
-        if self._incumbent is not None and n - self._since >= self.early:
-            old, old_step = self._incumbent
-            mine = proxy.evaluate(theta_star, gradient=False)
-            theirs = proxy.evaluate(old, gradient=False).value
-            if n - self._since >= self.trials or theirs - mine.value > self.z * mine.se:
-                self._incumbent = None
-                if theirs >= mine.value:  # back to the stalled θ* and its moments
-                    theta_star, self.inner, self._since = old, old_step, n
-        elif self._incumbent is None and self._stalled(returns):
-            self._incumbent = (np.array(theta_star, dtype=np.float64), copy.deepcopy(self.inner))
-            self.inner.reset()
-            self._since, self._count = n, self._count + 1
-            theta_star = self.scale * proxy.policy.random_params(rng)
-        return self.inner(proxy, theta_star, i, rng)
