@@ -16,6 +16,10 @@ Two measurements on an FSC-2 per race problem:
   at a random FSC-2 and the exact gradient there (mean over data sets), and
   the root-mean-square error of its value — for ``pdwis``, ``pdwis-floor`` and
   ``pdwis-dr``.
+* **from learn's own starts** (``--learn-starts K``): the exact-gradient Adam
+  climb with learn's step (lr 0.15, β₂ 0.9, ±5) from the first θ* learn draws
+  on each tuning seed k < K: where a seed's run stalls and this climb does not,
+  the estimate led the run astray (4x3's loops; ``stall_restarts``).
 * **the learner's data against fresh trials** (``--path-seeds`` > 0): learn's
   defaults for ``--path-trials`` trials (tuning seeds,
   ``SeedSequence(k, spawn_key=(7,))``); at the final θ*, the cosine to the exact
@@ -26,7 +30,7 @@ Two measurements on an FSC-2 per race problem:
 
     python benchmarks/gradient_quality.py [--problems tiger,cheese] [--starts 4] [--steps 100]
         [--datasets 12] [--trials 40] [--lr 0.1] [--bound 10] [--seed 0]
-        [--path-seeds 4] [--path-trials 100]
+        [--path-seeds 4] [--path-trials 100] [--learn-starts 16]
 """
 
 from __future__ import annotations
@@ -83,13 +87,18 @@ def exact_adam(
     lr: float = 0.1,
     bound: float = 10.0,
     random_start: bool = False,
+    start: np.ndarray | None = None,
+    beta2: float = 0.999,
 ) -> np.ndarray:
     """Scores of θ after each of ``steps`` Adam steps on the exact gradient, shape ``(steps,)``,
-    from near uniform or (``random_start``) from ``policy.random_params``, as learn starts."""
+    from near uniform, (``random_start``) from ``policy.random_params``, or from ``start``
+    (shape ``(P,)``); β₂ ``beta2``."""
     _, model, policy = _fsc2(problem)
     horizon = trial_horizon(model)
     lo, hi = _scale(problem)
-    if random_start:
+    if start is not None:
+        x = np.array(start, dtype=np.float64)
+    elif random_start:
         x = policy.random_params(rng)
     else:
         x = policy.uniform_params() + 0.1 * rng.standard_normal(policy.n_params)
@@ -100,9 +109,9 @@ def exact_adam(
         curve[t - 1] = (value - lo) / (hi - lo)
         g = grad / (hi - lo)  # Adam is scale-free; this only keeps the moments tame
         m = 0.9 * m + 0.1 * g
-        v = 0.999 * v + 0.001 * g * g
+        v = beta2 * v + (1 - beta2) * g * g
         x = np.clip(
-            x + lr * (m / (1 - 0.9**t)) / (np.sqrt(v / (1 - 0.999**t)) + 1e-12), -bound, bound
+            x + lr * (m / (1 - 0.9**t)) / (np.sqrt(v / (1 - beta2**t)) + 1e-12), -bound, bound
         )
     return curve
 
@@ -197,6 +206,12 @@ def main(argv: list[str] | None = None) -> None:
         action="store_true",
         help="exact-gradient Adam from random_params (learn's first θ*), not near uniform",
     )
+    parser.add_argument(
+        "--learn-starts",
+        type=int,
+        default=0,
+        help="K > 0: the exact-gradient climb from learn's own first θ* of tuning seeds 0..K-1",
+    )
     parser.add_argument("--path-seeds", type=int, default=0)
     parser.add_argument("--path-trials", type=int, default=100)
     args = parser.parse_args(argv)
@@ -205,6 +220,8 @@ def main(argv: list[str] | None = None) -> None:
         exact_table(problems, args)
     if args.datasets:
         direction_table(problems, args)
+    if args.learn_starts:
+        learn_start_table(problems, args)
     if args.path_seeds:
         path_table(problems, args)
 
@@ -233,6 +250,37 @@ def exact_table(problems: list[str], args: argparse.Namespace) -> None:
         values = lo + curves * (hi - lo)
         cells += [f"{values[:, k].mean():.4g} ({int((values[:, k] > reactive).sum())})" for k in at]
         print(f"| {problem} | " + " | ".join(cells) + " |")
+
+
+def learn_start_curve(problem: str, seed: int, steps: int) -> np.ndarray:
+    """Exact-gradient Adam from learn's own first θ* of tuning seed ``seed``, with learn's
+    step (lr, β₂, the ±5 box of :class:`scarce.AdamStep`): scores, shape ``(steps,)``."""
+    _, _, policy = _fsc2(problem)
+    config = scarce.LearnConfig()
+    rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(7,)))
+    start = config.first_theta(policy, rng)
+    bound = scarce.AdamStep().bound
+    return exact_adam(
+        problem, rng, steps, config.step_size, bound, start=start, beta2=config.adam_beta2
+    )
+
+
+def learn_start_table(problems: list[str], args: argparse.Namespace) -> None:
+    """Print each tuning seed's exact-gradient climb from learn's own first θ*."""
+    k = args.learn_starts
+    print(
+        f"\nexact-gradient Adam from learn's own first θ* (tuning seeds 0..{k - 1}, learn's lr "
+        f"and β₂, {args.steps} steps): score after 10, 25 and {args.steps} steps per seed"
+    )
+    print("| problem | seed: @10 / @25 / @end | mean @end |")
+    print("|---|---|---:|")
+    for problem in problems:
+        curves = [learn_start_curve(problem, seed, args.steps) for seed in range(k)]
+        at = [min(c, args.steps) - 1 for c in (10, 25, args.steps)]
+        cells = " ".join(
+            f"{seed}: " + " / ".join(f"{c[j]:.2f}" for j in at) for seed, c in enumerate(curves)
+        )
+        print(f"| {problem} | {cells} | {np.mean([c[-1] for c in curves]):.2f} |")
 
 
 def direction_table(problems: list[str], args: argparse.Namespace) -> None:

@@ -353,3 +353,23 @@ def test_learn_speed_times_the_defaults_on_a_named_problem(
     lines = capsys.readouterr().out.strip().splitlines()
     assert len(lines) == 2 and all("learn tiger FSC-2, defaults, 4 trials" in x for x in lines)
     assert "seed 1:" in lines[1] and "s CPU; exact value of θ* = -" in lines[1]
+
+
+def test_exact_climb_from_learns_own_first_theta_starts_where_learn_starts() -> None:
+    # the pilot behind the stall restarts: the climb begins at learn's first θ* on the
+    # tuning seed's stream (its first score is that θ*'s), with learn's step, and climbs
+    quality = _script("gradient_quality")
+    env = scarce.make("4x3")
+    model = scarce.envs.registry.model_of(env)
+    assert model is not None
+    policy = scarce.FiniteStateController(env.observation_space.n, env.action_space.n, 2)
+    first = scarce.LearnConfig().first_theta(
+        policy, np.random.default_rng(np.random.SeedSequence(3, spawn_key=(7,)))
+    )
+    value = scarce.planning.exact_value_and_gradient(
+        model, policy, first, quality.trial_horizon(model)
+    )[0]
+    lo, hi = quality._scale("4x3")
+    curve = quality.learn_start_curve("4x3", 3, 12)
+    assert curve.shape == (12,) and curve[0] == pytest.approx((value - lo) / (hi - lo))
+    assert curve[-1] > curve[0] + 0.1
