@@ -80,7 +80,7 @@ def path(problem: str, seed: int, trials: int, fallback: float | None) -> tuple[
     routines = config.routines(policy)
     base, pick = routines.optimize, routines.pick_sample
     restart = base if isinstance(base, StallRestart) else None
-    adam = base.inner if isinstance(base, StallRestart) else base
+    adam = base if restart is None else restart.inner
     assert isinstance(adam, AdamStep) and adam.model_test > 0
     step = _Recording(**{f.name: getattr(adam, f.name) for f in fields(AdamStep) if f.init})
     step.truth = truth

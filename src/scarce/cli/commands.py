@@ -203,7 +203,7 @@ def learn_cmd(
         "--stall-restarts",
         help="At most this many challengers a run where θ*'s trials have stalled (the last "
         "five returns alike and short of the best before them): a fresh start whose trials "
-        "run while θ* waits, θ* only if the trials' estimate prefers it (proxy-gradient "
+        "run while θ* steps on, θ* only if the trials' estimate prefers it (proxy-gradient "
         "only; 0: off; default: the algorithm's own, 2 for proxy-gradient, else 0).",
     ),
     floor: float = typer.Option(0.0, "--floor", help="Probability floor ε (each ≥ ε/K)."),

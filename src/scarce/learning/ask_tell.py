@@ -37,7 +37,7 @@ from scarce.experience import Episode, Experience
 from scarce.learning.add_data import AddData
 from scarce.learning.config import LearnConfig, LearnOptions, resolve_config
 from scarce.learning.optimize import Optimize
-from scarce.learning.pick_sample import PickSample, Stateful
+from scarce.learning.pick_sample import PickSample, reset_routine
 from scarce.learning.storage import (
     TrialLog,
     ask_event,
@@ -137,8 +137,7 @@ class Learner:
         self.add = add_data or routines.add_data
         self.opt = optimize or routines.optimize
         for routine in (self.pick, self.add, self.opt):
-            if isinstance(routine, Stateful):
-                routine.reset()
+            reset_routine(routine)
         self.policy = policy
         self.rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
         log = None if storage is None else TrialLog(storage)

@@ -198,7 +198,7 @@ class LearnConfig:
     ``model_test`` and ``snr`` read (:meth:`scarce.Proxy.gradient_noise`; more: a
     sharper test at more CPU); ``stall_restarts``: at most this many challengers a run
     where θ*'s trials have stalled — the last five returns alike and short of the best
-    before them — each a fresh start whose trials run while θ* waits, θ* only if the
+    before them — each a fresh start whose trials run while θ* steps on, θ* only if the
     trials' estimate prefers it (:class:`~scarce.learning.StallRestart`,
     :class:`~scarce.learning.StallExplore`; ``proxy-gradient`` only; 0: off; None: the
     algorithm's own — 2 for ``proxy-gradient``, chosen on the tuning seeds, else 0).

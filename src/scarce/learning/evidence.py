@@ -33,7 +33,7 @@ import numpy as np
 from scarce._types import FloatArray
 from scarce._validate import check_probability
 from scarce.learning.optimize import Optimize
-from scarce.learning.pick_sample import PickSample, Stateful
+from scarce.learning.pick_sample import PickSample, reset_routine
 from scarce.policies.fsc import FiniteStateController
 from scarce.proxy import Estimate, Proxy, ReturnGroups, combine_groups, group_returns
 
@@ -285,8 +285,7 @@ class EvidenceGate:
     def reset(self) -> None:
         """Forget the challenger (a new run starts) and reset the inner routine."""
         self.challenger = None
-        if isinstance(self.inner, Stateful):
-            self.inner.reset()
+        reset_routine(self.inner)
 
     def __call__(
         self, proxy: Proxy, theta_star: FloatArray, i: int, rng: np.random.Generator
@@ -342,8 +341,7 @@ class ChallengeExplore:
 
     def reset(self) -> None:
         """Reset the inner routine (the gate is reset as the optimiser)."""
-        if isinstance(self.inner, Stateful):
-            self.inner.reset()
+        reset_routine(self.inner)
 
     def __call__(
         self,
@@ -394,8 +392,7 @@ class NoiseSwitch:
     def reset(self) -> None:
         """Forget what was seen (a new run starts) and reset the inner routine."""
         self.stochastic, self._seen, self._n_seen = False, {}, 0
-        if isinstance(self.inner, Stateful):
-            self.inner.reset()
+        reset_routine(self.inner)
 
     def _look(self, proxy: Proxy) -> None:
         exp = proxy.experience

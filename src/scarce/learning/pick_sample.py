@@ -33,6 +33,7 @@ __all__ = [
     "Stateful",
     "UniformExplore",
     "explorer",
+    "reset_routine",
 ]
 
 
@@ -41,6 +42,12 @@ class Stateful(Protocol):
     """A strategy that keeps state during a run; the learn loop resets it before each run."""
 
     def reset(self) -> None: ...
+
+
+def reset_routine(routine: object) -> None:
+    """Reset ``routine`` before a run if it keeps state (:class:`Stateful`); else nothing."""
+    if isinstance(routine, Stateful):
+        routine.reset()
 
 
 class PickSample(Protocol):

@@ -24,7 +24,7 @@ import numpy as np
 from scarce._types import FloatArray
 from scarce._validate import check_non_negative_int, check_positive, check_positive_int
 from scarce.learning.optimize import AdamStep
-from scarce.learning.pick_sample import PickSample, Stateful
+from scarce.learning.pick_sample import PickSample, reset_routine
 from scarce.policies.fsc import FiniteStateController
 from scarce.proxy import Estimate, Proxy
 
@@ -120,7 +120,7 @@ class StallRestart:
     def __call__(
         self, proxy: Proxy, theta_star: FloatArray, i: int, rng: np.random.Generator
     ) -> tuple[FloatArray, Estimate]:
-        returns = np.asarray(proxy.experience.returns, dtype=np.float64)
+        returns = np.asarray(proxy.experience.returns, dtype=np.float64)  # no copy: (N,)
         n = len(returns)
         if self._challenger is None and self._stalled(returns):
             step = copy.deepcopy(self.inner)
@@ -170,8 +170,7 @@ class StallExplore:
 
     def reset(self) -> None:
         """Reset the inner routine (the restart is reset as the optimiser)."""
-        if isinstance(self.inner, Stateful):
-            self.inner.reset()
+        reset_routine(self.inner)
 
     def __call__(
         self,
