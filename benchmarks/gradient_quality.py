@@ -20,6 +20,11 @@ Two measurements on an FSC-2 per race problem:
   climb with learn's step (lr 0.15, β₂ 0.9, ±5) from the first θ* learn draws
   on each tuning seed k < K: where a seed's run stalls and this climb does not,
   the estimate led the run astray (4x3's loops; ``stall_restarts``).
+* **basins** (``--start-scales s1,s2``): the same climb from ``--basin-starts``
+  draws of s · ``random_params`` (the same draws for every s): the final scores,
+  how many end at ≥ 0.9 and after how many steps they first pass it. Where the
+  exact climb itself ends short of 0.9 from many starts, the true value's local
+  optima limit any local learner (4x3's at 0.83 and 0.87, paint's at 0.81).
 * **the learner's data against fresh trials** (``--path-seeds`` > 0): learn's
   defaults for ``--path-trials`` trials (tuning seeds,
   ``SeedSequence(k, spawn_key=(7,))``); at the final θ*, the cosine to the exact
@@ -31,6 +36,7 @@ Two measurements on an FSC-2 per race problem:
     python benchmarks/gradient_quality.py [--problems tiger,cheese] [--starts 4] [--steps 100]
         [--datasets 12] [--trials 40] [--lr 0.1] [--bound 10] [--seed 0]
         [--path-seeds 4] [--path-trials 100] [--learn-starts 16]
+        [--start-scales 0.3,1,3] [--basin-starts 12]
 """
 
 from __future__ import annotations
@@ -212,6 +218,13 @@ def main(argv: list[str] | None = None) -> None:
         default=0,
         help="K > 0: the exact-gradient climb from learn's own first θ* of tuning seeds 0..K-1",
     )
+    parser.add_argument(
+        "--start-scales",
+        default="",
+        help="s1,s2,...: the exact-gradient climb with learn's step from --basin-starts "
+        "draws of s times random_params each (which basins a start of that boldness finds)",
+    )
+    parser.add_argument("--basin-starts", type=int, default=12)
     parser.add_argument("--path-seeds", type=int, default=0)
     parser.add_argument("--path-trials", type=int, default=100)
     args = parser.parse_args(argv)
@@ -222,6 +235,8 @@ def main(argv: list[str] | None = None) -> None:
         direction_table(problems, args)
     if args.learn_starts:
         learn_start_table(problems, args)
+    if args.start_scales:
+        basin_table(problems, args)
     if args.path_seeds:
         path_table(problems, args)
 
@@ -281,6 +296,49 @@ def learn_start_table(problems: list[str], args: argparse.Namespace) -> None:
             f"{seed}: " + " / ".join(f"{c[j]:.2f}" for j in at) for seed, c in enumerate(curves)
         )
         print(f"| {problem} | {cells} | {np.mean([c[-1] for c in curves]):.2f} |")
+
+
+class Basins(NamedTuple):
+    """Exact-gradient climbs from ``s · random_params`` starts (see :func:`basins`)."""
+
+    final: np.ndarray  # (starts,) each climb's last score
+    first: np.ndarray  # (starts,) the first step whose score is >= ``level``; -1: never
+
+
+def basins(problem: str, scale: float, starts: int, steps: int, level: float = 0.9) -> Basins:
+    """Exact-gradient Adam with learn's step (lr, β₂, the ±5 box) from ``starts`` draws of
+    ``scale`` times ``policy.random_params`` (seeded by the problem and the start's index,
+    so every scale uses the same draws, only scaled): where a start of that boldness ends."""
+    _, _, policy = _fsc2(problem)
+    config = scarce.LearnConfig()
+    bound = scarce.AdamStep().bound
+    final, first = np.empty(starts), np.empty(starts, dtype=np.int64)
+    for k in range(starts):
+        rng = np.random.default_rng([k, zlib.crc32(problem.encode()), 2])
+        start = scale * policy.random_params(rng)
+        curve = exact_adam(
+            problem, rng, steps, config.step_size, bound, start=start, beta2=config.adam_beta2
+        )
+        hit = np.flatnonzero(curve >= level)
+        final[k], first[k] = curve[-1], (int(hit[0]) + 1 if len(hit) else -1)
+    return Basins(final, first)
+
+
+def basin_table(problems: list[str], args: argparse.Namespace) -> None:
+    """Print, per start scale, where the exact-gradient climbs end and how fast they pass 0.9."""
+    print(
+        f"\nexact-gradient Adam with learn's step from {args.basin_starts} draws of "
+        f"s · random_params, {args.steps} steps: final scores, and steps to reach 0.9"
+    )
+    print("| problem | s | final scores | ≥ 0.9 at the end | steps to 0.9 (those that do) |")
+    print("|---|---:|---|---:|---|")
+    for problem in problems:
+        for scale in (float(x) for x in args.start_scales.split(",")):
+            b = basins(problem, scale, args.basin_starts, args.steps)
+            ends = " ".join(f"{x:.2f}" for x in b.final)
+            fast = " ".join(str(x) for x in sorted(b.first[b.first > 0])) or "—"
+            good = int((b.final >= 0.9).sum())
+            print(f"| {problem} | {scale:g} | {ends} | {good} of {len(b.final)} | {fast} |")
 
 
 def direction_table(problems: list[str], args: argparse.Namespace) -> None:

@@ -221,6 +221,18 @@ CONFIGS: dict[str, dict[str, Any]] = {
     "proxy-gradient-dr-init.3-states12-test3-b2.9-fb1.5-sr2-go": _model_row(
         **_FB, stall_restarts=2, stall_hold=False
     ),
+    # the challenger from a bolder fresh start (paint's exact climb from 3x learn's draw
+    # reaches the optimum's basin from 6 of 12 starts, from learn's own 0.3x from 2), judged
+    # until later in the run, one more of them
+    "proxy-gradient-dr-init.3-states12-test3-b2.9-fb1.5-sr2-go-s1": _model_row(
+        **_FB, stall_restarts=2, stall_scale=1.0
+    ),
+    "proxy-gradient-dr-init.3-states12-test3-b2.9-fb1.5-sr2-go-u70": _model_row(
+        **_FB, stall_restarts=2, stall_until=70
+    ),
+    "proxy-gradient-dr-init.3-states12-test3-b2.9-fb1.5-sr3-go": _model_row(
+        **_FB, stall_restarts=3
+    ),
     "proxy-gradient-dr-init.3-states12-test3-b2.9-fb1.5-lr.2": _model_row(
         init_scale=0.3, model_states=12, model_test=3.0, beta2=0.9, model_fallback=1.5, lr=0.2
     ),
@@ -381,7 +393,8 @@ class _Streams:
 
 def _run(problem: str, options: dict[str, Any], seed: int, trials: int) -> dict[str, Any]:
     env = scarce.make(problem)
-    policy = scarce.FiniteStateController(env.observation_space.n, env.action_space.n, 2)
+    n_obs, n_act = int(env.observation_space.n), int(env.action_space.n)  # type: ignore[attr-defined]
+    policy = scarce.FiniteStateController(n_obs, n_act, 2)
     rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(7,)))
     t0 = time.perf_counter()
     options = dict(options)
@@ -391,7 +404,10 @@ def _run(problem: str, options: dict[str, Any], seed: int, trials: int) -> dict[
     adam_steps = options.pop("adam_steps", None)
     adam_bound = options.pop("adam_bound", None)
     defensive = options.pop("defensive", None)
-    stall_hold = options.pop("stall_hold", None)
+    # StallRestart's fields that LearnConfig does not carry (stall_hold, stall_scale, ...)
+    stall = {k[len("stall_") :]: options.pop(k) for k in list(options) if k.startswith("stall_")}
+    if "restarts" in stall:  # LearnConfig's own: the limit
+        options["stall_restarts"] = stall.pop("restarts")
     soften = options.pop("soften", None)
     streams = options.pop("streams", None)
     # AdamStep's options that LearnConfig does not carry: the model's share chosen from the
@@ -430,9 +446,10 @@ def _run(problem: str, options: dict[str, Any], seed: int, trials: int) -> dict[
     for key, value in noisy_step.items():
         assert isinstance(routines.optimize, scarce.AdamStep) and hasattr(routines.optimize, key)
         setattr(routines.optimize, key, value)
-    if stall_hold is not None:  # StallRestart: θ* steps on while the challenger runs
+    for name, value in stall.items():  # e.g. hold: θ* waits while the challenger runs
         assert isinstance(routines.optimize, scarce.StallRestart)
-        routines.optimize.hold = stall_hold
+        assert hasattr(routines.optimize, name), f"StallRestart has no field {name!r}"
+        setattr(routines.optimize, name, value)
     optimize = routines.optimize
     if streams is not None:
         assert isinstance(optimize, scarce.AdamStep)

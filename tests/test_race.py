@@ -373,3 +373,18 @@ def test_exact_climb_from_learns_own_first_theta_starts_where_learn_starts() -> 
     curve = quality.learn_start_curve("4x3", 3, 12)
     assert curve.shape == (12,) and curve[0] == pytest.approx((value - lo) / (hi - lo))
     assert curve[-1] > curve[0] + 0.1
+
+
+def test_basins_of_the_exact_climb_show_4x3s_local_optima_and_cheeses_single_basin() -> None:
+    # the pilot behind the diagnosis of 4x3 (and paint): with the exact gradient and learn's
+    # step, two of three of these starts end on a local optimum at 0.83, short of 0.9, while
+    # cheese's starts all pass 0.9 within 60 steps; the first step at 0.9 is counted from 1
+    quality = _script("gradient_quality")
+    four = quality.basins("4x3", 0.3, 3, 120)
+    assert four.final.shape == four.first.shape == (3,)
+    assert np.sum(four.final < 0.9) == 2 and np.all(four.final[four.final < 0.9] > 0.8)
+    assert np.all(four.first[four.final < 0.9] == -1)
+    cheese = quality.basins("cheese", 0.3, 2, 60)
+    assert np.all(cheese.final > 0.9) and np.all((cheese.first > 1) & (cheese.first <= 60))
+    short = quality.basins("cheese", 0.3, 2, 10)  # the same draws, 10 steps: not there yet
+    assert np.all(short.first == -1) and np.all(short.final < cheese.final)

@@ -57,3 +57,13 @@ def test_the_soften_row_tries_a_softer_theta_only_after_k_alike_returns() -> Non
     assert exploit
     got, _ = pick([2.0, 2.0])  # fewer than k trials: inner's
     np.testing.assert_allclose(got, theta + 1.0)
+
+
+def test_stall_fields_reach_the_stall_restart_and_a_misspelt_one_is_refused() -> None:
+    tuning = _tuning()
+    row = tuning.CONFIGS["proxy-gradient-dr-init.3-states12-test3-b2.9-fb1.5-sr2-go-s1"]
+    assert row["stall_scale"] == 1.0 and row["stall_restarts"] == 2
+    out = tuning._run("tiger", row, 0, 2)
+    assert len(out["values"]) == 2
+    with pytest.raises(AssertionError, match="StallRestart has no field 'scal'"):
+        tuning._run("tiger", {**row, "stall_scal": 1.0}, 0, 2)
