@@ -233,15 +233,6 @@ CONFIGS: dict[str, dict[str, Any]] = {
     "proxy-gradient-dr-init.3-states12-test3-b2.9-fb1.5-sr3-go": _model_row(
         **_FB, stall_restarts=3
     ),
-    # up to two Adam steps a trial, the second only where the estimate's gradient stands
-    # clear of its noise, ‖ĝ‖² > c·tr Σ̂ (load-unload's early climb: two steps every trial
-    # gave 0.90 after 25 trials against 0.48, but lost on cheese and 4x3)
-    **{
-        f"proxy-gradient-dr-init.3-states12-test3-b2.9-fb1.5-sr2-go-more{c}": _model_row(
-            **_FB, stall_restarts=2, adam_steps=2, more=float(c)
-        )
-        for c in ("1.5", "3", "10")
-    },
     "proxy-gradient-dr-init.3-states12-test3-b2.9-fb1.5-lr.2": _model_row(
         init_scale=0.3, model_states=12, model_test=3.0, beta2=0.9, model_fallback=1.5, lr=0.2
     ),
@@ -422,7 +413,7 @@ def _run(problem: str, options: dict[str, Any], seed: int, trials: int) -> dict[
     # AdamStep's options that LearnConfig does not carry: the model's share chosen from the
     # gradient's noise, the floor of each coordinate's step, the test of the model's step
     noisy_step = {
-        k: options.pop(k) for k in ("model_shrink", "snr_floor", "entropy", "more") if k in options
+        k: options.pop(k) for k in ("model_shrink", "snr_floor", "entropy") if k in options
     }
     # a row means what it meant when it was measured, whatever learn's defaults are now:
     # the coordinate learner unless it names proxy-gradient, whose rows meant pdwis-floor, lr 0.1
@@ -448,16 +439,13 @@ def _run(problem: str, options: dict[str, Any], seed: int, trials: int) -> dict[
         inner = getattr(routines.pick_sample, "inner", routines.pick_sample)
         assert isinstance(inner, scarce.CoordinateExplore)
         inner.bound = bound
-    adam = routines.optimize  # proxy-gradient's AdamStep, inside the stall restarts if any
-    if isinstance(adam, scarce.StallRestart):
-        adam = adam.inner
-    if adam_steps is not None or adam_bound is not None:
-        assert isinstance(adam, scarce.AdamStep)
-        adam.steps = adam_steps or adam.steps
-        adam.bound = adam_bound or adam.bound
+    if adam_steps is not None or adam_bound is not None:  # proxy-gradient's AdamStep
+        assert isinstance(routines.optimize, scarce.AdamStep)
+        routines.optimize.steps = adam_steps or routines.optimize.steps
+        routines.optimize.bound = adam_bound or routines.optimize.bound
     for key, value in noisy_step.items():
-        assert isinstance(adam, scarce.AdamStep) and hasattr(adam, key)
-        setattr(adam, key, value)
+        assert isinstance(routines.optimize, scarce.AdamStep) and hasattr(routines.optimize, key)
+        setattr(routines.optimize, key, value)
     for name, value in stall.items():  # e.g. hold: θ* waits while the challenger runs
         assert isinstance(routines.optimize, scarce.StallRestart)
         assert hasattr(routines.optimize, name), f"StallRestart has no field {name!r}"
@@ -484,8 +472,6 @@ def _run(problem: str, options: dict[str, Any], seed: int, trials: int) -> dict[
     out: dict[str, Any] = {"values": result.curve.tolist(), "seconds": time.perf_counter() - t0}
     if isinstance(routines.optimize, scarce.AdamStep) and routines.optimize.alphas:
         out["alphas"] = list(routines.optimize.alphas)
-    if isinstance(adam, scarce.AdamStep) and adam.more:  # the Adam steps taken per trial
-        out["taken"] = list(adam._taken)
     return out
 
 

@@ -330,24 +330,14 @@ class AdamStep:
     model_fallback: float = 0.0
     beta1: float = 0.9
     beta2: float = 0.999
-    more: float = 0.0
     _m: FloatArray | None = field(default=None, init=False, repr=False, compare=False)
     _v: FloatArray | None = field(default=None, init=False, repr=False, compare=False)
     _t: int = field(default=0, init=False, repr=False, compare=False)
     _alphas: list[float] = field(default_factory=list, init=False, repr=False, compare=False)
-    _signal: float = field(default=np.inf, init=False, repr=False, compare=False)
-    _taken: list[int] = field(default_factory=list, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         check_positive("lr", self.lr)
         check_positive_int("steps", self.steps)
-        if not self.more >= 0.0:
-            raise ValueError(f"more must be >= 0, got {self.more!r}")
-        if self.more and not self.model_test:
-            raise ValueError(
-                "more reads the gradient's noise that model_test estimates: pass model_test > 0 "
-                "with it, or more=0"
-            )
         check_positive("bound", self.bound)
         if not self.entropy >= 0.0:
             raise ValueError(f"entropy must be >= 0, got {self.entropy!r}")
@@ -390,7 +380,7 @@ class AdamStep:
     def reset(self) -> None:
         """Forget the moments (a new run starts)."""
         self._m, self._v, self._t = None, None, 0
-        self._alphas, self._taken = [], []
+        self._alphas = []
 
     def _noisy_gradient(
         self, proxy: Proxy, theta: FloatArray, rng: np.random.Generator
@@ -428,8 +418,6 @@ class AdamStep:
         """The model's gradient if the trials confirm Adam's step along it, else the estimate's."""
         noise = proxy.gradient_noise(theta, rng, draws=self.noise_draws)
         g = noise.gradient
-        trace = noise.trace
-        self._signal = float(g @ g) / trace if trace > 0 else np.inf  # ‖ĝ‖² / tr Σ̂
         g_model = fitted_model_gradient(proxy, theta)
         if not np.all(np.isfinite(g_model)):  # no proposal to test
             self._alphas.append(0.0)
@@ -456,14 +444,10 @@ class AdamStep:
             self._m, self._v = np.zeros_like(theta), np.zeros_like(theta)
         # the entropy bonus in the returns' own units: the same τ on every problem
         tau = self.entropy * float(np.std(proxy.experience.returns)) if self.entropy else 0.0
-        taken = 0
-        for j in range(self.steps):
+        for _ in range(self.steps):
             share: FloatArray | float = 1.0
             if self.model_test:
                 g = self._tested_gradient(proxy, theta, rng)
-                if j and self.more and not self._signal > self.more:
-                    self._alphas.pop()  # not taken
-                    break  # a further step only where the gradient stands clear of its noise
             elif self.model_shrink or self.snr:
                 g, share = self._noisy_gradient(proxy, theta, rng)
             else:
@@ -478,6 +462,4 @@ class AdamStep:
             self._m, self._v, m_hat, denominator = self._moments(g)
             self._t += 1
             theta = np.clip(theta + self.lr * share * m_hat / denominator, -self.bound, self.bound)
-            taken += 1
-        self._taken.append(taken)
         return theta, proxy.evaluate(theta, gradient=False)  # the next call takes the gradient
