@@ -233,6 +233,15 @@ CONFIGS: dict[str, dict[str, Any]] = {
     "proxy-gradient-dr-init.3-states12-test3-b2.9-fb1.5-sr3-go": _model_row(
         **_FB, stall_restarts=3
     ),
+    # the challenger judged against the mean of the stalled returns, θ*'s own trials, not
+    # θ*'s estimate (which the climb has selected upward: on 4x3 seed 18 it reads -0.40 ±
+    # 0.38 where θ* is worth -0.8), θ* waiting or stepping on
+    "proxy-gradient-dr-init.3-states12-test3-b2.9-fb1.5-sr2-ret": _model_row(
+        **_FB, stall_restarts=2, stall_hold=True, stall_judge="returns"
+    ),
+    "proxy-gradient-dr-init.3-states12-test3-b2.9-fb1.5-sr2-go-ret": _model_row(
+        **_FB, stall_restarts=2, stall_judge="returns"
+    ),
     "proxy-gradient-dr-init.3-states12-test3-b2.9-fb1.5-lr.2": _model_row(
         init_scale=0.3, model_states=12, model_test=3.0, beta2=0.9, model_fallback=1.5, lr=0.2
     ),

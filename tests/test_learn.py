@@ -1011,6 +1011,37 @@ def test_stall_restart_adopts_a_challenger_the_estimate_prefers_and_leaves_optim
         assert quiet.challengers == 0
 
 
+def test_stall_restart_judged_by_the_stalled_returns_adopts_what_theta_stars_estimate_hides() -> (
+    None
+):
+    # θ* at the top of the estimate (0) whose own stalled trials returned -1.5, a challenger
+    # estimated at -0.16: judged by θ*'s estimate it loses, by θ*'s returns it wins
+    from scarce.learning import AdamStep, StallRestart
+
+    n_params = FiniteStateController(2, 2, 2).n_params
+    for judge, adopted in (("estimate", False), ("returns", True)):
+        wrapped = StallRestart(AdamStep(lr=0.2), trials=3, z=float("inf"), hold=True, judge=judge)
+        proxy = _Bowl([-3.0, 1.0, -2.0, *([-1.5] * 5)], n_params)
+        star, _ = wrapped(proxy, proxy.centre, 0, np.random.default_rng(0))
+        assert wrapped.challenger is not None
+        wrapped._challenger = (proxy.centre + 0.1, wrapped._challenger[1])  # type: ignore[index]
+        for i in (1, 2):
+            proxy.experience.returns.append(-1.0)
+            star, _ = wrapped(proxy, star, i, np.random.default_rng(i))
+        challenger = wrapped.challenger
+        assert challenger is not None and -1.5 < proxy.evaluate(challenger).value < 0.0
+        proxy.experience.returns.append(-1.0)
+        twin = copy.deepcopy(wrapped._challenger[1])  # type: ignore[index]
+        star, _ = wrapped(proxy, star, 3, np.random.default_rng(3))
+        assert wrapped.challenger is None
+        # adopted: the challenger's next step; kept: θ* at the top, where the gradient is 0
+        expect = (
+            twin(proxy, challenger, 3, np.random.default_rng(3))[0] if adopted else proxy.centre
+        )
+        np.testing.assert_allclose(star, expect)
+        assert adopted == (not np.allclose(star, proxy.centre))
+
+
 def test_stall_restart_without_hold_steps_theta_star_beside_the_challenger() -> None:
     from scarce.learning import AdamStep, StallRestart
 
@@ -1092,6 +1123,12 @@ def test_stall_restarts_in_learn_run_the_challenger_beside_theta_star() -> None:
         ({"limit": -1}, ValueError, r"limit must be a non-negative integer, got -1"),
         ({"alike": 0}, ValueError, r"alike must be a positive integer, got 0"),
         ({"z": -1.0}, ValueError, r"z must be >= 0 \(a number of standard errors\), got -1.0"),
+        (
+            {"judge": "mean"},
+            ValueError,
+            r"judge must be 'estimate' \(θ\*'s estimate now\) or 'returns' \(the mean of the "
+            r"stalled returns\), got 'mean'",
+        ),
         (
             {"early": 5, "trials": 3},
             ValueError,

@@ -48,7 +48,11 @@ class StallRestart:
     with its own moments. At most ``limit`` challengers a run. Every trial stays
     in the proxy, so each informs both. θ* takes its own step after each of the
     challenger's trials too (a stall may be a slow climb), unless ``hold``: then
-    it waits where it is.
+    it waits where it is. ``judge``: what the challenger's estimate is held
+    against — ``"estimate"``, θ*'s estimate at the time, or ``"returns"``, the
+    mean of the ``alike`` stalled returns, θ*'s own trials: the climb has selected
+    θ*'s estimate upward (on a 4x3 stall it read −0.40 ± 0.38 where θ* is worth
+    −0.8), its trials have not.
     """
 
     inner: AdamStep
@@ -60,6 +64,8 @@ class StallRestart:
     z: float = 3.0
     early: int = 2
     hold: bool = False
+    judge: str = "estimate"
+    _bar: float = field(default=0.0, init=False, repr=False, compare=False)
     _challenger: tuple[FloatArray, AdamStep] | None = field(
         default=None, init=False, repr=False, compare=False
     )
@@ -80,6 +86,11 @@ class StallRestart:
         if not self.z >= 0.0:
             raise ValueError(f"z must be >= 0 (a number of standard errors), got {self.z!r}")
         check_positive_int("early", self.early)
+        if self.judge not in ("estimate", "returns"):
+            raise ValueError(
+                f"judge must be 'estimate' (θ*'s estimate now) or 'returns' (the mean of the "
+                f"stalled returns), got {self.judge!r}"
+            )
         if self.early > self.trials:
             raise ValueError(
                 f"early={self.early} must not exceed trials={self.trials}: the challenger "
@@ -127,12 +138,16 @@ class StallRestart:
             step.reset()
             self._challenger = (self.scale * proxy.policy.random_params(rng), step)
             self._since, self._count = n, self._count + 1
+            self._bar = float(returns[-self.alike :].mean())  # θ*'s own trials at the stall
             return self._climb_challenger(proxy, theta_star, i, rng)
         if self._challenger is not None:
             theta, step = self._challenger
             if n - self._since >= self.early:
                 mine = proxy.evaluate(theta, gradient=False)
-                theirs = proxy.evaluate(theta_star, gradient=False).value
+                if self.judge == "returns":
+                    theirs = self._bar
+                else:
+                    theirs = proxy.evaluate(theta_star, gradient=False).value
                 if n - self._since >= self.trials or theirs - mine.value > self.z * mine.se:
                     self._challenger = None
                     if mine.value > theirs:  # the challenger is θ*, with its own moments
