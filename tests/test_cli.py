@@ -276,6 +276,10 @@ def test_bad_options_fail_before_any_trial_with_command_line_names() -> None:
             ["--algorithm", "proxy", "--stall-restarts", "1"],
             "stall_restarts=1 restarts proxy-gradient's Adam climb",
         ),
+        (
+            ["--stall-judge", "mean"],
+            "unknown stall_judge 'mean'; choose one of returns, estimate",
+        ),
         (["--horizon", "0"], "--horizon must be a positive integer, got 0"),
         (["--save", "no/such/folder/p.json"], "the folder no/such/folder does not exist"),
     ):

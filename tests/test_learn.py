@@ -296,6 +296,7 @@ def test_model_free_env_reports_no_exact_value(short_env: gym.Env[Any, Any]) -> 
             r"control='model' \(estimator pdwis-dr\); pass model_fallback=0 otherwise",
         ),
         ({"stall_restarts": -1}, r"stall_restarts must be a non-negative integer, got -1"),
+        ({"stall_judge": "mean"}, r"unknown stall_judge 'mean'; choose one of returns, estimate"),
         ({"stall_restarts": 1.5}, r"stall_restarts must be a non-negative integer, got 1.5"),
         (
             {"stall_restarts": 2, "algorithm": "proxy"},
@@ -1092,6 +1093,11 @@ def test_stall_restarts_in_learn_run_the_challenger_beside_theta_star() -> None:
     assert isinstance(routines.pick_sample, StallExplore)
     assert routines.pick_sample.restart is routines.optimize
     assert (routines.optimize.limit, routines.optimize.scale) == (2, 0.3)
+    # the challenger held against θ*'s own stalled returns, unless told θ*'s estimate
+    assert routines.optimize.judge == "returns" == scarce.LearnConfig().stall_judge
+    assert scarce.LearnConfig(algorithm="proxy").stall_judge == "estimate"
+    told = scarce.LearnConfig(stall_judge="estimate").routines(policy).optimize
+    assert isinstance(told, StallRestart) and told.judge == "estimate"
     off = scarce.LearnConfig(stall_restarts=0).routines(policy)
     assert isinstance(off.optimize, AdamStep) and not isinstance(off.pick_sample, StallExplore)
     # a 4x3 run that stalls by trial 20 (seed 6, the table control: fast)

@@ -89,7 +89,7 @@ def test_race_configs_keep_the_control_they_were_measured_with() -> None:
         assert config.model_test == 0.0 and config.beta2 == 0.999, name  # before the test
     # the row of learn's defaults means them: every field the same (proxy-gradient runs every
     # trial by θ*, p* = 1 whatever it is given as, and takes no explore strategy)
-    s = series["proxy-gradient-dr-init-s12-test-b2-fb-sr"]
+    s = series["proxy-gradient-dr-init-s12-test-b2-fb-sr-ret"]
     row = scarce.LearnConfig(
         estimator=s.estimator, algorithm=s.algorithm, lr=s.lr, **series_options(s)
     )
@@ -98,6 +98,9 @@ def test_race_configs_keep_the_control_they_were_measured_with() -> None:
     assert same == scarce.LearnConfig()
     assert (row.model_test, row.beta2, row.model_states) == (3.0, 0.9, 12)
     assert row.model_fallback == 1.5 and row.stall_restarts == 2
+    assert row.stall_judge == "returns"
+    judged = series["proxy-gradient-dr-init-s12-test-b2-fb-sr"]  # before the returns judge
+    assert scarce.LearnConfig(**series_options(judged)).stall_judge == "estimate"
     before = series["proxy-gradient-dr-init-s12-test-b2"]  # measured before the fallback
     assert scarce.LearnConfig(**series_options(before)).model_fallback == 0.0
     fallback = series["proxy-gradient-dr-init-s12-test-b2-fb"]  # before the stall restarts

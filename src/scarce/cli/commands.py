@@ -203,8 +203,16 @@ def learn_cmd(
         "--stall-restarts",
         help="At most this many challengers a run where θ*'s trials have stalled (the last "
         "five returns alike and short of the best before them): a fresh start whose trials "
-        "run while θ* steps on, θ* only if the trials' estimate prefers it (proxy-gradient "
-        "only; 0: off; default: the algorithm's own, 2 for proxy-gradient, else 0).",
+        "run while θ* steps on, θ* only if its estimate beats the bar of --stall-judge "
+        "(proxy-gradient only; 0: off; default: the algorithm's own, 2 for proxy-gradient, "
+        "else 0).",
+    ),
+    stall_judge: str | None = typer.Option(
+        None,
+        "--stall-judge",
+        help="What a stall restart's challenger is held against: 'returns' (the mean of "
+        "the stalled returns, θ*'s own trials) or 'estimate' (θ*'s estimate, selected "
+        "upward by the climb); default: the algorithm's own, 'returns' for proxy-gradient.",
     ),
     floor: float = typer.Option(0.0, "--floor", help="Probability floor ε (each ≥ ε/K)."),
     horizon: int | None = typer.Option(None, "--horizon", help="Steps per trial."),
@@ -281,6 +289,7 @@ def learn_cmd(
         model_fallback=model_fallback,
         noise_draws=noise_draws,
         stall_restarts=stall_restarts,
+        stall_judge=stall_judge,
     )
     n_obs, n_actions = env_sizes(env)
     policy = parse_policy(policy_spec, n_obs, n_actions, floor=floor)

@@ -192,9 +192,10 @@ CONFIGS: tuple[Config, ...] = (
         ("beta2", 0.9),
         ("model_fallback", 1.5),
     ),
-    # the defaults: and up to two challengers from fresh starts where the trials have stalled
-    # (the last five returns alike and short of the best before them), each θ* only if the
-    # estimate prefers it
+    # and up to two challengers from fresh starts where the trials have stalled (the last
+    # five returns alike and short of the best before them), each θ* only if the estimate
+    # prefers it to θ*'s (a row's unsaid stall_judge means that, sweep.AS_MEASURED): the
+    # defaults before the returns judge
     _init(
         "proxy-gradient-dr-init-s12-test-b2-fb-sr",
         ("model_states", 12),
@@ -202,6 +203,16 @@ CONFIGS: tuple[Config, ...] = (
         ("beta2", 0.9),
         ("model_fallback", 1.5),
         ("stall_restarts", 2),
+    ),
+    # the defaults: the challenger held against the mean of the stalled returns instead
+    _init(
+        "proxy-gradient-dr-init-s12-test-b2-fb-sr-ret",
+        ("model_states", 12),
+        ("model_test", 3.0),
+        ("beta2", 0.9),
+        ("model_fallback", 1.5),
+        ("stall_restarts", 2),
+        ("stall_judge", "returns"),
     ),
     # the softer start with the noise-weighted step (c = 3) at lr 0.3
     _init("proxy-gradient-dr-init-snr", ("snr", 3.0), lr=0.3),

@@ -60,6 +60,9 @@ __all__ = [
 ALGORITHMS: tuple[str, ...] = ("proxy", "proxy-gradient", "reinforce", "reinforce-explore")
 
 
+#: ``stall_judge=`` names: what a stall restart's challenger is held against.
+STALL_JUDGES: tuple[str, ...] = ("returns", "estimate")
+
 #: ``control=`` names of :func:`scarce.learn`: pdwis-dr's control variate.
 CONTROLS: tuple[str, ...] = ("table", "model")
 
@@ -69,7 +72,8 @@ LEARN_ESTIMATORS: tuple[str, ...] = (*ESTIMATORS, "auto")
 
 class AlgorithmDefaults(NamedTuple):
     """What ``estimator``, ``lr``, ``gate``, ``window``, ``control``, ``init_scale``,
-    ``beta2``, ``model_test``, ``model_fallback`` and ``stall_restarts`` left at None mean
+    ``beta2``, ``model_test``, ``model_fallback``, ``stall_restarts`` and ``stall_judge`` left
+    at None mean
     for one algorithm
     (``model_test`` only with the fitted model's control, ``model_fallback`` only with
     ``model_test``: 0 otherwise)."""
@@ -84,6 +88,7 @@ class AlgorithmDefaults(NamedTuple):
     model_test: float = 0.0
     model_fallback: float = 0.0
     stall_restarts: int = 0
+    stall_judge: str = "estimate"
 
 
 #: ``learn``'s algorithm when none is named: chosen on the race's tuning seeds (issue 15).
@@ -104,6 +109,7 @@ ALGORITHM_DEFAULTS: dict[str, AlgorithmDefaults] = {
         model_test=3.0,
         model_fallback=1.5,
         stall_restarts=2,
+        stall_judge="returns",
     ),
     "proxy": AlgorithmDefaults("pdwis-floor", 0.1, 1.0),
     "reinforce": AlgorithmDefaults("is", 0.1, 0.0),
@@ -198,10 +204,15 @@ class LearnConfig:
     ``model_test`` and ``snr`` read (:meth:`scarce.Proxy.gradient_noise`; more: a
     sharper test at more CPU); ``stall_restarts``: at most this many challengers a run
     where θ*'s trials have stalled — the last five returns alike and short of the best
-    before them — each a fresh start whose trials run while θ* steps on, θ* only if the
-    trials' estimate prefers it (:class:`~scarce.learning.StallRestart`,
+    before them — each a fresh start whose trials run while θ* steps on, θ* only if its
+    estimate beats the bar of ``stall_judge`` (:class:`~scarce.learning.StallRestart`,
     :class:`~scarce.learning.StallExplore`; ``proxy-gradient`` only; 0: off; None: the
-    algorithm's own — 2 for ``proxy-gradient``, chosen on the tuning seeds, else 0).
+    algorithm's own — 2 for ``proxy-gradient``, chosen on the tuning seeds, else 0);
+    ``stall_judge``: what a challenger's estimate is held against — ``"returns"``, the
+    mean of the stalled returns, θ*'s own trials, or ``"estimate"``, θ*'s estimate, which
+    the climb has selected upward (None: the algorithm's own — ``"returns"`` for
+    ``proxy-gradient``, chosen on the tuning seeds, else ``"estimate"``; it acts only with
+    ``stall_restarts``).
     """
 
     p_star: float | None = None
@@ -233,6 +244,7 @@ class LearnConfig:
     model_fallback: float | None = None
     noise_draws: int = 8
     stall_restarts: int | None = None
+    stall_judge: str | None = None
 
     def __post_init__(self) -> None:
         if self.algorithm not in ALGORITHMS:
@@ -265,6 +277,12 @@ class LearnConfig:
         if self.stall_restarts is None:
             object.__setattr__(self, "stall_restarts", own.stall_restarts)
         check_non_negative_int("stall_restarts", self.stall_restarts)
+        if self.stall_judge is None:
+            object.__setattr__(self, "stall_judge", own.stall_judge)
+        if self.stall_judge not in STALL_JUDGES:
+            raise ValueError(
+                f"unknown stall_judge {self.stall_judge!r}; choose one of {', '.join(STALL_JUDGES)}"
+            )
         if self.stall_restarts and self.algorithm != "proxy-gradient":
             raise ValueError(
                 f"stall_restarts={self.stall_restarts!r} restarts proxy-gradient's Adam climb; "
@@ -440,7 +458,10 @@ class LearnConfig:
                 )
                 if self.stall_restarts:  # a challenger's trials, beside θ*
                     restart = StallRestart(
-                        optimizer, scale=self.scale_of_start, limit=self.stall_restarts
+                        optimizer,
+                        scale=self.scale_of_start,
+                        limit=self.stall_restarts,
+                        judge=str(self.stall_judge),
                     )
                     optimizer, pick = restart, StallExplore(pick, restart)
             else:
@@ -511,6 +532,7 @@ class LearnOptions(TypedDict, total=False):
     model_fallback: float | None
     noise_draws: int
     stall_restarts: int | None
+    stall_judge: str | None
 
 
 #: The names :class:`LearnOptions` must list (a test keeps the two in step).

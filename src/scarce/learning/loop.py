@@ -278,7 +278,7 @@ def iter_learn(
         ``horizon``, ``exact_every``, ``gate``, ``p_challenge``, ``max_trials``,
         ``window``, ``control``, ``model_states``, ``model_restarts``, ``model_gradient``,
         ``snr``, ``init_scale``, ``beta2``, ``model_test``, ``model_fallback``,
-        ``noise_draws``, ``stall_restarts``;
+        ``noise_draws``, ``stall_restarts``, ``stall_judge``;
         see :class:`~scarce.learning.LearnConfig`).
         An unknown keyword is a ``TypeError``.
     seed:
