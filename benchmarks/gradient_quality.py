@@ -267,17 +267,23 @@ def exact_table(problems: list[str], args: argparse.Namespace) -> None:
         print(f"| {problem} | " + " | ".join(cells) + " |")
 
 
-def learn_start_curve(problem: str, seed: int, steps: int) -> np.ndarray:
-    """Exact-gradient Adam from learn's own first θ* of tuning seed ``seed``, with learn's
-    step (lr, β₂, the ±5 box of :class:`scarce.AdamStep`): scores, shape ``(steps,)``."""
-    _, _, policy = _fsc2(problem)
+def learn_step_climb(
+    problem: str, rng: np.random.Generator, steps: int, start: np.ndarray
+) -> np.ndarray:
+    """Exact-gradient Adam from ``start`` (shape ``(P,)``) with learn's step (lr, β₂, the ±5
+    box of :class:`scarce.AdamStep`): scores, shape ``(steps,)``."""
     config = scarce.LearnConfig()
-    rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(7,)))
-    start = config.first_theta(policy, rng)
     bound = scarce.AdamStep().bound
     return exact_adam(
         problem, rng, steps, config.step_size, bound, start=start, beta2=config.adam_beta2
     )
+
+
+def learn_start_curve(problem: str, seed: int, steps: int) -> np.ndarray:
+    """:func:`learn_step_climb` from learn's own first θ* of tuning seed ``seed``."""
+    _, _, policy = _fsc2(problem)
+    rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(7,)))
+    return learn_step_climb(problem, rng, steps, scarce.LearnConfig().first_theta(policy, rng))
 
 
 def learn_start_table(problems: list[str], args: argparse.Namespace) -> None:
@@ -310,15 +316,10 @@ def basins(problem: str, scale: float, starts: int, steps: int, level: float = 0
     ``scale`` times ``policy.random_params`` (seeded by the problem and the start's index,
     so every scale uses the same draws, only scaled): where a start of that boldness ends."""
     _, _, policy = _fsc2(problem)
-    config = scarce.LearnConfig()
-    bound = scarce.AdamStep().bound
     final, first = np.empty(starts), np.empty(starts, dtype=np.int64)
     for k in range(starts):
         rng = np.random.default_rng([k, zlib.crc32(problem.encode()), 2])
-        start = scale * policy.random_params(rng)
-        curve = exact_adam(
-            problem, rng, steps, config.step_size, bound, start=start, beta2=config.adam_beta2
-        )
+        curve = learn_step_climb(problem, rng, steps, scale * policy.random_params(rng))
         hit = np.flatnonzero(curve >= level)
         final[k], first[k] = curve[-1], (int(hit[0]) + 1 if len(hit) else -1)
     return Basins(final, first)

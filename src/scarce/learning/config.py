@@ -39,6 +39,7 @@ from scarce.learning.pick_sample import (
     UniformExplore,
     explorer,
 )
+from scarce.learning.stall import JUDGES as STALL_JUDGES
 from scarce.learning.stall import StallExplore, StallRestart
 from scarce.policies.fsc import FiniteStateController
 from scarce.proxy import check_window
@@ -59,9 +60,6 @@ __all__ = [
 #: REINFORCE baselines.
 ALGORITHMS: tuple[str, ...] = ("proxy", "proxy-gradient", "reinforce", "reinforce-explore")
 
-
-#: ``stall_judge=`` names: what a stall restart's challenger is held against.
-STALL_JUDGES: tuple[str, ...] = ("returns", "estimate")
 
 #: ``control=`` names of :func:`scarce.learn`: pdwis-dr's control variate.
 CONTROLS: tuple[str, ...] = ("table", "model")

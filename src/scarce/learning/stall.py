@@ -28,7 +28,10 @@ from scarce.learning.pick_sample import PickSample, reset_routine
 from scarce.policies.fsc import FiniteStateController
 from scarce.proxy import Estimate, Proxy
 
-__all__ = ["StallExplore", "StallRestart"]
+__all__ = ["JUDGES", "StallExplore", "StallRestart"]
+
+#: What :class:`StallRestart` can hold a challenger's estimate against.
+JUDGES: tuple[str, ...] = ("returns", "estimate")
 
 
 @dataclass
@@ -65,7 +68,6 @@ class StallRestart:
     early: int = 2
     hold: bool = False
     judge: str = "estimate"
-    _bar: float = field(default=0.0, init=False, repr=False, compare=False)
     _challenger: tuple[FloatArray, AdamStep] | None = field(
         default=None, init=False, repr=False, compare=False
     )
@@ -86,7 +88,7 @@ class StallRestart:
         if not self.z >= 0.0:
             raise ValueError(f"z must be >= 0 (a number of standard errors), got {self.z!r}")
         check_positive_int("early", self.early)
-        if self.judge not in ("estimate", "returns"):
+        if self.judge not in JUDGES:
             raise ValueError(
                 f"judge must be 'estimate' (θ*'s estimate now) or 'returns' (the mean of the "
                 f"stalled returns), got {self.judge!r}"
@@ -138,14 +140,13 @@ class StallRestart:
             step.reset()
             self._challenger = (self.scale * proxy.policy.random_params(rng), step)
             self._since, self._count = n, self._count + 1
-            self._bar = float(returns[-self.alike :].mean())  # θ*'s own trials at the stall
             return self._climb_challenger(proxy, theta_star, i, rng)
         if self._challenger is not None:
             theta, step = self._challenger
             if n - self._since >= self.early:
                 mine = proxy.evaluate(theta, gradient=False)
-                if self.judge == "returns":
-                    theirs = self._bar
+                if self.judge == "returns":  # θ*'s own trials that fired the restart
+                    theirs = float(returns[self._since - self.alike : self._since].mean())
                 else:
                     theirs = proxy.evaluate(theta_star, gradient=False).value
                 if n - self._since >= self.trials or theirs - mine.value > self.z * mine.se:
