@@ -16,6 +16,11 @@ redoes the tables and figure of a finished race from ``OUT/race.json`` alone
 
 Settings are chosen on one seed set (``--base-seed 0``) and reported on another
 (``--base-seed 1``): the runs of different base seeds are independent.
+``--paired`` rows (``CONFIG+crn``) meet common random numbers: run *r* of every
+paired row on a problem starts from the same learner seed and sees the same
+noise at every trial, so two paired rows differ by their configurations alone
+(an unpaired row's streams follow its name: two of them differ by ±0.03 a problem
+on twenty seeds from the streams alone).
 Besides the score, the table gives the fraction of the gap from the best
 memoryless (reactive) policy to the optimum that θ* closes.
         [--problems load-unload,tiger.95] [--configs paper,rows]
@@ -35,6 +40,7 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, Ti
 from scarce.experiments import plots
 from scarce.experiments.race import (
     CONFIGS,
+    PAIRED_SUFFIX,
     Problem,
     RaceLine,
     Scale,
@@ -118,6 +124,13 @@ def main(argv: list[str] | None = None) -> str:
     parser.add_argument("--configs", default="", help="comma-separated names (default: all)")
     parser.add_argument("--no-plot", action="store_true")
     parser.add_argument(
+        "--paired",
+        action="store_true",
+        help="common random numbers: every configuration's run r on a problem meets the same "
+        "noise at every trial (rows named CONFIG+crn), so rows differ by their "
+        "configurations, not their streams",
+    )
+    parser.add_argument(
         "--ppo-seeds", type=int, default=0, help="recurrent-PPO seeds per problem (0: no baseline)"
     )
     parser.add_argument("--ppo-episodes", type=int, default=1000)
@@ -148,7 +161,7 @@ def main(argv: list[str] | None = None) -> str:
     t0 = time.perf_counter()
     scale = scales(problems, cache=args.out / "scales.json", restarts=args.plan_restarts)
     t_plan = time.perf_counter() - t0
-    series = race_series(problems, configs, args.trials, args.pomdp_trials)
+    series = race_series(problems, configs, args.trials, args.pomdp_trials, args.paired)
     progress = Progress(
         TextColumn("[bold]race[/]"),
         BarColumn(),
@@ -169,7 +182,8 @@ def main(argv: list[str] | None = None) -> str:
         )
     seconds = time.perf_counter() - t0
     lines = analyse(result.rows, scale)
-    order = {c.name: k for k, c in enumerate(configs)}
+    suffix = PAIRED_SUFFIX if args.paired else ""
+    order = {c.name + suffix: k for k, c in enumerate(configs)}
     labels = [p.label for p in problems]
     lines.sort(key=lambda ln: (labels.index(ln.problem), order[ln.config]))
     table = format_table(lines, scale)

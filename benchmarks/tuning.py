@@ -242,6 +242,11 @@ CONFIGS: dict[str, dict[str, Any]] = {
     "proxy-gradient-dr-init.3-states12-test3-b2.9-fb1.5-sr2-go-ret": _model_row(
         **_FB, stall_restarts=2, stall_judge="returns"
     ),
+    # the defaults with 16 sign draws for the test's noise: a change that shifts the learner's
+    # stream at every trial, the test case of --paired (common random numbers)
+    "proxy-gradient-dr-init.3-states12-test3-b2.9-fb1.5-sr2-go-ret-draws16": _model_row(
+        **_FB, stall_restarts=2, stall_judge="returns", noise_draws=16
+    ),
     "proxy-gradient-dr-init.3-states12-test3-b2.9-fb1.5-lr.2": _model_row(
         init_scale=0.3, model_states=12, model_test=3.0, beta2=0.9, model_fallback=1.5, lr=0.2
     ),
@@ -307,13 +312,28 @@ CONFIGS: dict[str, dict[str, Any]] = {
 SCALES = Path(__file__).resolve().parents[1] / "docs" / "figures" / "race" / "scales.json"
 
 
+def paired_trial_seed(seed: int) -> int:
+    """``--paired``'s ``trial_seed`` of tuning seed ``seed``: ``SeedSequence(seed,
+    spawn_key=(8,))``, apart from the learner's ``spawn_key=(7,)``."""
+    state = np.random.SeedSequence(seed, spawn_key=(8,)).generate_state(1, np.uint64)[0]
+    return int(state >> np.uint64(1))
+
+
 def run(
-    problem: str, options: dict[str, Any], seed: int, trials: int, cache: Path | None = None
+    problem: str,
+    options: dict[str, Any],
+    seed: int,
+    trials: int,
+    cache: Path | None = None,
+    paired: bool = False,
 ) -> dict[str, Any]:
     """One learn run: exact value of θ* after every trial, and the seconds it took.
 
-    With ``cache``, the run is read from (or written to) one JSON file there.
+    With ``cache``, the run is read from (or written to) one JSON file there;
+    ``paired``: each trial's noise from its own stream (:func:`paired_trial_seed`).
     """
+    if paired:
+        options = {**options, "paired": True}
     tag = json.dumps(options, sort_keys=True)
     name = f"{problem}-{seed}-{trials}-{zlib.crc32(tag.encode()):08x}.json"
     if cache is not None and (cache / name).exists():
@@ -407,6 +427,8 @@ def _run(problem: str, options: dict[str, Any], seed: int, trials: int) -> dict[
     rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(7,)))
     t0 = time.perf_counter()
     options = dict(options)
+    if options.pop("paired", False):  # the trials' own noise: common random numbers
+        options["trial_seed"] = paired_trial_seed(seed)
     noisy = options.pop("noisy", None)
     bound = options.pop("bound", None)
     noise = options.pop("noise", None)
@@ -492,6 +514,12 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--problems", default=",".join(p.env for p in default_problems()))
     parser.add_argument("--configs", default="coord-wis,wis-gate1,pdwis-gate1,auto-gate1")
     parser.add_argument("--cache", type=Path, default=None, help="one JSON file per run here")
+    parser.add_argument(
+        "--paired",
+        action="store_true",
+        help="each trial's noise from its own stream (LearnConfig.trial_seed): every "
+        "configuration meets the same noise at every trial (common random numbers)",
+    )
     args = parser.parse_args(argv)
     scales = {k.split("|")[0]: v for k, v in json.loads(SCALES.read_text()).items()}
     problems, names = args.problems.split(","), args.configs.split(",")
@@ -500,9 +528,10 @@ def main(argv: list[str] | None = None) -> None:
         parser.error(f"unknown configurations {unknown}; choose from {', '.join(CONFIGS)}")
     jobs = [(p, n, k) for p in problems for n in names for k in range(args.seeds)]
     out = Parallel(n_jobs=args.jobs)(
-        delayed(run)(p, CONFIGS[n], k, args.trials, args.cache) for p, n, k in jobs
+        delayed(run)(p, CONFIGS[n], k, args.trials, args.cache, args.paired) for p, n, k in jobs
     )
-    print(f"tuning seeds SeedSequence(k, spawn_key=(7,)), k = 0..{args.seeds - 1}")
+    paired = ", trials paired (spawn_key=(8,))" if args.paired else ""
+    print(f"tuning seeds SeedSequence(k, spawn_key=(7,)), k = 0..{args.seeds - 1}{paired}")
     print("| problem | configuration | score @25 | @50 | final | collapses | s/run |")
     print("|---|---|---:|---:|---:|---:|---:|")
     for p in problems:
@@ -520,6 +549,44 @@ def main(argv: list[str] | None = None) -> None:
                 f"| {p} | {n} | {at[0]:.2f} | {at[1]:.2f} | {at[2]:.2f} | {collapses} "
                 f"| {secs:.1f} |"
             )
+    finals = {
+        n: final_scores(
+            [r for (_, nn, _), r in zip(jobs, out, strict=True) if nn == n],
+            scales,
+            problems,
+            args.seeds,
+        )
+        for n in names
+    }
+    print("\n" + mean_table(finals, names[0]))
+
+
+def final_scores(
+    runs: list[dict[str, Any]], scales: dict[str, Any], problems: list[str], seeds: int
+) -> np.ndarray:
+    """Final scores of one configuration's runs (problem-major, as ``main`` orders its jobs),
+    shape ``(problems, seeds)``."""
+    out = np.empty((len(problems), seeds))
+    for j, p in enumerate(problems):
+        lo, hi = scales[p][0], scales[p][1]
+        for k in range(seeds):
+            out[j, k] = (runs[j * seeds + k]["values"][-1] - lo) / (hi - lo)
+    return out
+
+
+def mean_table(finals: dict[str, np.ndarray], base: str) -> str:
+    """Each configuration's final score averaged over the problems, and its paired difference
+    from ``base``'s: the mean over the seeds of the per-seed difference of the problem means,
+    ± its standard error. ``finals[name]``: shape ``(problems, seeds)``."""
+    rows = ["| configuration | mean final score | against " + base + " |", "|---|---:|---:|"]
+    ref = finals[base].mean(axis=0)
+    for name, score in finals.items():
+        per_seed = score.mean(axis=0)
+        diff = per_seed - ref
+        se = diff.std(ddof=1) / np.sqrt(len(diff)) if len(diff) > 1 else float("nan")
+        versus = "—" if name == base else f"{diff.mean():+.3f} ± {se:.3f}"
+        rows.append(f"| {name} | {per_seed.mean():.3f} | {versus} |")
+    return "\n".join(rows)
 
 
 if __name__ == "__main__":

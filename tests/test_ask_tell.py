@@ -11,6 +11,7 @@ import pytest
 
 import scarce
 from scarce import FiniteStateController, Learner
+from scarce.learning import trial_rng
 
 
 @pytest.mark.parametrize(
@@ -40,6 +41,18 @@ def test_ask_tell_gives_learns_numbers_bit_for_bit(
         assert est.value == record.estimate and est.ess == record.ess
     best = learner.best()
     assert np.array_equal(best.theta, result.theta) and best.n_trials == result.n_trials
+
+
+def test_ask_tell_with_trial_seed_gives_learns_numbers(short_env: gym.Env[Any, Any]) -> None:
+    # with trial_seed the learner's generator serves the learner alone; trial i its own
+    policy = FiniteStateController(5, 2, 2)
+    result = scarce.learn(short_env, policy, 12, seed=4, trial_seed=9)
+    learner = Learner(policy, seed=4, trial_seed=9)
+    for i, record in enumerate(result.records, 1):
+        s = learner.ask()
+        assert np.array_equal(s.theta, record.theta)
+        learner.tell(s.id, scarce.sample(short_env, policy, s.theta, trial_rng(9, i)))
+        assert np.array_equal(learner.theta_star, record.theta_star)
 
 
 def test_suggestions_asked_ahead_and_told_out_of_order(short_env: gym.Env[Any, Any]) -> None:

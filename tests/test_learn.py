@@ -22,6 +22,7 @@ from scarce.learning import (
     iter_learn,
     keep_last,
     learn,
+    trial_rng,
 )
 from tests.helpers import add_random_trials, random_trials_proxy
 
@@ -299,6 +300,13 @@ def test_model_free_env_reports_no_exact_value(short_env: gym.Env[Any, Any]) -> 
         ({"stall_judge": "mean"}, r"unknown stall_judge 'mean'; choose one of returns, estimate"),
         ({"stall_restarts": 1.5}, r"stall_restarts must be a non-negative integer, got 1.5"),
         (
+            {"trial_seed": -1},
+            r"trial_seed must be None or an integer >= 0 \(the seed of the trials' own "
+            r"noise\), got -1",
+        ),
+        ({"trial_seed": 1.5}, r"trial_seed must be None or an integer >= 0 .*got 1.5"),
+        ({"trial_seed": True}, r"trial_seed must be None or an integer >= 0 .*got True"),
+        (
             {"stall_restarts": 2, "algorithm": "proxy"},
             r"stall_restarts=2 restarts proxy-gradient's Adam climb; proxy takes no Adam "
             r"steps: pass stall_restarts=0 or algorithm='proxy-gradient'",
@@ -312,6 +320,23 @@ def test_bad_input(kwargs: dict[str, Any], message: str, short_env: gym.Env[Any,
     n = args.pop("n_samples")
     with pytest.raises(ValueError, match=message):
         learn(short_env, policy, n, **args)
+
+
+def test_trial_seed_gives_every_trial_its_own_noise(short_env: gym.Env[Any, Any]) -> None:
+    # common random numbers: trial i's episode is sample(θ_i, trial_rng(seed, i)), whatever
+    # the learner drew; without trial_seed the trials draw from the learner's stream
+    policy = FiniteStateController(5, 2, 2)
+    for options in ({}, {"algorithm": "proxy"}):
+        result = learn(short_env, policy, 8, seed=3, trial_seed=11, **options)
+        for i, record in enumerate(result.records, 1):
+            again = scarce.sample(short_env, policy, record.theta, trial_rng(11, i))
+            assert again.ret == record.ret, (options, i)
+    plain = learn(short_env, policy, 8, seed=3)
+    crn = learn(short_env, policy, 8, seed=3, trial_seed=11)
+    assert np.array_equal(plain.records[0].theta, crn.records[0].theta)  # the learner's draw
+    assert [r.ret for r in plain.records] != [r.ret for r in crn.records]
+    with pytest.raises(ValueError, match="i must be a non-negative integer, got -1"):
+        trial_rng(0, -1)
 
 
 def test_iter_learn_checks_arguments_when_called(short_env: gym.Env[Any, Any]) -> None:

@@ -57,6 +57,10 @@ def test_series_are_distinct_and_name_problem_and_config() -> None:
     assert {s.samples for s in series if s.problem != "load-unload"} == {30}
     assert {s.series.split("/")[0] for s in series} == {p.label for p in problems}
     assert all(s.problem in {e.name for e in scarce.list_envs()} for s in series)
+    paired = race_series(problems[:1], CONFIGS[:2], 10, paired=True)
+    assert [s.series for s in paired] == [f"load-unload/{c.name}+crn" for c in CONFIGS[:2]]
+    assert all(s.paired for s in paired) and not any(s.paired for s in series)
+    assert paired[0].key() != series[0].key()
 
 
 def test_race_configs_keep_the_control_they_were_measured_with() -> None:
@@ -163,6 +167,10 @@ def test_benchmark_script_runs_a_tiny_race(tmp_path: Path) -> None:
     (other / "race.json").write_text(json.dumps(shorter))
     with pytest.raises(SystemExit, match="cannot merge: trials is 7 there"):
         module.main([*argv, "--from-json", "--merge", str(other)])
+    # --paired rows are named CONFIG+crn and merge beside the unpaired ones
+    crn = tmp_path / "crn"
+    table = module.main([*argv[:-1], "paper", "--out", str(crn), "--no-plot", "--paired"])
+    assert "| paper+crn |" in table
 
 
 def test_ppo_comparison_finds_the_episodes_the_baseline_needs() -> None:

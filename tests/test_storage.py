@@ -75,6 +75,18 @@ def test_learn_with_storage_resumes_to_the_same_records(
         scarce.learn(short_env, fsc2, 6, seed=2, storage=tmp_path)
 
 
+def test_a_run_with_trial_seed_resumes_to_the_same_trials(
+    tmp_path: Path, short_env: gym.Env[Any, Any], fsc2: FiniteStateController
+) -> None:
+    plain = scarce.learn(short_env, fsc2, 9, seed=2, trial_seed=5)
+    scarce.learn(short_env, fsc2, 4, seed=2, trial_seed=5, storage=tmp_path)
+    with pytest.raises(ValueError, match=r"another config trial_seed=5 \(now 6\)"):
+        scarce.learn(short_env, fsc2, 9, seed=2, trial_seed=6, storage=tmp_path)
+    resumed = scarce.learn(short_env, fsc2, 9, seed=2, trial_seed=5, storage=tmp_path)
+    assert [r.ret for r in resumed.records] == [r.ret for r in plain.records]
+    assert np.array_equal(resumed.theta, plain.theta)
+
+
 def test_a_torn_last_record_is_ignored_with_a_warning(
     tmp_path: Path, short_env: gym.Env[Any, Any], fsc2: FiniteStateController
 ) -> None:

@@ -1,6 +1,7 @@
 from __future__ import annotations
 
 import csv
+import dataclasses
 import os
 import signal
 import subprocess
@@ -15,7 +16,15 @@ import pytest
 import scarce
 from scarce.experiments.bandit import bandit_curve
 from scarce.experiments.paper import summarise
-from scarce.experiments.sweep import Series, collect, pending_runs, run_one, run_seed, run_sweep
+from scarce.experiments.sweep import (
+    Series,
+    collect,
+    pending_runs,
+    run_one,
+    run_seed,
+    run_sweep,
+    trial_seed_of,
+)
 
 SMALL = [
     Series("load-unload", "fsc-2", policy="fsc:2", samples=4, horizon=12),
@@ -43,6 +52,32 @@ def test_seeds_depend_on_series_and_run_only() -> None:
     assert not np.array_equal(a, run_seed(0, SMALL[0], 4).generate_state(4))
     assert not np.array_equal(a, run_seed(0, SMALL[1], 3).generate_state(4))
     assert not np.array_equal(a, run_seed(1, SMALL[0], 3).generate_state(4))
+
+
+def test_paired_series_share_the_problems_seeds_and_unpaired_keep_theirs() -> None:
+    a, b = (dataclasses.replace(s, paired=True) for s in SMALL[:2])  # two policies, one problem
+    assert np.array_equal(run_seed(0, a, 3).generate_state(4), run_seed(0, b, 3).generate_state(4))
+    assert trial_seed_of(0, a, 3) == trial_seed_of(0, b, 3) != trial_seed_of(0, a, 4)
+    assert trial_seed_of(0, SMALL[0], 3) is None
+    other = dataclasses.replace(a, horizon=13)  # another problem: other seeds
+    assert trial_seed_of(0, other, 3) != trial_seed_of(0, a, 3)
+    assert not np.array_equal(
+        run_seed(0, a, 3).generate_state(4), run_seed(0, SMALL[0], 3).generate_state(4)
+    )
+    # an unpaired series' key, slug and seeds are what they were before pairing existed
+    assert "paired" not in SMALL[0].key() and "paired" in a.key()
+    assert SMALL[0].slug() == "load-unload_fsc-2_p0.5_ab7d6676"
+
+
+def test_a_paired_run_is_learn_with_the_trials_own_noise() -> None:
+    series = dataclasses.replace(SMALL[0], paired=True)
+    rows = run_one(series, 2, base_seed=5)
+    env = scarce.make("load-unload", horizon=12)
+    rng = np.random.default_rng(run_seed(5, series, 2))
+    policy = scarce.FiniteStateController(5, 2, 2)
+    seed = trial_seed_of(5, series, 2)
+    curve = scarce.learn(env, policy, 4, seed=rng, trial_seed=seed, **PAPER).curve
+    np.testing.assert_allclose([r.value for r in rows], curve, rtol=1e-12)
 
 
 def test_rows_are_exact_values_of_learn() -> None:

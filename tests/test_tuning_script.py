@@ -67,3 +67,26 @@ def test_stall_fields_reach_the_stall_restart_and_a_misspelt_one_is_refused() ->
     assert len(out["values"]) == 2
     with pytest.raises(AssertionError, match="StallRestart has no field 'scal'"):
         tuning._run("tiger", {**row, "stall_scal": 1.0}, 0, 2)
+
+
+def test_paired_runs_meet_the_same_trial_noise_and_the_mean_table_pairs_seeds(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import numpy as np
+
+    tuning = _tuning()
+    row = tuning.CONFIGS["proxy-gradient-dr-init.3-states12-test3-b2.9-fb1.5-sr2-go-ret"]
+    paired = tuning.run("tiger", row, 0, 3, tmp_path, paired=True)
+    plain = tuning.run("tiger", row, 0, 3, tmp_path)
+    assert paired["values"] != plain["values"]  # other trial noise, another cache file
+    assert len(list(tmp_path.glob("tiger-0-3-*.json"))) == 2
+    assert tuning.paired_trial_seed(0) != tuning.paired_trial_seed(1)
+    a = np.array([[0.5, 0.7, 0.9], [0.1, 0.3, 0.2]])  # (problems, seeds)
+    b = a + np.array([[0.1, 0.0, 0.2], [0.1, 0.2, 0.0]])  # per seed +0.1 on average
+    table = tuning.mean_table({"a": a, "b": b}, "a")
+    assert "| a | 0.450 | — |" in table
+    assert "| b | 0.550 | +0.100 ± 0.000 |" in table
+    argv = ["--trials", "2", "--seeds", "2", "--jobs", "1", "--problems", "tiger", "--paired"]
+    tuning.main([*argv, "--configs", "coord-pdwis,coord-wis", "--cache", str(tmp_path)])
+    out = capsys.readouterr().out
+    assert "trials paired" in out and "| coord-wis |" in out and "against coord-pdwis" in out

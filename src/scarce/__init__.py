@@ -54,6 +54,7 @@ from scarce.learning import (
     learn,
     policy_noise,
     trial_noise,
+    trial_rng,
 )
 from scarce.logged import LoggedExperience, from_table, read_experience, write_experience
 from scarce.offpolicy import OffPolicyEstimate, add_to_proxy, evaluate_logged
@@ -140,6 +141,7 @@ __all__ = [
     "sample",
     "save_policy",
     "trial_noise",
+    "trial_rng",
     "value_curve",
     "weighted_score",
     "write_experience",

@@ -217,6 +217,13 @@ def learn_cmd(
     floor: float = typer.Option(0.0, "--floor", help="Probability floor ε (each ≥ ε/K)."),
     horizon: int | None = typer.Option(None, "--horizon", help="Steps per trial."),
     seed: int = typer.Option(0, "--seed", help="Random seed."),
+    trial_seed: int | None = typer.Option(
+        None,
+        "--trial-seed",
+        help="Seed of the trials' own noise, apart from the learner's draws: runs of two "
+        "configurations with the same --trial-seed meet the same noise at every trial "
+        "(common random numbers; default: the trials draw from --seed's stream).",
+    ),
     as_json: bool = typer.Option(
         False, "--json", help="Print one JSON object on stdout.", metavar=""
     ),
@@ -290,6 +297,7 @@ def learn_cmd(
         noise_draws=noise_draws,
         stall_restarts=stall_restarts,
         stall_judge=stall_judge,
+        trial_seed=trial_seed,
     )
     n_obs, n_actions = env_sizes(env)
     policy = parse_policy(policy_spec, n_obs, n_actions, floor=floor)

@@ -33,6 +33,7 @@ from scarce.policies.fsc import ReactivePolicy, parse_policy
 
 __all__ = [
     "CONFIGS",
+    "PAIRED_SUFFIX",
     "Config",
     "Problem",
     "RaceLine",
@@ -233,17 +234,27 @@ def default_problems() -> tuple[Problem, ...]:
     return tuple(Problem(name, name) for name in names)
 
 
+#: What a paired row's configuration name ends with (common random numbers).
+PAIRED_SUFFIX = "+crn"
+
+
 def race_series(
     problems: Iterable[Problem],
     configs: Iterable[Config],
     trials: int,
     pomdp_trials: int | None = None,
+    paired: bool = False,
 ) -> list[Series]:
     """One sweep series per (problem, configuration); ``series`` is ``label/config``.
 
     ``pomdp_trials`` (if given) is the number of trials on the shipped ``.POMDP``
-    benchmarks, ``trials`` on the others (the paper's load-unload).
+    benchmarks, ``trials`` on the others (the paper's load-unload). ``paired``: every
+    configuration's run *r* on a problem meets the same noise at every trial
+    (:attr:`Series.paired <scarce.experiments.sweep.Series.paired>`), and its name ends
+    with :data:`PAIRED_SUFFIX` (``label/config+crn``), apart from the unpaired rows,
+    each on its own streams.
     """
+    suffix = PAIRED_SUFFIX if paired else ""
 
     def n_trials(p: Problem) -> int:
         return pomdp_trials if pomdp_trials is not None and p.env in BENCHMARKS else trials
@@ -251,7 +262,7 @@ def race_series(
     return [
         Series(
             p.env,
-            f"{p.label}/{c.name}",
+            f"{p.label}/{c.name}{suffix}",
             policy=p.policy,
             algorithm=c.algorithm,
             estimator=c.estimator,
@@ -260,6 +271,7 @@ def race_series(
             lr=c.lr,
             restarts=c.restarts,
             options=c.options,
+            paired=paired,
         )
         for p in problems
         for c in configs

@@ -8,6 +8,11 @@ value of θ* after every trial (or on a grid of trial counts) as rows
 * **Reproducible**: run ``r`` of a series draws everything from
   ``numpy.random.SeedSequence(base_seed, spawn_key=(crc32(series key), r))``,
   never from execution order, so every backend gives the same numbers.
+* **Paired** (``Series.paired``): run ``r`` of every paired series on the same
+  problem draws from one seed, the problem's rather than the series', and its
+  trials' noise from their own streams (``LearnConfig.trial_seed``): two
+  configurations meet the same noise at every trial (common random numbers),
+  so their difference is theirs, not their streams'.
 * **Resumable**: each finished run is written to its own CSV file by an atomic
   rename (a run's rows appear whole or not at all); a rerun skips runs whose
   file exists, and ``results.csv`` is rebuilt from the run files, sorted, with
@@ -48,6 +53,7 @@ __all__ = [
     "run_one",
     "run_seed",
     "run_sweep",
+    "trial_seed_of",
 ]
 
 COLUMNS = ("problem", "series", "p_star", "run", "n", "value")
@@ -71,6 +77,11 @@ class Series:
     ``options`` are further :class:`~scarce.LearnConfig` fields; without an
     ``explore`` (``gate``) entry a series uses the paper's uniform exploration
     (no evidence gate), whatever :func:`scarce.learn`'s defaults are.
+    ``paired``: the runs' seeds follow the problem, not the series, and every
+    trial's noise its own stream (:func:`run_seed`): the series is paired with
+    every other paired one on the problem (False: its own streams, as every
+    series measured before pairing existed — its key, and so its seeds, are
+    unchanged).
     """
 
     problem: str
@@ -86,6 +97,7 @@ class Series:
     horizon: int | None = None
     record_every: int = 1
     options: tuple[tuple[str, Any], ...] = field(default=())
+    paired: bool = False
 
     def __post_init__(self) -> None:
         check_probability("p_star", self.p_star)
@@ -95,8 +107,16 @@ class Series:
             raise ValueError(f"record_every must be >= 1, got {self.record_every!r}")
 
     def key(self) -> str:
-        """Canonical text of every field: the identity used for seeds and file names."""
-        return repr(sorted(asdict(self).items()))
+        """Canonical text of every field: the identity used for seeds and file names
+        (``paired`` only where set: an unpaired series keeps the key it had before it)."""
+        items = asdict(self)
+        if not self.paired:
+            del items["paired"]
+        return repr(sorted(items.items()))
+
+    def problem_key(self) -> str:
+        """What paired series share: the problem and its horizon."""
+        return repr((self.problem, self.horizon))
 
     def slug(self) -> str:
         """File-system name: readable prefix plus a hash of :meth:`key`."""
@@ -109,8 +129,23 @@ class Series:
 
 
 def run_seed(base_seed: int, series: Series, run: int) -> np.random.SeedSequence:
-    """The seed sequence of one run: from (base seed, series, run index) only."""
+    """The seed sequence of one run: from (base seed, series, run index) only — for a
+    ``paired`` series from (base seed, problem, run index), the learner's generator its
+    first child and the trials' :attr:`~scarce.LearnConfig.trial_seed` from the second
+    (:func:`trial_seed_of`)."""
+    if series.paired:
+        key = zlib.crc32(series.problem_key().encode())
+        return np.random.SeedSequence(base_seed, spawn_key=(key, run, 0))
     return np.random.SeedSequence(base_seed, spawn_key=(zlib.crc32(series.key().encode()), run))
+
+
+def trial_seed_of(base_seed: int, series: Series, run: int) -> int | None:
+    """The ``trial_seed`` of one run of a ``paired`` series (None for an unpaired one)."""
+    if not series.paired:
+        return None
+    key = zlib.crc32(series.problem_key().encode())
+    seq = np.random.SeedSequence(base_seed, spawn_key=(key, run, 1))
+    return int(seq.generate_state(1, np.uint64)[0] >> np.uint64(1))  # < 2**63
 
 
 def _recorded(series: Series) -> np.ndarray:
@@ -170,6 +205,7 @@ def run_one(series: Series, run: int, base_seed: int = 0) -> list[Row]:
         and options["explore"] == "uniform"
         and options.get("lcb", 0.0) == 0.0
         and supports_fast_bandit(model, policy)
+        and not series.paired  # the fast path draws the trials from the run's stream
     ):
         curve = bandit_curve(model, policy, series.samples, series.p_star, rng)
     else:
@@ -180,6 +216,7 @@ def run_one(series: Series, run: int, base_seed: int = 0) -> list[Row]:
             restarts=series.restarts,
             lr=series.lr,
             exact_every=series.record_every,
+            trial_seed=trial_seed_of(base_seed, series, run),
             **options,
         )
         curve = learn(env, policy, series.samples, config, seed=rng).curve

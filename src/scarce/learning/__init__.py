@@ -21,7 +21,7 @@ from scarce.learning.evidence import (
     policy_noise,
     trial_noise,
 )
-from scarce.learning.loop import LearnResult, TrialRecord, iter_learn, learn
+from scarce.learning.loop import LearnResult, TrialRecord, iter_learn, learn, trial_rng
 from scarce.learning.optimize import (
     AdamStep,
     FullOptimizer,
@@ -92,4 +92,5 @@ __all__ = [
     "learn",
     "policy_noise",
     "trial_noise",
+    "trial_rng",
 ]

@@ -210,7 +210,12 @@ class LearnConfig:
     mean of the stalled returns, θ*'s own trials, or ``"estimate"``, θ*'s estimate, which
     the climb has selected upward (None: the algorithm's own — ``"returns"`` for
     ``proxy-gradient``, chosen on the tuning seeds, else ``"estimate"``; it acts only with
-    ``stall_restarts``).
+    ``stall_restarts``); ``trial_seed``: where the trials' noise comes from — None (the
+    default), the run's generator, interleaved with the learner's own draws; an int ≥ 0,
+    trial *i*'s own generator :func:`~scarce.learning.trial_rng` (``trial_seed``, *i*),
+    apart from every draw of the learner, so that runs of two configurations with the same
+    ``trial_seed`` meet the same noise at every trial (common random numbers: their
+    difference is the configurations', not the streams'; the race's ``--paired`` rows).
     """
 
     p_star: float | None = None
@@ -243,6 +248,7 @@ class LearnConfig:
     noise_draws: int = 8
     stall_restarts: int | None = None
     stall_judge: str | None = None
+    trial_seed: int | None = None
 
     def __post_init__(self) -> None:
         if self.algorithm not in ALGORITHMS:
@@ -294,6 +300,14 @@ class LearnConfig:
                 f"unknown estimator {self.estimator!r}; choose one of {', '.join(LEARN_ESTIMATORS)}"
             )
         check_positive_int("exact_every", self.exact_every)
+        seed = self.trial_seed
+        if seed is not None and (
+            isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0
+        ):
+            raise ValueError(
+                f"trial_seed must be None or an integer >= 0 (the seed of the trials' own "
+                f"noise), got {seed!r}"
+            )
         check_positive_int("noise_draws", self.noise_draws)
         if self.horizon is not None:
             check_positive_int("horizon", self.horizon)
@@ -531,6 +545,7 @@ class LearnOptions(TypedDict, total=False):
     noise_draws: int
     stall_restarts: int | None
     stall_judge: str | None
+    trial_seed: int | None
 
 
 #: The names :class:`LearnOptions` must list (a test keeps the two in step).

@@ -45,7 +45,19 @@ from scarce.policies.fsc import FiniteStateController
 from scarce.proxy import Estimate, Proxy
 from scarce.sampling import sample
 
-__all__ = ["LearnResult", "TrialRecord", "iter_learn", "learn"]
+__all__ = ["LearnResult", "TrialRecord", "iter_learn", "learn", "trial_rng"]
+
+
+def trial_rng(trial_seed: int, i: int) -> np.random.Generator:
+    """The generator of trial ``i``'s noise under ``LearnConfig.trial_seed``: its own stream,
+    ``SeedSequence(trial_seed, spawn_key=(i,))``, whatever the learner drew before it.
+
+    ``learn`` runs trial ``i`` (1-based) with it; an ask-and-tell loop that wants the
+    same noise samples its ``i``-th suggestion with it too.
+    """
+    check_non_negative_int("trial_seed", trial_seed)
+    check_non_negative_int("i", i)
+    return np.random.default_rng(np.random.SeedSequence(int(trial_seed), spawn_key=(int(i),)))
 
 
 @dataclass(frozen=True)
@@ -165,8 +177,10 @@ class _Run:
         t0 = time.perf_counter()
         pending = self.learner.pending
         suggestion = self.learner.suggestion(pending[0]) if pending else self.learner.ask()
+        seed = self.config.trial_seed
+        noise = self.rng if seed is None else trial_rng(seed, i)
         episode = sample(
-            self.env, self.policy, suggestion.theta, self.rng, horizon=self.config.horizon
+            self.env, self.policy, suggestion.theta, noise, horizon=self.config.horizon
         )
         est = self.learner.tell(suggestion.id, episode)
         return self.record(i, last, suggestion, episode, est, time.perf_counter() - t0)
@@ -278,7 +292,7 @@ def iter_learn(
         ``horizon``, ``exact_every``, ``gate``, ``p_challenge``, ``max_trials``,
         ``window``, ``control``, ``model_states``, ``model_restarts``, ``model_gradient``,
         ``snr``, ``init_scale``, ``beta2``, ``model_test``, ``model_fallback``,
-        ``noise_draws``, ``stall_restarts``, ``stall_judge``;
+        ``noise_draws``, ``stall_restarts``, ``stall_judge``, ``trial_seed``;
         see :class:`~scarce.learning.LearnConfig`).
         An unknown keyword is a ``TypeError``.
     seed:
