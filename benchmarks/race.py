@@ -47,6 +47,7 @@ from scarce.experiments.race import (
     analyse,
     default_problems,
     format_table,
+    paired_table,
     ppo_comparison,
     race_series,
     scales,
@@ -187,6 +188,8 @@ def main(argv: list[str] | None = None) -> str:
     labels = [p.label for p in problems]
     lines.sort(key=lambda ln: (labels.index(ln.problem), order[ln.config]))
     table = format_table(lines, scale)
+    if args.paired and len(configs) > 1:  # the same runs' noise: differences per run
+        table += "\n\n" + paired_table(result.rows, scale, configs[0].name + suffix)
     print(table)
     print(
         f"\n{len(series) * args.seeds} runs ({result.ran} now) in {seconds:.0f} s "

@@ -40,8 +40,11 @@ def test_analyse_reach_worst_drop_and_collapses() -> None:
     assert never.reach is None and never.worst_after is None and never.collapses == 0
     assert never.gap_final == pytest.approx(((1.0 - 4.0) + (3.0 - 4.0)) / 2 / 5.0)
     table = format_table([line, never], scale)
-    assert "| p | -1 → 9 (4) | c | 2 | 2 | 0.40 | 1 | 1.00 | 1.00 |" in table
-    assert "| p | -1 → 9 (4) | d | 2 | not reached | — | 0 | 0.30 | -0.40 |" in table
+    assert "| p | -1 → 9 (4) | c | 2 | 2 | 0.40 | 1 | 1.00 ± 0.00 | 1.00 |" in table
+    # final scores 0.2 and 0.4: standard error 0.1
+    assert "| p | -1 → 9 (4) | d | 2 | not reached | — | 0 | 0.30 ± 0.10 | -0.40 |" in table
+    stored = never._replace(final_se=float("nan"))  # a line kept before the error was
+    assert "| 0 | 0.30 | -0.40 |" in format_table([stored], scale)
     assert analyse(rows_of("p", "c", curves), {"p": Scale(-1.0, 9.0)})[0].gap_final is None
     with pytest.raises(ValueError, match=r"optimum 1\.0 is not above uniform 1\.0"):
         analyse(rows_of("p", "c", curves), {"p": Scale(1.0, 1.0)})
@@ -61,6 +64,19 @@ def test_series_are_distinct_and_name_problem_and_config() -> None:
     assert [s.series for s in paired] == [f"load-unload/{c.name}+crn" for c in CONFIGS[:2]]
     assert all(s.paired for s in paired) and not any(s.paired for s in series)
     assert paired[0].key() != series[0].key()
+
+
+def test_paired_table_gives_per_run_differences_against_the_base() -> None:
+    from scarce.experiments.race import paired_table
+
+    scale = {"t": Scale(0.0, 10.0)}
+    rows = [Row("t", "t/a", 1.0, k, n, v) for k, v in enumerate((2.0, 4.0, 6.0)) for n in (1, 5)]
+    rows += [Row("t", "t/b", 1.0, k, 5, v) for k, v in enumerate((3.0, 4.0, 8.0))]
+    rows += [Row("u", "u/b", 1.0, 0, 5, 1.0)]  # no base there: left out
+    table = paired_table(rows, scale, "a")
+    # differences 0.1, 0, 0.2 of the span: mean 0.1, sd 0.1, se 0.1/√3
+    assert "| t | b | 0.500 ± 0.153 | +0.100 ± 0.058 | 2 of 3 |" in table
+    assert "| u |" not in table and "| t | a |" not in table
 
 
 def test_race_configs_keep_the_control_they_were_measured_with() -> None:
@@ -169,8 +185,9 @@ def test_benchmark_script_runs_a_tiny_race(tmp_path: Path) -> None:
         module.main([*argv, "--from-json", "--merge", str(other)])
     # --paired rows are named CONFIG+crn and merge beside the unpaired ones
     crn = tmp_path / "crn"
-    table = module.main([*argv[:-1], "paper", "--out", str(crn), "--no-plot", "--paired"])
-    assert "| paper+crn |" in table
+    table = module.main([*argv, "--out", str(crn), "--no-plot", "--paired"])
+    assert "| paper+crn |" in table and "| rows+crn |" in table
+    assert "against paper+crn | runs that differ |" in table  # the per-run differences
 
 
 def test_ppo_comparison_finds_the_episodes_the_baseline_needs() -> None:

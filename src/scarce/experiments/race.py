@@ -41,6 +41,7 @@ __all__ = [
     "analyse",
     "default_problems",
     "format_table",
+    "paired_table",
     "ppo_comparison",
     "race_series",
     "scales",
@@ -333,7 +334,8 @@ class RaceLine(NamedTuple):
     seeds that fell below ``collapse`` after reaching it; ``final``: mean
     score after the last trial; ``mean_curve``: mean score per trial;
     ``gap_final``: mean fraction of the memoryless → optimum gap closed after
-    the last trial (None without a memoryless value or gap).
+    the last trial (None without a memoryless value or gap); ``final_se``: the
+    standard error of ``final`` over the seeds (NaN in lines stored before it was kept).
     """
 
     problem: str
@@ -345,6 +347,45 @@ class RaceLine(NamedTuple):
     final: float
     mean_curve: np.ndarray
     gap_final: float | None = None
+    final_se: float = float("nan")
+
+
+def paired_table(rows: Iterable[Row], scale: Mapping[str, Scale], base: str) -> str:
+    r"""Markdown table of each configuration's final score against ``base``'s on the same
+    runs: per problem, its mean score ± standard error, the mean of the per-run difference
+    ± its standard error, and how many runs differ at all — for ``paired`` rows (common
+    random numbers), whose run *r* met the same noise in every configuration. A
+    configuration without ``base``'s runs on a problem is left out there."""
+    final: dict[tuple[str, str], dict[int, tuple[int, float]]] = {}
+    for r in rows:
+        label, config = r.series.split("/", 1)
+        runs = final.setdefault((label, config), {})
+        if r.run not in runs or r.n > runs[r.run][0]:
+            runs[r.run] = (r.n, r.value)
+    out = [
+        f"| problem | configuration | final score ± se | against {base} | runs that differ |",
+        "|---|---|---:|---:|---:|",
+    ]
+    for label, config in final:
+        if config == base or (label, base) not in final:
+            continue
+        mine, theirs = final[(label, config)], final[(label, base)]
+        both = sorted(set(mine) & set(theirs))
+        if not both:
+            continue
+        s = scale[label]
+        span = s.optimum - s.uniform
+        a = (np.array([mine[k][1] for k in both]) - s.uniform) / span
+        b = (np.array([theirs[k][1] for k in both]) - s.uniform) / span
+        diff = a - b
+        se = float(diff.std(ddof=1) / np.sqrt(len(diff))) if len(diff) > 1 else float("nan")
+        own = float(a.std(ddof=1) / np.sqrt(len(a))) if len(a) > 1 else float("nan")
+        differ = int(np.sum(np.abs(diff) > 1e-9))
+        out.append(
+            f"| {label} | {config} | {a.mean():.3f} ± {own:.3f} | {diff.mean():+.3f} ± {se:.3f} "
+            f"| {differ} of {len(both)} |"
+        )
+    return "\n".join(out)
 
 
 def analyse(
@@ -380,6 +421,8 @@ def analyse(
                 collapses += int(low < collapse)
         gap = s.optimum - s.memoryless
         gap_final = float(np.mean((values[:, -1] - s.memoryless) / gap)) if gap > 0 else None
+        n_seeds = score.shape[0]
+        final_se = float(score[:, -1].std(ddof=1) / np.sqrt(n_seeds)) if n_seeds > 1 else np.nan
         out.append(
             RaceLine(
                 label,
@@ -391,6 +434,7 @@ def analyse(
                 float(mean[-1]),
                 mean,
                 gap_final,
+                final_se,
             )
         )
     return out
@@ -398,7 +442,8 @@ def analyse(
 
 def format_table(lines: Iterable[RaceLine], scale: Mapping[str, Scale]) -> str:
     """A Markdown table: problem, scales, configuration, trials to 90 %, worst after, final
-    score, and the fraction of the memoryless → optimum gap closed at the end."""
+    score (± its standard error over the seeds, where the line has one), and the fraction
+    of the memoryless → optimum gap closed at the end."""
     head = (
         "| problem | V uniform → optimum (memoryless) | configuration | seeds | trials to 90 % "
         "| worst after 90 % | collapses (< 50 %) | final score | memory gap closed |\n"
@@ -411,9 +456,10 @@ def format_table(lines: Iterable[RaceLine], scale: Mapping[str, Scale]) -> str:
         worst = "—" if ln.worst_after is None else f"{ln.worst_after:.2f}"
         memoryless = "" if np.isnan(s.memoryless) else f" ({s.memoryless:.4g})"
         gap = "—" if ln.gap_final is None else f"{ln.gap_final:.2f}"
+        se = "" if np.isnan(ln.final_se) else f" ± {ln.final_se:.2f}"
         body.append(
             f"| {ln.problem} | {s.uniform:.3g} → {s.optimum:.4g}{memoryless} | {ln.config} "
-            f"| {ln.seeds} | {reach} | {worst} | {ln.collapses} | {ln.final:.2f} | {gap} |"
+            f"| {ln.seeds} | {reach} | {worst} | {ln.collapses} | {ln.final:.2f}{se} | {gap} |"
         )
     return "\n".join([head, *body])
 
