@@ -9,7 +9,14 @@ last trial, how many seeds collapsed (fell below 0.5 after passing 0.9) and
 the seconds per run.
 
     python benchmarks/tuning.py [--trials 100] [--seeds 8] [--jobs 2]
-        [--problems load-unload,tiger] [--configs auto-gate1,wis]
+        [--problems load-unload,tiger] [--configs auto-gate1,wis] [--paired]
+
+Every row of seed k starts from the same learner stream; with ``--paired`` each
+trial's noise comes from its own stream too (``LearnConfig.trial_seed``,
+:func:`paired_trial_seed`), so rows meet the same noise at every trial (common
+random numbers) and a change that draws one more random number no longer shifts
+every later trial. The closing table gives each row's mean over the problems and
+its paired difference from the first row named, ± the standard error over seeds.
 
 The rule for learn's defaults: the configuration with the best mean final
 score over the eight problems in this table after 100 trials (``--seeds 16``).
@@ -242,6 +249,22 @@ CONFIGS: dict[str, dict[str, Any]] = {
     "proxy-gradient-dr-init.3-states12-test3-b2.9-fb1.5-sr2-go-ret": _model_row(
         **_FB, stall_restarts=2, stall_judge="returns"
     ),
+    # around the defaults, screened --paired (common random numbers): Adam's step, the stall
+    # restarts' reach (until trial 70, four alike returns, 25 trials before the verdict) and
+    # a bolder first θ* (and challenger)
+    **{
+        f"proxy-gradient-dr-init.3-states12-test3-b2.9-fb1.5-sr2-go-ret-{tag}": _model_row(
+            **{**_FB, "stall_restarts": 2, "stall_judge": "returns", **extra}
+        )
+        for tag, extra in (
+            ("lr.12", {"lr": 0.12}),
+            ("lr.18", {"lr": 0.18}),
+            ("u70", {"stall_until": 70}),
+            ("a4", {"stall_alike": 4}),
+            ("t25", {"stall_trials": 25}),
+            ("init.5", {"init_scale": 0.5}),
+        )
+    },
     # the defaults with 16 sign draws for the test's noise: a change that shifts the learner's
     # stream at every trial, the test case of --paired (common random numbers)
     "proxy-gradient-dr-init.3-states12-test3-b2.9-fb1.5-sr2-go-ret-draws16": _model_row(
