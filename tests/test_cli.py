@@ -3,9 +3,11 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 from typer.testing import CliRunner
 
+import scarce
 from scarce.cli import app
 
 runner = CliRunner()
@@ -267,6 +269,18 @@ def test_learn_stall_restarts_option_reaches_the_loop() -> None:
     assert json.loads(runs[0].stdout)["theta"] != json.loads(runs[1].stdout)["theta"]
 
 
+def test_learn_trial_seed_option_gives_the_librarys_run() -> None:
+    args = ["learn", "tiger", "--samples", "4", "--control", "table", "--json"]
+    result = runner.invoke(app, [*args, "--trial-seed", "3"])
+    assert result.exit_code == 0, result.output
+    env = scarce.make("tiger")
+    policy = scarce.FiniteStateController(env.observation_space.n, env.action_space.n, 2)  # type: ignore[attr-defined]
+    same = scarce.learn(env, policy, 4, seed=0, control="table", trial_seed=3)
+    other = scarce.learn(env, policy, 4, seed=0, control="table")
+    theta = json.loads(result.stdout)["theta"]
+    assert np.allclose(theta, same.theta) and not np.allclose(theta, other.theta)
+
+
 def test_bad_options_fail_before_any_trial_with_command_line_names() -> None:
     for args, message in (
         (["--lr", "-1"], "lr must be > 0, got -1.0"),
@@ -280,6 +294,7 @@ def test_bad_options_fail_before_any_trial_with_command_line_names() -> None:
             ["--stall-judge", "mean"],
             "unknown stall_judge 'mean'; choose one of returns, estimate",
         ),
+        (["--trial-seed", "-1"], "trial_seed must be None or an integer >= 0"),
         (["--horizon", "0"], "--horizon must be a positive integer, got 0"),
         (["--save", "no/such/folder/p.json"], "the folder no/such/folder does not exist"),
     ):

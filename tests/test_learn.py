@@ -301,7 +301,7 @@ def test_model_free_env_reports_no_exact_value(short_env: gym.Env[Any, Any]) -> 
         ({"stall_restarts": 1.5}, r"stall_restarts must be a non-negative integer, got 1.5"),
         (
             {"trial_seed": -1},
-            r"trial_seed must be None or an integer >= 0 \(the seed of the trials' own "
+            r"trial_seed must be None or an integer >= 0 \(the seed of each trial's own "
             r"noise\), got -1",
         ),
         ({"trial_seed": 1.5}, r"trial_seed must be None or an integer >= 0 .*got 1.5"),

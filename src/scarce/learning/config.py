@@ -305,7 +305,7 @@ class LearnConfig:
             isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0
         ):
             raise ValueError(
-                f"trial_seed must be None or an integer >= 0 (the seed of the trials' own "
+                f"trial_seed must be None or an integer >= 0 (the seed of each trial's own "
                 f"noise), got {seed!r}"
             )
         check_positive_int("noise_draws", self.noise_draws)
