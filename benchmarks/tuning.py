@@ -263,11 +263,6 @@ CONFIGS: dict[str, dict[str, Any]] = {
             ("a4", {"stall_alike": 4}),
             ("t25", {"stall_trials": 25}),
             ("init.5", {"init_scale": 0.5}),
-            # a challenger also where θ*'s estimate has not risen by one standard error in
-            # 15 trials, until trial 70 (shuttle's strays: flat from trial 50), and so judged
-            # after 25 trials of its own
-            ("pl15", {"stall_plateau": 15, "stall_until": 70}),
-            ("pl15-t25", {"stall_plateau": 15, "stall_until": 70, "stall_trials": 25}),
         )
     },
     # the defaults with 16 sign draws for the test's noise: a change that shifts the learner's

@@ -68,15 +68,11 @@ class StallRestart:
     early: int = 2
     hold: bool = False
     judge: str = "estimate"
-    plateau: int = 0
     _challenger: tuple[FloatArray, AdamStep] | None = field(
         default=None, init=False, repr=False, compare=False
     )
     _since: int = field(default=0, init=False, repr=False, compare=False)
     _count: int = field(default=0, init=False, repr=False, compare=False)
-    _estimates: list[tuple[float, float]] = field(
-        default_factory=list, init=False, repr=False, compare=False
-    )
 
     def __post_init__(self) -> None:
         if not isinstance(self.inner, AdamStep):
@@ -92,7 +88,6 @@ class StallRestart:
         if not self.z >= 0.0:
             raise ValueError(f"z must be >= 0 (a number of standard errors), got {self.z!r}")
         check_positive_int("early", self.early)
-        check_non_negative_int("plateau", self.plateau)
         if self.judge not in JUDGES:
             raise ValueError(
                 f"judge must be 'estimate' (θ*'s estimate now) or 'returns' (the mean of the "
@@ -123,7 +118,6 @@ class StallRestart:
         """Forget the moments, the challenger and the count (a new run starts)."""
         self.inner.reset()
         self._challenger, self._since, self._count = None, 0, 0
-        self._estimates = []
 
     def _stalled(self, returns: FloatArray) -> bool:
         """The last ``alike`` returns agree and fall short of the best before them."""
@@ -134,27 +128,9 @@ class StallRestart:
             return False
         last, before = returns[-self.alike :], returns[: -self.alike]
         spread = float(np.ptp(returns))
-        alike = float(np.ptp(last)) <= 0.01 * spread and float(last.mean()) < float(before.max())
-        return alike or self._flat(n)
-
-    def _flat(self, n: int) -> bool:
-        """θ*'s estimate has not risen by one of its standard errors over the last
-        ``plateau`` trials (all of them after the last challenger)."""
-        k = self.plateau
-        if not k or n - self._since < k or len(self._estimates) <= k:
-            return False
-        now, se = self._estimates[-1]
-        return now - self._estimates[-1 - k][0] < se
+        return float(np.ptp(last)) <= 0.01 * spread and float(last.mean()) < float(before.max())
 
     def __call__(
-        self, proxy: Proxy, theta_star: FloatArray, i: int, rng: np.random.Generator
-    ) -> tuple[FloatArray, Estimate]:
-        theta, est = self._step(proxy, theta_star, i, rng)
-        if self.plateau:
-            self._estimates.append((est.value, est.se))
-        return theta, est
-
-    def _step(
         self, proxy: Proxy, theta_star: FloatArray, i: int, rng: np.random.Generator
     ) -> tuple[FloatArray, Estimate]:
         returns = np.asarray(proxy.experience.returns, dtype=np.float64)  # no copy: (N,)
