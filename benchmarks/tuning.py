@@ -572,29 +572,11 @@ def main(argv: list[str] | None = None) -> None:
                 f"| {p} | {n} | {at[0]:.2f} | {at[1]:.2f} | {at[2]:.2f} | {collapses} "
                 f"| {secs:.1f} |"
             )
-    finals = {
-        n: final_scores(
-            [r for (_, nn, _), r in zip(jobs, out, strict=True) if nn == n],
-            scales,
-            problems,
-            args.seeds,
-        )
-        for n in names
-    }
-    print("\n" + mean_table(finals, names[0]))
-
-
-def final_scores(
-    runs: list[dict[str, Any]], scales: dict[str, Any], problems: list[str], seeds: int
-) -> np.ndarray:
-    """Final scores of one configuration's runs (problem-major, as ``main`` orders its jobs),
-    shape ``(problems, seeds)``."""
-    out = np.empty((len(problems), seeds))
-    for j, p in enumerate(problems):
+    finals = {n: np.empty((len(problems), args.seeds)) for n in names}  # (problems, seeds)
+    for (p, n, k), r in zip(jobs, out, strict=True):
         lo, hi = scales[p][0], scales[p][1]
-        for k in range(seeds):
-            out[j, k] = (runs[j * seeds + k]["values"][-1] - lo) / (hi - lo)
-    return out
+        finals[n][problems.index(p), k] = (r["values"][-1] - lo) / (hi - lo)
+    print("\n" + mean_table(finals, names[0]))
 
 
 def mean_table(finals: dict[str, np.ndarray], base: str) -> str:

@@ -350,6 +350,11 @@ class RaceLine(NamedTuple):
     final_se: float = float("nan")
 
 
+def _se(x: np.ndarray) -> float:
+    """Standard error of the mean of ``x``, shape ``(n,)`` (NaN for fewer than two)."""
+    return float(x.std(ddof=1) / np.sqrt(len(x))) if len(x) > 1 else float("nan")
+
+
 def paired_table(rows: Iterable[Row], scale: Mapping[str, Scale], base: str) -> str:
     r"""Markdown table of each configuration's final score against ``base``'s on the same
     runs: per problem, its mean score ± standard error, the mean of the per-run difference
@@ -378,8 +383,7 @@ def paired_table(rows: Iterable[Row], scale: Mapping[str, Scale], base: str) -> 
         a = (np.array([mine[k][1] for k in both]) - s.uniform) / span
         b = (np.array([theirs[k][1] for k in both]) - s.uniform) / span
         diff = a - b
-        se = float(diff.std(ddof=1) / np.sqrt(len(diff))) if len(diff) > 1 else float("nan")
-        own = float(a.std(ddof=1) / np.sqrt(len(a))) if len(a) > 1 else float("nan")
+        se, own = _se(diff), _se(a)
         differ = int(np.sum(np.abs(diff) > 1e-9))
         out.append(
             f"| {label} | {config} | {a.mean():.3f} ± {own:.3f} | {diff.mean():+.3f} ± {se:.3f} "
@@ -421,8 +425,7 @@ def analyse(
                 collapses += int(low < collapse)
         gap = s.optimum - s.memoryless
         gap_final = float(np.mean((values[:, -1] - s.memoryless) / gap)) if gap > 0 else None
-        n_seeds = score.shape[0]
-        final_se = float(score[:, -1].std(ddof=1) / np.sqrt(n_seeds)) if n_seeds > 1 else np.nan
+        final_se = _se(score[:, -1])
         out.append(
             RaceLine(
                 label,

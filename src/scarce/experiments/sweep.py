@@ -134,18 +134,22 @@ def run_seed(base_seed: int, series: Series, run: int) -> np.random.SeedSequence
     first child and the trials' :attr:`~scarce.LearnConfig.trial_seed` from the second
     (:func:`trial_seed_of`)."""
     if series.paired:
-        key = zlib.crc32(series.problem_key().encode())
-        return np.random.SeedSequence(base_seed, spawn_key=(key, run, 0))
+        return _paired_seed(base_seed, series, run, 0)
     return np.random.SeedSequence(base_seed, spawn_key=(zlib.crc32(series.key().encode()), run))
+
+
+def _paired_seed(base_seed: int, series: Series, run: int, child: int) -> np.random.SeedSequence:
+    """Child ``child`` of a paired run's seed: from (base seed, problem, run index) only."""
+    key = zlib.crc32(series.problem_key().encode())
+    return np.random.SeedSequence(base_seed, spawn_key=(key, run, child))
 
 
 def trial_seed_of(base_seed: int, series: Series, run: int) -> int | None:
     """The ``trial_seed`` of one run of a ``paired`` series (None for an unpaired one)."""
     if not series.paired:
         return None
-    key = zlib.crc32(series.problem_key().encode())
-    seq = np.random.SeedSequence(base_seed, spawn_key=(key, run, 1))
-    return int(seq.generate_state(1, np.uint64)[0] >> np.uint64(1))  # < 2**63
+    state = _paired_seed(base_seed, series, run, 1).generate_state(1, np.uint64)[0]
+    return int(state >> np.uint64(1))  # < 2**63
 
 
 def _recorded(series: Series) -> np.ndarray:
