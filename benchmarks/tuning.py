@@ -265,6 +265,20 @@ CONFIGS: dict[str, dict[str, Any]] = {
             ("init.5", {"init_scale": 0.5}),
         )
     },
+    # a challenger planned in the fitted model (StallRestart.plan_at): the best controller the
+    # fit knows, from θ* and three fresh starts, tried turn about with θ* and adopted only
+    # where its own returns beat θ*'s by two standard errors (the duel)
+    **{
+        f"proxy-gradient-dr-init.3-states12-test3-b2.9-fb1.5-sr2-go-ret-{tag}": _model_row(
+            **{**_FB, "stall_restarts": 2, "stall_judge": "returns", **extra}
+        )
+        for tag, extra in (
+            ("duel", {"stall_plan_at": (10, 20, 30, 45, 60)}),
+            ("duel-late", {"stall_plan_at": (25, 40, 60)}),
+            ("duel-20", {"stall_plan_at": (20, 35, 50, 65)}),
+            ("duel-late-b3", {"stall_plan_at": (25, 40, 60), "stall_plan_bound": 3.0}),
+        )
+    },
     # the defaults with 16 sign draws for the test's noise: a change that shifts the learner's
     # stream at every trial, the test case of --paired (common random numbers)
     "proxy-gradient-dr-init.3-states12-test3-b2.9-fb1.5-sr2-go-ret-draws16": _model_row(

@@ -269,6 +269,21 @@ def test_learn_stall_restarts_option_reaches_the_loop() -> None:
     assert json.loads(runs[0].stdout)["theta"] != json.loads(runs[1].stdout)["theta"]
 
 
+def test_learn_model_plans_option_gives_the_librarys_run() -> None:
+    args = ["learn", "load-unload", "--samples", "8", "--horizon", "12", "--seed", "1"]
+    args += ["--model-restarts", "1", "--json"]
+    result = runner.invoke(app, [*args, "--model-plans", "4"])
+    assert result.exit_code == 0, result.output
+    env = scarce.make("load-unload", horizon=12)
+    policy = scarce.FiniteStateController(5, 2, 2)
+    same = scarce.learn(env, policy, 8, seed=1, model_plans=(4,), model_restarts=1)
+    other = scarce.learn(env, policy, 8, seed=1, model_restarts=1)
+    theta = json.loads(result.stdout)["theta"]
+    assert np.allclose(theta, same.theta) and not np.allclose(theta, other.theta)
+    none = runner.invoke(app, [*args, "--model-plans", "none"])
+    assert np.allclose(json.loads(none.stdout)["theta"], other.theta)
+
+
 def test_learn_trial_seed_option_gives_the_librarys_run() -> None:
     args = ["learn", "tiger", "--samples", "4", "--control", "table", "--json"]
     result = runner.invoke(app, [*args, "--trial-seed", "3"])
@@ -295,6 +310,19 @@ def test_bad_options_fail_before_any_trial_with_command_line_names() -> None:
             "unknown stall_judge 'mean'; choose one of returns, estimate",
         ),
         (["--trial-seed", "-1"], "trial_seed must be None or an integer >= 0"),
+        (
+            ["--model-plans", "25;40"],
+            "--model-plans must be comma-separated trial counts such as 25,40,60 (or none), "
+            "got '25;40'",
+        ),
+        (
+            ["--model-plans", "0"],
+            "model_plans must hold positive integers (the trial count at which to plan), got 0",
+        ),
+        (
+            ["--control", "table", "--model-plans", "5"],
+            "model_plans=(5,) plans in the fitted model of proxy-gradient's control variate",
+        ),
         (["--horizon", "0"], "--horizon must be a positive integer, got 0"),
         (["--save", "no/such/folder/p.json"], "the folder no/such/folder does not exist"),
     ):

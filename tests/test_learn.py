@@ -2,6 +2,7 @@ from __future__ import annotations
 
 import copy
 import itertools
+from dataclasses import replace
 from typing import Any
 
 import gymnasium as gym
@@ -311,6 +312,23 @@ def test_model_free_env_reports_no_exact_value(short_env: gym.Env[Any, Any]) -> 
             r"stall_restarts=2 restarts proxy-gradient's Adam climb; proxy takes no Adam "
             r"steps: pass stall_restarts=0 or algorithm='proxy-gradient'",
         ),
+        (
+            {"model_plans": "25"},
+            r"model_plans must be a tuple of trial counts such as \(25, 40, 60\), got '25'",
+        ),
+        (
+            {"model_plans": (25, 0)},
+            r"model_plans must hold positive integers \(the trial count at which to plan\), "
+            r"got 0 in \(25, 0\)",
+        ),
+        ({"model_plans": (2.5,)}, r"model_plans must hold positive integers .*got 2.5"),
+        (
+            {"model_plans": (5,), "control": "table"},
+            r"model_plans=\(5,\) plans in the fitted model of proxy-gradient's control "
+            r"variate: pass algorithm='proxy-gradient' with control='model' \(and "
+            r"estimator='pdwis-dr'\), or model_plans=\(\)",
+        ),
+        ({"model_plans": (5,), "algorithm": "proxy"}, r"model_plans=\(5,\) plans in the fitted"),
     ],
 )
 def test_bad_input(kwargs: dict[str, Any], message: str, short_env: gym.Env[Any, Any]) -> None:
@@ -482,7 +500,8 @@ def test_the_package_face_has_the_strategies_and_learn_is_the_function() -> None
     assert scarce.learning.FullOptimizer is FullOptimizer
     # the routines and their wrappers are on the package face too (types and helpers need not be)
     interfaces = {"AddData", "LearnOptions", "Optimize", "PickSample", "Routines", "Stateful"}
-    helpers = {"first_near_max", "fitted_model_gradient", "is_one_dimensional"}
+    helpers = {"first_near_max", "fitted_model_gradient", "fitted_model_plan", "ModelPlan"}
+    helpers.add("is_one_dimensional")
     missing = set(scarce.learning.__all__) - set(scarce.__all__) - interfaces - helpers
     assert not missing, f"on scarce.learning but not on scarce: {sorted(missing)}"
 
@@ -953,6 +972,9 @@ class _Bowl:
         self.centre = np.linspace(-1.0, 1.0, n_params)
         self.se = se
 
+    def __len__(self) -> int:
+        return len(self.experience.returns)
+
     def evaluate(self, theta: Any, *, gradient: bool = True) -> scarce.Estimate:
         d = np.asarray(theta, dtype=np.float64) - self.centre
         g = -2.0 * d if gradient else np.empty(0)
@@ -1146,10 +1168,157 @@ def test_stall_restarts_in_learn_run_the_challenger_beside_theta_star() -> None:
     assert not np.array_equal(plain.curve, runs[0].curve)
 
 
+def test_fitted_model_plan_climbs_the_fit_from_theta_star_and_fresh_starts(
+    short_env: gym.Env[Any, Any],
+) -> None:
+    from scarce.learning import ModelPlan, fitted_model_plan
+    from scarce.planning import exact_value_and_gradient
+
+    rng = np.random.default_rng(5)
+    model = scarce.envs.registry.model_of(short_env)
+    assert model is not None
+    policy = FiniteStateController(5, 2, 2)
+    known = scarce.Proxy(policy, estimator="pdwis-dr", control=scarce.ModelControl(model=model))
+    add_random_trials(known, short_env, 4, rng)
+    theta = 0.3 * policy.random_params(rng)
+    starts = [policy.random_params(rng) for _ in range(2)]
+    plan = fitted_model_plan(known, theta, starts, bound=4.0, max_iter=200)
+    assert isinstance(plan, ModelPlan)
+    # load-unload is undiscounted: the value over the longest stored trial's 12 steps
+    assert plan.incumbent == pytest.approx(exact_value_and_gradient(model, policy, theta, 12)[0])
+    assert plan.value == pytest.approx(exact_value_and_gradient(model, policy, plan.theta, 12)[0])
+    assert np.abs(plan.theta).max() <= 4.0 + 1e-12
+    best = scarce.exact_optimum(model, policy, horizon=12, restarts=4, logit_bound=4.0)
+    assert plan.incumbent < plan.value <= best.value + 1e-9
+    assert plan.value > plan.incumbent + 0.5 * (best.value - plan.incumbent)
+    # a discounted fit: the infinite-horizon value, whatever the trials' length
+    tiger = scarce.get_model("tiger")
+    small = FiniteStateController(tiger.n_observations, tiger.n_actions, 2)
+    fitted = scarce.Proxy(small, estimator="pdwis-dr", control=scarce.ModelControl(model=tiger))
+    add_random_trials(fitted, scarce.make("tiger"), 2, rng)
+    start = 0.3 * small.random_params(rng)
+    planned = fitted_model_plan(fitted, start, [], bound=5.0, max_iter=50)
+    assert planned.incumbent == pytest.approx(scarce.exact_value(tiger, small.probabilities(start)))
+    table = scarce.Proxy(policy, estimator="pdwis-dr")
+    add_random_trials(table, short_env, 2, rng)
+    with pytest.raises(ValueError, match=r"planning needs the proxy's model control"):
+        fitted_model_plan(table, theta, [], bound=4.0)
+
+
+def test_a_planned_challenger_takes_turns_with_theta_star_and_wins_only_clearly(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    import scarce.learning.stall as stall
+    from scarce.learning import AdamStep, ModelPlan, StallRestart
+
+    n_params = FiniteStateController(2, 2, 2).n_params
+    planned = np.full(n_params, -2.0)
+    calls: list[int] = []
+
+    def plan(proxy: Any, theta: Any, starts: Any, bound: float, max_iter: int) -> ModelPlan:
+        calls.append(len(proxy.experience.returns))
+        assert len(starts) == 3 and bound == 5.0
+        return ModelPlan(planned.copy(), value=1.0, incumbent=0.0)
+
+    monkeypatch.setattr(stall, "fitted_model_plan", plan)
+    theta = np.full(n_params, 0.5)
+    # the returns' spread 0.5: the fit's gain of 1 passes half of it (plan_margin 0.5)
+    base = [0.0, 1.0, 0.5, 0.0]
+    for mine, theirs, adopted in (
+        ([3.0, 3.2, 2.9], [1.0, 1.1, 0.9], True),  # a clear win after three each
+        ([1.0, 1.1, 0.9], [3.0, 3.2, 2.9], False),  # a clear loss
+        ([1.0, 1.0, 1.0], [1.0, 1.0, 1.0], False),  # the two say exactly the same
+    ):
+        wrapped = StallRestart(AdamStep(lr=0.2), limit=0, plan_at=(4, 40))
+        proxy = _Bowl(list(base), n_params)
+        star, _ = wrapped(proxy, theta, 0, np.random.default_rng(0))
+        assert calls[-1] == 4 and wrapped.challenger is not None
+        # turn about, the challenger's trial first
+        assert np.array_equal(wrapped.runs(4), wrapped.challenger)
+        assert wrapped.runs(5) is None
+        assert np.array_equal(wrapped.runs(6), wrapped.challenger)
+        for k in range(3):
+            proxy.experience.returns += [mine[k], theirs[k]]
+            before = wrapped.challenger
+            twin = copy.deepcopy(wrapped._challenger[1])  # type: ignore[index]
+            star, _ = wrapped(proxy, star, k + 1, np.random.default_rng(k + 1))
+            if k < 2:
+                assert wrapped.challenger is not None  # fewer than three each: no verdict
+        assert wrapped.challenger is None
+        assert before is not None
+        expect = twin(proxy, before, 3, np.random.default_rng(3))[0]
+        assert adopted == np.allclose(star, expect)
+        assert wrapped.challengers == 0  # a plan is not a stall restart
+    # ahead, but by less than two standard errors (0.60 against 0.89): dropped after
+    # `trials` of the duel, θ* kept
+    wrapped = StallRestart(AdamStep(lr=0.2), limit=0, plan_at=(4,), trials=6)
+    proxy = _Bowl(list(base), n_params)
+    star, _ = wrapped(proxy, theta, 0, np.random.default_rng(0))
+    noisy = np.random.default_rng(9).normal(1.0, 1.0, 6)
+    for k in range(3):
+        proxy.experience.returns += [noisy[2 * k + 1] + 0.01, noisy[2 * k]]
+        kept = copy.deepcopy(wrapped.inner)
+        star_before = star
+        star, _ = wrapped(proxy, star, k + 1, np.random.default_rng(k + 1))
+    assert wrapped.challenger is None
+    np.testing.assert_allclose(star, kept(proxy, star_before, 3, np.random.default_rng(3))[0])
+    # a plan the fit does not rate above θ* by the margin: no challenger
+    monkeypatch.setattr(
+        stall,
+        "fitted_model_plan",
+        lambda proxy, theta, starts, bound, max_iter: ModelPlan(planned, 0.1, 0.0),
+    )
+    quiet = StallRestart(AdamStep(lr=0.2), limit=0, plan_at=(4,))
+    quiet(_Bowl(list(base), n_params), theta, 0, np.random.default_rng(0))
+    assert quiet.challenger is None
+
+
+def test_model_plans_in_learn_duel_theta_star_on_alternate_trials(
+    short_env: gym.Env[Any, Any],
+) -> None:
+    from scarce.learning import StallRestart
+
+    policy = FiniteStateController(5, 2, 2)
+    config = scarce.LearnConfig(model_plans=(4,), stall_restarts=0, model_restarts=1)
+    routines = config.routines(policy)
+    assert isinstance(routines.optimize, StallRestart)
+    assert routines.optimize.plan_at == (4,) and routines.optimize.limit == 0
+    assert scarce.LearnConfig().model_plans == ()
+    assert scarce.LearnConfig(algorithm="proxy").model_plans == ()
+    runs = [scarce.learn(short_env, policy, 12, config, seed=1) for _ in range(2)]
+    np.testing.assert_array_equal(runs[0].curve, runs[1].curve)  # same seed, same run
+    exploit = [r.exploit for r in runs[0].records]
+    assert exploit[:4] == [True] * 4  # the plan after four trials
+    assert exploit[4] is False and exploit[5] is True  # its trial, then θ*'s
+    plain = scarce.learn(short_env, policy, 12, replace(config, model_plans=()), seed=1)
+    np.testing.assert_array_equal(plain.curve[:4], runs[0].curve[:4])
+
+
 @pytest.mark.parametrize(
     ("kwargs", "error", "message"),
     [
         ({"inner": "adam"}, TypeError, r"StallRestart wraps an AdamStep \(proxy-gradient's "),
+        (
+            {"plan_at": (10, 0)},
+            ValueError,
+            r"plan_at must hold positive integers \(the trial count at which to plan\), got 0 "
+            r"in \(10, 0\)",
+        ),
+        ({"plan_starts": -1}, ValueError, r"plan_starts must be a non-negative integer, got -1"),
+        ({"plan_margin": -0.5}, ValueError, r"plan_margin must be >= 0, got -0.5"),
+        ({"plan_iter": 0}, ValueError, r"plan_iter must be a positive integer, got 0"),
+        ({"plan_bound": 0.0}, ValueError, r"plan_bound must be > 0, got 0.0"),
+        (
+            {"plan_z": -1.0},
+            ValueError,
+            r"plan_z must be >= 0 \(a number of standard errors\), got -1.0",
+        ),
+        (
+            {"plan_early": 1},
+            ValueError,
+            r"plan_early must be an integer >= 2 \(trials each before a duel's verdict: a "
+            r"standard error needs two\), got 1",
+        ),
         ({"scale": 0.0}, ValueError, r"scale must be > 0, got 0.0"),
         ({"limit": -1}, ValueError, r"limit must be a non-negative integer, got -1"),
         ({"alike": 0}, ValueError, r"alike must be a positive integer, got 0"),

@@ -87,6 +87,20 @@ def test_a_run_with_trial_seed_resumes_to_the_same_trials(
     assert np.array_equal(resumed.theta, plain.theta)
 
 
+def test_a_run_stopped_in_a_planned_duel_resumes_to_the_same_trials(
+    tmp_path: Path, short_env: gym.Env[Any, Any], fsc2: FiniteStateController
+) -> None:
+    options: dict[str, Any] = {"seed": 1, "model_plans": (4,), "model_restarts": 1}
+    plain = scarce.learn(short_env, fsc2, 10, **options)
+    assert not plain.records[4].exploit  # the duel runs from trial 5
+    scarce.learn(short_env, fsc2, 6, storage=tmp_path, **options)  # stopped in the duel
+    with pytest.raises(ValueError, match=r"another config model_plans=\(4,\) \(now \(5,\)\)"):
+        scarce.learn(short_env, fsc2, 10, storage=tmp_path, **{**options, "model_plans": (5,)})
+    resumed = scarce.learn(short_env, fsc2, 10, storage=tmp_path, **options)
+    assert [r.ret for r in resumed.records] == [r.ret for r in plain.records]
+    assert np.array_equal(resumed.theta, plain.theta)
+
+
 def test_a_torn_last_record_is_ignored_with_a_warning(
     tmp_path: Path, short_env: gym.Env[Any, Any], fsc2: FiniteStateController
 ) -> None:

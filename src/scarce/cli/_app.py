@@ -50,3 +50,16 @@ def choice(name: str, value: str, allowed: tuple[str, ...]) -> str:
     if value not in allowed:
         raise ValueError(f"{name} must be one of {', '.join(allowed)}; got {value!r}")
     return value
+
+
+def plan_trials(text: str) -> tuple[int, ...]:
+    """``--model-plans``: comma-separated trial counts such as ``25,40,60``; ``none``: ()."""
+    if text.strip().lower() in ("", "none"):
+        return ()
+    try:
+        return tuple(int(part) for part in text.split(","))
+    except ValueError:
+        raise ValueError(
+            f"--model-plans must be comma-separated trial counts such as 25,40,60 (or none), "
+            f"got {text!r}"
+        ) from None

@@ -16,7 +16,7 @@ from rich.table import Table
 
 import scarce
 from scarce._compile import kernels_cached
-from scarce.cli._app import app, choice, console, friendly_errors
+from scarce.cli._app import app, choice, console, friendly_errors, plan_trials
 from scarce.envs import list_envs
 from scarce.envs.registry import check_policy_fits, env_sizes, model_of
 from scarce.estimators import ESTIMATORS, PER_DECISION, reliability_warnings
@@ -214,6 +214,14 @@ def learn_cmd(
         "the stalled returns, θ*'s own trials) or 'estimate' (θ*'s estimate, selected "
         "upward by the climb); default: the algorithm's own, 'returns' for proxy-gradient.",
     ),
+    model_plans: str | None = typer.Option(
+        None,
+        "--model-plans",
+        help="After how many trials to plan a challenger in the fitted model, e.g. "
+        "'25,40,60': tried turn about with θ* and adopted only where its returns beat θ*'s "
+        "by two standard errors (proxy-gradient with --control model only; 'none': never; "
+        "default: the algorithm's own).",
+    ),
     floor: float = typer.Option(0.0, "--floor", help="Probability floor ε (each ≥ ε/K)."),
     horizon: int | None = typer.Option(None, "--horizon", help="Steps per trial."),
     seed: int = typer.Option(0, "--seed", help="Random seed."),
@@ -297,6 +305,7 @@ def learn_cmd(
         noise_draws=noise_draws,
         stall_restarts=stall_restarts,
         stall_judge=stall_judge,
+        model_plans=None if model_plans is None else plan_trials(model_plans),
         trial_seed=trial_seed,
     )
     n_obs, n_actions = env_sizes(env)

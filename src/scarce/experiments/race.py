@@ -216,6 +216,18 @@ CONFIGS: tuple[Config, ...] = (
         ("stall_restarts", 2),
         ("stall_judge", "returns"),
     ),
+    # and a challenger planned in the fitted model after 25, 40 and 60 trials, tried turn
+    # about with θ* and adopted only where its returns beat θ*'s by two standard errors
+    _init(
+        "proxy-gradient-dr-init-s12-test-b2-fb-sr-ret-plan",
+        ("model_states", 12),
+        ("model_test", 3.0),
+        ("beta2", 0.9),
+        ("model_fallback", 1.5),
+        ("stall_restarts", 2),
+        ("stall_judge", "returns"),
+        ("model_plans", (25, 40, 60)),
+    ),
     # the softer start with the noise-weighted step (c = 3) at lr 0.3
     _init("proxy-gradient-dr-init-snr", ("snr", 3.0), lr=0.3),
     # and each logit's step scaled by its gradient's share of signal (c = 3), at lr 0.3

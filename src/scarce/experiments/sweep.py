@@ -163,7 +163,8 @@ def _recorded(series: Series) -> np.ndarray:
 #: ``pdwis-dr``'s table control variate with the estimate's gradient alone (a fitted model,
 #: where a row names one, of 8 hidden states), Adam's steps unweighted by the noise with
 #: Adam's own β₂, the first θ* as drawn, no test of the model's step (nor its fallback),
-#: no fresh start after a stall (and a challenger held against θ*'s estimate).
+#: no fresh start after a stall (and a challenger held against θ*'s estimate), no plan in
+#: the fitted model.
 AS_MEASURED: dict[str, Any] = {
     "window": 0,
     "control": "table",
@@ -176,6 +177,7 @@ AS_MEASURED: dict[str, Any] = {
     "model_fallback": 0.0,
     "stall_restarts": 0,
     "stall_judge": "estimate",
+    "model_plans": (),
 }
 
 

@@ -27,9 +27,11 @@ from scarce.learning.optimize import (
     FullOptimizer,
     GradientStep,
     GridSearch,
+    ModelPlan,
     Optimize,
     first_near_max,
     fitted_model_gradient,
+    fitted_model_plan,
     is_one_dimensional,
 )
 from scarce.learning.pick_sample import (
@@ -70,6 +72,7 @@ __all__ = [
     "LocalExplore",
     "MixedExplore",
     "MixtureExplore",
+    "ModelPlan",
     "NoiseSwitch",
     "Optimize",
     "PickSample",
@@ -85,6 +88,7 @@ __all__ = [
     "explorer",
     "first_near_max",
     "fitted_model_gradient",
+    "fitted_model_plan",
     "is_one_dimensional",
     "iter_learn",
     "keep_all",

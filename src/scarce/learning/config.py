@@ -70,11 +70,11 @@ LEARN_ESTIMATORS: tuple[str, ...] = (*ESTIMATORS, "auto")
 
 class AlgorithmDefaults(NamedTuple):
     """What ``estimator``, ``lr``, ``gate``, ``window``, ``control``, ``init_scale``,
-    ``beta2``, ``model_test``, ``model_fallback``, ``stall_restarts`` and ``stall_judge`` left
-    at None mean
+    ``beta2``, ``model_test``, ``model_fallback``, ``stall_restarts``, ``stall_judge`` and
+    ``model_plans`` left at None mean
     for one algorithm
-    (``model_test`` only with the fitted model's control, ``model_fallback`` only with
-    ``model_test``: 0 otherwise)."""
+    (``model_test`` and ``model_plans`` only with the fitted model's control,
+    ``model_fallback`` only with ``model_test``: 0 or none otherwise)."""
 
     estimator: EstimatorName
     lr: float
@@ -87,6 +87,7 @@ class AlgorithmDefaults(NamedTuple):
     model_fallback: float = 0.0
     stall_restarts: int = 0
     stall_judge: str = "estimate"
+    model_plans: tuple[int, ...] = ()
 
 
 #: ``learn``'s algorithm when none is named: chosen on the race's tuning seeds (issue 15).
@@ -210,7 +211,13 @@ class LearnConfig:
     mean of the stalled returns, θ*'s own trials, or ``"estimate"``, θ*'s estimate, which
     the climb has selected upward (None: the algorithm's own — ``"returns"`` for
     ``proxy-gradient``, chosen on the tuning seeds, else ``"estimate"``; it acts only with
-    ``stall_restarts``); ``trial_seed``: where the trials' noise comes from — None (the
+    ``stall_restarts``); ``model_plans``: after how many trials a challenger is planned
+    in the fitted model — the best controller the fit knows, from θ* and three fresh
+    starts, tried where the fit rates it above θ* by half the returns' spread, turn about
+    with θ* and adopted only when its own returns beat θ*'s by two standard errors
+    (:class:`~scarce.learning.StallRestart`'s ``plan_at``; ``proxy-gradient`` with
+    ``control="model"`` only; ``()``: none; None: the algorithm's own — none yet);
+    ``trial_seed``: where the trials' noise comes from — None (the
     default), the run's generator, interleaved with the learner's own draws; an int ≥ 0,
     trial *i*'s own generator :func:`~scarce.learning.trial_rng` (``trial_seed``, *i*),
     apart from every draw of the learner, so that runs of two configurations with the same
@@ -248,6 +255,7 @@ class LearnConfig:
     noise_draws: int = 8
     stall_restarts: int | None = None
     stall_judge: str | None = None
+    model_plans: tuple[int, ...] | None = None
     trial_seed: int | None = None
 
     def __post_init__(self) -> None:
@@ -287,6 +295,7 @@ class LearnConfig:
             raise ValueError(
                 f"unknown stall_judge {self.stall_judge!r}; choose one of {', '.join(STALL_JUDGES)}"
             )
+        self._resolve_plans(own.model_plans)
         if self.stall_restarts and self.algorithm != "proxy-gradient":
             raise ValueError(
                 f"stall_restarts={self.stall_restarts!r} restarts proxy-gradient's Adam climb; "
@@ -337,6 +346,31 @@ class LearnConfig:
                 self.explore, p_star=self.p_star, scale=self.explore_scale, bonus=self.explore_bonus
             )
         self.routines(None)
+
+    def _resolve_plans(self, own: tuple[int, ...]) -> None:
+        """``model_plans`` as a tuple of trial counts (None: the algorithm's own with the
+        fitted model's control, else none), refused where there is no model to plan in."""
+        plans = self.model_plans
+        if plans is None:
+            plans = own if self.control == "model" else ()
+        if isinstance(plans, (str, bytes)) or not isinstance(plans, (tuple, list)):
+            raise ValueError(
+                f"model_plans must be a tuple of trial counts such as (25, 40, 60), got {plans!r}"
+            )
+        for n in plans:
+            if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+                raise ValueError(
+                    f"model_plans must hold positive integers (the trial count at which to "
+                    f"plan), got {n!r} in {plans!r}"
+                )
+        plans = tuple(int(n) for n in plans)
+        object.__setattr__(self, "model_plans", plans)
+        if plans and (self.algorithm != "proxy-gradient" or self.control != "model"):
+            raise ValueError(
+                f"model_plans={plans!r} plans in the fitted model of proxy-gradient's control "
+                f"variate: pass algorithm='proxy-gradient' with control='model' (and "
+                f"estimator='pdwis-dr'), or model_plans=()"
+            )
 
     def _check_window(self) -> None:
         w = self.window
@@ -468,12 +502,13 @@ class LearnConfig:
                     model_fallback=self.fallback_c,
                     noise_draws=self.noise_draws,
                 )
-                if self.stall_restarts:  # a challenger's trials, beside θ*
+                if self.stall_restarts or self.model_plans:  # a challenger's trials, beside θ*
                     restart = StallRestart(
                         optimizer,
                         scale=self.scale_of_start,
-                        limit=self.stall_restarts,
+                        limit=int(self.stall_restarts or 0),
                         judge=str(self.stall_judge),
+                        plan_at=tuple(self.model_plans or ()),
                     )
                     optimizer, pick = restart, StallExplore(pick, restart)
             else:
@@ -545,6 +580,7 @@ class LearnOptions(TypedDict, total=False):
     noise_draws: int
     stall_restarts: int | None
     stall_judge: str | None
+    model_plans: tuple[int, ...] | None
     trial_seed: int | None
 
 

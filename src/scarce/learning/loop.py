@@ -292,7 +292,7 @@ def iter_learn(
         ``horizon``, ``exact_every``, ``gate``, ``p_challenge``, ``max_trials``,
         ``window``, ``control``, ``model_states``, ``model_restarts``, ``model_gradient``,
         ``snr``, ``init_scale``, ``beta2``, ``model_test``, ``model_fallback``,
-        ``noise_draws``, ``stall_restarts``, ``stall_judge``, ``trial_seed``;
+        ``noise_draws``, ``stall_restarts``, ``stall_judge``, ``model_plans``, ``trial_seed``;
         see :class:`~scarce.learning.LearnConfig`).
         An unknown keyword is a ``TypeError``.
     seed:

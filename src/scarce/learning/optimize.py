@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import functools
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import NamedTuple, Protocol
 
 import numpy as np
 from scipy.optimize import Bounds, minimize
@@ -35,9 +35,11 @@ __all__ = [
     "FullOptimizer",
     "GradientStep",
     "GridSearch",
+    "ModelPlan",
     "Optimize",
     "first_near_max",
     "fitted_model_gradient",
+    "fitted_model_plan",
     "is_one_dimensional",
 ]
 
@@ -160,6 +162,62 @@ def fitted_model_gradient(proxy: Proxy, theta: FloatArray) -> FloatArray:
         model = fit.model
     horizon = int(proxy.experience.lengths.max())
     return exact_value_and_gradient(model, proxy.policy, theta, horizon)[1]
+
+
+class ModelPlan(NamedTuple):
+    """Result of :func:`fitted_model_plan`: the plan and what the fitted model says of it.
+
+    ``theta``: the best controller found in the fit, shape ``(P,)``; ``value``: its value
+    in the fit; ``incumbent``: the value in the fit of the controller planned from.
+    """
+
+    theta: FloatArray
+    value: float
+    incumbent: float
+
+
+def fitted_model_plan(
+    proxy: Proxy,
+    theta: FloatArray,
+    starts: list[FloatArray],
+    bound: float,
+    max_iter: int = 100,
+) -> ModelPlan:
+    r"""Plan in the proxy's fitted model: L-BFGS-B on the fit's exact value over the longest
+    stored trial's steps, logits boxed to ±``bound``, from ``theta`` and each of ``starts``
+    (each shape ``(P,)``); the best end wins."""
+    control = proxy.control
+    if not isinstance(control, ModelControl):
+        raise ValueError("planning needs the proxy's model control (control='model')")
+    model = control.model
+    if model is None:
+        proxy.model_action_values()  # the fit to the stored trials, refitted if they grew
+        fit = proxy.fitted_model
+        assert fit is not None
+        model = fit.model
+    # discounted: the infinite-horizon value, a linear solve (7x cheaper on 4x3 than 90 steps)
+    horizon = None if model.discount < 1.0 else int(proxy.experience.lengths.max())
+    policy = proxy.policy
+
+    def objective(x: FloatArray) -> tuple[float, FloatArray]:
+        value, grad = exact_value_and_gradient(model, policy, x, horizon)
+        return -value, -grad
+
+    lo, hi = np.full(policy.n_params, -bound), np.full(policy.n_params, bound)
+    incumbent = -objective(np.asarray(theta, dtype=np.float64))[0]
+    best, best_value = np.asarray(theta, dtype=np.float64), incumbent
+    for x0 in [np.asarray(theta, dtype=np.float64), *starts]:
+        res = minimize(
+            objective,
+            np.clip(x0, lo, hi),
+            jac=True,
+            method="L-BFGS-B",
+            bounds=Bounds(lo, hi),
+            options={"maxiter": int(max_iter)},
+        )
+        if -float(res.fun) > best_value:
+            best, best_value = np.asarray(res.x, dtype=np.float64), -float(res.fun)
+    return ModelPlan(best, float(best_value), float(incumbent))
 
 
 @dataclass(frozen=True)

@@ -23,7 +23,7 @@ import numpy as np
 
 from scarce._types import FloatArray
 from scarce._validate import check_non_negative_int, check_positive, check_positive_int
-from scarce.learning.optimize import AdamStep
+from scarce.learning.optimize import AdamStep, fitted_model_plan
 from scarce.learning.pick_sample import PickSample, reset_routine
 from scarce.policies.fsc import FiniteStateController
 from scarce.proxy import Estimate, Proxy
@@ -56,6 +56,20 @@ class StallRestart:
     mean of the ``alike`` stalled returns, θ*'s own trials: the climb has selected
     θ*'s estimate upward (on a 4x3 stall it read −0.40 ± 0.38 where θ* is worth
     −0.8), its trials have not.
+
+    ``plan_at``: after these many stored trials (while no challenger runs) a challenger
+    is also *planned* in the proxy's fitted model (:func:`~scarce.learning.fitted_model_plan`:
+    L-BFGS-B on the fit's exact value from θ* and ``plan_starts`` fresh starts,
+    ``plan_iter`` iterations each, logits boxed to ±``plan_bound``, None: the inner
+    step's box) and tried where the fit rates it above θ* by ``plan_margin`` times the
+    standard deviation of the stored returns. The fit knows more than the estimate
+    near the data and nothing far from it: from 25 trials of a near-uniform cheese
+    controller a plan scores 0.99 on one fit and 0.22 on another. So a planned challenger
+    takes turns with θ* (its own trial first) and is judged by the two runs' own
+    returns in the duel: after ``plan_early`` trials each it is θ* as soon as its mean
+    return beats θ*'s by ``plan_z`` standard errors of the difference (Welch's), dropped
+    as soon as it falls that far behind or the two say exactly the same, and dropped
+    after ``trials`` trials of the duel without a clear win — θ* keeps a tie.
     """
 
     inner: AdamStep
@@ -68,6 +82,14 @@ class StallRestart:
     early: int = 2
     hold: bool = False
     judge: str = "estimate"
+    plan_at: tuple[int, ...] = ()
+    plan_starts: int = 3
+    plan_margin: float = 0.5
+    plan_iter: int = 100
+    plan_bound: float | None = None
+    plan_z: float = 2.0
+    plan_early: int = 3
+    _planned: bool = field(default=False, init=False, repr=False, compare=False)
     _challenger: tuple[FloatArray, AdamStep] | None = field(
         default=None, init=False, repr=False, compare=False
     )
@@ -93,6 +115,32 @@ class StallRestart:
                 f"judge must be 'estimate' (θ*'s estimate now) or 'returns' (the mean of the "
                 f"stalled returns), got {self.judge!r}"
             )
+        self.plan_at = tuple(self.plan_at)
+        for n in self.plan_at:
+            if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+                raise ValueError(
+                    f"plan_at must hold positive integers (the trial count at which to plan), "
+                    f"got {n!r} in {self.plan_at!r}"
+                )
+        check_non_negative_int("plan_starts", self.plan_starts)
+        if not self.plan_margin >= 0.0:
+            raise ValueError(f"plan_margin must be >= 0, got {self.plan_margin!r}")
+        check_positive_int("plan_iter", self.plan_iter)
+        if self.plan_bound is not None:
+            check_positive("plan_bound", self.plan_bound)
+        if not self.plan_z >= 0.0:
+            raise ValueError(
+                f"plan_z must be >= 0 (a number of standard errors), got {self.plan_z!r}"
+            )
+        if (
+            isinstance(self.plan_early, bool)
+            or not isinstance(self.plan_early, int)
+            or self.plan_early < 2
+        ):
+            raise ValueError(
+                f"plan_early must be an integer >= 2 (trials each before a duel's verdict: a "
+                f"standard error needs two), got {self.plan_early!r}"
+            )
         if self.early > self.trials:
             raise ValueError(
                 f"early={self.early} must not exceed trials={self.trials}: the challenger "
@@ -117,7 +165,7 @@ class StallRestart:
     def reset(self) -> None:
         """Forget the moments, the challenger and the count (a new run starts)."""
         self.inner.reset()
-        self._challenger, self._since, self._count = None, 0, 0
+        self._challenger, self._since, self._count, self._planned = None, 0, 0, False
 
     def _stalled(self, returns: FloatArray) -> bool:
         """The last ``alike`` returns agree and fall short of the best before them."""
@@ -135,11 +183,24 @@ class StallRestart:
     ) -> tuple[FloatArray, Estimate]:
         returns = np.asarray(proxy.experience.returns, dtype=np.float64)  # no copy: (N,)
         n = len(returns)
+        if self._challenger is None and n in self.plan_at:  # skipped while a challenger runs
+            starts = [self.scale * proxy.policy.random_params(rng) for _ in range(self.plan_starts)]
+            bound = self.inner.bound if self.plan_bound is None else self.plan_bound
+            plan = fitted_model_plan(proxy, theta_star, starts, bound, self.plan_iter)
+            sd = float(np.std(returns)) if n > 1 else 0.0
+            if plan.value > plan.incumbent + self.plan_margin * sd:
+                step = copy.deepcopy(self.inner)
+                step.reset()
+                self._challenger = (plan.theta, step)
+                self._since, self._planned = n, True
+                return self._climb_challenger(proxy, theta_star, i, rng)
+        if self._challenger is not None and self._planned:
+            return self._duel(proxy, theta_star, returns, i, rng)
         if self._challenger is None and self._stalled(returns):
             step = copy.deepcopy(self.inner)
             step.reset()
             self._challenger = (self.scale * proxy.policy.random_params(rng), step)
-            self._since, self._count = n, self._count + 1
+            self._since, self._count, self._planned = n, self._count + 1, False
             return self._climb_challenger(proxy, theta_star, i, rng)
         if self._challenger is not None:
             theta, step = self._challenger
@@ -158,6 +219,39 @@ class StallRestart:
                     return self.inner(proxy, theta_star, i, rng)
             return self._climb_challenger(proxy, theta_star, i, rng)
         return self.inner(proxy, theta_star, i, rng)
+
+    def _duel(
+        self,
+        proxy: Proxy,
+        theta_star: FloatArray,
+        returns: FloatArray,
+        i: int,
+        rng: np.random.Generator,
+    ) -> tuple[FloatArray, Estimate]:
+        """A planned challenger against θ*, turn about, judged by their own returns."""
+        assert self._challenger is not None
+        theta, step = self._challenger
+        mine, theirs = returns[self._since :: 2], returns[self._since + 1 :: 2]
+        if len(theirs) >= self.plan_early:
+            diff = float(mine.mean() - theirs.mean())
+            se = float(np.sqrt(mine.var(ddof=1) / len(mine) + theirs.var(ddof=1) / len(theirs)))
+            done = len(mine) + len(theirs) >= self.trials
+            if done or abs(diff) > self.plan_z * se or se == 0.0:
+                self._challenger = None
+                if diff > self.plan_z * se:  # a clear win only: θ* keeps a tie
+                    self.inner = step
+                    return self.inner(proxy, theta, i, rng)
+                return self.inner(proxy, theta_star, i, rng)
+        return self._climb_challenger(proxy, theta_star, i, rng)
+
+    def runs(self, n: int) -> FloatArray | None:
+        """The challenger's parameters if it runs the trial after ``n`` stored ones, else None.
+
+        A planned challenger takes turns with θ* (its trials first); a fresh start runs
+        every trial until its verdict."""
+        if self._challenger is None or (self._planned and (n - self._since) % 2 == 1):
+            return None
+        return self._challenger[0].copy()
 
     def _climb_challenger(
         self, proxy: Proxy, theta_star: FloatArray, i: int, rng: np.random.Generator
@@ -197,5 +291,5 @@ class StallExplore:
         rng: np.random.Generator,
     ) -> tuple[FloatArray, bool]:
         theta, exploit = self.inner(policy, proxy, theta_star, i, rng)
-        challenger = self.restart.challenger
+        challenger = self.restart.runs(len(proxy))
         return (theta, exploit) if challenger is None else (challenger, False)

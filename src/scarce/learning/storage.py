@@ -125,8 +125,8 @@ def stored_config(config: dict[str, Any]) -> LearnConfig:
     warm-started fit alone; ``model_gradient``: 0, the estimate's gradient alone; ``snr``: 0,
     Adam's steps unweighted; ``init_scale``: 1, the first θ* as drawn; ``beta2``: 0.999,
     Adam's; ``model_test``: 0, no test of the model's step; ``model_fallback``: 0, none
-    taken untested; ``stall_restarts``: 0, no fresh start; ``stall_judge``: θ*'s estimate),
-    so an old study resumes as it was made."""
+    taken untested; ``stall_restarts``: 0, no fresh start; ``stall_judge``: θ*'s estimate;
+    ``model_plans``: none), so an old study resumes as it was made."""
     old = {
         "window": 0,
         "control": "table",
@@ -139,6 +139,7 @@ def stored_config(config: dict[str, Any]) -> LearnConfig:
         "model_fallback": 0.0,
         "stall_restarts": 0,
         "stall_judge": "estimate",
+        "model_plans": (),
     }
     return LearnConfig(**{**old, **config})
 
