@@ -273,9 +273,9 @@ CONFIGS: dict[str, dict[str, Any]] = {
             **{**_FB, "stall_restarts": 2, "stall_judge": "returns", **extra}
         )
         for tag, extra in (
-            ("duel", {"stall_plan_at": (10, 20, 30, 45, 60)}),
-            ("duel-late", {"stall_plan_at": (25, 40, 60)}),
-            ("duel-20", {"stall_plan_at": (20, 35, 50, 65)}),
+            ("duel", {"stall_plan_at": (10, 20, 30, 45, 60), "stall_plan_bound": 5.0}),
+            ("duel-late", {"stall_plan_at": (25, 40, 60), "stall_plan_bound": 5.0}),
+            ("duel-20", {"stall_plan_at": (20, 35, 50, 65), "stall_plan_bound": 5.0}),
             ("duel-late-b3", {"stall_plan_at": (25, 40, 60), "stall_plan_bound": 3.0}),
         )
     },

@@ -1217,7 +1217,7 @@ def test_a_planned_challenger_takes_turns_with_theta_star_and_wins_only_clearly(
 
     def plan(proxy: Any, theta: Any, starts: Any, bound: float, max_iter: int) -> ModelPlan:
         calls.append(len(proxy.experience.returns))
-        assert len(starts) == 3 and bound == 5.0
+        assert len(starts) == 3 and bound == 3.0
         return ModelPlan(planned.copy(), value=1.0, incumbent=0.0)
 
     monkeypatch.setattr(stall, "fitted_model_plan", plan)

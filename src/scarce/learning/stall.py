@@ -60,8 +60,9 @@ class StallRestart:
     ``plan_at``: after these many stored trials (while no challenger runs) a challenger
     is also *planned* in the proxy's fitted model (:func:`~scarce.learning.fitted_model_plan`:
     L-BFGS-B on the fit's exact value from θ* and ``plan_starts`` fresh starts,
-    ``plan_iter`` iterations each, logits boxed to ±``plan_bound``, None: the inner
-    step's box) and tried where the fit rates it above θ* by ``plan_margin`` times the
+    ``plan_iter`` iterations each, logits boxed to ±``plan_bound``: 3, chosen on the
+    tuning seeds against the Adam step's 5, so that a plan stays soft enough to climb
+    from) and tried where the fit rates it above θ* by ``plan_margin`` times the
     standard deviation of the stored returns. The fit knows more than the estimate
     near the data and nothing far from it: from 25 trials of a near-uniform cheese
     controller a plan scores 0.99 on one fit and 0.22 on another. So a planned challenger
@@ -86,7 +87,7 @@ class StallRestart:
     plan_starts: int = 3
     plan_margin: float = 0.5
     plan_iter: int = 100
-    plan_bound: float | None = None
+    plan_bound: float = 3.0
     plan_z: float = 2.0
     plan_early: int = 3
     _planned: bool = field(default=False, init=False, repr=False, compare=False)
@@ -126,8 +127,7 @@ class StallRestart:
         if not self.plan_margin >= 0.0:
             raise ValueError(f"plan_margin must be >= 0, got {self.plan_margin!r}")
         check_positive_int("plan_iter", self.plan_iter)
-        if self.plan_bound is not None:
-            check_positive("plan_bound", self.plan_bound)
+        check_positive("plan_bound", self.plan_bound)
         if not self.plan_z >= 0.0:
             raise ValueError(
                 f"plan_z must be >= 0 (a number of standard errors), got {self.plan_z!r}"
@@ -185,8 +185,7 @@ class StallRestart:
         n = len(returns)
         if self._challenger is None and n in self.plan_at:  # skipped while a challenger runs
             starts = [self.scale * proxy.policy.random_params(rng) for _ in range(self.plan_starts)]
-            bound = self.inner.bound if self.plan_bound is None else self.plan_bound
-            plan = fitted_model_plan(proxy, theta_star, starts, bound, self.plan_iter)
+            plan = fitted_model_plan(proxy, theta_star, starts, self.plan_bound, self.plan_iter)
             sd = float(np.std(returns)) if n > 1 else 0.0
             if plan.value > plan.incumbent + self.plan_margin * sd:
                 step = copy.deepcopy(self.inner)
