@@ -880,7 +880,8 @@ def test_adam_step_without_memory_is_a_sign_step(short_env: gym.Env[Any, Any]) -
 def test_proxy_gradient_tries_theta_star_and_learns_load_unload() -> None:
     env = scarce.make("load-unload")
     policy = FiniteStateController(5, 2, 2)
-    config = scarce.LearnConfig()  # proxy-gradient, the default
+    # proxy-gradient, the default, without the planned challenger (its duel from trial 25)
+    config = scarce.LearnConfig(model_plans=())
     values = []
     for seed in range(3):
         result = learn(env, policy, 40, config, seed=seed)
@@ -1145,7 +1146,7 @@ def test_stall_restarts_in_learn_run_the_challenger_beside_theta_star() -> None:
     assert scarce.LearnConfig(algorithm="proxy").stall_judge == "estimate"
     told = scarce.LearnConfig(stall_judge="estimate").routines(policy).optimize
     assert isinstance(told, StallRestart) and told.judge == "estimate"
-    off = scarce.LearnConfig(stall_restarts=0).routines(policy)
+    off = scarce.LearnConfig(stall_restarts=0, model_plans=()).routines(policy)
     assert isinstance(off.optimize, AdamStep) and not isinstance(off.pick_sample, StallExplore)
     # a 4x3 run that stalls by trial 20 (seed 6, the table control: fast)
     runs = [
@@ -1283,8 +1284,11 @@ def test_model_plans_in_learn_duel_theta_star_on_alternate_trials(
     routines = config.routines(policy)
     assert isinstance(routines.optimize, StallRestart)
     assert routines.optimize.plan_at == (4,) and routines.optimize.limit == 0
-    assert scarce.LearnConfig().model_plans == ()
+    assert scarce.LearnConfig().model_plans == (25, 40, 60)  # chosen on the tuning seeds
+    assert scarce.LearnConfig(control="table").model_plans == ()
     assert scarce.LearnConfig(algorithm="proxy").model_plans == ()
+    only = scarce.LearnConfig(stall_restarts=0).routines(policy).optimize
+    assert isinstance(only, StallRestart) and only.limit == 0 and only.plan_at == (25, 40, 60)
     runs = [scarce.learn(short_env, policy, 12, config, seed=1) for _ in range(2)]
     np.testing.assert_array_equal(runs[0].curve, runs[1].curve)  # same seed, same run
     exploit = [r.exploit for r in runs[0].records]

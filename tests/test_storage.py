@@ -266,10 +266,10 @@ def test_a_study_stored_before_control_existed_resumes_with_the_table(
     tmp_path: Path, short_env: gym.Env[Any, Any], fsc2: FiniteStateController
 ) -> None:
     # the default control is the fitted model now; a study made before ran with the table
-    # (nor did it store the options that came after: the model's size, its test, the fallback)
-    again = study_without(
-        tmp_path, short_env, fsc2, "control", "model_states", "model_test", "model_fallback"
-    )
+    # (nor did it store the options that came after: the model's size, its test, the fallback,
+    # the plans in it)
+    keys = ("control", "model_states", "model_test", "model_fallback", "model_plans")
+    again = study_without(tmp_path, short_env, fsc2, *keys)
     assert again.config.control == "table" and again.data.control == "table"
     assert len(again.resumed) == 3
 

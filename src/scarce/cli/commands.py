@@ -220,7 +220,7 @@ def learn_cmd(
         help="After how many trials to plan a challenger in the fitted model, e.g. "
         "'25,40,60': tried turn about with θ* and adopted only where its returns beat θ*'s "
         "by two standard errors (proxy-gradient with --control model only; 'none': never; "
-        "default: the algorithm's own).",
+        "default: the algorithm's own, 25,40,60 for proxy-gradient with the model control).",
     ),
     floor: float = typer.Option(0.0, "--floor", help="Probability floor ε (each ≥ ε/K)."),
     horizon: int | None = typer.Option(None, "--horizon", help="Steps per trial."),

@@ -206,7 +206,8 @@ CONFIGS: tuple[Config, ...] = (
         ("model_fallback", 1.5),
         ("stall_restarts", 2),
     ),
-    # the defaults: the challenger held against the mean of the stalled returns instead
+    # the challenger held against the mean of the stalled returns instead (the defaults
+    # before the planned challenger)
     _init(
         "proxy-gradient-dr-init-s12-test-b2-fb-sr-ret",
         ("model_states", 12),
@@ -216,8 +217,9 @@ CONFIGS: tuple[Config, ...] = (
         ("stall_restarts", 2),
         ("stall_judge", "returns"),
     ),
-    # and a challenger planned in the fitted model after 25, 40 and 60 trials, tried turn
-    # about with θ* and adopted only where its returns beat θ*'s by two standard errors
+    # the defaults: and a challenger planned in the fitted model after 25, 40 and 60 trials,
+    # tried turn about with θ* and adopted only where its returns beat θ*'s by two standard
+    # errors
     _init(
         "proxy-gradient-dr-init-s12-test-b2-fb-sr-ret-plan",
         ("model_states", 12),

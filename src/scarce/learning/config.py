@@ -109,6 +109,7 @@ ALGORITHM_DEFAULTS: dict[str, AlgorithmDefaults] = {
         model_fallback=1.5,
         stall_restarts=2,
         stall_judge="returns",
+        model_plans=(25, 40, 60),
     ),
     "proxy": AlgorithmDefaults("pdwis-floor", 0.1, 1.0),
     "reinforce": AlgorithmDefaults("is", 0.1, 0.0),
@@ -216,7 +217,9 @@ class LearnConfig:
     starts, tried where the fit rates it above θ* by half the returns' spread, turn about
     with θ* and adopted only when its own returns beat θ*'s by two standard errors
     (:class:`~scarce.learning.StallRestart`'s ``plan_at``; ``proxy-gradient`` with
-    ``control="model"`` only; ``()``: none; None: the algorithm's own — none yet);
+    ``control="model"`` only; ``()``: none; None: the algorithm's own — after 25, 40 and
+    60 trials for ``proxy-gradient`` with the model control, chosen on the tuning seeds,
+    else none);
     ``trial_seed``: where the trials' noise comes from — None (the
     default), the run's generator, interleaved with the learner's own draws; an int ≥ 0,
     trial *i*'s own generator :func:`~scarce.learning.trial_rng` (``trial_seed``, *i*),
