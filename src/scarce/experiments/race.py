@@ -87,6 +87,18 @@ def _init(name: str, *options: tuple[str, Any], lr: float = 0.15) -> Config:
     return _dr(name, *model, *options, lr=lr)
 
 
+#: The options of the returns judge's row (`-sr-ret`), the defaults before the planned
+#: challenger, on top of :func:`_init`.
+_RETURNS_JUDGE: tuple[tuple[str, Any], ...] = (
+    ("model_states", 12),
+    ("model_test", 3.0),
+    ("beta2", 0.9),
+    ("model_fallback", 1.5),
+    ("stall_restarts", 2),
+    ("stall_judge", "returns"),
+)
+
+
 #: The configurations raced by ``benchmarks/race.py`` (``paper`` is the paper's).
 CONFIGS: tuple[Config, ...] = (
     Config("paper", options=(("explore", "uniform"), ("lcb", 0.0))),
@@ -208,26 +220,13 @@ CONFIGS: tuple[Config, ...] = (
     ),
     # the challenger held against the mean of the stalled returns instead (the defaults
     # before the planned challenger)
-    _init(
-        "proxy-gradient-dr-init-s12-test-b2-fb-sr-ret",
-        ("model_states", 12),
-        ("model_test", 3.0),
-        ("beta2", 0.9),
-        ("model_fallback", 1.5),
-        ("stall_restarts", 2),
-        ("stall_judge", "returns"),
-    ),
+    _init("proxy-gradient-dr-init-s12-test-b2-fb-sr-ret", *_RETURNS_JUDGE),
     # the defaults: and a challenger planned in the fitted model after 25, 40 and 60 trials,
     # tried turn about with θ* and adopted only where its returns beat θ*'s by two standard
     # errors
     _init(
         "proxy-gradient-dr-init-s12-test-b2-fb-sr-ret-plan",
-        ("model_states", 12),
-        ("model_test", 3.0),
-        ("beta2", 0.9),
-        ("model_fallback", 1.5),
-        ("stall_restarts", 2),
-        ("stall_judge", "returns"),
+        *_RETURNS_JUDGE,
         ("model_plans", (25, 40, 60)),
     ),
     # the softer start with the noise-weighted step (c = 3) at lr 0.3

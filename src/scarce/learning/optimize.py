@@ -24,6 +24,7 @@ from scarce._validate import (
     check_positive_int,
     check_probability,
 )
+from scarce.envs.model import TabularPOMDP
 from scarce.fitting import ModelControl
 from scarce.planning import exact_value_and_gradient
 from scarce.policies.fsc import FiniteStateController
@@ -148,20 +149,26 @@ def fitted_model_gradient(proxy: Proxy, theta: FloatArray) -> FloatArray:
     r""":math:`\nabla V_{\hat M}(\theta)`, shape ``(P,)``: the exact gradient of θ's value in
     the model of the proxy's control variate (the known one, or the current fit) over the
     longest stored trial's steps."""
+    need = (
+        "model_gradient needs the proxy's model control: estimator='pdwis-dr' with "
+        "control='model' (a ModelControl), or model_gradient=0"
+    )
+    horizon = int(proxy.experience.lengths.max())
+    return exact_value_and_gradient(control_model(proxy, need), proxy.policy, theta, horizon)[1]
+
+
+def control_model(proxy: Proxy, need: str) -> TabularPOMDP:
+    """The model of the proxy's control variate: the known one, or the current fit to the
+    stored trials (refitted if they grew); ``ValueError(need)`` without a model control."""
     control = proxy.control
     if not isinstance(control, ModelControl):
-        raise ValueError(
-            "model_gradient needs the proxy's model control: estimator='pdwis-dr' with "
-            "control='model' (a ModelControl), or model_gradient=0"
-        )
-    model = control.model
-    if model is None:
-        proxy.model_action_values()  # the fit to the stored trials, refitted if they grew
-        fit = proxy.fitted_model
-        assert fit is not None
-        model = fit.model
-    horizon = int(proxy.experience.lengths.max())
-    return exact_value_and_gradient(model, proxy.policy, theta, horizon)[1]
+        raise ValueError(need)
+    if control.model is not None:
+        return control.model
+    proxy.model_action_values()  # the fit to the stored trials, refitted if they grew
+    fit = proxy.fitted_model
+    assert fit is not None
+    return fit.model
 
 
 class ModelPlan(NamedTuple):
@@ -183,18 +190,11 @@ def fitted_model_plan(
     bound: float,
     max_iter: int = 100,
 ) -> ModelPlan:
-    r"""Plan in the proxy's fitted model: L-BFGS-B on the fit's exact value over the longest
-    stored trial's steps, logits boxed to ±``bound``, from ``theta`` and each of ``starts``
-    (each shape ``(P,)``); the best end wins."""
-    control = proxy.control
-    if not isinstance(control, ModelControl):
-        raise ValueError("planning needs the proxy's model control (control='model')")
-    model = control.model
-    if model is None:
-        proxy.model_action_values()  # the fit to the stored trials, refitted if they grew
-        fit = proxy.fitted_model
-        assert fit is not None
-        model = fit.model
+    r"""Plan in the proxy's fitted model (:func:`control_model`): L-BFGS-B on the fit's
+    exact value — infinite-horizon discounted for a discounted fit, else over the longest
+    stored trial's steps — with logits boxed to ±``bound``, from ``theta`` and each of
+    ``starts`` (each shape ``(P,)``), ``max_iter`` iterations each; the best end wins."""
+    model = control_model(proxy, "planning needs the proxy's model control (control='model')")
     # discounted: the infinite-horizon value, a linear solve (7x cheaper on 4x3 than 90 steps)
     horizon = None if model.discount < 1.0 else int(proxy.experience.lengths.max())
     policy = proxy.policy
