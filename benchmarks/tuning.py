@@ -550,7 +550,13 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--problems", default=",".join(p.env for p in default_problems()))
     parser.add_argument("--configs", default="coord-wis,wis-gate1,pdwis-gate1,auto-gate1")
-    parser.add_argument("--cache", type=Path, default=None, help="one JSON file per run here")
+    parser.add_argument(
+        "--cache",
+        type=Path,
+        default=None,
+        help="one JSON file per run here, keyed by the row's options alone: a run of code "
+        "changed since is read back as it was, so clear the rows a change touches",
+    )
     parser.add_argument(
         "--paired",
         action="store_true",
