@@ -277,6 +277,14 @@ CONFIGS: dict[str, dict[str, Any]] = {
             ("duel-late", {"stall_plan_at": (25, 40, 60), "stall_plan_bound": 5.0}),
             ("duel-20", {"stall_plan_at": (20, 35, 50, 65), "stall_plan_bound": 5.0}),
             ("duel-late-b3", {"stall_plan_at": (25, 40, 60), "stall_plan_bound": 3.0}),
+            (
+                "duel-late-b3-fit10",
+                {
+                    "stall_plan_at": (25, 40, 60),
+                    "stall_plan_bound": 3.0,
+                    "stall_plan_fit_restarts": 10,
+                },
+            ),
         )
     },
     # the defaults with 16 sign draws for the test's noise: a change that shifts the learner's

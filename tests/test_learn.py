@@ -1206,6 +1206,31 @@ def test_fitted_model_plan_climbs_the_fit_from_theta_star_and_fresh_starts(
         fitted_model_plan(table, theta, [], bound=4.0)
 
 
+def test_a_plan_with_its_own_fit_plans_in_the_likelier_model(short_env: gym.Env[Any, Any]) -> None:
+    from scarce.learning import StallRestart
+
+    policy = FiniteStateController(5, 2, 2)
+    rng = np.random.default_rng(2)
+    # the proxy's own fit after two EM steps; the plan's from four starts of 30 steps
+    control = scarce.ModelControl(states=3, restarts=1, first_iterations=2)
+    proxy = scarce.Proxy(policy, estimator="pdwis-dr", control=control)
+    add_random_trials(proxy, short_env, 6, rng)
+    own = StallRestart(scarce.AdamStep(), plan_at=(6,))
+    assert own._plan_model(proxy) is None  # the proxy's own fit
+    wider = StallRestart(scarce.AdamStep(), plan_at=(6,), plan_fit_restarts=4, plan_fit_iter=30)
+    model = wider._plan_model(proxy)
+    fit = proxy.fitted_model
+    assert model is not None and fit is not None and model.n_states == 3
+    fresh = scarce.fit_model(
+        proxy.experience, 5, 2, n_states=3, iterations=30,
+        rng=np.random.default_rng([0, 6, 7]), restarts=4,
+    )  # fmt: skip
+    assert fresh.log_likelihood > fit.log_likelihood  # the wider search finds a likelier fit
+    np.testing.assert_array_equal(model.transitions, fresh.model.transitions)
+    assert wider._plan_model(proxy) is not None  # the same draws again: the same model
+    np.testing.assert_array_equal(wider._plan_model(proxy).transitions, model.transitions)  # type: ignore[union-attr]
+
+
 def test_a_planned_challenger_takes_turns_with_theta_star_and_wins_only_clearly(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
@@ -1216,7 +1241,10 @@ def test_a_planned_challenger_takes_turns_with_theta_star_and_wins_only_clearly(
     planned = np.full(n_params, -2.0)
     calls: list[int] = []
 
-    def plan(proxy: Any, theta: Any, starts: Any, bound: float, max_iter: int) -> ModelPlan:
+    def plan(
+        proxy: Any, theta: Any, starts: Any, bound: float, max_iter: int, model: Any
+    ) -> ModelPlan:
+        assert model is None  # the proxy's own fit (plan_fit_restarts 0)
         calls.append(len(proxy.experience.returns))
         assert len(starts) == 3 and bound == 3.0
         return ModelPlan(planned.copy(), value=1.0, incumbent=0.0)
@@ -1267,7 +1295,7 @@ def test_a_planned_challenger_takes_turns_with_theta_star_and_wins_only_clearly(
     monkeypatch.setattr(
         stall,
         "fitted_model_plan",
-        lambda proxy, theta, starts, bound, max_iter: ModelPlan(planned, 0.1, 0.0),
+        lambda proxy, theta, starts, bound, max_iter, model: ModelPlan(planned, 0.1, 0.0),
     )
     quiet = StallRestart(AdamStep(lr=0.2), limit=0, plan_at=(4,))
     quiet(_Bowl(list(base), n_params), theta, 0, np.random.default_rng(0))
@@ -1309,6 +1337,12 @@ def test_model_plans_in_learn_duel_theta_star_on_alternate_trials(
             r"in \(10, 0\)",
         ),
         ({"plan_starts": -1}, ValueError, r"plan_starts must be a non-negative integer, got -1"),
+        (
+            {"plan_fit_restarts": -1},
+            ValueError,
+            r"plan_fit_restarts must be a non-negative integer, got -1",
+        ),
+        ({"plan_fit_iter": 0}, ValueError, r"plan_fit_iter must be a positive integer, got 0"),
         ({"plan_margin": -0.5}, ValueError, r"plan_margin must be >= 0, got -0.5"),
         ({"plan_iter": 0}, ValueError, r"plan_iter must be a positive integer, got 0"),
         ({"plan_bound": 0.0}, ValueError, r"plan_bound must be > 0, got 0.0"),

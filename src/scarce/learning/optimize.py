@@ -189,12 +189,15 @@ def fitted_model_plan(
     starts: list[FloatArray],
     bound: float,
     max_iter: int = 100,
+    model: TabularPOMDP | None = None,
 ) -> ModelPlan:
     r"""Plan in the proxy's fitted model (:func:`control_model`): L-BFGS-B on the fit's
     exact value — infinite-horizon discounted for a discounted fit, else over the longest
     stored trial's steps — with logits boxed to ±``bound``, from ``theta`` and each of
-    ``starts`` (each shape ``(P,)``), ``max_iter`` iterations each; the best end wins."""
-    model = control_model(proxy, "planning needs the proxy's model control (control='model')")
+    ``starts`` (each shape ``(P,)``), ``max_iter`` iterations each; the best end wins.
+    ``model``: plan in this model instead (e.g. a fit of its own to the stored trials)."""
+    if model is None:
+        model = control_model(proxy, "planning needs the proxy's model control (control='model')")
     # discounted: the infinite-horizon value, a linear solve (7x cheaper on 4x3 than 90 steps)
     horizon = None if model.discount < 1.0 else int(proxy.experience.lengths.max())
     policy = proxy.policy

@@ -11,7 +11,8 @@ fresh start with its own Adam moments; :class:`StallExplore` (the
 answer, whose value the curve records — goes on climbing from where it
 stalled (on the challenger's trials too) until the estimate prefers the
 challenger, so a fresh start that leads nowhere costs trials, never the
-answer.
+answer. At set trial counts a challenger is also planned in the fitted model and
+duels θ*, turn about, until their returns tell them apart.
 """
 
 from __future__ import annotations
@@ -23,7 +24,9 @@ import numpy as np
 
 from scarce._types import FloatArray
 from scarce._validate import check_non_negative_int, check_positive, check_positive_int
-from scarce.learning.optimize import AdamStep, fitted_model_plan
+from scarce.envs.model import TabularPOMDP
+from scarce.fitting import ModelControl, fit_model
+from scarce.learning.optimize import AdamStep, control_model, fitted_model_plan
 from scarce.learning.pick_sample import PickSample, reset_routine
 from scarce.policies.fsc import FiniteStateController
 from scarce.proxy import Estimate, Proxy
@@ -71,6 +74,9 @@ class StallRestart:
     return beats θ*'s by ``plan_z`` standard errors of the difference (Welch's), dropped
     as soon as it falls that far behind or the two say exactly the same, and dropped
     after ``trials`` trials of the duel without a clear win — θ* keeps a tie.
+    ``plan_fit_restarts`` > 0 plans instead in the likelier of the proxy's fit and a fresh
+    one from that many random starts of ``plan_fit_iter`` EM steps (0, the default: the
+    proxy's own fit; more starts find the good fits more often, at more CPU).
     """
 
     inner: AdamStep
@@ -90,6 +96,8 @@ class StallRestart:
     plan_bound: float = 3.0
     plan_z: float = 2.0
     plan_early: int = 3
+    plan_fit_restarts: int = 0
+    plan_fit_iter: int = 50
     _planned: bool = field(default=False, init=False, repr=False, compare=False)
     _challenger: tuple[FloatArray, AdamStep] | None = field(
         default=None, init=False, repr=False, compare=False
@@ -141,6 +149,8 @@ class StallRestart:
                 f"plan_early must be an integer >= 2 (trials each before a duel's verdict: a "
                 f"standard error needs two), got {self.plan_early!r}"
             )
+        check_non_negative_int("plan_fit_restarts", self.plan_fit_restarts)
+        check_positive_int("plan_fit_iter", self.plan_fit_iter)
         if self.early > self.trials:
             raise ValueError(
                 f"early={self.early} must not exceed trials={self.trials}: the challenger "
@@ -185,7 +195,9 @@ class StallRestart:
         n = len(returns)
         if self._challenger is None and n in self.plan_at:  # skipped while a challenger runs
             starts = [self.scale * proxy.policy.random_params(rng) for _ in range(self.plan_starts)]
-            plan = fitted_model_plan(proxy, theta_star, starts, self.plan_bound, self.plan_iter)
+            plan = fitted_model_plan(
+                proxy, theta_star, starts, self.plan_bound, self.plan_iter, self._plan_model(proxy)
+            )
             sd = float(np.std(returns)) if n > 1 else 0.0
             if plan.value > plan.incumbent + self.plan_margin * sd:
                 step = copy.deepcopy(self.inner)
@@ -242,6 +254,31 @@ class StallRestart:
                     return self.inner(proxy, theta, i, rng)
                 return self.inner(proxy, theta_star, i, rng)
         return self._climb_challenger(proxy, theta_star, i, rng)
+
+    def _plan_model(self, proxy: Proxy) -> TabularPOMDP | None:
+        """The model to plan in: None (the proxy's own fit) unless ``plan_fit_restarts``,
+        then the likelier of that fit and one from ``plan_fit_restarts`` random starts of
+        ``plan_fit_iter`` EM steps (their draws from the control's seed and the trial count,
+        apart from the learner's)."""
+        if not self.plan_fit_restarts:
+            return None
+        control = proxy.control
+        if not isinstance(control, ModelControl) or control.model is not None:
+            return None
+        control_model(proxy, "planning needs the proxy's model control (control='model')")
+        own = proxy.fitted_model
+        assert own is not None
+        n = len(proxy)
+        fresh = fit_model(
+            proxy.experience,
+            proxy.policy.n_obs,
+            proxy.policy.n_actions,
+            n_states=control.states,
+            iterations=self.plan_fit_iter,
+            rng=np.random.default_rng([control.seed, n, 7]),
+            restarts=self.plan_fit_restarts,
+        )
+        return max((own, fresh), key=lambda fit: fit.log_likelihood).model
 
     def runs(self, n: int) -> FloatArray | None:
         """The challenger's parameters if it runs the trial after ``n`` stored ones, else None.
