@@ -14,6 +14,7 @@ import gymnasium as gym
 import numpy as np
 
 import scarce
+from scarce import FiniteStateController
 from scarce.estimators import EstimatorName
 
 
@@ -43,6 +44,18 @@ def deterministic_reactive(n_obs: int, n_actions: int) -> list[np.ndarray]:
         p[np.arange(n_obs), list(choice)] = 1.0
         out.append(p)
     return out
+
+
+def known_model_proxy(
+    env: gym.Env[Any, Any], policy: FiniteStateController, k: int, rng: np.random.Generator
+) -> scarce.Proxy:
+    """A ``pdwis-dr`` proxy whose control variate is ``env``'s true model, with ``k`` trials
+    of random policies stored (:func:`add_random_trials`)."""
+    model = scarce.envs.registry.model_of(env)
+    assert model is not None
+    proxy = scarce.Proxy(policy, estimator="pdwis-dr", control=scarce.ModelControl(model=model))
+    add_random_trials(proxy, env, k, rng)
+    return proxy
 
 
 def add_random_trials(

@@ -25,7 +25,7 @@ from scarce.learning import (
     learn,
     trial_rng,
 )
-from tests.helpers import add_random_trials, random_trials_proxy
+from tests.helpers import add_random_trials, known_model_proxy, random_trials_proxy
 
 
 def test_same_seed_same_theta_bit_for_bit(short_env: gym.Env[Any, Any]) -> None:
@@ -648,11 +648,9 @@ def test_adam_step_blends_the_model_gradient_into_the_estimate_gradient(
     from scarce.planning import exact_value_and_gradient
 
     rng = np.random.default_rng(3)
-    model = scarce.envs.registry.model_of(short_env)
+    proxy = known_model_proxy(short_env, FiniteStateController(5, 2, 2), 8, rng)
+    model = proxy.control.model if isinstance(proxy.control, scarce.ModelControl) else None
     assert model is not None
-    known = scarce.ModelControl(model=model)
-    proxy = scarce.Proxy(FiniteStateController(5, 2, 2), estimator="pdwis-dr", control=known)
-    add_random_trials(proxy, short_env, 8, rng)
     policy = proxy.policy
     theta = policy.random_params(rng).clip(-4.0, 4.0)
     # with a known model: the exact gradient over the trials' 12 steps, not the estimate's
@@ -1176,11 +1174,10 @@ def test_fitted_model_plan_climbs_the_fit_from_theta_star_and_fresh_starts(
     from scarce.planning import exact_value_and_gradient
 
     rng = np.random.default_rng(5)
-    model = scarce.envs.registry.model_of(short_env)
-    assert model is not None
     policy = FiniteStateController(5, 2, 2)
-    known = scarce.Proxy(policy, estimator="pdwis-dr", control=scarce.ModelControl(model=model))
-    add_random_trials(known, short_env, 4, rng)
+    known = known_model_proxy(short_env, policy, 4, rng)
+    model = known.control.model if isinstance(known.control, scarce.ModelControl) else None
+    assert model is not None
     theta = 0.3 * policy.random_params(rng)
     starts = [policy.random_params(rng) for _ in range(2)]
     plan = fitted_model_plan(known, theta, starts, bound=4.0, max_iter=200)

@@ -4,11 +4,14 @@ from __future__ import annotations
 
 from typing import Any
 
+import numpy as np
+
 __all__ = [
     "check_non_negative_int",
     "check_positive",
     "check_positive_int",
     "check_probability",
+    "check_trial_counts",
 ]
 
 
@@ -34,3 +37,18 @@ def check_non_negative_int(name: str, value: Any) -> None:
     """``value`` is an integer >= 0."""
     if int(value) != value or value < 0:
         raise ValueError(f"{name} must be a non-negative integer, got {value!r}")
+
+
+def check_trial_counts(name: str, values: Any) -> tuple[int, ...]:
+    """``values`` as a tuple of positive integers, trial counts such as ``(25, 40, 60)``."""
+    if isinstance(values, (str, bytes)) or not isinstance(values, (tuple, list)):
+        raise ValueError(
+            f"{name} must be a tuple of trial counts such as (25, 40, 60), got {values!r}"
+        )
+    for n in values:
+        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+            raise ValueError(
+                f"{name} must hold positive integers (the trial count at which to plan), "
+                f"got {n!r} in {values!r}"
+            )
+    return tuple(int(n) for n in values)

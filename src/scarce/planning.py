@@ -20,6 +20,7 @@ each way. L-BFGS on the logits from several starts gives :func:`exact_optimum`.
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from typing import NamedTuple
 
 import numpy as np
@@ -367,6 +368,26 @@ def _optimum(
         starts.append(policy.params((1 - policy.floor) * soft + floor))
         kinds.append("local-search")
 
+    tight = {"ftol": 1e-12, "gtol": 1e-9}
+    best_theta, values = climb(model, policy, starts, horizon, logit_bound, max_iter, tight)
+    best_value = float(values.max())
+    agreed = int(np.sum(values >= best_value - 1e-6 * max(1.0, abs(best_value))))
+    return Optimum(best_theta, best_value, values, tuple(kinds), agreed, h)
+
+
+def climb(
+    model: TabularPOMDP,
+    policy: FiniteStateController,
+    starts: Sequence[FloatArray],
+    horizon: int | None,
+    logit_bound: float,
+    max_iter: int,
+    options: Mapping[str, float] | None = None,
+) -> tuple[FloatArray, FloatArray]:
+    """L-BFGS-B on the exact value from each of ``starts`` (clipped to ±``logit_bound``),
+    ``max_iter`` iterations each (scipy's ``options`` besides): the best end, shape ``(P,)``,
+    and the value each start reached, shape ``(len(starts),)``."""
+
     def objective(x: FloatArray) -> tuple[float, FloatArray]:
         value, grad = exact_value_and_gradient(model, policy, x, horizon)
         return -value, -grad
@@ -382,10 +403,9 @@ def _optimum(
             jac=True,
             method="L-BFGS-B",
             bounds=bounds,
-            options={"maxiter": int(max_iter), "ftol": 1e-12, "gtol": 1e-9},
+            options={"maxiter": int(max_iter), **(options or {})},
         )
         values[k] = -float(res.fun)
         if values[k] > best_value:
             best_theta, best_value = np.asarray(res.x, dtype=np.float64), values[k]
-    agreed = int(np.sum(values >= best_value - 1e-6 * max(1.0, abs(best_value))))
-    return Optimum(best_theta, float(best_value), values, tuple(kinds), agreed, h)
+    return np.asarray(best_theta, dtype=np.float64), values

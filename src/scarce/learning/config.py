@@ -19,6 +19,7 @@ from scarce._validate import (
     check_positive,
     check_positive_int,
     check_probability,
+    check_trial_counts,
 )
 from scarce.estimators import ESTIMATORS, EstimatorName, spec
 from scarce.fitting import ModelControl
@@ -356,17 +357,7 @@ class LearnConfig:
         plans = self.model_plans
         if plans is None:
             plans = own if self.control == "model" else ()
-        if isinstance(plans, (str, bytes)) or not isinstance(plans, (tuple, list)):
-            raise ValueError(
-                f"model_plans must be a tuple of trial counts such as (25, 40, 60), got {plans!r}"
-            )
-        for n in plans:
-            if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
-                raise ValueError(
-                    f"model_plans must hold positive integers (the trial count at which to "
-                    f"plan), got {n!r} in {plans!r}"
-                )
-        plans = tuple(int(n) for n in plans)
+        plans = check_trial_counts("model_plans", plans)
         object.__setattr__(self, "model_plans", plans)
         if plans and (self.algorithm != "proxy-gradient" or self.control != "model"):
             raise ValueError(

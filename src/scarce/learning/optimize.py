@@ -26,7 +26,7 @@ from scarce._validate import (
 )
 from scarce.envs.model import TabularPOMDP
 from scarce.fitting import ModelControl
-from scarce.planning import exact_value_and_gradient
+from scarce.planning import climb, exact_value_and_gradient
 from scarce.policies.fsc import FiniteStateController
 from scarce.policies.likelihood import action_entropy
 from scarce.proxy import Estimate, Proxy
@@ -200,26 +200,12 @@ def fitted_model_plan(
         model = control_model(proxy, "planning needs the proxy's model control (control='model')")
     # discounted: the infinite-horizon value, a linear solve (7x cheaper on 4x3 than 90 steps)
     horizon = None if model.discount < 1.0 else int(proxy.experience.lengths.max())
-    policy = proxy.policy
-
-    def objective(x: FloatArray) -> tuple[float, FloatArray]:
-        value, grad = exact_value_and_gradient(model, policy, x, horizon)
-        return -value, -grad
-
-    lo, hi = np.full(policy.n_params, -bound), np.full(policy.n_params, bound)
-    incumbent = -objective(np.asarray(theta, dtype=np.float64))[0]
-    best, best_value = np.asarray(theta, dtype=np.float64), incumbent
-    for x0 in [np.asarray(theta, dtype=np.float64), *starts]:
-        res = minimize(
-            objective,
-            np.clip(x0, lo, hi),
-            jac=True,
-            method="L-BFGS-B",
-            bounds=Bounds(lo, hi),
-            options={"maxiter": int(max_iter)},
-        )
-        if -float(res.fun) > best_value:
-            best, best_value = np.asarray(res.x, dtype=np.float64), -float(res.fun)
+    theta = np.asarray(theta, dtype=np.float64)
+    incumbent = exact_value_and_gradient(model, proxy.policy, theta, horizon)[0]
+    best, values = climb(model, proxy.policy, [theta, *starts], horizon, bound, max_iter)
+    best_value = float(values.max())
+    if best_value <= incumbent:  # (θ* may lie outside the box: its climb can end lower)
+        best, best_value = theta, incumbent
     return ModelPlan(best, float(best_value), float(incumbent))
 
 

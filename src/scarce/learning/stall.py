@@ -23,7 +23,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from scarce._types import FloatArray
-from scarce._validate import check_non_negative_int, check_positive, check_positive_int
+from scarce._validate import (
+    check_non_negative_int,
+    check_positive,
+    check_positive_int,
+    check_trial_counts,
+)
 from scarce.envs.model import TabularPOMDP
 from scarce.fitting import ModelControl, fit_model
 from scarce.learning.optimize import AdamStep, control_model, fitted_model_plan
@@ -124,13 +129,7 @@ class StallRestart:
                 f"judge must be 'estimate' (θ*'s estimate now) or 'returns' (the mean of the "
                 f"stalled returns), got {self.judge!r}"
             )
-        self.plan_at = tuple(self.plan_at)
-        for n in self.plan_at:
-            if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
-                raise ValueError(
-                    f"plan_at must hold positive integers (the trial count at which to plan), "
-                    f"got {n!r} in {self.plan_at!r}"
-                )
+        self.plan_at = check_trial_counts("plan_at", self.plan_at)
         check_non_negative_int("plan_starts", self.plan_starts)
         if not self.plan_margin >= 0.0:
             raise ValueError(f"plan_margin must be >= 0, got {self.plan_margin!r}")
