@@ -282,6 +282,12 @@ def test_learn_model_plans_option_gives_the_librarys_run() -> None:
     assert np.allclose(theta, same.theta) and not np.allclose(theta, other.theta)
     none = runner.invoke(app, [*args, "--model-plans", "none"])
     assert np.allclose(json.loads(none.stdout)["theta"], other.theta)
+    wider = runner.invoke(app, [*args, "--model-plans", "4", "--model-plan-restarts", "3"])
+    assert wider.exit_code == 0, wider.output
+    fit = scarce.learn(
+        env, policy, 8, seed=1, model_plans=(4,), model_plan_restarts=3, model_restarts=1
+    )
+    assert np.allclose(json.loads(wider.stdout)["theta"], fit.theta)
 
 
 def test_learn_trial_seed_option_gives_the_librarys_run() -> None:
@@ -322,6 +328,10 @@ def test_bad_options_fail_before_any_trial_with_command_line_names() -> None:
         (
             ["--control", "table", "--model-plans", "5"],
             "model_plans=(5,) plans in the fitted model of proxy-gradient's control variate",
+        ),
+        (
+            ["--control", "table", "--model-plan-restarts", "2"],
+            "model_plan_restarts=2 fits the model that model_plans plan in",
         ),
         (["--horizon", "0"], "--horizon must be a positive integer, got 0"),
         (["--save", "no/such/folder/p.json"], "the folder no/such/folder does not exist"),

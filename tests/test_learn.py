@@ -329,6 +329,16 @@ def test_model_free_env_reports_no_exact_value(short_env: gym.Env[Any, Any]) -> 
             r"estimator='pdwis-dr'\), or model_plans=\(\)",
         ),
         ({"model_plans": (5,), "algorithm": "proxy"}, r"model_plans=\(5,\) plans in the fitted"),
+        (
+            {"model_plan_restarts": -1},
+            r"model_plan_restarts must be a non-negative integer, got -1",
+        ),
+        (
+            {"model_plan_restarts": 3, "model_plans": ()},
+            r"model_plan_restarts=3 fits the model that model_plans plan in, and no plan is "
+            r"made: pass model_plans too \(e.g. \(25, 40, 60\)\), or model_plan_restarts=0",
+        ),
+        ({"model_plan_restarts": 3, "control": "table"}, r"model_plan_restarts=3 fits the model"),
     ],
 )
 def test_bad_input(kwargs: dict[str, Any], message: str, short_env: gym.Env[Any, Any]) -> None:
@@ -1321,6 +1331,19 @@ def test_model_plans_in_learn_duel_theta_star_on_alternate_trials(
     assert exploit[4] is False and exploit[5] is True  # its trial, then θ*'s
     plain = scarce.learn(short_env, policy, 12, replace(config, model_plans=()), seed=1)
     np.testing.assert_array_equal(plain.curve[:4], runs[0].curve[:4])
+
+
+def test_model_plan_restarts_reach_the_plans_fit() -> None:
+    from scarce.learning import StallRestart
+
+    policy = FiniteStateController(5, 2, 2)
+    assert scarce.LearnConfig().model_plan_restarts == 0  # the proxy's own fit
+    assert scarce.LearnConfig(model_plans=()).model_plan_restarts == 0
+    wider = scarce.LearnConfig(model_plan_restarts=10).routines(policy).optimize
+    assert isinstance(wider, StallRestart)
+    assert wider.plan_fit_restarts == 10 and wider.plan_at == (25, 40, 60)
+    own = scarce.LearnConfig().routines(policy).optimize
+    assert isinstance(own, StallRestart) and own.plan_fit_restarts == 0
 
 
 @pytest.mark.parametrize(

@@ -269,8 +269,9 @@ def test_a_study_stored_before_control_existed_resumes_with_the_table(
     # (nor did it store the options that came after: the model's size, its test, the fallback,
     # the plans in it)
     keys = ("control", "model_states", "model_test", "model_fallback", "model_plans")
-    again = study_without(tmp_path, short_env, fsc2, *keys)
+    again = study_without(tmp_path, short_env, fsc2, *keys, "model_plan_restarts")
     assert again.config.control == "table" and again.data.control == "table"
+    assert again.config.model_plan_restarts == 0
     assert len(again.resumed) == 3
 
 

@@ -222,6 +222,13 @@ def learn_cmd(
         "by two standard errors (proxy-gradient with --control model only; 'none': never; "
         "default: the algorithm's own, 25,40,60 for proxy-gradient with the model control).",
     ),
+    model_plan_restarts: int | None = typer.Option(
+        None,
+        "--model-plan-restarts",
+        help="Plan in the likelier of the proxy's fit and a fresh one from this many random "
+        "starts of 50 EM steps (only with --model-plans; 0: the proxy's own fit; default: "
+        "the algorithm's own, 0).",
+    ),
     floor: float = typer.Option(0.0, "--floor", help="Probability floor ε (each ≥ ε/K)."),
     horizon: int | None = typer.Option(None, "--horizon", help="Steps per trial."),
     seed: int = typer.Option(0, "--seed", help="Random seed."),
@@ -306,6 +313,7 @@ def learn_cmd(
         stall_restarts=stall_restarts,
         stall_judge=stall_judge,
         model_plans=None if model_plans is None else plan_trials(model_plans),
+        model_plan_restarts=model_plan_restarts,
         trial_seed=trial_seed,
     )
     n_obs, n_actions = env_sizes(env)

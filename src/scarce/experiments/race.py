@@ -229,6 +229,14 @@ CONFIGS: tuple[Config, ...] = (
         *_RETURNS_JUDGE,
         ("model_plans", (25, 40, 60)),
     ),
+    # and the plans made in the likelier of the proxy's fit and a fresh one from ten random
+    # starts of 50 EM steps
+    _init(
+        "proxy-gradient-dr-init-s12-test-b2-fb-sr-ret-plan-fit10",
+        *_RETURNS_JUDGE,
+        ("model_plans", (25, 40, 60)),
+        ("model_plan_restarts", 10),
+    ),
     # the softer start with the noise-weighted step (c = 3) at lr 0.3
     _init("proxy-gradient-dr-init-snr", ("snr", 3.0), lr=0.3),
     # and each logit's step scaled by its gradient's share of signal (c = 3), at lr 0.3

@@ -178,6 +178,7 @@ AS_MEASURED: dict[str, Any] = {
     "stall_restarts": 0,
     "stall_judge": "estimate",
     "model_plans": (),
+    "model_plan_restarts": 0,
 }
 
 

@@ -71,11 +71,11 @@ LEARN_ESTIMATORS: tuple[str, ...] = (*ESTIMATORS, "auto")
 
 class AlgorithmDefaults(NamedTuple):
     """What ``estimator``, ``lr``, ``gate``, ``window``, ``control``, ``init_scale``,
-    ``beta2``, ``model_test``, ``model_fallback``, ``stall_restarts``, ``stall_judge`` and
-    ``model_plans`` left at None mean
-    for one algorithm
+    ``beta2``, ``model_test``, ``model_fallback``, ``stall_restarts``, ``stall_judge``,
+    ``model_plans`` and ``model_plan_restarts`` left at None mean for one algorithm
     (``model_test`` and ``model_plans`` only with the fitted model's control,
-    ``model_fallback`` only with ``model_test``: 0 or none otherwise)."""
+    ``model_fallback`` only with ``model_test``, ``model_plan_restarts`` only with
+    ``model_plans``: 0 or none otherwise)."""
 
     estimator: EstimatorName
     lr: float
@@ -89,6 +89,7 @@ class AlgorithmDefaults(NamedTuple):
     stall_restarts: int = 0
     stall_judge: str = "estimate"
     model_plans: tuple[int, ...] = ()
+    model_plan_restarts: int = 0
 
 
 #: ``learn``'s algorithm when none is named: chosen on the race's tuning seeds (issue 15).
@@ -221,6 +222,10 @@ class LearnConfig:
     ``control="model"`` only; ``()``: none; None: the algorithm's own — after 25, 40 and
     60 trials for ``proxy-gradient`` with the model control, chosen on the tuning seeds,
     else none);
+    ``model_plan_restarts``: the plans are made in the likelier of the proxy's fit and a
+    fresh one from this many random starts of 50 EM steps (``StallRestart``'s
+    ``plan_fit_restarts``; 0: in the proxy's own fit; it acts only with ``model_plans``;
+    None: the algorithm's own — 0);
     ``trial_seed``: where the trials' noise comes from — None (the
     default), the run's generator, interleaved with the learner's own draws; an int ≥ 0,
     trial *i*'s own generator :func:`~scarce.learning.trial_rng` (``trial_seed``, *i*),
@@ -260,6 +265,7 @@ class LearnConfig:
     stall_restarts: int | None = None
     stall_judge: str | None = None
     model_plans: tuple[int, ...] | None = None
+    model_plan_restarts: int | None = None
     trial_seed: int | None = None
 
     def __post_init__(self) -> None:
@@ -299,7 +305,7 @@ class LearnConfig:
             raise ValueError(
                 f"unknown stall_judge {self.stall_judge!r}; choose one of {', '.join(STALL_JUDGES)}"
             )
-        self._resolve_plans(own.model_plans)
+        self._resolve_plans(own.model_plans, own.model_plan_restarts)
         if self.stall_restarts and self.algorithm != "proxy-gradient":
             raise ValueError(
                 f"stall_restarts={self.stall_restarts!r} restarts proxy-gradient's Adam climb; "
@@ -351,14 +357,27 @@ class LearnConfig:
             )
         self.routines(None)
 
-    def _resolve_plans(self, own: tuple[int, ...]) -> None:
+    def _resolve_plans(self, own: tuple[int, ...], own_fits: int) -> None:
         """``model_plans`` as a tuple of trial counts (None: the algorithm's own with the
-        fitted model's control, else none), refused where there is no model to plan in."""
+        fitted model's control, else none), refused where there is no model to plan in;
+        ``model_plan_restarts`` (None: the algorithm's own where plans are made, else 0),
+        refused where no plan is made."""
         plans = self.model_plans
         if plans is None:
             plans = own if self.control == "model" else ()
         plans = check_trial_counts("model_plans", plans)
         object.__setattr__(self, "model_plans", plans)
+        fits = self.model_plan_restarts
+        if fits is None:
+            fits = own_fits if plans else 0
+        check_non_negative_int("model_plan_restarts", fits)
+        object.__setattr__(self, "model_plan_restarts", fits)
+        if fits and not plans:
+            raise ValueError(
+                f"model_plan_restarts={fits!r} fits the model that model_plans plan in, and "
+                "no plan is made: pass model_plans too (e.g. (25, 40, 60)), or "
+                "model_plan_restarts=0"
+            )
         if plans and (self.algorithm != "proxy-gradient" or self.control != "model"):
             raise ValueError(
                 f"model_plans={plans!r} plans in the fitted model of proxy-gradient's control "
@@ -503,6 +522,7 @@ class LearnConfig:
                         limit=int(self.stall_restarts or 0),
                         judge=str(self.stall_judge),
                         plan_at=tuple(self.model_plans or ()),
+                        plan_fit_restarts=int(self.model_plan_restarts or 0),
                     )
                     optimizer, pick = restart, StallExplore(pick, restart)
             else:
@@ -575,6 +595,7 @@ class LearnOptions(TypedDict, total=False):
     stall_restarts: int | None
     stall_judge: str | None
     model_plans: tuple[int, ...] | None
+    model_plan_restarts: int | None
     trial_seed: int | None
 
 

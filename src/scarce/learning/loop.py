@@ -292,7 +292,8 @@ def iter_learn(
         ``horizon``, ``exact_every``, ``gate``, ``p_challenge``, ``max_trials``,
         ``window``, ``control``, ``model_states``, ``model_restarts``, ``model_gradient``,
         ``snr``, ``init_scale``, ``beta2``, ``model_test``, ``model_fallback``,
-        ``noise_draws``, ``stall_restarts``, ``stall_judge``, ``model_plans``, ``trial_seed``;
+        ``noise_draws``, ``stall_restarts``, ``stall_judge``, ``model_plans``,
+        ``model_plan_restarts``, ``trial_seed``;
         see :class:`~scarce.learning.LearnConfig`).
         An unknown keyword is a ``TypeError``.
     seed:
