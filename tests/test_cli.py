@@ -331,7 +331,7 @@ def test_bad_options_fail_before_any_trial_with_command_line_names() -> None:
         ),
         (
             ["--control", "table", "--model-plan-restarts", "2"],
-            "model_plan_restarts=2 fits the model that model_plans plan in",
+            "model_plan_restarts=2 fits the model that proxy-gradient's plans are made in",
         ),
         (["--horizon", "0"], "--horizon must be a positive integer, got 0"),
         (["--save", "no/such/folder/p.json"], "the folder no/such/folder does not exist"),

@@ -334,11 +334,12 @@ def test_model_free_env_reports_no_exact_value(short_env: gym.Env[Any, Any]) -> 
             r"model_plan_restarts must be a non-negative integer, got -1",
         ),
         (
-            {"model_plan_restarts": 3, "model_plans": ()},
-            r"model_plan_restarts=3 fits the model that model_plans plan in, and no plan is "
-            r"made: pass model_plans too \(e.g. \(25, 40, 60\)\), or model_plan_restarts=0",
+            {"model_plan_restarts": 3, "control": "table"},
+            r"model_plan_restarts=3 fits the model that proxy-gradient's plans are made in: it "
+            r"needs algorithm='proxy-gradient' with control='model' \(estimator pdwis-dr\); "
+            r"pass model_plan_restarts=0 otherwise",
         ),
-        ({"model_plan_restarts": 3, "control": "table"}, r"model_plan_restarts=3 fits the model"),
+        ({"model_plan_restarts": 3, "algorithm": "proxy"}, r"model_plan_restarts=3 fits the"),
     ],
 )
 def test_bad_input(kwargs: dict[str, Any], message: str, short_env: gym.Env[Any, Any]) -> None:
@@ -1337,12 +1338,14 @@ def test_model_plan_restarts_reach_the_plans_fit() -> None:
     from scarce.learning import StallRestart
 
     policy = FiniteStateController(5, 2, 2)
-    assert scarce.LearnConfig().model_plan_restarts == 0  # the proxy's own fit
-    assert scarce.LearnConfig(model_plans=()).model_plan_restarts == 0
-    wider = scarce.LearnConfig(model_plan_restarts=10).routines(policy).optimize
+    assert scarce.LearnConfig().model_plan_restarts == 10  # chosen on the tuning seeds
+    assert scarce.LearnConfig(model_plans=()).model_plan_restarts == 0  # no plan, no fit
+    assert replace(scarce.LearnConfig(), model_plans=()).model_plans == ()  # inert then
+    assert scarce.LearnConfig(control="table").model_plan_restarts == 0
+    wider = scarce.LearnConfig().routines(policy).optimize
     assert isinstance(wider, StallRestart)
     assert wider.plan_fit_restarts == 10 and wider.plan_at == (25, 40, 60)
-    own = scarce.LearnConfig().routines(policy).optimize
+    own = scarce.LearnConfig(model_plan_restarts=0).routines(policy).optimize
     assert isinstance(own, StallRestart) and own.plan_fit_restarts == 0
 
 

@@ -227,7 +227,7 @@ def learn_cmd(
         "--model-plan-restarts",
         help="Plan in the likelier of the proxy's fit and a fresh one from this many random "
         "starts of 50 EM steps (only with --model-plans; 0: the proxy's own fit; default: "
-        "the algorithm's own, 0).",
+        "the algorithm's own, 10 for proxy-gradient where it plans, else 0).",
     ),
     floor: float = typer.Option(0.0, "--floor", help="Probability floor ε (each ≥ ε/K)."),
     horizon: int | None = typer.Option(None, "--horizon", help="Steps per trial."),

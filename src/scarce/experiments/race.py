@@ -221,16 +221,16 @@ CONFIGS: tuple[Config, ...] = (
     # the challenger held against the mean of the stalled returns instead (the defaults
     # before the planned challenger)
     _init("proxy-gradient-dr-init-s12-test-b2-fb-sr-ret", *_RETURNS_JUDGE),
-    # the defaults: and a challenger planned in the fitted model after 25, 40 and 60 trials,
-    # tried turn about with θ* and adopted only where its returns beat θ*'s by two standard
-    # errors
+    # and a challenger planned in the fitted model after 25, 40 and 60 trials, tried turn
+    # about with θ* and adopted only where its returns beat θ*'s by two standard errors (the
+    # defaults before the wider fit)
     _init(
         "proxy-gradient-dr-init-s12-test-b2-fb-sr-ret-plan",
         *_RETURNS_JUDGE,
         ("model_plans", (25, 40, 60)),
     ),
-    # and the plans made in the likelier of the proxy's fit and a fresh one from ten random
-    # starts of 50 EM steps
+    # the defaults: and the plans made in the likelier of the proxy's fit and a fresh one
+    # from ten random starts of 50 EM steps
     _init(
         "proxy-gradient-dr-init-s12-test-b2-fb-sr-ret-plan-fit10",
         *_RETURNS_JUDGE,

@@ -112,6 +112,7 @@ ALGORITHM_DEFAULTS: dict[str, AlgorithmDefaults] = {
         stall_restarts=2,
         stall_judge="returns",
         model_plans=(25, 40, 60),
+        model_plan_restarts=10,
     ),
     "proxy": AlgorithmDefaults("pdwis-floor", 0.1, 1.0),
     "reinforce": AlgorithmDefaults("is", 0.1, 0.0),
@@ -225,7 +226,8 @@ class LearnConfig:
     ``model_plan_restarts``: the plans are made in the likelier of the proxy's fit and a
     fresh one from this many random starts of 50 EM steps (``StallRestart``'s
     ``plan_fit_restarts``; 0: in the proxy's own fit; it acts only with ``model_plans``;
-    None: the algorithm's own — 0);
+    None: the algorithm's own where plans are made — 10 for ``proxy-gradient``, chosen on
+    the tuning seeds, else 0);
     ``trial_seed``: where the trials' noise comes from — None (the
     default), the run's generator, interleaved with the learner's own draws; an int ≥ 0,
     trial *i*'s own generator :func:`~scarce.learning.trial_rng` (``trial_seed``, *i*),
@@ -360,29 +362,29 @@ class LearnConfig:
     def _resolve_plans(self, own: tuple[int, ...], own_fits: int) -> None:
         """``model_plans`` as a tuple of trial counts (None: the algorithm's own with the
         fitted model's control, else none), refused where there is no model to plan in;
-        ``model_plan_restarts`` (None: the algorithm's own where plans are made, else 0),
-        refused where no plan is made."""
+        ``model_plan_restarts`` (None: the algorithm's own where plans are made, else 0;
+        inert without plans), refused where there is no model to fit."""
         plans = self.model_plans
         if plans is None:
             plans = own if self.control == "model" else ()
         plans = check_trial_counts("model_plans", plans)
         object.__setattr__(self, "model_plans", plans)
-        fits = self.model_plan_restarts
-        if fits is None:
-            fits = own_fits if plans else 0
-        check_non_negative_int("model_plan_restarts", fits)
-        object.__setattr__(self, "model_plan_restarts", fits)
-        if fits and not plans:
-            raise ValueError(
-                f"model_plan_restarts={fits!r} fits the model that model_plans plan in, and "
-                "no plan is made: pass model_plans too (e.g. (25, 40, 60)), or "
-                "model_plan_restarts=0"
-            )
         if plans and (self.algorithm != "proxy-gradient" or self.control != "model"):
             raise ValueError(
                 f"model_plans={plans!r} plans in the fitted model of proxy-gradient's control "
                 f"variate: pass algorithm='proxy-gradient' with control='model' (and "
                 f"estimator='pdwis-dr'), or model_plans=()"
+            )
+        fits = self.model_plan_restarts
+        if fits is None:
+            fits = own_fits if plans else 0
+        check_non_negative_int("model_plan_restarts", fits)
+        object.__setattr__(self, "model_plan_restarts", fits)
+        if fits and (self.algorithm != "proxy-gradient" or self.control != "model"):
+            raise ValueError(
+                f"model_plan_restarts={fits!r} fits the model that proxy-gradient's plans are "
+                "made in: it needs algorithm='proxy-gradient' with control='model' (estimator "
+                "pdwis-dr); pass model_plan_restarts=0 otherwise"
             )
 
     def _check_window(self) -> None:
