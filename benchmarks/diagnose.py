@@ -18,7 +18,13 @@ options given), then compare θ* with the planned optimum θ_opt
   the optimiser missed a better point of its own objective.
 
     python benchmarks/diagnose.py 4x3 [--trials 100] [--seeds 8] [--base-seed 0]
-        [--algorithm proxy --estimator pdwis-floor --gate 1 --explore coordinate]
+        [--algorithm proxy --estimator pdwis-floor --gate 1 --explore coordinate] [--plans]
+
+``--plans`` adds a table of the planned challengers (learn's defaults plan in
+a model fitted to the trials, :class:`~scarce.learning.StallRestart`): the
+exact values of θ* when each plan is made, of the plan, and of θ* twenty
+trials later; a plan worth less than θ* in truth is the fit's error
+(information), a better one that θ* does not follow lost its duel.
 
 Seeds: ``SeedSequence(base_seed * 1000 + k, spawn_key=(11,))``, apart from the
 race's and the tuning screen's streams.
@@ -28,6 +34,7 @@ from __future__ import annotations
 
 import argparse
 from typing import Any, NamedTuple
+from unittest import mock
 
 import numpy as np
 
@@ -35,6 +42,7 @@ import scarce
 from scarce.envs.registry import model_of
 from scarce.exact import exact_value, trial_horizon
 from scarce.learning import LearnConfig, Learner
+from scarce.learning import stall as stall_module
 from scarce.planning import climb
 
 #: The race's bar on the score.
@@ -55,10 +63,32 @@ class Diagnosis(NamedTuple):
     ess_opt: float
 
 
+class PlanSeen(NamedTuple):
+    """A planned challenger, after ``trials`` stored trials: the exact values of θ* then
+    (``star``), of the plan (``plan``) and of θ* ``later`` trials later (``after``; nan past
+    the run's end); ``fit_gain``: the plan's value minus θ*'s in the fit it was planned in;
+    ``duel``: whether it became a challenger."""
+
+    trials: int
+    star: float
+    plan: float
+    fit_gain: float
+    duel: bool
+    after: float
+
+
 def diagnose(
-    problem: str, config: LearnConfig, trials: int, seed: int, theta_opt: np.ndarray
+    problem: str,
+    config: LearnConfig,
+    trials: int,
+    seed: int,
+    theta_opt: np.ndarray,
+    plans: list[PlanSeen] | None = None,
+    later: int = 20,
 ) -> Diagnosis:
-    """Learn ``trials`` trials on ``problem`` from ``seed``; the figures of :class:`Diagnosis`."""
+    """Learn ``trials`` trials on ``problem`` from ``seed``; the figures of :class:`Diagnosis`.
+
+    ``plans``: a list to append each planned challenger to (:class:`PlanSeen`)."""
     env = scarce.make(problem)
     model = model_of(env)
     if model is None:
@@ -66,15 +96,34 @@ def diagnose(
     policy = scarce.FiniteStateController(model.n_observations, model.n_actions, 2)
     rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(11,)))
     learner = Learner(policy, config, seed=rng)  # the learn loop, by hand: same numbers
-    tried = []
-    for _ in range(trials):
-        s = learner.ask()
-        learner.tell(s.id, scarce.sample(env, policy, s.theta, rng))
-        tried.append(s.theta)
     h = trial_horizon(model)
 
     def value(theta: np.ndarray) -> float:
         return exact_value(model, policy.probabilities(theta), h)
+
+    made: list[tuple[int, np.ndarray, Any]] = []  # (trials, θ*, plan) as planned
+    real = stall_module.fitted_model_plan
+
+    def recorded(proxy: Any, theta: np.ndarray, *args: Any, **kwargs: Any) -> Any:
+        plan = real(proxy, theta, *args, **kwargs)
+        made.append((len(proxy), np.array(theta), plan))
+        return plan
+
+    tried, stars, duels = [], [], []
+    with mock.patch.object(stall_module, "fitted_model_plan", recorded):
+        for _ in range(trials):
+            s = learner.ask()
+            before = len(made)
+            learner.tell(s.id, scarce.sample(env, policy, s.theta, rng))
+            tried.append(s.theta)
+            stars.append(learner.theta_star.copy())
+            if len(made) > before:
+                duels.append(getattr(learner.opt, "challenger", None) is not None)
+    if plans is not None:
+        for (n, theta, plan), duel in zip(made, duels, strict=True):
+            after = value(stars[n + later - 1]) if n + later <= trials else float("nan")
+            gain = plan.value - plan.incumbent
+            plans.append(PlanSeen(n, value(theta), value(plan.theta), gain, duel, after))
 
     distinct = {t.tobytes(): t for t in tried}
     star = learner.best()
@@ -91,16 +140,18 @@ def diagnose(
     )
 
 
+def score(value: float, uniform: float, optimum: float) -> float:
+    """The race's score: 0 = the uniform policy, 1 = the planned optimum."""
+    return (value - uniform) / (optimum - uniform)
+
+
 def reading(d: Diagnosis, uniform: float, optimum: float) -> str:
     """What holds θ* back (see the module docstring), from ``d`` and the problem's scale."""
-
-    def score(v: float) -> float:
-        return (v - uniform) / (optimum - uniform)
-
-    if score(d.value) >= BAR:
+    climbed = score(d.climbed, uniform, optimum)
+    if score(d.value, uniform, optimum) >= BAR:
         return "learned"
-    if score(d.climbed) < BAR:
-        return f"local optimum of the truth: the exact climb from θ* ends at {score(d.climbed):.2f}"
+    if climbed < BAR:
+        return f"local optimum of the truth: the exact climb from θ* ends at {climbed:.2f}"
     if d.best_tried < d.value + 0.1 * (optimum - d.value):
         return "exploration: nothing better was tried"
     if d.estimate_opt < d.estimate_star:
@@ -119,6 +170,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--gate", type=float, default=None, help="algorithm proxy only")
     parser.add_argument("--explore", default=None)
     parser.add_argument("--restarts", type=int, default=10, help="starts of the planned optimum")
+    parser.add_argument("--plans", action="store_true", help="a table of the planned challengers")
     args = parser.parse_args(argv)
     env = scarce.make(args.problem)
     model = model_of(env)
@@ -142,16 +194,28 @@ def main(argv: list[str] | None = None) -> None:
         "| V̂(θ_opt) (ESS) | reading |"
     )
     print("|---:|---:|---:|---:|---:|---:|---:|---|")
+    seen: list[tuple[int, PlanSeen]] = []
     for k in range(args.seeds):
         seed = args.base_seed * 1000 + k
-        d = diagnose(args.problem, config, args.trials, seed, opt.theta)
-        score = (d.value - uniform) / (opt.value - uniform)
+        plans: list[PlanSeen] | None = [] if args.plans else None
+        d = diagnose(args.problem, config, args.trials, seed, opt.theta, plans)
+        seen += [(seed, p) for p in plans or []]
         print(
-            f"| {seed} | {score:.2f} | {d.value:.4g} | {d.climbed:.4g} | {d.best_tried:.4g} | "
-            f"{d.estimate_star:.4g} ({d.ess_star:.1f}) | {d.estimate_opt:.4g} "
-            f"({d.ess_opt:.1f}) | {reading(d, uniform, opt.value)} |",
+            f"| {seed} | {score(d.value, uniform, opt.value):.2f} | {d.value:.4g} | "
+            f"{d.climbed:.4g} | {d.best_tried:.4g} | {d.estimate_star:.4g} ({d.ess_star:.1f}) "
+            f"| {d.estimate_opt:.4g} ({d.ess_opt:.1f}) | {reading(d, uniform, opt.value)} |",
             flush=True,
         )
+    if args.plans:
+        print("\nplanned challengers (scores in truth)\n")
+        print("| seed | after trials | θ* | plan | plan − θ* in the fit | duel | θ* 20 trials on |")
+        print("|---:|---:|---:|---:|---:|---|---:|")
+        for seed, p in seen:
+            print(
+                f"| {seed} | {p.trials} | {score(p.star, uniform, opt.value):.2f} | "
+                f"{score(p.plan, uniform, opt.value):.2f} | {p.fit_gain:.3g} | "
+                f"{'yes' if p.duel else 'no'} | {score(p.after, uniform, opt.value):.2f} |"
+            )
 
 
 if __name__ == "__main__":

@@ -49,3 +49,19 @@ def test_a_run_climbs_from_its_own_theta_star(capsys: pytest.CaptureFixture[str]
     assert "proxy-gradient, pdwis-dr" in out  # learn's defaults
     assert out.count("| 0 |") == 1
     assert np.isfinite(d.estimate_star)
+
+
+def test_the_plans_are_the_learners_own() -> None:
+    env = scarce.make("tiger")
+    model = model_of(env)
+    assert model is not None
+    policy = scarce.FiniteStateController(model.n_observations, model.n_actions, 2)
+    opt = scarce.exact_optimum(model, policy, restarts=1, local_starts=0, seed=0)
+    plans: list = []
+    watched = SCRIPT.diagnose("tiger", LearnConfig(), 30, 0, opt.theta, plans, later=3)
+    plain = SCRIPT.diagnose("tiger", LearnConfig(), 30, 0, opt.theta)
+    assert watched == plain  # watching leaves the run as it was
+    assert [p.trials for p in plans] == [25]  # learn's defaults plan after 25, 40 and 60
+    (p,) = plans
+    assert np.isfinite([p.star, p.plan, p.fit_gain, p.after]).all()
+    assert p.fit_gain >= 0.0  # the plan is θ* itself unless it gains in the fit
