@@ -287,6 +287,32 @@ CONFIGS: dict[str, dict[str, Any]] = {
             ),
         )
     },
+    # around the plans in the wider fit (the defaults): more fresh starts of the plan's
+    # climb, a wider fit still, a fourth plan after 80 trials, every plan the fit prefers
+    # duelled (diagnose.py --plans: the few plans worth > 0.9 in truth on paint and 4x3
+    # fell short of the margin, 0.5 sd of the returns)
+    **{
+        f"proxy-gradient-dr-init.3-states12-test3-b2.9-fb1.5-sr2-go-ret-duel-late-b3-fit10-{tag}": (
+            _model_row(
+                **{
+                    **_FB,
+                    "stall_restarts": 2,
+                    "stall_judge": "returns",
+                    "stall_plan_at": (25, 40, 60),
+                    "stall_plan_bound": 3.0,
+                    "stall_plan_fit_restarts": 10,
+                    **extra,
+                }
+            )
+        )
+        for tag, extra in (
+            ("ps8", {"stall_plan_starts": 8}),
+            ("fit20", {"stall_plan_fit_restarts": 20}),
+            ("p80", {"stall_plan_at": (25, 40, 60, 80)}),
+            ("m0", {"stall_plan_margin": 0.0}),
+            ("p70-80", {"stall_plan_at": (25, 40, 60, 70, 80)}),
+        )
+    },
     # the defaults with 16 sign draws for the test's noise: a change that shifts the learner's
     # stream at every trial, the test case of --paired (common random numbers)
     "proxy-gradient-dr-init.3-states12-test3-b2.9-fb1.5-sr2-go-ret-draws16": _model_row(
