@@ -18,7 +18,8 @@ options given), then compare θ* with the planned optimum θ_opt
   the optimiser missed a better point of its own objective.
 
     python benchmarks/diagnose.py 4x3 [--trials 100] [--seeds 8] [--base-seed 0]
-        [--algorithm proxy --estimator pdwis-floor --gate 1 --explore coordinate] [--plans]
+        [--algorithm proxy --estimator pdwis-floor --gate 1 --explore coordinate]
+        [--model-plans 25,40,60] [--plans]
 
 ``--plans`` adds a table of the planned challengers (learn's defaults plan in
 a model fitted to the trials, :class:`~scarce.learning.StallRestart`): the
@@ -169,6 +170,9 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--estimator", default=None, help="the algorithm's own if not given")
     parser.add_argument("--gate", type=float, default=None, help="algorithm proxy only")
     parser.add_argument("--explore", default=None)
+    parser.add_argument(
+        "--model-plans", default=None, help="e.g. 25,40,60 (none: no plans); learn's if not given"
+    )
     parser.add_argument("--restarts", type=int, default=10, help="starts of the planned optimum")
     parser.add_argument("--plans", action="store_true", help="a table of the planned challengers")
     args = parser.parse_args(argv)
@@ -180,8 +184,12 @@ def main(argv: list[str] | None = None) -> None:
     h = trial_horizon(model)
     opt = scarce.exact_optimum(model, policy, horizon=h, restarts=args.restarts, seed=0)
     uniform = exact_value(model, policy.probabilities(policy.uniform_params()), h)
-    given = {"algorithm": args.algorithm, "estimator": args.estimator, "gate": args.gate}
+    given: dict[str, Any] = {"algorithm": args.algorithm, "estimator": args.estimator}
+    given["gate"] = args.gate
     given["explore"] = args.explore
+    if args.model_plans is not None:
+        counts = () if args.model_plans == "none" else args.model_plans.split(",")
+        given["model_plans"] = tuple(int(n) for n in counts)
     options: dict[str, Any] = {k: v for k, v in given.items() if v is not None}
     config = LearnConfig(**options)
     print(

@@ -9,6 +9,10 @@ exact value, for each seed.
     python benchmarks/learn_speed.py [--problem load-unload] [--samples 200] [--seeds 0,1,2]
         [--only defaults]
     python benchmarks/learn_speed.py --problem tiger --samples 100 --seeds 0,1,2 --only defaults
+        [--model-plans 25,40,60,70,80]
+
+A first run of 30 trials (past the first planned challenger) loads every cached
+kernel before the clock starts: a run's steady cost, not the first import's.
 """
 
 from __future__ import annotations
@@ -27,16 +31,21 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--samples", type=int, default=200)
     parser.add_argument("--seeds", default="0", help="comma-separated")
     parser.add_argument("--only", choices=("paper", "defaults"), default=None)
+    parser.add_argument("--model-plans", default=None, help="the defaults with these plans")
     args = parser.parse_args(argv)
     env = scarce.make(args.problem)
     policy = scarce.FiniteStateController(env.observation_space.n, env.action_space.n, 2)
     paper = scarce.LearnConfig(algorithm="proxy", explore="uniform", p_star=0.5, gate=0.0)
-    configs = {"paper": paper, "defaults": scarce.LearnConfig()}
+    defaults = scarce.LearnConfig()
+    if args.model_plans is not None:
+        counts = () if args.model_plans == "none" else args.model_plans.split(",")
+        defaults = scarce.LearnConfig(model_plans=tuple(int(n) for n in counts))
+    configs = {"paper": paper, "defaults": defaults}
     with threadpool_limits(1):
         for name, config in configs.items():
             if args.only not in (None, name):
                 continue
-            scarce.learn(env, policy, 3, config, seed=0)  # compile the kernels first
+            scarce.learn(env, policy, 30, config, seed=0)  # load every kernel first
             for seed in (int(s) for s in args.seeds.split(",")):
                 t0, c0 = time.perf_counter(), time.process_time()
                 result = scarce.learn(env, policy, args.samples, config, seed=seed)

@@ -119,6 +119,8 @@ def test_race_configs_keep_the_control_they_were_measured_with() -> None:
     assert (row.model_test, row.beta2, row.model_states) == (3.0, 0.9, 12)
     assert row.model_fallback == 1.5 and row.stall_restarts == 2
     assert row.model_plans == (25, 40, 60) and row.model_plan_restarts == 10
+    late = series["proxy-gradient-dr-init-s12-test-b2-fb-sr-ret-plan-fit10-p70-80"]
+    assert scarce.LearnConfig(**series_options(late)).model_plans == (25, 40, 60, 70, 80)
     own = series["proxy-gradient-dr-init-s12-test-b2-fb-sr-ret-plan"]  # before the wider fit
     assert scarce.LearnConfig(**series_options(own)).model_plan_restarts == 0
     before = series["proxy-gradient-dr-init-s12-test-b2-fb-sr-ret"]  # the defaults before it

@@ -237,6 +237,15 @@ CONFIGS: tuple[Config, ...] = (
         ("model_plans", (25, 40, 60)),
         ("model_plan_restarts", 10),
     ),
+    # and two more plans, after 70 and 80 trials (on the tuning seeds 4x3 0.79 against 0.71,
+    # late chances to leave a hill of the true value; not the defaults: tiger's 100 trials
+    # then take 10-14 s of CPU, over issue 15's 10 s)
+    _init(
+        "proxy-gradient-dr-init-s12-test-b2-fb-sr-ret-plan-fit10-p70-80",
+        *_RETURNS_JUDGE,
+        ("model_plans", (25, 40, 60, 70, 80)),
+        ("model_plan_restarts", 10),
+    ),
     # the softer start with the noise-weighted step (c = 3) at lr 0.3
     _init("proxy-gradient-dr-init-snr", ("snr", 3.0), lr=0.3),
     # and each logit's step scaled by its gradient's share of signal (c = 3), at lr 0.3
