@@ -40,6 +40,7 @@ from unittest import mock
 import numpy as np
 
 import scarce
+from scarce.cli._app import plan_trials
 from scarce.envs.registry import model_of
 from scarce.exact import exact_value, trial_horizon
 from scarce.learning import LearnConfig, Learner
@@ -171,7 +172,10 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--gate", type=float, default=None, help="algorithm proxy only")
     parser.add_argument("--explore", default=None)
     parser.add_argument(
-        "--model-plans", default=None, help="e.g. 25,40,60 (none: no plans); learn's if not given"
+        "--model-plans",
+        type=plan_trials,
+        default=None,
+        help="e.g. 25,40,60 (none: no plans); learn's if not given",
     )
     parser.add_argument("--restarts", type=int, default=10, help="starts of the planned optimum")
     parser.add_argument("--plans", action="store_true", help="a table of the planned challengers")
@@ -187,9 +191,7 @@ def main(argv: list[str] | None = None) -> None:
     given: dict[str, Any] = {"algorithm": args.algorithm, "estimator": args.estimator}
     given["gate"] = args.gate
     given["explore"] = args.explore
-    if args.model_plans is not None:
-        counts = () if args.model_plans == "none" else args.model_plans.split(",")
-        given["model_plans"] = tuple(int(n) for n in counts)
+    given["model_plans"] = args.model_plans
     options: dict[str, Any] = {k: v for k, v in given.items() if v is not None}
     config = LearnConfig(**options)
     print(

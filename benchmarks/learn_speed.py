@@ -23,6 +23,7 @@ import time
 from threadpoolctl import threadpool_limits
 
 import scarce
+from scarce.cli._app import plan_trials
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -31,16 +32,14 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--samples", type=int, default=200)
     parser.add_argument("--seeds", default="0", help="comma-separated")
     parser.add_argument("--only", choices=("paper", "defaults"), default=None)
-    parser.add_argument("--model-plans", default=None, help="the defaults with these plans")
+    parser.add_argument(
+        "--model-plans", type=plan_trials, default=None, help="the defaults with these plans"
+    )
     args = parser.parse_args(argv)
     env = scarce.make(args.problem)
     policy = scarce.FiniteStateController(env.observation_space.n, env.action_space.n, 2)
     paper = scarce.LearnConfig(algorithm="proxy", explore="uniform", p_star=0.5, gate=0.0)
-    defaults = scarce.LearnConfig()
-    if args.model_plans is not None:
-        counts = () if args.model_plans == "none" else args.model_plans.split(",")
-        defaults = scarce.LearnConfig(model_plans=tuple(int(n) for n in counts))
-    configs = {"paper": paper, "defaults": defaults}
+    configs = {"paper": paper, "defaults": scarce.LearnConfig(model_plans=args.model_plans)}
     with threadpool_limits(1):
         for name, config in configs.items():
             if args.only not in (None, name):

@@ -49,6 +49,10 @@ def test_a_run_climbs_from_its_own_theta_star(capsys: pytest.CaptureFixture[str]
     assert "proxy-gradient, pdwis-dr" in out  # learn's defaults
     assert out.count("| 0 |") == 1
     assert np.isfinite(d.estimate_star)
+    SCRIPT.main(
+        ["tiger", "--trials", "2", "--seeds", "1", "--restarts", "1", "--model-plans", "none"]
+    )
+    assert "model_plans ()" in capsys.readouterr().out  # parsed as the CLI parses it
 
 
 def test_the_plans_are_the_learners_own() -> None:
