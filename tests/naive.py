@@ -13,6 +13,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from scarce import Episode, FiniteStateController
+from scarce.envs.model import TabularPOMDP
 
 
 def _row_softmax(policy: FiniteStateController, theta: np.ndarray) -> np.ndarray:
@@ -194,3 +195,59 @@ def naive_dr(
         wb, wa = u * np.array(before), u * np.array(after)
         value += float(wb @ np.array(v)) / wb.sum() + float(wa @ np.array(x)) / wa.sum()
     return value
+
+
+def naive_em_step(
+    model: TabularPOMDP, variance: float, data: Sequence[Episode], pseudo: float
+) -> tuple[TabularPOMDP, float, float]:
+    r"""One Baum-Welch step of :func:`scarce.fit_model`'s input-output HMM by enumerating
+    every hidden path :math:`s_0 \ldots s_L` of every trial (so only for tiny S and L).
+
+    A path's weight is start(s₀) first_obs(s₀, o₀) Πₜ T(sₜ₊₁|sₜ, aₜ)
+    N(rₜ; R[aₜ, sₜ, sₜ₊₁], var) O(oₜ₊₁|aₜ, sₜ₊₁) (no observation after the last step);
+    the posterior counts, plus ``pseudo`` on every probability table, give the next model.
+    Returns (next model, next variance, the trials' log-likelihood under ``model``).
+    """
+    n_s, n_a, n_o = model.n_states, model.n_actions, model.n_observations
+    trans, emit, reward = np.asarray(model.transitions), model.observations, model.rewards[..., 0]
+    c0, c_first = np.zeros(n_s), np.full((n_s, n_o), pseudo)
+    c_trans, c_r, c_r2 = (np.zeros((n_a, n_s, n_s)) for _ in range(3))
+    c_obs = np.full((n_a, n_s, n_o), pseudo)
+    loglik, n_steps = 0.0, 0
+    for h in data:
+        o, a, r, n = h.observations, h.actions, h.rewards, len(h)
+        n_steps += n
+        paths = list(itertools.product(range(n_s), repeat=n + 1))
+        w = np.empty(len(paths))
+        for j, p in enumerate(paths):
+            x = model.start[p[0]] * model.initial_observations[p[0], o[0]]
+            for t in range(n):
+                d = r[t] - reward[a[t], p[t], p[t + 1]]
+                x *= trans[a[t], p[t], p[t + 1]] * np.exp(-0.5 * d * d / variance)
+                if t + 1 < n:
+                    x *= emit[a[t], p[t + 1], o[t + 1]]
+            w[j] = x
+        loglik += np.log(w.sum())
+        for p, post in zip(paths, w / w.sum(), strict=True):
+            c0[p[0]] += post
+            c_first[p[0], o[0]] += post
+            for t in range(n):
+                c_trans[a[t], p[t], p[t + 1]] += post
+                c_r[a[t], p[t], p[t + 1]] += post * r[t]
+                c_r2[a[t], p[t], p[t + 1]] += post * r[t] ** 2
+                if t + 1 < n:
+                    c_obs[a[t], p[t + 1], o[t + 1]] += post
+    loglik -= 0.5 * np.log(2 * np.pi * variance) * n_steps
+    mean = c_r / (c_trans + 1e-9)
+    var = float((c_r2 - 2 * mean * c_r + mean**2 * c_trans).sum()) / n_steps
+    fitted = TabularPOMDP(
+        start=(c0 + pseudo) / (c0.sum() + pseudo * n_s),
+        transitions=(c_trans + pseudo) / (c_trans + pseudo).sum(axis=2, keepdims=True),
+        observations=c_obs / c_obs.sum(axis=2, keepdims=True),
+        rewards=np.broadcast_to(mean[..., None], (n_a, n_s, n_s, n_o)).copy(),
+        initial_observations=c_first / c_first.sum(axis=1, keepdims=True),
+        discount=model.discount,
+        horizon=model.horizon,
+        name="naive",
+    )
+    return fitted, var, loglik

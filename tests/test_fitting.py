@@ -12,7 +12,7 @@ import scarce
 from scarce import FiniteStateController, ModelControl, Proxy, fit_model
 from scarce.envs.registry import model_of
 from scarce.planning import exact_value_and_gradient, history_action_values
-from tests.naive import naive_dr
+from tests.naive import naive_dr, naive_em_step
 from tests.test_proxy import assert_gradient_matches_finite_differences, short_then_long
 
 
@@ -41,6 +41,30 @@ def test_em_never_lowers_the_likelihood_and_fits_a_valid_model() -> None:
     assert fit.model.n_states == 4 and fit.model.horizon == 12 and fit.reward_variance > 0
     value, grad = exact_value_and_gradient(fit.model, policy, policy.uniform_params(), 12)
     assert np.isfinite(value) and grad.shape == (policy.n_params,)
+
+
+def test_one_em_step_matches_enumerating_every_hidden_path() -> None:
+    # the scaled forward-backward pass with its counts gathered per distinct (reward,
+    # action, next observation), against the posterior of every hidden path written out,
+    # on trials of unequal lengths (one ends early) whose rewards repeat
+    env = scarce.make("tiger", horizon=4)
+    policy = FiniteStateController(3, 3, 2)
+    rng = np.random.default_rng(8)
+    episodes = [scarce.sample(env, policy, policy.random_params(rng), rng) for _ in range(5)]
+    short = episodes[0]
+    episodes.append(
+        scarce.Episode.from_arrays(short.observations[:2], short.actions[:2], short.rewards[:2])
+    )
+    exp = scarce.Experience.from_episodes(episodes)
+    start = fit_model(exp, 3, 3, n_states=3, iterations=1, rng=np.random.default_rng(9))
+    step = fit_model(exp, 3, 3, iterations=1, start=start)
+    model, var, loglik = naive_em_step(start.model, start.reward_variance, episodes, 1e-3)
+    assert step.log_likelihood == pytest.approx(loglik, rel=1e-10)
+    assert step.reward_variance == pytest.approx(max(var, 0.0), rel=1e-9)
+    for name in ("start", "initial_observations", "transitions", "observations", "rewards"):
+        np.testing.assert_allclose(
+            np.asarray(getattr(step.model, name)), np.asarray(getattr(model, name)), atol=1e-10
+        )
 
 
 def test_warm_start_continues_the_same_fit() -> None:

@@ -104,32 +104,42 @@ def _random_start(
 
 
 @njit(cache=True)
-def _step_factor(base, emit_obs, k_r, a, o_next, has_next, f):  # type: ignore[no-untyped-def]
-    """f[s, s'] ∝ T(s'|s, a) N(r; R[a, s, s'], var) O(o'|a, s') (``base`` holds the first two
-    for each distinct reward ``k_r``, scaled so the largest reward term is 1)."""
-    n_s = f.shape[0]
-    for s in range(n_s):
-        for k in range(n_s):
-            e = emit_obs[a, k, o_next] if has_next else 1.0
-            f[s, k] = base[k_r, a, s, k] * e + 1e-200
+def _step_factors(base, emit_obs, code_reward, code_act, code_obs, fac, fac_t):  # type: ignore[no-untyped-def]
+    """fac[u, s, s'] = base[k, a, s, s'] O(o'|a, s') + 1e-200 for each step code u = (k, a, o')
+    (``base`` holds T(s'|s, a) N(r_k; R[a, s, s'], var), scaled so the largest reward term
+    is 1; no observation term at a trial's last step, o' = -1); ``fac_t`` its transpose."""
+    n_s = fac.shape[1]
+    for u in range(fac.shape[0]):
+        k_r, a, o = code_reward[u], code_act[u], code_obs[u]
+        for s in range(n_s):
+            for k in range(n_s):
+                e = emit_obs[a, k, o] if o >= 0 else 1.0
+                x = base[k_r, a, s, k] * e + 1e-200
+                fac[u, s, k] = x
+                fac_t[u, k, s] = x
 
 
 @njit(cache=True)
-def _e_step(obs, act, rew, r_index, lengths, start, first_obs, base, shift, emit_obs, counts):  # type: ignore[no-untyped-def]
-    """Expected counts of one EM step over every trial (scaled forward-backward), added to
-    ``counts`` = (start, first observation, transitions, observations, Σ r, Σ r²); returns
-    the trials' log-likelihood (without the Gaussian's normaliser)."""
-    out0, out_first, out_trans, out_obs, out_r, out_r2 = counts
-    n, t_max = obs.shape
+def _e_step(code, obs0, lengths, code_shift, start, first_obs, fac, fac_t, out0, out_first, gram):  # type: ignore[no-untyped-def]
+    r"""One scaled forward-backward pass over every trial; returns the trials' log-likelihood
+    (without the Gaussian's normaliser).
+
+    Adds the start posteriors to ``out0`` (S,) and ``out_first`` (S, O), and to
+    ``gram[u]`` (U, S, S) the sum, over the steps of code ``u``, of
+    :math:`\hat\alpha_t(s) \hat\beta_{t+1}(s') / c_{t+1}`: the step's posterior
+    :math:`\xi_t(s, s')` is that times ``fac[u, s, s']``, so the transition, reward and
+    observation counts follow once per code (:func:`_counts`), not once per step.
+    ``code[i, t]`` indexes the step's factor ``fac[u]`` (``fac_t`` its transpose), whose
+    reward term is scaled by ``exp(-code_shift[u])``."""
+    n, t_max = code.shape
     n_s = start.shape[0]
     alpha = np.empty((t_max + 1, n_s))
     beta = np.empty((t_max + 1, n_s))
     c = np.empty(t_max + 1)
-    f = np.empty((t_max, n_s, n_s))
     loglik = 0.0
     for i in range(n):
         length = lengths[i]
-        o0 = obs[i, 0]
+        o0 = obs0[i]
         z = 0.0
         for s in range(n_s):
             alpha[0, s] = start[s] * first_obs[s, o0]
@@ -139,18 +149,13 @@ def _e_step(obs, act, rew, r_index, lengths, start, first_obs, base, shift, emit
             alpha[0, s] /= z
         loglik += np.log(z)
         for t in range(length):
-            a = act[i, t]
-            has_next = t + 1 < length
-            o_next = obs[i, t + 1] if has_next else 0
-            ft = f[t]
-            k_r = r_index[i, t]
-            _step_factor(base, emit_obs, k_r, a, o_next, has_next, ft)
-            loglik += shift[k_r, a]
+            u = code[i, t]
+            loglik += code_shift[u]
             z = 0.0
             for k in range(n_s):
                 acc = 0.0
                 for s in range(n_s):
-                    acc += alpha[t, s] * ft[s, k]
+                    acc += alpha[t, s] * fac_t[u, k, s]
                 alpha[t + 1, k] = acc
                 z += acc
             z += 1e-300
@@ -161,33 +166,39 @@ def _e_step(obs, act, rew, r_index, lengths, start, first_obs, base, shift, emit
         for s in range(n_s):
             beta[length, s] = 1.0
         for t in range(length - 1, -1, -1):
-            a = act[i, t]
-            has_next = t + 1 < length
-            o_next = obs[i, t + 1] if has_next else 0
-            r = rew[i, t]
-            ft = f[t]
+            u = code[i, t]
             inv = 1.0 / c[t + 1]
-            bn = beta[t + 1]
-            ok, orr, orr2 = out_trans[a], out_r[a], out_r2[a]
             for s in range(n_s):
                 acc = 0.0
+                for k in range(n_s):
+                    acc += fac[u, s, k] * beta[t + 1, k]
+                beta[t, s] = acc * inv
                 ai = alpha[t, s] * inv
                 for k in range(n_s):
-                    fb = ft[s, k] * bn[k]
-                    x = ai * fb
-                    ok[s, k] += x
-                    orr[s, k] += x * r
-                    orr2[s, k] += x * r * r
-                    acc += fb
-                beta[t, s] = acc * inv
-            if has_next:  # the state after step t, seen through o_{t+1}
-                for k in range(n_s):
-                    out_obs[a, k, o_next] += alpha[t + 1, k] * beta[t + 1, k]
+                    gram[u, s, k] += ai * beta[t + 1, k]
         for s in range(n_s):
             g = alpha[0, s] * beta[0, s]
             out0[s] += g
             out_first[s, o0] += g
     return loglik
+
+
+@njit(cache=True)
+def _counts(fac, gram, code_act, code_obs, code_r, out_trans, out_obs, out_r, out_r2):  # type: ignore[no-untyped-def]
+    """Adds each code's posterior ξ = fac ⊙ gram to the transition counts of its action,
+    its reward r and r² times ξ to the reward sums, and ξ's column sums (the next state's
+    posterior) to the counts of its next observation."""
+    n_s = fac.shape[1]
+    for u in range(fac.shape[0]):
+        a, o, r = code_act[u], code_obs[u], code_r[u]
+        for s in range(n_s):
+            for k in range(n_s):
+                x = fac[u, s, k] * gram[u, s, k]
+                out_trans[a, s, k] += x
+                out_r[a, s, k] += x * r
+                out_r2[a, s, k] += x * r * r
+                if o >= 0:
+                    out_obs[a, k, o] += x
 
 
 def fit_model(
@@ -251,30 +262,43 @@ def fit_model(
 
 
 class _Steps(NamedTuple):
-    """The trials as the E step reads them: 0 past each end, rewards by index into the few
-    values they take."""
+    """The trials as the E step reads them: each step by its code ``code[i, t]`` (0 past
+    each end) into the distinct (reward index, action, next observation) triples
+    ``code_reward``, ``code_act``, ``code_obs`` (-1 at a trial's last step)."""
 
-    obs: np.ndarray
-    act: np.ndarray
-    rew: np.ndarray
+    obs0: np.ndarray
     lengths: np.ndarray
     r_values: FloatArray
-    r_index: np.ndarray
+    code: np.ndarray
+    code_reward: np.ndarray
+    code_act: np.ndarray
+    code_obs: np.ndarray
     n_steps: int
     min_var: float
     discount: float
 
     @classmethod
     def of(cls, experience: Experience, valid: np.ndarray, scale: float) -> _Steps:
-        rew = np.ascontiguousarray(np.where(valid, experience.rewards, 0.0))
+        rew = np.where(valid, experience.rewards, 0.0)
         r_values, r_index = np.unique(rew, return_inverse=True)
+        nxt = np.zeros_like(valid)
+        nxt[:, :-1] = valid[:, 1:]
+        o_next = np.where(nxt, np.roll(experience.observations, -1, axis=1), -1)
+        triples = np.stack([r_index.reshape(rew.shape), experience.actions, o_next], axis=-1)
+        distinct, inverse = np.unique(triples[valid], axis=0, return_inverse=True)
+        code = np.zeros(rew.shape, dtype=np.int64)
+        code[valid] = inverse.reshape(-1)
+        code_reward, code_act, code_obs = (
+            np.ascontiguousarray(distinct[:, j], dtype=np.int64) for j in range(3)
+        )
         return cls(
-            np.ascontiguousarray(np.where(valid, experience.observations, 0)),
-            np.ascontiguousarray(np.where(valid, experience.actions, 0)),
-            rew,
+            np.ascontiguousarray(experience.observations[:, 0], dtype=np.int64),
             np.ascontiguousarray(experience.lengths, dtype=np.int64),
             r_values,
-            np.ascontiguousarray(r_index.reshape(rew.shape), dtype=np.int64),
+            code,
+            code_reward,
+            code_act,
+            code_obs,
             int(valid.sum()),
             (0.02 * scale) ** 2 + 1e-12,
             experience.discount,
@@ -287,6 +311,9 @@ def _em(d: _Steps, tables: tuple[FloatArray, ...], iterations: int) -> FittedMod
     n_actions, n_states, n_obs = tables[3].shape
     first, first_obs, trans, emit_obs, reward, var = (np.array(x, dtype=np.float64) for x in tables)
     r_values, n_steps = d.r_values, d.n_steps
+    code_r = r_values[d.code_reward]
+    fac = np.empty((d.code_act.shape[0], n_states, n_states))
+    fac_t = np.empty_like(fac)
     loglik = -np.inf
     for _ in range(iterations):
         c0 = np.zeros(n_states)
@@ -294,24 +321,26 @@ def _em(d: _Steps, tables: tuple[FloatArray, ...], iterations: int) -> FittedMod
         c_trans = np.zeros((n_actions, n_states, n_states))
         c_obs = np.full((n_actions, n_states, n_obs), PSEUDO)
         c_r, c_r2 = np.zeros_like(c_trans), np.zeros_like(c_trans)
+        gram = np.zeros_like(fac)
         v = float(var)
         log_r = -0.5 * (r_values[:, None, None, None] - reward[None]) ** 2 / v  # (K, A, S, S)
         shift = log_r.max(axis=(2, 3))  # per reward and action: no underflow
         base = trans[None] * np.exp(log_r - shift[..., None, None])
-        counts = (c0, c_first, c_trans, c_obs, c_r, c_r2)
+        _step_factors(base, emit_obs, d.code_reward, d.code_act, d.code_obs, fac, fac_t)
         loglik = _e_step(
-            d.obs,
-            d.act,
-            d.rew,
-            d.r_index,
+            d.code,
+            d.obs0,
             d.lengths,
+            shift[d.code_reward, d.code_act],
             first,
             first_obs,
-            base,
-            shift,
-            emit_obs,
-            counts,
+            fac,
+            fac_t,
+            c0,
+            c_first,
+            gram,
         )
+        _counts(fac, gram, d.code_act, d.code_obs, code_r, c_trans, c_obs, c_r, c_r2)
         loglik -= 0.5 * np.log(2 * np.pi * v) * n_steps
         first = (c0 + PSEUDO) / (c0.sum() + PSEUDO * n_states)
         first_obs = c_first / c_first.sum(axis=1, keepdims=True)
