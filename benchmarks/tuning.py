@@ -311,6 +311,9 @@ CONFIGS: dict[str, dict[str, Any]] = {
             ("p80", {"stall_plan_at": (25, 40, 60, 80)}),
             ("m0", {"stall_plan_margin": 0.0}),
             ("p70-80", {"stall_plan_at": (25, 40, 60, 70, 80)}),
+            ("p50-80", {"stall_plan_at": (25, 40, 50, 60, 70, 80)}),
+            ("pm3", {"stall_plan_models": 3}),
+            ("p70-80-pm3", {"stall_plan_at": (25, 40, 60, 70, 80), "stall_plan_models": 3}),
         )
     },
     # the defaults with 16 sign draws for the test's noise: a change that shifts the learner's

@@ -67,6 +67,18 @@ def test_one_em_step_matches_enumerating_every_hidden_path() -> None:
         )
 
 
+def test_fit_models_keeps_every_start_likeliest_first_and_fit_model_the_first() -> None:
+    _, exp = tiger_trials(10, 8, seed=3)
+    fits = scarce.fit_models(
+        exp, 3, 3, n_states=3, iterations=4, rng=np.random.default_rng(4), restarts=3
+    )
+    lls = [f.log_likelihood for f in fits]
+    assert len(fits) == 3 and lls == sorted(lls, reverse=True)
+    best = fit_model(exp, 3, 3, n_states=3, iterations=4, rng=np.random.default_rng(4), restarts=3)
+    assert best.log_likelihood == lls[0]
+    np.testing.assert_array_equal(best.model.transitions, fits[0].model.transitions)
+
+
 def test_warm_start_continues_the_same_fit() -> None:
     # 3 steps then 2 from there are 5 steps from the same random start
     _, exp = tiger_trials(6, 8, seed=1)

@@ -512,6 +512,7 @@ def test_the_package_face_has_the_strategies_and_learn_is_the_function() -> None
     # the routines and their wrappers are on the package face too (types and helpers need not be)
     interfaces = {"AddData", "LearnOptions", "Optimize", "PickSample", "Routines", "Stateful"}
     helpers = {"first_near_max", "fitted_model_gradient", "fitted_model_plan", "ModelPlan"}
+    helpers.add("fitted_value")
     helpers.add("is_one_dimensional")
     missing = set(scarce.learning.__all__) - set(scarce.__all__) - interfaces - helpers
     assert not missing, f"on scarce.learning but not on scarce: {sorted(missing)}"
@@ -1224,9 +1225,9 @@ def test_a_plan_with_its_own_fit_plans_in_the_likelier_model(short_env: gym.Env[
     proxy = scarce.Proxy(policy, estimator="pdwis-dr", control=control)
     add_random_trials(proxy, short_env, 6, rng)
     own = StallRestart(scarce.AdamStep(), plan_at=(6,))
-    assert own._plan_model(proxy) is None  # the proxy's own fit
+    assert own._plan_models(proxy) == [None]  # the proxy's own fit
     wider = StallRestart(scarce.AdamStep(), plan_at=(6,), plan_fit_restarts=4, plan_fit_iter=30)
-    model = wider._plan_model(proxy)
+    (model,) = wider._plan_models(proxy)
     fit = proxy.fitted_model
     assert model is not None and fit is not None and model.n_states == 3
     fresh = scarce.fit_model(
@@ -1235,8 +1236,54 @@ def test_a_plan_with_its_own_fit_plans_in_the_likelier_model(short_env: gym.Env[
     )  # fmt: skip
     assert fresh.log_likelihood > fit.log_likelihood  # the wider search finds a likelier fit
     np.testing.assert_array_equal(model.transitions, fresh.model.transitions)
-    assert wider._plan_model(proxy) is not None  # the same draws again: the same model
-    np.testing.assert_array_equal(wider._plan_model(proxy).transitions, model.transitions)  # type: ignore[union-attr]
+    (again,) = wider._plan_models(proxy)  # the same draws again: the same model
+    assert again is not None
+    np.testing.assert_array_equal(again.transitions, model.transitions)
+    # three models: the likeliest three of the proxy's fit and the four fresh ones, in order
+    three = StallRestart(
+        scarce.AdamStep(), plan_at=(6,), plan_fit_restarts=4, plan_fit_iter=30, plan_models=3
+    )
+    models = three._plan_models(proxy)
+    fits = sorted(
+        (fit, *scarce.fit_models(
+            proxy.experience, 5, 2, n_states=3, iterations=30,
+            rng=np.random.default_rng([0, 6, 7]), restarts=4,
+        )),
+        key=lambda f: f.log_likelihood, reverse=True,
+    )  # fmt: skip
+    assert len(models) == 3 and models[0] is not None
+    np.testing.assert_array_equal(models[0].transitions, model.transitions)
+    for got, want in zip(models, fits[:3], strict=True):
+        assert got is not None
+        np.testing.assert_array_equal(got.transitions, want.model.transitions)
+    with pytest.raises(ValueError, match="plan_models=6 needs as many fits"):
+        StallRestart(scarce.AdamStep(), plan_fit_restarts=4, plan_models=6)
+
+
+def test_the_agreed_plan_is_the_one_whose_least_gain_across_the_fits_is_largest(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    # two fits, each planning its own controller: plan A gains 5 in fit 1 and loses 1 in
+    # fit 2, plan B gains 0.5 in both; B is the plan both fits agree on, and a margin of
+    # 0.6 leaves no plan at all
+    import scarce.learning.stall as stall
+    from scarce.learning import ModelPlan, StallRestart
+
+    plan_a, plan_b, star = np.array([1.0]), np.array([2.0]), np.array([0.0])
+    value = {("m1", 1.0): 5.0, ("m2", 1.0): -1.0, ("m1", 2.0): 0.5, ("m2", 2.0): 0.5}
+
+    def fake_plan(proxy, theta, starts, bound, max_iter, model):  # type: ignore[no-untyped-def]
+        return ModelPlan(plan_a if model == "m1" else plan_b, 0.0, 0.0)
+
+    def fake_value(proxy, model, theta):  # type: ignore[no-untyped-def]
+        return 0.0 if theta[0] == 0.0 else value[(model, float(theta[0]))]
+
+    monkeypatch.setattr(stall, "fitted_model_plan", fake_plan)
+    monkeypatch.setattr(stall, "fitted_value", fake_value)
+    restart = StallRestart(scarce.AdamStep(), plan_fit_restarts=1, plan_models=2)
+    chosen = restart._agreed_plan(None, star, [], ["m1", "m2"], margin=0.1)  # type: ignore[arg-type, list-item]
+    np.testing.assert_array_equal(chosen, plan_b)  # type: ignore[arg-type]
+    assert restart._agreed_plan(None, star, [], ["m1", "m2"], margin=0.6) is None  # type: ignore[arg-type, list-item]
 
 
 def test_a_planned_challenger_takes_turns_with_theta_star_and_wins_only_clearly(

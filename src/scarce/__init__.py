@@ -18,7 +18,7 @@ from scarce.envs import (
 from scarce.estimators import effective_sample_size
 from scarce.exact import exact_value, value_curve
 from scarce.experience import Episode, Experience
-from scarce.fitting import FittedModel, ModelControl, fit_model
+from scarce.fitting import FittedModel, ModelControl, fit_model, fit_models
 from scarce.learning import (
     ALGORITHMS,
     DEFAULT_EXPLORE,
@@ -122,6 +122,7 @@ __all__ = [
     "exact_value_and_gradient",
     "explorer",
     "fit_model",
+    "fit_models",
     "from_table",
     "get_model",
     "iter_learn",

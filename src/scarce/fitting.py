@@ -28,7 +28,7 @@ from scarce._validate import check_non_negative_int, check_positive_int
 from scarce.envs.model import TabularPOMDP
 from scarce.experience import Experience
 
-__all__ = ["FittedModel", "ModelControl", "fit_model"]
+__all__ = ["FittedModel", "ModelControl", "fit_model", "fit_models"]
 
 #: Pseudo-count added to every probability table's expected counts.
 PSEUDO = 1e-3
@@ -216,8 +216,39 @@ def fit_model(
 
     Starts from ``start`` (a previous fit, e.g. on fewer trials) if given, else
     from ``restarts`` random starts drawn in turn with ``rng`` (required then),
-    keeping the fit of highest likelihood. Observations must be in
-    ``[0, n_obs)`` and actions in ``[0, n_actions)``.
+    keeping the fit of highest likelihood (:func:`fit_models` keeps them all).
+    Observations must be in ``[0, n_obs)`` and actions in ``[0, n_actions)``.
+    """
+    return fit_models(
+        experience,
+        n_obs,
+        n_actions,
+        n_states=n_states,
+        iterations=iterations,
+        rng=rng,
+        start=start,
+        restarts=restarts,
+    )[0]
+
+
+def fit_models(
+    experience: Experience,
+    n_obs: int,
+    n_actions: int,
+    *,
+    n_states: int = 8,
+    iterations: int = 20,
+    rng: np.random.Generator | None = None,
+    start: FittedModel | None = None,
+    restarts: int = 1,
+) -> tuple[FittedModel, ...]:
+    r"""Fits of an input-output HMM of ``n_states`` states to ``experience``, ``iterations`` EM
+    steps from each start, likeliest first (ties in the order of the starts).
+
+    Starts from ``start`` (a previous fit, e.g. on fewer trials) if given, else
+    from ``restarts`` random starts drawn in turn with ``rng`` (required then),
+    one fit each. Observations must be in ``[0, n_obs)`` and actions in
+    ``[0, n_actions)``.
     """
     check_positive_int("iterations", iterations)
     check_positive_int("restarts", restarts)
@@ -258,7 +289,7 @@ def fit_model(
         ]
     steps = _Steps.of(experience, valid, scale)
     fits = [_em(steps, tables, iterations) for tables in starts]
-    return max(fits, key=lambda fit: fit.log_likelihood)
+    return tuple(sorted(fits, key=lambda fit: fit.log_likelihood, reverse=True))
 
 
 class _Steps(NamedTuple):

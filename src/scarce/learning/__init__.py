@@ -32,6 +32,7 @@ from scarce.learning.optimize import (
     first_near_max,
     fitted_model_gradient,
     fitted_model_plan,
+    fitted_value,
     is_one_dimensional,
 )
 from scarce.learning.pick_sample import (
@@ -89,6 +90,7 @@ __all__ = [
     "first_near_max",
     "fitted_model_gradient",
     "fitted_model_plan",
+    "fitted_value",
     "is_one_dimensional",
     "iter_learn",
     "keep_all",

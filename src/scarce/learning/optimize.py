@@ -41,6 +41,7 @@ __all__ = [
     "first_near_max",
     "fitted_model_gradient",
     "fitted_model_plan",
+    "fitted_value",
     "is_one_dimensional",
 ]
 
@@ -198,8 +199,7 @@ def fitted_model_plan(
     ``model``: plan in this model instead (e.g. a fit of its own to the stored trials)."""
     if model is None:
         model = control_model(proxy, "planning needs the proxy's model control (control='model')")
-    # discounted: the infinite-horizon value, a linear solve (7x cheaper on 4x3 than 90 steps)
-    horizon = None if model.discount < 1.0 else int(proxy.experience.lengths.max())
+    horizon = _plan_horizon(proxy, model)
     theta = np.asarray(theta, dtype=np.float64)
     incumbent = exact_value_and_gradient(model, proxy.policy, theta, horizon)[0]
     best, values = climb(model, proxy.policy, [theta, *starts], horizon, bound, max_iter)
@@ -207,6 +207,21 @@ def fitted_model_plan(
     if best_value <= incumbent:  # (θ* may lie outside the box: its climb can end lower)
         best, best_value = theta, incumbent
     return ModelPlan(best, float(best_value), float(incumbent))
+
+
+def _plan_horizon(proxy: Proxy, model: TabularPOMDP) -> int | None:
+    # discounted: the infinite-horizon value, a linear solve (7x cheaper on 4x3 than 90 steps)
+    return None if model.discount < 1.0 else int(proxy.experience.lengths.max())
+
+
+def fitted_value(proxy: Proxy, model: TabularPOMDP | None, theta: FloatArray) -> float:
+    """``theta``'s exact value in ``model`` (None: the proxy's fit) as
+    :func:`fitted_model_plan` scores a plan."""
+    if model is None:
+        model = control_model(proxy, "planning needs the proxy's model control (control='model')")
+    horizon = _plan_horizon(proxy, model)
+    theta = np.asarray(theta, dtype=np.float64)
+    return float(exact_value_and_gradient(model, proxy.policy, theta, horizon)[0])
 
 
 @dataclass(frozen=True)

@@ -30,8 +30,8 @@ from scarce._validate import (
     check_trial_counts,
 )
 from scarce.envs.model import TabularPOMDP
-from scarce.fitting import ModelControl, fit_model
-from scarce.learning.optimize import AdamStep, control_model, fitted_model_plan
+from scarce.fitting import ModelControl, fit_models
+from scarce.learning.optimize import AdamStep, control_model, fitted_model_plan, fitted_value
 from scarce.learning.pick_sample import PickSample, reset_routine
 from scarce.policies.fsc import FiniteStateController
 from scarce.proxy import Estimate, Proxy
@@ -82,6 +82,10 @@ class StallRestart:
     ``plan_fit_restarts`` > 0 plans instead in the likelier of the proxy's fit and a fresh
     one from that many random starts of ``plan_fit_iter`` EM steps (0, the default: the
     proxy's own fit; more starts find the good fits more often, at more CPU).
+    ``plan_models`` > 1 (with ``plan_fit_restarts``) plans in each of that many likeliest of
+    those fits instead and tries the plan whose *least* gain over θ* across them is the
+    largest, where that least gain beats the margin: a plan one fit overrates (the
+    diagnosis of issue 15: by up to 3.7 in score) must convince the others too.
     """
 
     inner: AdamStep
@@ -103,6 +107,7 @@ class StallRestart:
     plan_early: int = 3
     plan_fit_restarts: int = 0
     plan_fit_iter: int = 50
+    plan_models: int = 1
     _planned: bool = field(default=False, init=False, repr=False, compare=False)
     _challenger: tuple[FloatArray, AdamStep] | None = field(
         default=None, init=False, repr=False, compare=False
@@ -150,6 +155,12 @@ class StallRestart:
             )
         check_non_negative_int("plan_fit_restarts", self.plan_fit_restarts)
         check_positive_int("plan_fit_iter", self.plan_fit_iter)
+        check_positive_int("plan_models", self.plan_models)
+        if self.plan_models > 1 and self.plan_models > self.plan_fit_restarts + 1:
+            raise ValueError(
+                f"plan_models={self.plan_models} needs as many fits: the proxy's and "
+                f"plan_fit_restarts={self.plan_fit_restarts} fresh ones"
+            )
         if self.early > self.trials:
             raise ValueError(
                 f"early={self.early} must not exceed trials={self.trials}: the challenger "
@@ -194,14 +205,19 @@ class StallRestart:
         n = len(returns)
         if self._challenger is None and n in self.plan_at:  # skipped while a challenger runs
             starts = [self.scale * proxy.policy.random_params(rng) for _ in range(self.plan_starts)]
-            plan = fitted_model_plan(
-                proxy, theta_star, starts, self.plan_bound, self.plan_iter, self._plan_model(proxy)
-            )
             sd = float(np.std(returns)) if n > 1 else 0.0
-            if plan.value > plan.incumbent + self.plan_margin * sd:
+            models = self._plan_models(proxy)
+            if len(models) == 1:
+                plan = fitted_model_plan(
+                    proxy, theta_star, starts, self.plan_bound, self.plan_iter, models[0]
+                )
+                chosen = plan.theta if plan.value > plan.incumbent + self.plan_margin * sd else None
+            else:
+                chosen = self._agreed_plan(proxy, theta_star, starts, models, self.plan_margin * sd)
+            if chosen is not None:
                 step = copy.deepcopy(self.inner)
                 step.reset()
-                self._challenger = (plan.theta, step)
+                self._challenger = (chosen, step)
                 self._since, self._planned = n, True
                 return self._climb_challenger(proxy, theta_star, i, rng)
         if self._challenger is not None and self._planned:
@@ -254,21 +270,21 @@ class StallRestart:
                 return self.inner(proxy, theta_star, i, rng)
         return self._climb_challenger(proxy, theta_star, i, rng)
 
-    def _plan_model(self, proxy: Proxy) -> TabularPOMDP | None:
-        """The model to plan in: None (the proxy's own fit) unless ``plan_fit_restarts``,
-        then the likelier of that fit and one from ``plan_fit_restarts`` random starts of
-        ``plan_fit_iter`` EM steps (their draws from the control's seed and the trial count,
-        apart from the learner's)."""
+    def _plan_models(self, proxy: Proxy) -> list[TabularPOMDP | None]:
+        """The models to plan in: [None] (the proxy's own fit) unless ``plan_fit_restarts``,
+        then the ``plan_models`` likeliest of that fit and the fits from ``plan_fit_restarts``
+        random starts of ``plan_fit_iter`` EM steps (their draws from the control's seed and
+        the trial count, apart from the learner's)."""
         if not self.plan_fit_restarts:
-            return None
+            return [None]
         control = proxy.control
         if not isinstance(control, ModelControl) or control.model is not None:
-            return None
+            return [None]
         control_model(proxy, "planning needs the proxy's model control (control='model')")
         own = proxy.fitted_model
         assert own is not None
         n = len(proxy)
-        fresh = fit_model(
+        fresh = fit_models(
             proxy.experience,
             proxy.policy.n_obs,
             proxy.policy.n_actions,
@@ -277,7 +293,32 @@ class StallRestart:
             rng=np.random.default_rng([control.seed, n, 7]),
             restarts=self.plan_fit_restarts,
         )
-        return max((own, fresh), key=lambda fit: fit.log_likelihood).model
+        fits = sorted((own, *fresh), key=lambda fit: fit.log_likelihood, reverse=True)
+        return [fit.model for fit in fits[: self.plan_models]]
+
+    def _agreed_plan(
+        self,
+        proxy: Proxy,
+        theta_star: FloatArray,
+        starts: list[FloatArray],
+        models: list[TabularPOMDP | None],
+        margin: float,
+    ) -> FloatArray | None:
+        """The plan (one per model) whose least gain over θ* in the models is the largest,
+        if that gain exceeds ``margin``; else None."""
+        plans = [
+            fitted_model_plan(proxy, theta_star, starts, self.plan_bound, self.plan_iter, m).theta
+            for m in models
+        ]
+        gains = np.array(
+            [
+                [fitted_value(proxy, m, p) - fitted_value(proxy, m, theta_star) for m in models]
+                for p in plans
+            ]
+        )  # (plans, models)
+        least = gains.min(axis=1)
+        best = int(np.argmax(least))
+        return plans[best] if least[best] > margin else None
 
     def runs(self, n: int) -> FloatArray | None:
         """The challenger's parameters if it runs the trial after ``n`` stored ones, else None.
