@@ -1367,11 +1367,12 @@ def test_model_plans_in_learn_duel_theta_star_on_alternate_trials(
     routines = config.routines(policy)
     assert isinstance(routines.optimize, StallRestart)
     assert routines.optimize.plan_at == (4,) and routines.optimize.limit == 0
-    assert scarce.LearnConfig().model_plans == (25, 40, 60)  # chosen on the tuning seeds
+    assert scarce.LearnConfig().model_plans == (25, 40, 60, 70, 80)  # chosen on the tuning seeds
     assert scarce.LearnConfig(control="table").model_plans == ()
     assert scarce.LearnConfig(algorithm="proxy").model_plans == ()
     only = scarce.LearnConfig(stall_restarts=0).routines(policy).optimize
-    assert isinstance(only, StallRestart) and only.limit == 0 and only.plan_at == (25, 40, 60)
+    assert isinstance(only, StallRestart) and only.limit == 0
+    assert only.plan_at == (25, 40, 60, 70, 80)
     runs = [scarce.learn(short_env, policy, 12, config, seed=1) for _ in range(2)]
     np.testing.assert_array_equal(runs[0].curve, runs[1].curve)  # same seed, same run
     exploit = [r.exploit for r in runs[0].records]
@@ -1391,7 +1392,7 @@ def test_model_plan_restarts_reach_the_plans_fit() -> None:
     assert scarce.LearnConfig(control="table").model_plan_restarts == 0
     wider = scarce.LearnConfig().routines(policy).optimize
     assert isinstance(wider, StallRestart)
-    assert wider.plan_fit_restarts == 10 and wider.plan_at == (25, 40, 60)
+    assert wider.plan_fit_restarts == 10 and wider.plan_at == (25, 40, 60, 70, 80)
     own = scarce.LearnConfig(model_plan_restarts=0).routines(policy).optimize
     assert isinstance(own, StallRestart) and own.plan_fit_restarts == 0
 

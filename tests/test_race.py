@@ -109,7 +109,7 @@ def test_race_configs_keep_the_control_they_were_measured_with() -> None:
         assert config.model_test == 0.0 and config.beta2 == 0.999, name  # before the test
     # the row of learn's defaults means them: every field the same (proxy-gradient runs every
     # trial by θ*, p* = 1 whatever it is given as, and takes no explore strategy)
-    s = series["proxy-gradient-dr-init-s12-test-b2-fb-sr-ret-plan-fit10"]
+    s = series["proxy-gradient-dr-init-s12-test-b2-fb-sr-ret-plan-fit10-p70-80"]
     row = scarce.LearnConfig(
         estimator=s.estimator, algorithm=s.algorithm, lr=s.lr, **series_options(s)
     )
@@ -118,9 +118,9 @@ def test_race_configs_keep_the_control_they_were_measured_with() -> None:
     assert same == scarce.LearnConfig()
     assert (row.model_test, row.beta2, row.model_states) == (3.0, 0.9, 12)
     assert row.model_fallback == 1.5 and row.stall_restarts == 2
-    assert row.model_plans == (25, 40, 60) and row.model_plan_restarts == 10
-    late = series["proxy-gradient-dr-init-s12-test-b2-fb-sr-ret-plan-fit10-p70-80"]
-    assert scarce.LearnConfig(**series_options(late)).model_plans == (25, 40, 60, 70, 80)
+    assert row.model_plans == (25, 40, 60, 70, 80) and row.model_plan_restarts == 10
+    early = series["proxy-gradient-dr-init-s12-test-b2-fb-sr-ret-plan-fit10"]  # the ones before
+    assert scarce.LearnConfig(**series_options(early)).model_plans == (25, 40, 60)
     own = series["proxy-gradient-dr-init-s12-test-b2-fb-sr-ret-plan"]  # before the wider fit
     assert scarce.LearnConfig(**series_options(own)).model_plan_restarts == 0
     before = series["proxy-gradient-dr-init-s12-test-b2-fb-sr-ret"]  # the defaults before it

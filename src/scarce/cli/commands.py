@@ -220,7 +220,8 @@ def learn_cmd(
         help="After how many trials to plan a challenger in the fitted model, e.g. "
         "'25,40,60': tried turn about with θ* and adopted only where its returns beat θ*'s "
         "by two standard errors (proxy-gradient with --control model only; 'none': never; "
-        "default: the algorithm's own, 25,40,60 for proxy-gradient with the model control).",
+        "default: the algorithm's own, 25,40,60,70,80 for proxy-gradient with the model "
+        "control).",
     ),
     model_plan_restarts: int | None = typer.Option(
         None,

@@ -229,17 +229,17 @@ CONFIGS: tuple[Config, ...] = (
         *_RETURNS_JUDGE,
         ("model_plans", (25, 40, 60)),
     ),
-    # the defaults: and the plans made in the likelier of the proxy's fit and a fresh one
-    # from ten random starts of 50 EM steps
+    # and the plans made in the likelier of the proxy's fit and a fresh one from ten random
+    # starts of 50 EM steps (the defaults before the later plans)
     _init(
         "proxy-gradient-dr-init-s12-test-b2-fb-sr-ret-plan-fit10",
         *_RETURNS_JUDGE,
         ("model_plans", (25, 40, 60)),
         ("model_plan_restarts", 10),
     ),
-    # and two more plans, after 70 and 80 trials (on the tuning seeds 4x3 0.79 against 0.71,
-    # late chances to leave a hill of the true value; not the defaults: tiger's 100 trials
-    # then take 10-14 s of CPU, over issue 15's 10 s)
+    # the defaults: and two more plans, after 70 and 80 trials (on the tuning seeds 4x3 0.77
+    # against 0.70, late chances to leave a hill of the true value; tiger's 100 trials take
+    # 7-8 s of CPU since EM's faster E step, 10-14 s before it)
     _init(
         "proxy-gradient-dr-init-s12-test-b2-fb-sr-ret-plan-fit10-p70-80",
         *_RETURNS_JUDGE,

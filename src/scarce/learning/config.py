@@ -111,7 +111,7 @@ ALGORITHM_DEFAULTS: dict[str, AlgorithmDefaults] = {
         model_fallback=1.5,
         stall_restarts=2,
         stall_judge="returns",
-        model_plans=(25, 40, 60),
+        model_plans=(25, 40, 60, 70, 80),
         model_plan_restarts=10,
     ),
     "proxy": AlgorithmDefaults("pdwis-floor", 0.1, 1.0),
@@ -220,9 +220,9 @@ class LearnConfig:
     starts, tried where the fit rates it above θ* by half the returns' spread, turn about
     with θ* and adopted only when its own returns beat θ*'s by two standard errors
     (:class:`~scarce.learning.StallRestart`'s ``plan_at``; ``proxy-gradient`` with
-    ``control="model"`` only; ``()``: none; None: the algorithm's own — after 25, 40 and
-    60 trials for ``proxy-gradient`` with the model control, chosen on the tuning seeds,
-    else none);
+    ``control="model"`` only; ``()``: none; None: the algorithm's own — after 25, 40, 60,
+    70 and 80 trials for ``proxy-gradient`` with the model control, chosen on the tuning
+    seeds, else none);
     ``model_plan_restarts``: the plans are made in the likelier of the proxy's fit and a
     fresh one from this many random starts of 50 EM steps (``StallRestart``'s
     ``plan_fit_restarts``; 0: in the proxy's own fit; it acts only with ``model_plans``;

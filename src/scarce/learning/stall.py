@@ -85,7 +85,9 @@ class StallRestart:
     ``plan_models`` > 1 (with ``plan_fit_restarts``) plans in each of that many likeliest of
     those fits instead and tries the plan whose *least* gain over θ* across them is the
     largest, where that least gain beats the margin: a plan one fit overrates (the
-    diagnosis of issue 15: by up to 3.7 in score) must convince the others too.
+    diagnosis of issue 15: by up to 3.7 in score) must convince the others too
+    (measured with 3 on the tuning seeds: −0.013 ± 0.012 over 4x3, paint, cheese and
+    loadunload at 1.5–2.5× the CPU; not the defaults, ``docs/tuning-history.md``).
     """
 
     inner: AdamStep
