@@ -314,6 +314,7 @@ CONFIGS: dict[str, dict[str, Any]] = {
             ("p50-80", {"stall_plan_at": (25, 40, 50, 60, 70, 80)}),
             ("pm3", {"stall_plan_models": 3}),
             ("p70-80-pm3", {"stall_plan_at": (25, 40, 60, 70, 80), "stall_plan_models": 3}),
+            ("p70-80-away", {"stall_plan_at": (25, 40, 60, 70, 80), "stall_plan_from_star": False}),
         )
     },
     # the defaults with 16 sign draws for the test's noise: a change that shifts the learner's

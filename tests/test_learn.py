@@ -1201,6 +1201,18 @@ def test_fitted_model_plan_climbs_the_fit_from_theta_star_and_fresh_starts(
     best = scarce.exact_optimum(model, policy, horizon=12, restarts=4, logit_bound=4.0)
     assert plan.incumbent < plan.value <= best.value + 1e-9
     assert plan.value > plan.incumbent + 0.5 * (best.value - plan.incumbent)
+    # away from θ*'s hill: the climbs from the fresh starts alone, θ* still the incumbent
+    from scarce.planning import climb
+
+    away = fitted_model_plan(known, theta, starts, bound=4.0, max_iter=200, from_theta=False)
+    end, ends = climb(model, policy, starts, 12, 4.0, 200)
+    assert away.incumbent == plan.incumbent and ends.max() > away.incumbent
+    np.testing.assert_array_equal(away.theta, end)
+    assert away.value == pytest.approx(ends.max())
+    with pytest.raises(ValueError, match="a plan away from theta needs at least one fresh start"):
+        fitted_model_plan(known, theta, [], bound=4.0, from_theta=False)
+    with pytest.raises(ValueError, match=r"plan_from_star=False climbs from fresh starts only"):
+        scarce.learning.StallRestart(scarce.AdamStep(), plan_starts=0, plan_from_star=False)
     # a discounted fit: the infinite-horizon value, whatever the trials' length
     tiger = scarce.get_model("tiger")
     small = FiniteStateController(tiger.n_observations, tiger.n_actions, 2)
@@ -1272,7 +1284,7 @@ def test_the_agreed_plan_is_the_one_whose_least_gain_across_the_fits_is_largest(
     plan_a, plan_b, star = np.array([1.0]), np.array([2.0]), np.array([0.0])
     value = {("m1", 1.0): 5.0, ("m2", 1.0): -1.0, ("m1", 2.0): 0.5, ("m2", 2.0): 0.5}
 
-    def fake_plan(proxy, theta, starts, bound, max_iter, model):  # type: ignore[no-untyped-def]
+    def fake_plan(proxy, theta, starts, bound, max_iter, model, from_theta):  # type: ignore[no-untyped-def]
         return ModelPlan(plan_a if model == "m1" else plan_b, 0.0, 0.0)
 
     def fake_value(proxy, model, theta):  # type: ignore[no-untyped-def]
@@ -1297,9 +1309,15 @@ def test_a_planned_challenger_takes_turns_with_theta_star_and_wins_only_clearly(
     calls: list[int] = []
 
     def plan(
-        proxy: Any, theta: Any, starts: Any, bound: float, max_iter: int, model: Any
+        proxy: Any,
+        theta: Any,
+        starts: Any,
+        bound: float,
+        max_iter: int,
+        model: Any,
+        from_theta: bool,
     ) -> ModelPlan:
-        assert model is None  # the proxy's own fit (plan_fit_restarts 0)
+        assert model is None and from_theta  # the proxy's own fit (plan_fit_restarts 0)
         calls.append(len(proxy.experience.returns))
         assert len(starts) == 3 and bound == 3.0
         return ModelPlan(planned.copy(), value=1.0, incumbent=0.0)
@@ -1350,7 +1368,9 @@ def test_a_planned_challenger_takes_turns_with_theta_star_and_wins_only_clearly(
     monkeypatch.setattr(
         stall,
         "fitted_model_plan",
-        lambda proxy, theta, starts, bound, max_iter, model: ModelPlan(planned, 0.1, 0.0),
+        lambda proxy, theta, starts, bound, max_iter, model, from_theta: ModelPlan(
+            planned, 0.1, 0.0
+        ),
     )
     quiet = StallRestart(AdamStep(lr=0.2), limit=0, plan_at=(4,))
     quiet(_Bowl(list(base), n_params), theta, 0, np.random.default_rng(0))

@@ -191,18 +191,24 @@ def fitted_model_plan(
     bound: float,
     max_iter: int = 100,
     model: TabularPOMDP | None = None,
+    from_theta: bool = True,
 ) -> ModelPlan:
     r"""Plan in the proxy's fitted model (:func:`control_model`): L-BFGS-B on the fit's
     exact value — infinite-horizon discounted for a discounted fit, else over the longest
     stored trial's steps — with logits boxed to ±``bound``, from ``theta`` and each of
     ``starts`` (each shape ``(P,)``), ``max_iter`` iterations each; the best end wins.
-    ``model``: plan in this model instead (e.g. a fit of its own to the stored trials)."""
+    ``model``: plan in this model instead (e.g. a fit of its own to the stored trials);
+    ``from_theta`` False: climb from ``starts`` only, away from ``theta``'s hill of the fit
+    (``theta`` is still the incumbent)."""
     if model is None:
         model = control_model(proxy, "planning needs the proxy's model control (control='model')")
     horizon = _plan_horizon(proxy, model)
     theta = np.asarray(theta, dtype=np.float64)
     incumbent = exact_value_and_gradient(model, proxy.policy, theta, horizon)[0]
-    best, values = climb(model, proxy.policy, [theta, *starts], horizon, bound, max_iter)
+    if not from_theta and not starts:
+        raise ValueError("a plan away from theta needs at least one fresh start")
+    first = [theta] if from_theta else []
+    best, values = climb(model, proxy.policy, [*first, *starts], horizon, bound, max_iter)
     best_value = float(values.max())
     if best_value <= incumbent:  # (θ* may lie outside the box: its climb can end lower)
         best, best_value = theta, incumbent

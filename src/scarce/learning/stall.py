@@ -88,6 +88,9 @@ class StallRestart:
     diagnosis of issue 15: by up to 3.7 in score) must convince the others too
     (measured with 3 on the tuning seeds: −0.013 ± 0.012 over 4x3, paint, cheese and
     loadunload at 1.5–2.5× the CPU; not the defaults, ``docs/tuning-history.md``).
+    ``plan_from_star`` False climbs the plan from the fresh starts only, not from θ*: a plan
+    off θ*'s hill of the fit (the diagnosis: plans climbed from θ* too stay on its hill of
+    the truth, most within ±0.08 of it), still judged against θ*.
     """
 
     inner: AdamStep
@@ -110,6 +113,7 @@ class StallRestart:
     plan_fit_restarts: int = 0
     plan_fit_iter: int = 50
     plan_models: int = 1
+    plan_from_star: bool = True
     _planned: bool = field(default=False, init=False, repr=False, compare=False)
     _challenger: tuple[FloatArray, AdamStep] | None = field(
         default=None, init=False, repr=False, compare=False
@@ -158,6 +162,8 @@ class StallRestart:
         check_non_negative_int("plan_fit_restarts", self.plan_fit_restarts)
         check_positive_int("plan_fit_iter", self.plan_fit_iter)
         check_positive_int("plan_models", self.plan_models)
+        if not self.plan_from_star and self.plan_starts == 0:
+            raise ValueError("plan_from_star=False climbs from fresh starts only: plan_starts >= 1")
         if self.plan_models > 1 and self.plan_models > self.plan_fit_restarts + 1:
             raise ValueError(
                 f"plan_models={self.plan_models} needs as many fits: the proxy's and "
@@ -211,7 +217,13 @@ class StallRestart:
             models = self._plan_models(proxy)
             if len(models) == 1:
                 plan = fitted_model_plan(
-                    proxy, theta_star, starts, self.plan_bound, self.plan_iter, models[0]
+                    proxy,
+                    theta_star,
+                    starts,
+                    self.plan_bound,
+                    self.plan_iter,
+                    models[0],
+                    from_theta=self.plan_from_star,
                 )
                 chosen = plan.theta if plan.value > plan.incumbent + self.plan_margin * sd else None
             else:
@@ -309,15 +321,20 @@ class StallRestart:
         """The plan (one per model) whose least gain over θ* in the models is the largest,
         if that gain exceeds ``margin``; else None."""
         plans = [
-            fitted_model_plan(proxy, theta_star, starts, self.plan_bound, self.plan_iter, m).theta
+            fitted_model_plan(
+                proxy,
+                theta_star,
+                starts,
+                self.plan_bound,
+                self.plan_iter,
+                m,
+                from_theta=self.plan_from_star,
+            ).theta
             for m in models
         ]
-        gains = np.array(
-            [
-                [fitted_value(proxy, m, p) - fitted_value(proxy, m, theta_star) for m in models]
-                for p in plans
-            ]
-        )  # (plans, models)
+        incumbent = np.array([fitted_value(proxy, m, theta_star) for m in models])
+        gains = np.array([[fitted_value(proxy, m, p) for m in models] for p in plans]) - incumbent
+        # (plans, models)
         least = gains.min(axis=1)
         best = int(np.argmax(least))
         return plans[best] if least[best] > margin else None
