@@ -90,7 +90,9 @@ class StallRestart:
     loadunload at 1.5–2.5× the CPU; not the defaults, ``docs/tuning-history.md``).
     ``plan_from_star`` False climbs the plan from the fresh starts only, not from θ*: a plan
     off θ*'s hill of the fit (the diagnosis: plans climbed from θ* too stay on its hill of
-    the truth, most within ±0.08 of it), still judged against θ*.
+    the truth, most within ±0.08 of it), still judged against θ* (measured on the tuning
+    seeds: −0.008 against the defaults' plans over the four problems above; not the
+    defaults).
     """
 
     inner: AdamStep
