@@ -315,6 +315,14 @@ CONFIGS: dict[str, dict[str, Any]] = {
             ("pm3", {"stall_plan_models": 3}),
             ("p70-80-pm3", {"stall_plan_at": (25, 40, 60, 70, 80), "stall_plan_models": 3}),
             ("p70-80-away", {"stall_plan_at": (25, 40, 60, 70, 80), "stall_plan_from_star": False}),
+            (
+                "p70-80-pm3-most",
+                {
+                    "stall_plan_at": (25, 40, 60, 70, 80),
+                    "stall_plan_models": 3,
+                    "stall_plan_pick": "most",
+                },
+            ),
         )
     },
     # the defaults with 16 sign draws for the test's noise: a change that shifts the learner's

@@ -1296,6 +1296,12 @@ def test_the_agreed_plan_is_the_one_whose_least_gain_across_the_fits_is_largest(
     chosen = restart._agreed_plan(None, star, [], ["m1", "m2"], margin=0.1)  # type: ignore[arg-type, list-item]
     np.testing.assert_array_equal(chosen, plan_b)  # type: ignore[arg-type]
     assert restart._agreed_plan(None, star, [], ["m1", "m2"], margin=0.6) is None  # type: ignore[arg-type, list-item]
+    # optimism instead: A, which one fit rates 5 above θ*, even at a margin of 0.6
+    bold = StallRestart(scarce.AdamStep(), plan_fit_restarts=1, plan_models=2, plan_pick="most")
+    chosen = bold._agreed_plan(None, star, [], ["m1", "m2"], margin=0.6)  # type: ignore[arg-type, list-item]
+    np.testing.assert_array_equal(chosen, plan_a)  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match=r"plan_pick must be 'least' \(the plan every fit"):
+        StallRestart(scarce.AdamStep(), plan_pick="best")
 
 
 def test_a_planned_challenger_takes_turns_with_theta_star_and_wins_only_clearly(

@@ -41,6 +41,9 @@ __all__ = ["JUDGES", "StallExplore", "StallRestart"]
 #: What :class:`StallRestart` can hold a challenger's estimate against.
 JUDGES: tuple[str, ...] = ("returns", "estimate")
 
+#: How :class:`StallRestart` picks among the plans of several fits (``plan_models`` > 1).
+PLAN_PICKS: tuple[str, ...] = ("least", "most")
+
 
 @dataclass
 class StallRestart:
@@ -87,7 +90,9 @@ class StallRestart:
     largest, where that least gain beats the margin: a plan one fit overrates (the
     diagnosis of issue 15: by up to 3.7 in score) must convince the others too
     (measured with 3 on the tuning seeds: −0.013 ± 0.012 over 4x3, paint, cheese and
-    loadunload at 1.5–2.5× the CPU; not the defaults, ``docs/tuning-history.md``).
+    loadunload at 1.5–2.5× the CPU; not the defaults, ``docs/tuning-history.md``);
+    ``plan_pick="most"`` tries instead the plan whose *largest* gain in any fit is the
+    largest (optimism where the fits disagree: a trial where the model is least sure).
     ``plan_from_star`` False climbs the plan from the fresh starts only, not from θ*: a plan
     off θ*'s hill of the fit (the diagnosis: plans climbed from θ* too stay on its hill of
     the truth, most within ±0.08 of it), still judged against θ* (measured on the tuning
@@ -115,6 +120,7 @@ class StallRestart:
     plan_fit_restarts: int = 0
     plan_fit_iter: int = 50
     plan_models: int = 1
+    plan_pick: str = "least"
     plan_from_star: bool = True
     _planned: bool = field(default=False, init=False, repr=False, compare=False)
     _challenger: tuple[FloatArray, AdamStep] | None = field(
@@ -164,6 +170,11 @@ class StallRestart:
         check_non_negative_int("plan_fit_restarts", self.plan_fit_restarts)
         check_positive_int("plan_fit_iter", self.plan_fit_iter)
         check_positive_int("plan_models", self.plan_models)
+        if self.plan_pick not in PLAN_PICKS:
+            raise ValueError(
+                f"plan_pick must be 'least' (the plan every fit rates above θ*) or 'most' "
+                f"(the plan some fit rates highest), got {self.plan_pick!r}"
+            )
         if not self.plan_from_star and self.plan_starts == 0:
             raise ValueError("plan_from_star=False climbs from fresh starts only: plan_starts >= 1")
         if self.plan_models > 1 and self.plan_models > self.plan_fit_restarts + 1:
@@ -320,8 +331,8 @@ class StallRestart:
         models: list[TabularPOMDP | None],
         margin: float,
     ) -> FloatArray | None:
-        """The plan (one per model) whose least gain over θ* in the models is the largest,
-        if that gain exceeds ``margin``; else None."""
+        """The plan (one per model) whose least (``plan_pick="most"``: largest) gain over θ*
+        in the models is the largest, if that gain exceeds ``margin``; else None."""
         plans = [
             fitted_model_plan(
                 proxy,
@@ -337,9 +348,9 @@ class StallRestart:
         incumbent = np.array([fitted_value(proxy, m, theta_star) for m in models])
         gains = np.array([[fitted_value(proxy, m, p) for m in models] for p in plans]) - incumbent
         # (plans, models)
-        least = gains.min(axis=1)
-        best = int(np.argmax(least))
-        return plans[best] if least[best] > margin else None
+        gain = gains.min(axis=1) if self.plan_pick == "least" else gains.max(axis=1)
+        best = int(np.argmax(gain))
+        return plans[best] if gain[best] > margin else None
 
     def runs(self, n: int) -> FloatArray | None:
         """The challenger's parameters if it runs the trial after ``n`` stored ones, else None.
