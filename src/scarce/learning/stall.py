@@ -92,7 +92,8 @@ class StallRestart:
     (measured with 3 on the tuning seeds: −0.013 ± 0.012 over 4x3, paint, cheese and
     loadunload at 1.5–2.5× the CPU; not the defaults, ``docs/tuning-history.md``);
     ``plan_pick="most"`` tries instead the plan whose *largest* gain in any fit is the
-    largest (optimism where the fits disagree: a trial where the model is least sure).
+    largest (optimism where the fits disagree: a trial where the model is least sure;
+    measured: −0.009 ± 0.019, cheese 0.93 against 0.98; not the defaults either).
     ``plan_from_star`` False climbs the plan from the fresh starts only, not from θ*: a plan
     off θ*'s hill of the fit (the diagnosis: plans climbed from θ* too stay on its hill of
     the truth, most within ±0.08 of it), still judged against θ* (measured on the tuning
