@@ -20,6 +20,16 @@ import scarce
 from scarce.sampling import rollouts
 
 
+def fit(
+    trials: scarce.Experience, n_obs: int, n_act: int, states: int, iterations: int, seed: int
+) -> scarce.FittedModel:
+    """The fit timed: ``states`` hidden states, 3 random starts of ``iterations`` EM steps."""
+    rng = np.random.default_rng(seed)
+    return scarce.fit_model(
+        trials, n_obs, n_act, n_states=states, iterations=iterations, rng=rng, restarts=3
+    )
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--problems", default="tiger,4x3,paint,network,cheese,load-unload")
@@ -35,19 +45,11 @@ def main(argv: list[str] | None = None) -> None:
             rng = np.random.default_rng(0)
             trials = rollouts(env, policy, policy.random_params(rng), args.trials, rng)
 
-            fit_kwargs = dict(n_states=args.states, restarts=3)
-            scarce.fit_model(trials, n_obs, n_act, iterations=1, rng=rng, **fit_kwargs)  # load
+            fit(trials, n_obs, n_act, args.states, 1, seed=1)  # load the kernels first
             times = []
             for _ in range(5):
                 c0 = time.process_time()
-                fitted = scarce.fit_model(
-                    trials,
-                    n_obs,
-                    n_act,
-                    iterations=args.iterations,
-                    rng=np.random.default_rng(1),
-                    **fit_kwargs,
-                )
+                fitted = fit(trials, n_obs, n_act, args.states, args.iterations, seed=1)
                 times.append(time.process_time() - c0)
             steps = int(trials.lengths.sum())
             per = min(times) / (steps * 3 * args.iterations) * 1e9

@@ -204,7 +204,7 @@ def fitted_model_plan(
         model = control_model(proxy, "planning needs the proxy's model control (control='model')")
     horizon = _plan_horizon(proxy, model)
     theta = np.asarray(theta, dtype=np.float64)
-    incumbent = exact_value_and_gradient(model, proxy.policy, theta, horizon)[0]
+    incumbent = fitted_value(proxy, model, theta)
     if not from_theta and not starts:
         raise ValueError("a plan away from theta needs at least one fresh start")
     first = [theta] if from_theta else []
