@@ -323,6 +323,53 @@ CONFIGS: dict[str, dict[str, Any]] = {
                     "stall_plan_pick": "most",
                 },
             ),
+            # the plan's fresh starts at full scale (on the true 4x3 model 38 % of such climbs
+            # end above 0.9 against 8 % from 0.3 times a random controller), longer EM for the
+            # plan's fits, fits of fewer states (paint has 4)
+            ("p70-80-ps1", {"stall_plan_at": (25, 40, 60, 70, 80), "stall_plan_scale": 1.0}),
+            ("p70-80-it300", {"stall_plan_at": (25, 40, 60, 70, 80), "stall_plan_fit_iter": 300}),
+            (
+                "p70-80-fs4-it300",
+                {
+                    "stall_plan_at": (25, 40, 60, 70, 80),
+                    "stall_plan_fit_states": 4,
+                    "stall_plan_fit_iter": 300,
+                },
+            ),
+            # the duel's power: on paint a plan worth 1.5 (sd of its returns 1.6) against θ*'s
+            # 0.35 clears two standard errors within 15 trials about a time in four
+            ("p70-80-z1", {"stall_plan_at": (25, 40, 60, 70, 80), "stall_plan_z": 1.0}),
+            ("p70-80-dt30", {"stall_plan_at": (25, 40, 60, 70, 80), "stall_plan_trials": 30}),
+            (
+                "p70-80-dt30-z1.5",
+                {
+                    "stall_plan_at": (25, 40, 60, 70, 80),
+                    "stall_plan_trials": 30,
+                    "stall_plan_z": 1.5,
+                },
+            ),
+            # the plan's climbs annealed: through V − λ·sd·|θ|² for λ = 0.03, 0.01, 0.003 first
+            # (on the true 4x3 model 10 of 10 starts reach the optimum's hill, 0 of 10 without)
+            (
+                "p70-80-an",
+                {"stall_plan_at": (25, 40, 60, 70, 80), "stall_plan_anneal": (0.03, 0.01, 0.003)},
+            ),
+            (
+                "p70-80-an-it300",
+                {
+                    "stall_plan_at": (25, 40, 60, 70, 80),
+                    "stall_plan_anneal": (0.03, 0.01, 0.003),
+                    "stall_plan_fit_iter": 300,
+                },
+            ),
+            (
+                "p70-80-fs6-it200",
+                {
+                    "stall_plan_at": (25, 40, 60, 70, 80),
+                    "stall_plan_fit_states": 6,
+                    "stall_plan_fit_iter": 200,
+                },
+            ),
         )
     },
     # the defaults with 16 sign draws for the test's noise: a change that shifts the learner's

@@ -1272,6 +1272,62 @@ def test_a_plan_with_its_own_fit_plans_in_the_likelier_model(short_env: gym.Env[
         StallRestart(scarce.AdamStep(), plan_fit_restarts=4, plan_models=6)
 
 
+def test_the_plans_fits_may_have_their_own_size_and_their_starts_their_own_scale(
+    short_env: gym.Env[Any, Any], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import scarce.learning.stall as stall
+    from scarce.learning import AdamStep, ModelPlan, StallRestart
+
+    policy = FiniteStateController(5, 2, 2)
+    rng = np.random.default_rng(3)
+    control = scarce.ModelControl(states=3, restarts=1, first_iterations=2)
+    proxy = scarce.Proxy(policy, estimator="pdwis-dr", control=control)
+    add_random_trials(proxy, short_env, 6, rng)
+    # fits of 2 states: the fresh fits alone (the proxy's 3-state fit is likelier, not better)
+    small = StallRestart(AdamStep(), plan_fit_restarts=3, plan_fit_iter=20, plan_fit_states=2)
+    (model,) = small._plan_models(proxy)
+    want = scarce.fit_model(
+        proxy.experience, 5, 2, n_states=2, iterations=20,
+        rng=np.random.default_rng([0, 6, 7]), restarts=3,
+    )  # fmt: skip
+    assert model is not None and model.n_states == 2
+    np.testing.assert_array_equal(model.transitions, want.model.transitions)
+    # the plan's fresh starts: plan_scale times the learner's random controllers, the same
+    # draws as at the learner's own scale
+    # (and the annealing weights in the returns' units)
+    seen: list[list[Any]] = []
+    weights: list[tuple[float, ...]] = []
+
+    def plan(proxy, theta, starts, bound, max_iter, model, from_theta, anneal):  # type: ignore[no-untyped-def]
+        seen.append(starts)
+        weights.append(anneal)
+        return ModelPlan(theta, 0.0, 0.0)  # no gain: no challenger
+
+    monkeypatch.setattr(stall, "fitted_model_plan", plan)
+    theta = np.zeros(policy.n_params)
+    for scale, anneal in ((None, ()), (2.5, (0.2, 0.1))):
+        restart = StallRestart(
+            AdamStep(), scale=0.3, limit=0, plan_at=(6,), plan_scale=scale, plan_anneal=anneal
+        )
+        restart(proxy, theta, 0, np.random.default_rng(9))
+    sd = float(np.std(proxy.experience.returns))
+    assert sd > 0 and weights[0] == () and weights[1] == pytest.approx((0.2 * sd, 0.1 * sd))
+    draws = np.random.default_rng(9)
+    raw = [policy.random_params(draws) for _ in range(3)]
+    for got, want_scale in zip(seen, (0.3, 2.5), strict=True):
+        assert len(got) == 3
+        for start, r in zip(got, raw, strict=True):
+            np.testing.assert_allclose(start, want_scale * r)
+    for bad, message in (
+        ({"plan_scale": 0.0}, "plan_scale must be > 0"),
+        ({"plan_fit_states": 0}, "plan_fit_states must be a positive integer"),
+        ({"plan_anneal": (0.1, 0.0)}, r"plan_anneal must hold L2 weights > 0"),
+        ({"plan_trials": 0}, "plan_trials must be a positive integer"),
+    ):
+        with pytest.raises(ValueError, match=message):
+            StallRestart(AdamStep(), **bad)  # type: ignore[arg-type]
+
+
 def test_the_agreed_plan_is_the_one_whose_least_gain_across_the_fits_is_largest(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
@@ -1284,7 +1340,7 @@ def test_the_agreed_plan_is_the_one_whose_least_gain_across_the_fits_is_largest(
     plan_a, plan_b, star = np.array([1.0]), np.array([2.0]), np.array([0.0])
     value = {("m1", 1.0): 5.0, ("m2", 1.0): -1.0, ("m1", 2.0): 0.5, ("m2", 2.0): 0.5}
 
-    def fake_plan(proxy, theta, starts, bound, max_iter, model, from_theta):  # type: ignore[no-untyped-def]
+    def fake_plan(proxy, theta, starts, bound, max_iter, model, from_theta, anneal):  # type: ignore[no-untyped-def]
         return ModelPlan(plan_a if model == "m1" else plan_b, 0.0, 0.0)
 
     def fake_value(proxy, model, theta):  # type: ignore[no-untyped-def]
@@ -1322,8 +1378,10 @@ def test_a_planned_challenger_takes_turns_with_theta_star_and_wins_only_clearly(
         max_iter: int,
         model: Any,
         from_theta: bool,
+        anneal: tuple[float, ...],
     ) -> ModelPlan:
         assert model is None and from_theta  # the proxy's own fit (plan_fit_restarts 0)
+        assert anneal == ()  # no annealing unless asked
         calls.append(len(proxy.experience.returns))
         assert len(starts) == 3 and bound == 3.0
         return ModelPlan(planned.copy(), value=1.0, incumbent=0.0)
@@ -1358,23 +1416,31 @@ def test_a_planned_challenger_takes_turns_with_theta_star_and_wins_only_clearly(
         assert adopted == np.allclose(star, expect)
         assert wrapped.challengers == 0  # a plan is not a stall restart
     # ahead, but by less than two standard errors (0.60 against 0.89): dropped after
-    # `trials` of the duel, θ* kept
-    wrapped = StallRestart(AdamStep(lr=0.2), limit=0, plan_at=(4,), trials=6)
-    proxy = _Bowl(list(base), n_params)
-    star, _ = wrapped(proxy, theta, 0, np.random.default_rng(0))
+    # `trials` of the duel (or `plan_trials`, the duel's own limit), θ* kept
     noisy = np.random.default_rng(9).normal(1.0, 1.0, 6)
-    for k in range(3):
-        proxy.experience.returns += [noisy[2 * k + 1] + 0.01, noisy[2 * k]]
-        kept = copy.deepcopy(wrapped.inner)
-        star_before = star
-        star, _ = wrapped(proxy, star, k + 1, np.random.default_rng(k + 1))
-    assert wrapped.challenger is None
-    np.testing.assert_allclose(star, kept(proxy, star_before, 3, np.random.default_rng(3))[0])
+    for limits, ends in (
+        ({"trials": 6}, True),
+        ({"trials": 15, "plan_trials": 6}, True),
+        ({"trials": 6, "plan_trials": 15}, False),
+    ):
+        wrapped = StallRestart(AdamStep(lr=0.2), limit=0, plan_at=(4,), **limits)  # type: ignore[arg-type]
+        proxy = _Bowl(list(base), n_params)
+        star, _ = wrapped(proxy, theta, 0, np.random.default_rng(0))
+        for k in range(3):
+            proxy.experience.returns += [noisy[2 * k + 1] + 0.01, noisy[2 * k]]
+            kept = copy.deepcopy(wrapped.inner)
+            star_before = star
+            star, _ = wrapped(proxy, star, k + 1, np.random.default_rng(k + 1))
+        assert (wrapped.challenger is None) == ends
+        if ends:
+            np.testing.assert_allclose(
+                star, kept(proxy, star_before, 3, np.random.default_rng(3))[0]
+            )
     # a plan the fit does not rate above θ* by the margin: no challenger
     monkeypatch.setattr(
         stall,
         "fitted_model_plan",
-        lambda proxy, theta, starts, bound, max_iter, model, from_theta: ModelPlan(
+        lambda proxy, theta, starts, bound, max_iter, model, from_theta, anneal: ModelPlan(
             planned, 0.1, 0.0
         ),
     )

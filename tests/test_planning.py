@@ -174,3 +174,21 @@ def test_deterministic_table_is_the_controller_it_names() -> None:
     m, o = 1, 2
     a, m_next = divmod(int(choice[m, o]), 2)
     assert table[m, o, a, m_next] == 1.0
+
+
+def test_an_annealed_climb_passes_through_the_penalised_values_first() -> None:
+    from scarce.planning import climb
+
+    model = get_model("paint")
+    policy = FiniteStateController(model.n_observations, model.n_actions, 2)
+    start = 2.0 * policy.random_params(np.random.default_rng(4))
+    plain, plain_values = climb(model, policy, [start], None, 3.0, 60)
+    again, _ = climb(model, policy, [start], None, 3.0, 60, anneal=())
+    np.testing.assert_array_equal(again, plain)  # no weights: the plain climb, bit for bit
+    # a weight so large that its stage ends at the uniform controller (θ = 0): the climb is
+    # then the plain climb from θ = 0, not from start
+    huge, huge_values = climb(model, policy, [start], None, 3.0, 60, anneal=(1e6,))
+    centre, centre_values = climb(model, policy, [np.zeros(policy.n_params)], None, 3.0, 60)
+    assert huge_values[0] == pytest.approx(centre_values[0], abs=1e-5)
+    np.testing.assert_allclose(huge, centre, atol=1e-3)
+    assert abs(huge_values[0] - plain_values[0]) > 1e-3  # the start mattered without it

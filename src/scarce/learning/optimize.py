@@ -11,6 +11,7 @@ spaces (the bandits); :class:`GradientStep` is REINFORCE's single step;
 from __future__ import annotations
 
 import functools
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import NamedTuple, Protocol
 
@@ -192,6 +193,7 @@ def fitted_model_plan(
     max_iter: int = 100,
     model: TabularPOMDP | None = None,
     from_theta: bool = True,
+    anneal: Sequence[float] = (),
 ) -> ModelPlan:
     r"""Plan in the proxy's fitted model (:func:`control_model`): L-BFGS-B on the fit's
     exact value — infinite-horizon discounted for a discounted fit, else over the longest
@@ -199,7 +201,8 @@ def fitted_model_plan(
     ``starts`` (each shape ``(P,)``), ``max_iter`` iterations each; the best end wins.
     ``model``: plan in this model instead (e.g. a fit of its own to the stored trials);
     ``from_theta`` False: climb from ``starts`` only, away from ``theta``'s hill of the fit
-    (``theta`` is still the incumbent)."""
+    (``theta`` is still the incumbent); ``anneal``: L2 weights each climb passes through
+    first (:func:`~scarce.planning.climb`)."""
     if model is None:
         model = control_model(proxy, "planning needs the proxy's model control (control='model')")
     horizon = _plan_horizon(proxy, model)
@@ -208,7 +211,9 @@ def fitted_model_plan(
     if not from_theta and not starts:
         raise ValueError("a plan away from theta needs at least one fresh start")
     first = [theta] if from_theta else []
-    best, values = climb(model, proxy.policy, [*first, *starts], horizon, bound, max_iter)
+    best, values = climb(
+        model, proxy.policy, [*first, *starts], horizon, bound, max_iter, anneal=anneal
+    )
     best_value = float(values.max())
     if best_value <= incumbent:  # (θ* may lie outside the box: its climb can end lower)
         best, best_value = theta, incumbent

@@ -98,7 +98,18 @@ class StallRestart:
     off θ*'s hill of the fit (the diagnosis: plans climbed from θ* too stay on its hill of
     the truth, most within ±0.08 of it), still judged against θ* (measured on the tuning
     seeds: −0.008 against the defaults' plans over the four problems above; not the
-    defaults).
+    defaults). Measured on the same tuning seeds and problems, none the defaults
+    (``docs/tuning-history.md``): ``plan_scale``, the plan's fresh starts at this scale
+    instead of ``scale`` (1.0: −0.013); ``plan_fit_states``, the plan's fits of this many
+    states (the proxy's fit then does not compete: 4 with ``plan_fit_iter=300``, −0.024;
+    paint's four states lift paint to 0.85, 4x3 falls to 0.66); ``plan_trials``, the duel's
+    own limit instead of ``trials`` (30: −0.021; on paint a plan worth 1.5 against θ*'s
+    0.35 clears two standard errors within 15 trials about one time in four, yet longer
+    duels or ``plan_z=1`` did not help); ``plan_anneal``, L2 weights times the returns'
+    standard deviation that each of the plan's climbs passes through first
+    (:func:`~scarce.planning.climb`: (0.03, 0.01, 0.003) finds the true 4x3 model's
+    optimum from 10 of 10 near-uniform starts against 0 of 10, ``benchmarks/anneal_pilot.py``;
+    in the loop −0.011, 4x3's runs spread wider: the fit's best hill is not the truth's).
     """
 
     inner: AdamStep
@@ -123,6 +134,10 @@ class StallRestart:
     plan_models: int = 1
     plan_pick: str = "least"
     plan_from_star: bool = True
+    plan_scale: float | None = None
+    plan_fit_states: int | None = None
+    plan_trials: int | None = None
+    plan_anneal: tuple[float, ...] = ()
     _planned: bool = field(default=False, init=False, repr=False, compare=False)
     _challenger: tuple[FloatArray, AdamStep] | None = field(
         default=None, init=False, repr=False, compare=False
@@ -176,6 +191,18 @@ class StallRestart:
                 f"plan_pick must be 'least' (the plan every fit rates above θ*) or 'most' "
                 f"(the plan some fit rates highest), got {self.plan_pick!r}"
             )
+        if self.plan_scale is not None:
+            check_positive("plan_scale", self.plan_scale)
+        if self.plan_fit_states is not None:
+            check_positive_int("plan_fit_states", self.plan_fit_states)
+        if self.plan_trials is not None:
+            check_positive_int("plan_trials", self.plan_trials)
+        self.plan_anneal = tuple(float(w) for w in self.plan_anneal)
+        if any(not w > 0.0 for w in self.plan_anneal):
+            raise ValueError(
+                f"plan_anneal must hold L2 weights > 0 (times the returns' standard "
+                f"deviation), got {self.plan_anneal!r}"
+            )
         if not self.plan_from_star and self.plan_starts == 0:
             raise ValueError("plan_from_star=False climbs from fresh starts only: plan_starts >= 1")
         if self.plan_models > 1 and self.plan_models > self.plan_fit_restarts + 1:
@@ -226,7 +253,8 @@ class StallRestart:
         returns = np.asarray(proxy.experience.returns, dtype=np.float64)  # no copy: (N,)
         n = len(returns)
         if self._challenger is None and n in self.plan_at:  # skipped while a challenger runs
-            starts = [self.scale * proxy.policy.random_params(rng) for _ in range(self.plan_starts)]
+            scale = self.scale if self.plan_scale is None else self.plan_scale
+            starts = [scale * proxy.policy.random_params(rng) for _ in range(self.plan_starts)]
             sd = float(np.std(returns)) if n > 1 else 0.0
             models = self._plan_models(proxy)
             if len(models) == 1:
@@ -238,10 +266,18 @@ class StallRestart:
                     self.plan_iter,
                     models[0],
                     from_theta=self.plan_from_star,
+                    anneal=tuple(w * sd for w in self.plan_anneal),
                 )
                 chosen = plan.theta if plan.value > plan.incumbent + self.plan_margin * sd else None
             else:
-                chosen = self._agreed_plan(proxy, theta_star, starts, models, self.plan_margin * sd)
+                chosen = self._agreed_plan(
+                    proxy,
+                    theta_star,
+                    starts,
+                    models,
+                    self.plan_margin * sd,
+                    tuple(w * sd for w in self.plan_anneal),
+                )
             if chosen is not None:
                 step = copy.deepcopy(self.inner)
                 step.reset()
@@ -289,7 +325,8 @@ class StallRestart:
         if len(theirs) >= self.plan_early:
             diff = float(mine.mean() - theirs.mean())
             se = float(np.sqrt(mine.var(ddof=1) / len(mine) + theirs.var(ddof=1) / len(theirs)))
-            done = len(mine) + len(theirs) >= self.trials
+            limit = self.trials if self.plan_trials is None else self.plan_trials
+            done = len(mine) + len(theirs) >= limit
             if done or abs(diff) > self.plan_z * se or se == 0.0:
                 self._challenger = None
                 if diff > self.plan_z * se:  # a clear win only: θ* keeps a tie
@@ -312,16 +349,20 @@ class StallRestart:
         own = proxy.fitted_model
         assert own is not None
         n = len(proxy)
+        states = control.states if self.plan_fit_states is None else self.plan_fit_states
         fresh = fit_models(
             proxy.experience,
             proxy.policy.n_obs,
             proxy.policy.n_actions,
-            n_states=control.states,
+            n_states=states,
             iterations=self.plan_fit_iter,
             rng=np.random.default_rng([control.seed, n, 7]),
             restarts=self.plan_fit_restarts,
         )
-        fits = sorted((own, *fresh), key=lambda fit: fit.log_likelihood, reverse=True)
+        # the proxy's fit competes only as a fit of as many states (likelihoods of fits of
+        # other sizes are not comparable: more states fit the same trials better)
+        mine = (own,) if states == control.states else ()
+        fits = sorted((*mine, *fresh), key=lambda fit: fit.log_likelihood, reverse=True)
         return [fit.model for fit in fits[: self.plan_models]]
 
     def _agreed_plan(
@@ -331,6 +372,7 @@ class StallRestart:
         starts: list[FloatArray],
         models: list[TabularPOMDP | None],
         margin: float,
+        anneal: tuple[float, ...] = (),
     ) -> FloatArray | None:
         """The plan (one per model) whose least (``plan_pick="most"``: largest) gain over θ*
         in the models is the largest, if that gain exceeds ``margin``; else None."""
@@ -343,6 +385,7 @@ class StallRestart:
                 self.plan_iter,
                 m,
                 from_theta=self.plan_from_star,
+                anneal=anneal,
             ).theta
             for m in models
         ]
