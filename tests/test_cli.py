@@ -288,6 +288,22 @@ def test_learn_model_plans_option_gives_the_librarys_run() -> None:
         env, policy, 8, seed=1, model_plans=(4,), model_plan_restarts=3, model_restarts=1
     )
     assert np.allclose(json.loads(wider.stdout)["theta"], fit.theta)
+    longer = runner.invoke(
+        app, [*args, "--model-plans", "4", "--model-plan-restarts", "3", "--model-plan-iter", "7"]
+    )
+    assert longer.exit_code == 0, longer.output
+    fit7 = scarce.learn(
+        env,
+        policy,
+        8,
+        seed=1,
+        model_plans=(4,),
+        model_plan_restarts=3,
+        model_plan_iter=7,
+        model_restarts=1,
+    )
+    assert np.allclose(json.loads(longer.stdout)["theta"], fit7.theta)
+    assert not np.allclose(fit7.theta, fit.theta)  # the plan's fit reaches the run
 
 
 def test_learn_trial_seed_option_gives_the_librarys_run() -> None:

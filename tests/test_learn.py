@@ -340,6 +340,7 @@ def test_model_free_env_reports_no_exact_value(short_env: gym.Env[Any, Any]) -> 
             r"pass model_plan_restarts=0 otherwise",
         ),
         ({"model_plan_restarts": 3, "algorithm": "proxy"}, r"model_plan_restarts=3 fits the"),
+        ({"model_plan_iter": 0}, r"model_plan_iter must be a positive integer, got 0"),
     ],
 )
 def test_bad_input(kwargs: dict[str, Any], message: str, short_env: gym.Env[Any, Any]) -> None:
@@ -1487,6 +1488,10 @@ def test_model_plan_restarts_reach_the_plans_fit() -> None:
     assert wider.plan_fit_restarts == 10 and wider.plan_at == (25, 40, 60, 70, 80)
     own = scarce.LearnConfig(model_plan_restarts=0).routines(policy).optimize
     assert isinstance(own, StallRestart) and own.plan_fit_restarts == 0
+    # the EM steps of each of the plan's fresh fits
+    assert wider.plan_fit_iter == scarce.LearnConfig().model_plan_iter
+    longer = scarce.LearnConfig(model_plan_iter=300).routines(policy).optimize
+    assert isinstance(longer, StallRestart) and longer.plan_fit_iter == 300
 
 
 @pytest.mark.parametrize(

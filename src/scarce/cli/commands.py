@@ -230,6 +230,12 @@ def learn_cmd(
         "starts of 50 EM steps (only with --model-plans; 0: the proxy's own fit; default: "
         "the algorithm's own, 10 for proxy-gradient where it plans, else 0).",
     ),
+    model_plan_iter: int | None = typer.Option(
+        None,
+        "--model-plan-iter",
+        help="EM steps from each of --model-plan-restarts' random starts (default: the "
+        "algorithm's own, 50).",
+    ),
     floor: float = typer.Option(0.0, "--floor", help="Probability floor ε (each ≥ ε/K)."),
     horizon: int | None = typer.Option(None, "--horizon", help="Steps per trial."),
     seed: int = typer.Option(0, "--seed", help="Random seed."),
@@ -315,6 +321,7 @@ def learn_cmd(
         stall_judge=stall_judge,
         model_plans=None if model_plans is None else plan_trials(model_plans),
         model_plan_restarts=model_plan_restarts,
+        model_plan_iter=model_plan_iter,
         trial_seed=trial_seed,
     )
     n_obs, n_actions = env_sizes(env)

@@ -246,6 +246,15 @@ CONFIGS: tuple[Config, ...] = (
         ("model_plans", (25, 40, 60, 70, 80)),
         ("model_plan_restarts", 10),
     ),
+    # and each of the plan's ten fresh fits 300 EM steps long instead of 50 (on 32 tuning
+    # seeds +0.018 ± 0.010 over 4x3, paint, cheese and loadunload; paint 0.84 against 0.78)
+    _init(
+        "proxy-gradient-dr-init-s12-test-b2-fb-sr-ret-plan-fit10-p70-80-it300",
+        *_RETURNS_JUDGE,
+        ("model_plans", (25, 40, 60, 70, 80)),
+        ("model_plan_restarts", 10),
+        ("model_plan_iter", 300),
+    ),
     # the softer start with the noise-weighted step (c = 3) at lr 0.3
     _init("proxy-gradient-dr-init-snr", ("snr", 3.0), lr=0.3),
     # and each logit's step scaled by its gradient's share of signal (c = 3), at lr 0.3

@@ -179,6 +179,7 @@ AS_MEASURED: dict[str, Any] = {
     "stall_judge": "estimate",
     "model_plans": (),
     "model_plan_restarts": 0,
+    "model_plan_iter": 50,
 }
 
 

@@ -72,10 +72,11 @@ LEARN_ESTIMATORS: tuple[str, ...] = (*ESTIMATORS, "auto")
 class AlgorithmDefaults(NamedTuple):
     """What ``estimator``, ``lr``, ``gate``, ``window``, ``control``, ``init_scale``,
     ``beta2``, ``model_test``, ``model_fallback``, ``stall_restarts``, ``stall_judge``,
-    ``model_plans`` and ``model_plan_restarts`` left at None mean for one algorithm
-    (``model_test`` and ``model_plans`` only with the fitted model's control,
+    ``model_plans``, ``model_plan_restarts`` and ``model_plan_iter`` left at None mean for
+    one algorithm (``model_test`` and ``model_plans`` only with the fitted model's control,
     ``model_fallback`` only with ``model_test``, ``model_plan_restarts`` only with
-    ``model_plans``: 0 or none otherwise)."""
+    ``model_plans``: 0 or none otherwise; ``model_plan_iter`` acts only with
+    ``model_plan_restarts``)."""
 
     estimator: EstimatorName
     lr: float
@@ -90,6 +91,7 @@ class AlgorithmDefaults(NamedTuple):
     stall_judge: str = "estimate"
     model_plans: tuple[int, ...] = ()
     model_plan_restarts: int = 0
+    model_plan_iter: int = 50
 
 
 #: ``learn``'s algorithm when none is named: chosen on the race's tuning seeds (issue 15).
@@ -224,10 +226,12 @@ class LearnConfig:
     70 and 80 trials for ``proxy-gradient`` with the model control, chosen on the tuning
     seeds, else none);
     ``model_plan_restarts``: the plans are made in the likelier of the proxy's fit and a
-    fresh one from this many random starts of 50 EM steps (``StallRestart``'s
-    ``plan_fit_restarts``; 0: in the proxy's own fit; it acts only with ``model_plans``;
-    None: the algorithm's own where plans are made — 10 for ``proxy-gradient``, chosen on
-    the tuning seeds, else 0);
+    fresh one from this many random starts of ``model_plan_iter`` EM steps
+    (``StallRestart``'s ``plan_fit_restarts``; 0: in the proxy's own fit; it acts only with
+    ``model_plans``; None: the algorithm's own where plans are made — 10 for
+    ``proxy-gradient``, chosen on the tuning seeds, else 0); ``model_plan_iter``: EM steps
+    from each of those starts (``StallRestart``'s ``plan_fit_iter``; None: the algorithm's
+    own, 50);
     ``trial_seed``: where the trials' noise comes from — None (the
     default), the run's generator, interleaved with the learner's own draws; an int ≥ 0,
     trial *i*'s own generator :func:`~scarce.learning.trial_rng` (``trial_seed``, *i*),
@@ -268,6 +272,7 @@ class LearnConfig:
     stall_judge: str | None = None
     model_plans: tuple[int, ...] | None = None
     model_plan_restarts: int | None = None
+    model_plan_iter: int | None = None
     trial_seed: int | None = None
 
     def __post_init__(self) -> None:
@@ -308,6 +313,9 @@ class LearnConfig:
                 f"unknown stall_judge {self.stall_judge!r}; choose one of {', '.join(STALL_JUDGES)}"
             )
         self._resolve_plans(own.model_plans, own.model_plan_restarts)
+        if self.model_plan_iter is None:
+            object.__setattr__(self, "model_plan_iter", own.model_plan_iter)
+        check_positive_int("model_plan_iter", self.model_plan_iter)
         if self.stall_restarts and self.algorithm != "proxy-gradient":
             raise ValueError(
                 f"stall_restarts={self.stall_restarts!r} restarts proxy-gradient's Adam climb; "
@@ -525,6 +533,7 @@ class LearnConfig:
                         judge=str(self.stall_judge),
                         plan_at=tuple(self.model_plans or ()),
                         plan_fit_restarts=int(self.model_plan_restarts or 0),
+                        plan_fit_iter=int(self.model_plan_iter or 50),
                     )
                     optimizer, pick = restart, StallExplore(pick, restart)
             else:

@@ -126,7 +126,8 @@ def stored_config(config: dict[str, Any]) -> LearnConfig:
     Adam's steps unweighted; ``init_scale``: 1, the first θ* as drawn; ``beta2``: 0.999,
     Adam's; ``model_test``: 0, no test of the model's step; ``model_fallback``: 0, none
     taken untested; ``stall_restarts``: 0, no fresh start; ``stall_judge``: θ*'s estimate;
-    ``model_plans``: none; ``model_plan_restarts``: 0), so an old study resumes as it was made."""
+    ``model_plans``: none; ``model_plan_restarts``: 0; ``model_plan_iter``: 50), so an old
+    study resumes as it was made."""
     old = {
         "window": 0,
         "control": "table",
@@ -141,6 +142,7 @@ def stored_config(config: dict[str, Any]) -> LearnConfig:
         "stall_judge": "estimate",
         "model_plans": (),
         "model_plan_restarts": 0,
+        "model_plan_iter": 50,
     }
     return LearnConfig(**{**old, **config})
 
