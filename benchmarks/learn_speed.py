@@ -9,7 +9,7 @@ exact value, for each seed.
     python benchmarks/learn_speed.py [--problem load-unload] [--samples 200] [--seeds 0,1,2]
         [--only defaults]
     python benchmarks/learn_speed.py --problem tiger --samples 100 --seeds 0,1,2 --only defaults
-        [--model-plans 25,40,60,70,80]
+        [--model-plans 25,40,60,70,80] [--model-plan-iter 300]
 
 A first run of 30 trials (past the first planned challenger) loads every cached
 kernel before the clock starts: a run's steady cost, not the first import's.
@@ -35,11 +35,19 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument(
         "--model-plans", type=plan_trials, default=None, help="the defaults with these plans"
     )
+    parser.add_argument(
+        "--model-plan-iter", type=int, default=None, help="and these EM steps per plan fit start"
+    )
     args = parser.parse_args(argv)
     env = scarce.make(args.problem)
     policy = scarce.FiniteStateController(env.observation_space.n, env.action_space.n, 2)
     paper = scarce.LearnConfig(algorithm="proxy", explore="uniform", p_star=0.5, gate=0.0)
-    configs = {"paper": paper, "defaults": scarce.LearnConfig(model_plans=args.model_plans)}
+    configs = {
+        "paper": paper,
+        "defaults": scarce.LearnConfig(
+            model_plans=args.model_plans, model_plan_iter=args.model_plan_iter
+        ),
+    }
     with threadpool_limits(1):
         for name, config in configs.items():
             if args.only not in (None, name):

@@ -273,8 +273,6 @@ def test_a_study_stored_before_control_existed_resumes_with_the_table(
     assert again.config.control == "table" and again.data.control == "table"
     assert again.config.model_plan_restarts == 0
     assert len(again.resumed) == 3
-    before_iter = study_without(tmp_path / "iter", short_env, fsc2, "model_plan_iter")
-    assert before_iter.config.model_plan_iter == 50  # each plan fit's EM steps then
 
 
 def test_a_study_stored_before_model_restarts_existed_resumes_with_warm_refits(

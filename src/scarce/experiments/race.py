@@ -247,7 +247,9 @@ CONFIGS: tuple[Config, ...] = (
         ("model_plan_restarts", 10),
     ),
     # and each of the plan's ten fresh fits 300 EM steps long instead of 50 (on 32 tuning
-    # seeds +0.018 ± 0.010 over 4x3, paint, cheese and loadunload; paint 0.84 against 0.78)
+    # seeds +0.018 ± 0.010 over 4x3, paint, cheese and loadunload; paint 0.84 against 0.78;
+    # on the report seeds 4x3 -0.017 ± 0.025, paint +0.013 ± 0.022, at 3x tiger's CPU: not
+    # the defaults)
     _init(
         "proxy-gradient-dr-init-s12-test-b2-fb-sr-ret-plan-fit10-p70-80-it300",
         *_RETURNS_JUDGE,

@@ -607,6 +607,7 @@ class LearnOptions(TypedDict, total=False):
     stall_judge: str | None
     model_plans: tuple[int, ...] | None
     model_plan_restarts: int | None
+    model_plan_iter: int | None
     trial_seed: int | None
 
 

@@ -293,7 +293,7 @@ def iter_learn(
         ``window``, ``control``, ``model_states``, ``model_restarts``, ``model_gradient``,
         ``snr``, ``init_scale``, ``beta2``, ``model_test``, ``model_fallback``,
         ``noise_draws``, ``stall_restarts``, ``stall_judge``, ``model_plans``,
-        ``model_plan_restarts``, ``trial_seed``;
+        ``model_plan_restarts``, ``model_plan_iter``, ``trial_seed``;
         see :class:`~scarce.learning.LearnConfig`).
         An unknown keyword is a ``TypeError``.
     seed:
