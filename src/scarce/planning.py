@@ -409,26 +409,21 @@ def climb(
     best_theta, best_value = starts[0], -np.inf
     values = np.empty(len(starts))
     stage = max(1, int(ANNEAL_SHARE * max_iter))
+    # (weight, iterations) of each climb in turn: the annealed ones, then V itself
+    stages = [(float(w), stage) for w in anneal] + [(0.0, int(max_iter))]
     for k, x0 in enumerate(starts):
-        x0 = np.clip(x0, -logit_bound, logit_bound)
-        for weight in anneal:
-            x0 = minimize(
+        x = np.clip(x0, -logit_bound, logit_bound)
+        for weight, iterations in stages:
+            res = minimize(
                 objective,
-                x0,
-                args=(float(weight),),
+                x,
+                args=(weight,),
                 jac=True,
                 method="L-BFGS-B",
                 bounds=bounds,
-                options={"maxiter": stage, **(options or {})},
-            ).x
-        res = minimize(
-            objective,
-            x0,
-            jac=True,
-            method="L-BFGS-B",
-            bounds=bounds,
-            options={"maxiter": int(max_iter), **(options or {})},
-        )
+                options={"maxiter": iterations, **(options or {})},
+            )
+            x = res.x
         values[k] = -float(res.fun)
         if values[k] > best_value:
             best_theta, best_value = np.asarray(res.x, dtype=np.float64), values[k]

@@ -256,6 +256,7 @@ class StallRestart:
             scale = self.scale if self.plan_scale is None else self.plan_scale
             starts = [scale * proxy.policy.random_params(rng) for _ in range(self.plan_starts)]
             sd = float(np.std(returns)) if n > 1 else 0.0
+            anneal = tuple(w * sd for w in self.plan_anneal)  # in the returns' units
             models = self._plan_models(proxy)
             if len(models) == 1:
                 plan = fitted_model_plan(
@@ -266,7 +267,7 @@ class StallRestart:
                     self.plan_iter,
                     models[0],
                     from_theta=self.plan_from_star,
-                    anneal=tuple(w * sd for w in self.plan_anneal),
+                    anneal=anneal,
                 )
                 chosen = plan.theta if plan.value > plan.incumbent + self.plan_margin * sd else None
             else:
@@ -276,7 +277,7 @@ class StallRestart:
                     starts,
                     models,
                     self.plan_margin * sd,
-                    tuple(w * sd for w in self.plan_anneal),
+                    anneal,
                 )
             if chosen is not None:
                 step = copy.deepcopy(self.inner)
