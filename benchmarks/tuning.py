@@ -370,6 +370,34 @@ CONFIGS: dict[str, dict[str, Any]] = {
                     "stall_plan_fit_iter": 200,
                 },
             ),
+            # the plan's fits to bootstrap resamples of the trials: a draw from the fits the
+            # trials allow, not the likeliest (successive plans on other hills), and with three
+            # the plan some resample's fit rates highest (a trial where the fits disagree)
+            ("p70-80-bs", {"stall_plan_at": (25, 40, 60, 70, 80), "stall_plan_bootstrap": True}),
+            (
+                "p70-80-bs3",
+                {
+                    "stall_plan_at": (25, 40, 60, 70, 80),
+                    "stall_plan_bootstrap": True,
+                    "stall_plan_models": 3,
+                },
+            ),
+            # the first trials spent on fresh random controllers: information for the fits
+            ("p70-80-pr15", {"stall_plan_at": (25, 40, 60, 70, 80), "probe": (0, 15, 1.0)}),
+            ("p70-80-pr30", {"stall_plan_at": (25, 40, 60, 70, 80), "probe": (0, 30, 1.0)}),
+            ("p70-80-pr30s.3", {"stall_plan_at": (25, 40, 60, 70, 80), "probe": (0, 30, 0.3)}),
+            # or once θ* has settled, before the last plans (no challenger runs meanwhile)
+            ("p70-80-lp50-70", {"stall_plan_at": (25, 40, 60, 70, 80), "probe": (50, 70, 1.0)}),
+            ("p70-80-lp50-70s.3", {"stall_plan_at": (25, 40, 60, 70, 80), "probe": (50, 70, 0.3)}),
+            (
+                "p70-80-bs3-most",
+                {
+                    "stall_plan_at": (25, 40, 60, 70, 80),
+                    "stall_plan_bootstrap": True,
+                    "stall_plan_models": 3,
+                    "stall_plan_pick": "most",
+                },
+            ),
         )
     },
     # the defaults with 16 sign draws for the test's noise: a change that shifts the learner's
@@ -495,6 +523,34 @@ class _Defensive:
         return policy.params(mixed), exploit
 
 
+class _Probe:
+    """Each trial after ``start`` and before ``stop`` stored ones from a fresh random
+    controller, ``scale`` times ``policy.random_params(rng)``, not θ* — unless a challenger
+    runs (its duel takes turns with θ*) — and ``inner`` is asked too, so its draws stay in
+    step: trials spent on what they teach the plans' fits (the pilot of issue 15,
+    ``benchmarks/info_pilot.py``: plans fitted to the loop's own 60 trials are worth less in
+    truth than plans fitted to 60 of diverse controllers, and adding 30 diverse trials to
+    the loop's lifts them)."""
+
+    def __init__(self, inner: Any, start: int, stop: int, scale: float) -> None:
+        self.inner, self.start, self.stop, self.scale = inner, start, stop, scale
+
+    def __call__(
+        self,
+        policy: scarce.FiniteStateController,
+        proxy: scarce.Proxy,
+        theta_star: np.ndarray,
+        i: int,
+        rng: np.random.Generator,
+    ) -> tuple[np.ndarray, bool]:
+        theta, exploit = self.inner(policy, proxy, theta_star, i, rng)
+        restart = getattr(self.inner, "restart", None)
+        busy = restart is not None and restart.challenger is not None
+        if self.start <= len(proxy) < self.stop and not busy:
+            return self.scale * policy.random_params(rng), False
+        return theta, exploit
+
+
 class _Soften:
     """``inner``'s trial, unless the last ``k`` returns say the same (their spread at most 1 %
     of every return's so far): then θ* times ``scale``, a softer controller whose trial can
@@ -565,6 +621,7 @@ def _run(problem: str, options: dict[str, Any], seed: int, trials: int) -> dict[
     adam_steps = options.pop("adam_steps", None)
     adam_bound = options.pop("adam_bound", None)
     defensive = options.pop("defensive", None)
+    probe = options.pop("probe", None)
     # StallRestart's fields that LearnConfig does not carry (stall_hold, stall_scale, ...)
     stall = {k[len("stall_") :]: options.pop(k) for k in list(options) if k.startswith("stall_")}
     if "restarts" in stall:  # LearnConfig's own: the limit
@@ -620,6 +677,8 @@ def _run(problem: str, options: dict[str, Any], seed: int, trials: int) -> dict[
         pick = _Defensive(pick, defensive)
     if soften is not None:  # a softened θ* after k trials that said the same
         pick = _Soften(pick, *soften)
+    if probe is not None:  # the first trials from fresh random controllers
+        pick = _Probe(pick, *probe)
     result = scarce.learn(
         env,
         policy,

@@ -1329,6 +1329,51 @@ def test_the_plans_fits_may_have_their_own_size_and_their_starts_their_own_scale
             StallRestart(AdamStep(), **bad)  # type: ignore[arg-type]
 
 
+def test_bootstrap_plans_are_fitted_to_resamples_of_the_trials(
+    short_env: gym.Env[Any, Any],
+) -> None:
+    # each of plan_models fits: the likeliest of plan_fit_restarts starts on its own resample
+    # (indices drawn with replacement), the draws of the resamples and of the fits' starts
+    # from one generator seeded by the control and the trial count; the proxy's fit, to all
+    # the trials, does not compete
+    from scarce.learning import AdamStep, StallRestart
+
+    policy = FiniteStateController(5, 2, 2)
+    rng = np.random.default_rng(4)
+    control = scarce.ModelControl(states=3, restarts=1, first_iterations=2)
+    proxy = scarce.Proxy(policy, estimator="pdwis-dr", control=control)
+    add_random_trials(proxy, short_env, 8, rng)
+    boot = StallRestart(AdamStep(), plan_fit_restarts=2, plan_fit_iter=5, plan_bootstrap=True,
+                        plan_models=2)  # fmt: skip
+    got = boot._plan_models(proxy)
+    draws = np.random.default_rng([0, 8, 7])
+    for model in got:
+        index = draws.integers(0, 8, size=8)
+        assert len(np.unique(index)) < 8  # a resample, not the trials themselves
+        want = scarce.fit_models(
+            proxy.experience.subset(index), 5, 2, n_states=3, iterations=5, rng=draws, restarts=2
+        )[0]
+        assert model is not None
+        np.testing.assert_array_equal(model.transitions, want.model.transitions)
+    assert got[0] is not None and got[1] is not None
+    assert not np.array_equal(got[0].transitions, got[1].transitions)
+    # without the bootstrap: the fits to all the trials, as before
+    plain = StallRestart(AdamStep(), plan_fit_restarts=2, plan_fit_iter=5)
+    (model,) = plain._plan_models(proxy)
+    fits = scarce.fit_models(
+        proxy.experience, 5, 2, n_states=3, iterations=5,
+        rng=np.random.default_rng([0, 8, 7]), restarts=2,
+    )  # fmt: skip
+    own = proxy.fitted_model
+    assert own is not None and model is not None
+    best = max((own, *fits), key=lambda fit: fit.log_likelihood)
+    np.testing.assert_array_equal(model.transitions, best.model.transitions)
+    with pytest.raises(ValueError, match=r"plan_bootstrap fits fresh models .* plan_fit_restarts"):
+        StallRestart(AdamStep(), plan_bootstrap=True)
+    # as many resamples as models: plan_models is not bounded by the starts with the bootstrap
+    StallRestart(AdamStep(), plan_fit_restarts=1, plan_models=3, plan_bootstrap=True)
+
+
 def test_the_agreed_plan_is_the_one_whose_least_gain_across_the_fits_is_largest(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:

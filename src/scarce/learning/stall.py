@@ -30,7 +30,8 @@ from scarce._validate import (
     check_trial_counts,
 )
 from scarce.envs.model import TabularPOMDP
-from scarce.fitting import ModelControl, fit_models
+from scarce.experience import Experience
+from scarce.fitting import FittedModel, ModelControl, fit_models
 from scarce.learning.optimize import AdamStep, control_model, fitted_model_plan, fitted_value
 from scarce.learning.pick_sample import PickSample, reset_routine
 from scarce.policies.fsc import FiniteStateController
@@ -110,6 +111,15 @@ class StallRestart:
     (:func:`~scarce.planning.climb`: (0.03, 0.01, 0.003) finds the true 4x3 model's
     optimum from 10 of 10 near-uniform starts against 0 of 10, ``benchmarks/anneal_pilot.py``;
     in the loop −0.011, 4x3's runs spread wider: the fit's best hill is not the truth's).
+    ``plan_bootstrap`` (with ``plan_fit_restarts``): each of the ``plan_models`` fits is the
+    likeliest of ``plan_fit_restarts`` starts on its own bootstrap resample of the stored
+    trials (as many, drawn with replacement) and the proxy's fit does not compete — a draw
+    from the fits the trials allow rather than the likeliest one, so that successive plans
+    try different hills (posterior sampling by the bootstrap) and, with ``plan_models`` > 1
+    and ``plan_pick="most"``, the trial goes where the resamples' fits disagree (measured on
+    the tuning seeds and problems above: −0.027 ± 0.016, 4x3 0.67 against 0.77; three
+    resamples, ``"most"``: −0.038 ± 0.011, 4x3 0.62 — a resample's fit is a worse fit, and
+    its plans are worse in truth; not the defaults).
     """
 
     inner: AdamStep
@@ -138,6 +148,7 @@ class StallRestart:
     plan_fit_states: int | None = None
     plan_trials: int | None = None
     plan_anneal: tuple[float, ...] = ()
+    plan_bootstrap: bool = False
     _planned: bool = field(default=False, init=False, repr=False, compare=False)
     _challenger: tuple[FloatArray, AdamStep] | None = field(
         default=None, init=False, repr=False, compare=False
@@ -205,7 +216,16 @@ class StallRestart:
             )
         if not self.plan_from_star and self.plan_starts == 0:
             raise ValueError("plan_from_star=False climbs from fresh starts only: plan_starts >= 1")
-        if self.plan_models > 1 and self.plan_models > self.plan_fit_restarts + 1:
+        if self.plan_bootstrap and not self.plan_fit_restarts:
+            raise ValueError(
+                "plan_bootstrap fits fresh models to resamples of the trials: "
+                "plan_fit_restarts >= 1"
+            )
+        if (
+            not self.plan_bootstrap
+            and self.plan_models > 1
+            and self.plan_models > self.plan_fit_restarts + 1
+        ):
             raise ValueError(
                 f"plan_models={self.plan_models} needs as many fits: the proxy's and "
                 f"plan_fit_restarts={self.plan_fit_restarts} fresh ones"
@@ -340,7 +360,8 @@ class StallRestart:
         """The models to plan in: [None] (the proxy's own fit) unless ``plan_fit_restarts``,
         then the ``plan_models`` likeliest of that fit and the fits from ``plan_fit_restarts``
         random starts of ``plan_fit_iter`` EM steps (their draws from the control's seed and
-        the trial count, apart from the learner's)."""
+        the trial count, apart from the learner's); with ``plan_bootstrap`` the likeliest fit
+        of each of ``plan_models`` bootstrap resamples of the trials (drawn alike)."""
         if not self.plan_fit_restarts:
             return [None]
         control = proxy.control
@@ -351,15 +372,25 @@ class StallRestart:
         assert own is not None
         n = len(proxy)
         states = control.states if self.plan_fit_states is None else self.plan_fit_states
-        fresh = fit_models(
-            proxy.experience,
-            proxy.policy.n_obs,
-            proxy.policy.n_actions,
-            n_states=states,
-            iterations=self.plan_fit_iter,
-            rng=np.random.default_rng([control.seed, n, 7]),
-            restarts=self.plan_fit_restarts,
-        )
+        rng = np.random.default_rng([control.seed, n, 7])
+
+        def fits_to(experience: Experience) -> tuple[FittedModel, ...]:
+            return fit_models(
+                experience,
+                proxy.policy.n_obs,
+                proxy.policy.n_actions,
+                n_states=states,
+                iterations=self.plan_fit_iter,
+                rng=rng,
+                restarts=self.plan_fit_restarts,
+            )
+
+        if self.plan_bootstrap:  # one resample each, then its fits' random starts
+            return [
+                fits_to(proxy.experience.subset(rng.integers(0, n, size=n)))[0].model
+                for _ in range(self.plan_models)
+            ]
+        fresh = fits_to(proxy.experience)
         # the proxy's fit competes only as a fit of as many states (likelihoods of fits of
         # other sizes are not comparable: more states fit the same trials better)
         mine = (own,) if states == control.states else ()
