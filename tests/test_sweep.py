@@ -172,6 +172,18 @@ def test_killed_sweep_resumes_to_the_same_results(tmp_path: Path) -> None:
 def test_bad_sweeps() -> None:
     with pytest.raises(ValueError, match=r"p_star must be in \[0, 1\]"):
         Series("bandit-ht", "x", p_star=2.0)
+    # options are LearnConfig fields the series does not set itself, each once (before,
+    # trial_seed or lr here raised a TypeError of duplicate keywords in every run)
+    for options, message in (
+        ((("trial_seed", 3),), "must not set 'trial_seed': .* use paired=True"),
+        ((("lr", 0.2),), "must not set 'lr': .* use the Series field lr"),
+        ((("exact_every", 2),), "must not set 'exact_every': .* the Series field record_every"),
+        ((("bogus", 1),), "Series option 'bogus' is not a LearnConfig field"),
+        ((("lcb", 1.0), ("lcb", 0.0)), "Series option 'lcb' is given twice"),
+        ((("lcb",),), r"Series options are \(name, value\) pairs, got \('lcb',\)"),
+    ):
+        with pytest.raises(ValueError, match=message):
+            Series("bandit-ht", "x", options=options)  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="two series of the sweep are identical"):
         run_sweep([SMALL[0], SMALL[0]], 1, "/tmp/never-written")
     with pytest.raises(ValueError, match="backend must be loky, dask or serial"):

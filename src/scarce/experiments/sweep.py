@@ -30,7 +30,7 @@ import os
 import tempfile
 import zlib
 from collections.abc import Callable, Iterable, Iterator
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -70,6 +70,39 @@ class Row(NamedTuple):
     value: float
 
 
+#: LearnConfig fields a run sets from the series itself, never from its ``options``.
+_SET_BY_SERIES: dict[str, str] = {
+    "p_star": "the Series field p_star",
+    "estimator": "the Series field estimator",
+    "algorithm": "the Series field algorithm",
+    "restarts": "the Series field restarts",
+    "lr": "the Series field lr",
+    "exact_every": "the Series field record_every",
+    "trial_seed": "paired=True (each run's trial_seed then follows the problem and the run)",
+}
+
+
+def _check_options(options: tuple[tuple[str, Any], ...]) -> None:
+    """``options``: (name, value) pairs of LearnConfig fields, each once, none of those a run
+    sets from the series itself."""
+    known = {f.name for f in fields(LearnConfig)}
+    seen: set[str] = set()
+    for item in options:
+        if not (isinstance(item, tuple) and len(item) == 2 and isinstance(item[0], str)):
+            raise ValueError(f"Series options are (name, value) pairs, got {item!r}")
+        name = item[0]
+        if name in _SET_BY_SERIES:
+            raise ValueError(
+                f"Series options must not set {name!r}: a run sets it from the series; "
+                f"use {_SET_BY_SERIES[name]}"
+            )
+        if name not in known:
+            raise ValueError(f"Series option {name!r} is not a LearnConfig field")
+        if name in seen:
+            raise ValueError(f"Series option {name!r} is given twice")
+        seen.add(name)
+
+
 @dataclass(frozen=True)
 class Series:
     """One learning configuration on one problem (a line or a cell of a figure).
@@ -101,6 +134,7 @@ class Series:
 
     def __post_init__(self) -> None:
         check_probability("p_star", self.p_star)
+        _check_options(self.options)
         if self.samples < 1:
             raise ValueError(f"samples must be >= 1, got {self.samples!r}")
         if self.record_every < 1:
