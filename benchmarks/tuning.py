@@ -382,6 +382,15 @@ CONFIGS: dict[str, dict[str, Any]] = {
                     "stall_plan_models": 3,
                 },
             ),
+            # EM's random starts leaning to one observation per state (fitting.fit_models): the
+            # model control's fits and the plans' (ml), the plans' only (pl), the control's only
+            ("p70-80-ml.5", {"stall_plan_at": (25, 40, 60, 70, 80), "model_lean": 0.5}),
+            ("p70-80-pl.5", {"stall_plan_at": (25, 40, 60, 70, 80), "stall_plan_lean": 0.5}),
+            (
+                "p70-80-ml.5-pl0",
+                {"stall_plan_at": (25, 40, 60, 70, 80), "model_lean": 0.5, "stall_plan_lean": 0.0},
+            ),
+            ("p70-80-ml.8", {"stall_plan_at": (25, 40, 60, 70, 80), "model_lean": 0.8}),
             # the first trials spent on fresh random controllers: information for the fits
             ("p70-80-pr15", {"stall_plan_at": (25, 40, 60, 70, 80), "probe": (0, 15, 1.0)}),
             ("p70-80-pr30", {"stall_plan_at": (25, 40, 60, 70, 80), "probe": (0, 30, 1.0)}),

@@ -104,6 +104,62 @@ def test_restarts_keep_the_likeliest_of_the_random_starts() -> None:
     )
 
 
+def test_a_leaning_start_tilts_each_state_to_one_observation_and_draws_no_more() -> None:
+    # lean 0.6: each state's observation rows (after every action, and the first
+    # observation's) are 0.4 times the plain start's plus 0.6 on observation s mod O; the
+    # other tables and the generator's next draw are the plain start's
+    from scarce.fitting import _random_start
+
+    plain_rng, lean_rng = np.random.default_rng(3), np.random.default_rng(3)
+    plain = _random_start(5, 3, 2, plain_rng, 2.0)
+    lean = _random_start(5, 3, 2, lean_rng, 2.0, lean=0.6)
+    peak = np.eye(3)[[0, 1, 2, 0, 1]]
+    np.testing.assert_allclose(lean[1], 0.4 * plain[1] + 0.6 * peak)
+    np.testing.assert_allclose(lean[3], 0.4 * plain[3] + 0.6 * peak[None])
+    np.testing.assert_allclose(lean[3].sum(axis=-1), 1.0)
+    for k in (0, 2, 4, 5):
+        np.testing.assert_array_equal(lean[k], plain[k])
+    assert plain_rng.random() == lean_rng.random()
+    _, exp = tiger_trials(6, 8, seed=1)
+    same = [
+        fit_model(exp, 3, 3, n_states=3, iterations=3, rng=np.random.default_rng(2), lean=x)
+        for x in (0, 0.0)
+    ]
+    np.testing.assert_array_equal(same[0].model.transitions, same[1].model.transitions)
+
+
+def test_leaning_starts_fit_the_4x3_trials_better_than_plain_random_starts() -> None:
+    # the pilot of issue 15 on a small scale: 4x3's EM from plain random starts stays in
+    # local optima; starts whose states lean to one observation each end likelier on the
+    # same trials (40 trials of random FSC-2s at 0.3 scale, six 11-state fits of 30 EM
+    # steps, three seeds: each seed's best leaning fit above its best plain one)
+    env = scarce.make("4x3")
+    model = model_of(env)
+    assert model is not None
+    policy = FiniteStateController(model.n_observations, model.n_actions, 2)
+    for seed in range(3):
+        rng = np.random.default_rng([seed, 1])
+        episodes = [
+            scarce.sample(model, policy, 0.3 * policy.random_params(rng), rng) for _ in range(40)
+        ]
+        exp = scarce.Experience.from_episodes(episodes)
+        o, a = model.n_observations, model.n_actions
+        plain, lean = (
+            fit_model(
+                exp,
+                o,
+                a,
+                n_states=11,
+                iterations=30,
+                restarts=6,
+                lean=x,
+                rng=np.random.default_rng([seed, 2]),
+            )
+            for x in (0.0, 0.5)
+        )
+        assert lean.log_likelihood > plain.log_likelihood, seed
+
+
 @pytest.mark.parametrize(
     ("kwargs", "message"),
     [
@@ -111,6 +167,9 @@ def test_restarts_keep_the_likeliest_of_the_random_starts() -> None:
         ({"n_states": 0, "rng": np.random.default_rng(0)}, "n_states must be a positive int"),
         ({"iterations": 0, "rng": np.random.default_rng(0)}, "iterations must be a positive int"),
         ({"restarts": 0, "rng": np.random.default_rng(0)}, "restarts must be a positive int"),
+        ({"lean": 1.0, "rng": np.random.default_rng(0)}, r"lean must be in \[0, 1\) \(0: plain"),
+        ({"lean": -0.1, "rng": np.random.default_rng(0)}, r"lean must be in \[0, 1\)"),
+        ({"lean": True, "rng": np.random.default_rng(0)}, r"lean must be in \[0, 1\)"),
     ],
 )
 def test_fit_model_refuses_bad_input(kwargs: dict[str, object], message: str) -> None:
@@ -133,6 +192,7 @@ def test_fit_model_refuses_trials_that_do_not_fit_the_sizes() -> None:
         ({"seed": "a"}, "seed must be an int"),
         ({"weight": 1.5}, r"weight must be in \[0, 1\]"),
         ({"restarts": -1}, "restarts must be a non-negative int"),
+        ({"lean": 1.5}, r"lean must be in \[0, 1\)"),
     ],
 )
 def test_model_control_refuses_bad_fields(kwargs: dict[str, object], message: str) -> None:

@@ -235,6 +235,7 @@ def test_model_free_env_reports_no_exact_value(short_env: gym.Env[Any, Any]) -> 
         ({"control": "model", "algorithm": "reinforce"}, r"control='model' is pdwis-dr's"),
         ({"control": "model", "model_states": 0}, r"model_states must be a positive int"),
         ({"model_restarts": -1}, r"model_restarts must be a non-negative int"),
+        ({"model_lean": 1.0}, r"model_lean must be in \[0, 1\) \(0: plain random starts"),
         ({"model_gradient": 1.5}, r"model_gradient must be in \[0, 1\], got 1.5"),
         (
             {"model_gradient": 0.5, "control": "table"},
@@ -1329,7 +1330,7 @@ def test_the_plans_fits_may_have_their_own_size_and_their_starts_their_own_scale
             StallRestart(AdamStep(), **bad)  # type: ignore[arg-type]
 
 
-def test_bootstrap_plans_are_fitted_to_resamples_of_the_trials(
+def test_plan_fits_resample_the_trials_with_plan_bootstrap_and_lean_with_plan_lean(
     short_env: gym.Env[Any, Any],
 ) -> None:
     # each of plan_models fits: the likeliest of plan_fit_restarts starts on its own resample
@@ -1368,6 +1369,18 @@ def test_bootstrap_plans_are_fitted_to_resamples_of_the_trials(
     assert own is not None and model is not None
     best = max((own, *fits), key=lambda fit: fit.log_likelihood)
     np.testing.assert_array_equal(model.transitions, best.model.transitions)
+    # plan_lean: the fresh fits' starts lean (the proxy's fit, from plain starts, competes)
+    leaning = StallRestart(AdamStep(), plan_fit_restarts=2, plan_fit_iter=5, plan_lean=0.5)
+    (model,) = leaning._plan_models(proxy)
+    fits = scarce.fit_models(
+        proxy.experience, 5, 2, n_states=3, iterations=5,
+        rng=np.random.default_rng([0, 8, 7]), restarts=2, lean=0.5,
+    )  # fmt: skip
+    best = max((own, *fits), key=lambda fit: fit.log_likelihood)
+    assert model is not None
+    np.testing.assert_array_equal(model.transitions, best.model.transitions)
+    with pytest.raises(ValueError, match=r"plan_lean must be in \[0, 1\)"):
+        StallRestart(AdamStep(), plan_lean=1.0)
     with pytest.raises(ValueError, match=r"plan_bootstrap fits fresh models .* plan_fit_restarts"):
         StallRestart(AdamStep(), plan_bootstrap=True)
     # as many resamples as models: plan_models is not bounded by the starts with the bootstrap

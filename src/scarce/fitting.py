@@ -49,7 +49,9 @@ class ModelControl:
     grown by half since the last fresh fit, the warm-started refit competing
     too — EM warm-started from a fit on a few trials stays in that fit's
     local optimum (``restarts=0``: the first fit only, one start);
-    ``seed``: the random starts'; ``weight``: β, the control variate's
+    ``seed``: the random starts'; ``lean``: how far each random start's
+    observation rows lean to one observation per state (:func:`fit_models`; 0:
+    plain random starts); ``weight``: β, the control variate's
     coefficient (the table's is ½). ``model``: a known model to use instead
     of fitting one (e.g. the true one, for the ceiling of what a fitted
     model can give; the fitting fields are then unused).
@@ -61,6 +63,7 @@ class ModelControl:
     restarts: int = 3
     seed: int = 0
     weight: float = 1.0
+    lean: float = 0.0
     model: TabularPOMDP | None = field(default=None, compare=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -72,6 +75,7 @@ class ModelControl:
             raise ValueError(f"seed must be an int, got {self.seed!r}")
         if not 0.0 <= self.weight <= 1.0:
             raise ValueError(f"weight must be in [0, 1], got {self.weight!r}")
+        check_lean("lean", self.lean)
 
 
 class FittedModel(NamedTuple):
@@ -89,17 +93,50 @@ class FittedModel(NamedTuple):
     log_likelihood: float
 
 
+def check_lean(name: str, lean: float) -> None:
+    """``lean`` must be a number in [0, 1)."""
+    if (
+        isinstance(lean, bool)
+        or not isinstance(lean, (int, float, np.floating))
+        or not 0.0 <= lean < 1.0
+    ):
+        raise ValueError(
+            f"{name} must be in [0, 1) (0: plain random starts; 0.5: each state's observation "
+            f"rows half one observation), got {lean!r}"
+        )
+
+
 def _random_start(
-    n_states: int, n_obs: int, n_actions: int, rng: np.random.Generator, scale: float
+    n_states: int,
+    n_obs: int,
+    n_actions: int,
+    rng: np.random.Generator,
+    scale: float,
+    lean: float = 0.0,
 ) -> tuple[FloatArray, ...]:
+    """Random tables to start EM from; with ``lean`` > 0 each state's observation rows are
+    ``(1 - lean)`` times a random row plus ``lean`` times one observation, ``s mod O`` (no
+    more draws: ``lean=0`` is the plain random start)."""
     s, a, o = n_states, n_actions, n_obs
-    return (
+    tables = (  # drawn in this order, lean or not
         rng.dirichlet(np.ones(s)),
         rng.dirichlet(np.ones(o), size=s),
         rng.dirichlet(np.ones(s), size=(a, s)),
         rng.dirichlet(np.ones(o), size=(a, s)),
         0.1 * scale * rng.standard_normal((a, s, s)),
         np.array(scale**2),
+    )
+    if not lean:
+        return tables
+    peak = np.eye(o)[np.arange(s) % o]  # (S, O): state s leans to observation s mod O
+    first, first_obs, trans, emit, reward, var = tables
+    return (
+        first,
+        (1.0 - lean) * first_obs + lean * peak,
+        trans,
+        (1.0 - lean) * emit + lean * peak[None],
+        reward,
+        var,
     )
 
 
@@ -211,12 +248,14 @@ def fit_model(
     rng: np.random.Generator | None = None,
     start: FittedModel | None = None,
     restarts: int = 1,
+    lean: float = 0.0,
 ) -> FittedModel:
     r"""Fit an input-output HMM of ``n_states`` states to ``experience`` by ``iterations`` EM steps.
 
     Starts from ``start`` (a previous fit, e.g. on fewer trials) if given, else
     from ``restarts`` random starts drawn in turn with ``rng`` (required then),
-    keeping the fit of highest likelihood (:func:`fit_models` keeps them all).
+    leaning by ``lean`` (:func:`fit_models`), keeping the fit of highest likelihood
+    (:func:`fit_models` keeps them all).
     Observations must be in ``[0, n_obs)`` and actions in ``[0, n_actions)``.
     """
     return fit_models(
@@ -228,6 +267,7 @@ def fit_model(
         rng=rng,
         start=start,
         restarts=restarts,
+        lean=lean,
     )[0]
 
 
@@ -241,17 +281,23 @@ def fit_models(
     rng: np.random.Generator | None = None,
     start: FittedModel | None = None,
     restarts: int = 1,
+    lean: float = 0.0,
 ) -> tuple[FittedModel, ...]:
     r"""Fits of an input-output HMM of ``n_states`` states to ``experience``, ``iterations`` EM
     steps from each start, likeliest first (ties in the order of the starts).
 
     Starts from ``start`` (a previous fit, e.g. on fewer trials) if given, else
     from ``restarts`` random starts drawn in turn with ``rng`` (required then),
-    one fit each. Observations must be in ``[0, n_obs)`` and actions in
-    ``[0, n_actions)``.
+    one fit each; ``lean`` in [0, 1): how far each random start's observation rows lean
+    to one observation per state (state *s* to observation *s* mod ``n_obs``), so that EM
+    begins from states that tell the observations apart — on 4x3 its fits are likelier
+    and their plans better than from plain random starts, whose EM stays in local optima
+    far below the true model's likelihood (issue 15). Observations must be in
+    ``[0, n_obs)`` and actions in ``[0, n_actions)``.
     """
     check_positive_int("iterations", iterations)
     check_positive_int("restarts", restarts)
+    check_lean("lean", lean)
     obs, act, rew, lengths = (
         experience.observations,
         experience.actions,
@@ -272,7 +318,9 @@ def fit_models(
         check_positive_int("n_states", n_states)
         if rng is None:
             raise ValueError("fit_model needs rng for its random start (or a previous fit)")
-        starts = [_random_start(n_states, n_obs, n_actions, rng, scale) for _ in range(restarts)]
+        starts = [
+            _random_start(n_states, n_obs, n_actions, rng, scale, lean) for _ in range(restarts)
+        ]
     else:
         m = start.model
         if m.n_observations != n_obs or m.n_actions != n_actions:

@@ -643,6 +643,7 @@ class Proxy:
                 iterations=control.first_iterations,
                 rng=rng,
                 restarts=max(control.restarts, 1),
+                lean=control.lean,
             )
             fits.append(fresh)
             self._fresh_at = n

@@ -22,7 +22,7 @@ from scarce._validate import (
     check_trial_counts,
 )
 from scarce.estimators import ESTIMATORS, EstimatorName, spec
-from scarce.fitting import ModelControl
+from scarce.fitting import ModelControl, check_lean
 from scarce.learning.add_data import AddData, KeepRelevant, keep_all, keep_last
 from scarce.learning.evidence import ChallengeExplore, EvidenceGate, NoiseSwitch
 from scarce.learning.optimize import (
@@ -179,7 +179,9 @@ class LearnConfig:
     stored returns-to-go per observation and action) or ``"model"`` (a POMDP
     of ``model_states`` hidden states, 12, fitted to the trials by EM,
     :class:`scarce.ModelControl`, ``model_restarts`` random starts each time
-    it fits afresh); None: the algorithm's own — ``model`` for
+    it fits afresh, leaning by ``model_lean`` to one observation per state —
+    the plans' fits too, :func:`scarce.fitting.fit_models`); None: the
+    algorithm's own — ``model`` for
     ``proxy-gradient`` with ``pdwis-dr``, else ``table``; ``model_gradient``:
     α, the share of the fitted model's exact gradient in each Adam step
     (``proxy-gradient`` with ``control="model"`` only; 0: the estimate's
@@ -261,6 +263,7 @@ class LearnConfig:
     control: str | None = None
     model_states: int = 12
     model_restarts: int = 3
+    model_lean: float = 0.0
     model_gradient: float = 0.0
     snr: float = 0.0
     init_scale: float | None = None
@@ -421,6 +424,7 @@ class LearnConfig:
             )
         check_positive_int("model_states", self.model_states)
         check_non_negative_int("model_restarts", self.model_restarts)
+        check_lean("model_lean", self.model_lean)
         check_probability("model_gradient", self.model_gradient)
         # the fitted model's gradient in the Adam steps: proxy-gradient with the model only
         # (AdamStep checks the rest — model_test's range, and that it takes no blend)
@@ -554,7 +558,9 @@ class LearnConfig:
                 optimizer = NoiseSwitch(optimizer)
             control: str | ModelControl = "table"
             if self.control == "model":
-                control = ModelControl(states=self.model_states, restarts=self.model_restarts)
+                control = ModelControl(
+                    states=self.model_states, restarts=self.model_restarts, lean=self.model_lean
+                )
             return Routines(pick, add, optimizer, estimator, self.window or None, control)
         step = GradientStep(self.step_size, self.baseline)
         if self.algorithm == "reinforce":
@@ -596,6 +602,7 @@ class LearnOptions(TypedDict, total=False):
     control: str | None
     model_states: int
     model_restarts: int
+    model_lean: float
     model_gradient: float
     snr: float
     init_scale: float | None

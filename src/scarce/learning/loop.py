@@ -290,7 +290,8 @@ def iter_learn(
         ``tol``, ``lr``, ``baseline``, ``explore``, ``explore_scale``,
         ``explore_bonus``, ``lcb``,
         ``horizon``, ``exact_every``, ``gate``, ``p_challenge``, ``max_trials``,
-        ``window``, ``control``, ``model_states``, ``model_restarts``, ``model_gradient``,
+        ``window``, ``control``, ``model_states``, ``model_restarts``, ``model_lean``,
+        ``model_gradient``,
         ``snr``, ``init_scale``, ``beta2``, ``model_test``, ``model_fallback``,
         ``noise_draws``, ``stall_restarts``, ``stall_judge``, ``model_plans``,
         ``model_plan_restarts``, ``model_plan_iter``, ``trial_seed``;

@@ -31,7 +31,7 @@ from scarce._validate import (
 )
 from scarce.envs.model import TabularPOMDP
 from scarce.experience import Experience
-from scarce.fitting import FittedModel, ModelControl, fit_models
+from scarce.fitting import FittedModel, ModelControl, check_lean, fit_models
 from scarce.learning.optimize import AdamStep, control_model, fitted_model_plan, fitted_value
 from scarce.learning.pick_sample import PickSample, reset_routine
 from scarce.policies.fsc import FiniteStateController
@@ -119,7 +119,9 @@ class StallRestart:
     and ``plan_pick="most"``, the trial goes where the resamples' fits disagree (measured on
     the tuning seeds and problems above: −0.027 ± 0.016, 4x3 0.67 against 0.77; three
     resamples, ``"most"``: −0.038 ± 0.011, 4x3 0.62 — a resample's fit is a worse fit, and
-    its plans are worse in truth; not the defaults).
+    its plans are worse in truth; not the defaults). ``plan_lean``: the plan's fresh fits'
+    random starts lean so far to one observation per state
+    (:func:`~scarce.fitting.fit_models`; None: the model control's ``lean``).
     """
 
     inner: AdamStep
@@ -149,6 +151,7 @@ class StallRestart:
     plan_trials: int | None = None
     plan_anneal: tuple[float, ...] = ()
     plan_bootstrap: bool = False
+    plan_lean: float | None = None
     _planned: bool = field(default=False, init=False, repr=False, compare=False)
     _challenger: tuple[FloatArray, AdamStep] | None = field(
         default=None, init=False, repr=False, compare=False
@@ -216,6 +219,8 @@ class StallRestart:
             )
         if not self.plan_from_star and self.plan_starts == 0:
             raise ValueError("plan_from_star=False climbs from fresh starts only: plan_starts >= 1")
+        if self.plan_lean is not None:
+            check_lean("plan_lean", self.plan_lean)
         if self.plan_bootstrap and not self.plan_fit_restarts:
             raise ValueError(
                 "plan_bootstrap fits fresh models to resamples of the trials: "
@@ -383,6 +388,7 @@ class StallRestart:
                 iterations=self.plan_fit_iter,
                 rng=rng,
                 restarts=self.plan_fit_restarts,
+                lean=control.lean if self.plan_lean is None else self.plan_lean,
             )
 
         if self.plan_bootstrap:  # one resample each, then its fits' random starts
