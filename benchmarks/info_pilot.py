@@ -13,12 +13,18 @@ iterations) — in fits to four sets of as many trials:
   times ``policy.random_params``;
 * ``loop + M``: the loop's trials and ``--extra`` (M) of the ``diverse 1`` ones.
 
+``--start`` chooses EM's starts: ``random`` (the loop's), ``lean`` (each random
+start's observation rows leaning ``--lean`` to one observation per state,
+``fit_models(lean=)``) or ``true`` (one start, the true model: the likelihood and
+plan a fit could reach, for the gap EM's local optima leave).
+
 Prints each plan's race score in truth (0: uniform, 1: the FSC-2 optimum from
 ``exact_optimum`` with ``--optimum-restarts`` starts) beside θ*'s, per seed, then
-per set the mean and how many plans score above 0.9.
+per set the mean, how many plans score above 0.9 and the fits' mean
+log-likelihood.
 
     python benchmarks/info_pilot.py [--problems 4x3,paint] [--trials 60] [--extra 30]
-        [--seeds 10]
+        [--seeds 10] [--start random|lean|true] [--lean 0.5]
 """
 
 from __future__ import annotations
@@ -32,7 +38,7 @@ from threadpoolctl import threadpool_limits
 import scarce
 from scarce.envs.registry import model_of
 from scarce.experience import Experience
-from scarce.fitting import fit_models
+from scarce.fitting import FittedModel, fit_models
 from scarce.planning import climb
 
 
@@ -43,8 +49,15 @@ def plan_value(
     theta_star: np.ndarray,
     config: scarce.LearnConfig,
     seed: int,
-) -> float:
-    """The true exact value of the plan in a fit to ``trials``, as the loop plans."""
+    start: str = "random",
+    lean: float = 0.5,
+) -> tuple[float, float]:
+    """The true exact value of the plan in a fit to ``trials``, as the loop plans, and the
+    fit's log-likelihood; EM from ``start`` (``random``, ``lean`` or ``true``)."""
+    truth = None
+    if start == "true":  # the true model as EM's one start (rewards by state and action)
+        steps = np.arange(trials.rewards.shape[1])[None, :] < trials.lengths[:, None]
+        truth = FittedModel(model, float(np.var(trials.rewards[steps])), 0.0)
     fit = fit_models(
         trials,
         model.n_observations,
@@ -52,12 +65,14 @@ def plan_value(
         n_states=int(config.model_states or 12),
         iterations=int(config.model_plan_iter or 50),
         rng=np.random.default_rng([seed, 5]),
+        start=truth,
         restarts=int(config.model_plan_restarts or 10),
+        lean=lean if start == "lean" else 0.0,
     )[0]
     starts = [0.3 * policy.random_params(np.random.default_rng([seed, j])) for j in range(3)]
     horizon = None if fit.model.discount < 1.0 else int(trials.lengths.max())
     best, _ = climb(fit.model, policy, [theta_star, *starts], horizon, 3.0, 100)
-    return float(scarce.exact_value(model, policy.probabilities(best)))
+    return float(scarce.exact_value(model, policy.probabilities(best))), fit.log_likelihood
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -67,6 +82,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--extra", type=int, default=30)
     parser.add_argument("--seeds", type=int, default=10)
     parser.add_argument("--optimum-restarts", type=int, default=30, help="the score's ceiling")
+    parser.add_argument("--start", choices=("random", "lean", "true"), default="random")
+    parser.add_argument("--lean", type=float, default=0.5, help="with --start lean")
     args = parser.parse_args(argv)
     config = scarce.LearnConfig()
     sets = ("loop", "diverse .3", "diverse 1", f"loop + {args.extra}")
@@ -83,6 +100,7 @@ def main(argv: list[str] | None = None) -> None:
                 return (value - uniform) / (top - uniform)
 
             got: dict[str, list[float]] = {s: [] for s in ("θ*", *sets)}
+            likelihood: dict[str, list[float]] = {s: [] for s in sets}
             c0 = time.process_time()
             for k in range(args.seeds):
                 run_rng = np.random.default_rng(np.random.SeedSequence(k, spawn_key=(11,)))
@@ -101,10 +119,18 @@ def main(argv: list[str] | None = None) -> None:
                 star = float(scarce.exact_value(model, policy.probabilities(result.theta)))
                 got["θ*"].append(score(star))
                 for label, trials in zip(sets, data, strict=True):
-                    value = plan_value(
-                        model, policy, Experience.from_episodes(trials), result.theta, config, k
+                    value, ll = plan_value(
+                        model,
+                        policy,
+                        Experience.from_episodes(trials),
+                        result.theta,
+                        config,
+                        k,
+                        args.start,
+                        args.lean,
                     )
                     got[label].append(score(value))
+                    likelihood[label].append(ll)
                 print(
                     f"{name} seed {k}: " + ", ".join(f"{s} {v[-1]:.2f}" for s, v in got.items()),
                     flush=True,
@@ -114,6 +140,11 @@ def main(argv: list[str] | None = None) -> None:
                 print(
                     f"{name} {label}: mean {v.mean():.2f} ± {v.std(ddof=1) / np.sqrt(len(v)):.2f}"
                     f" ({int(np.sum(v > 0.9))} of {len(v)} above 0.9)"
+                    + (
+                        f", log-likelihood {np.mean(likelihood[label]):.0f}"
+                        if label in likelihood
+                        else ""
+                    )
                     if len(v) > 1
                     else f"{name} {label}: {v[0]:.2f}"
                 )

@@ -391,6 +391,8 @@ CONFIGS: dict[str, dict[str, Any]] = {
                 {"stall_plan_at": (25, 40, 60, 70, 80), "model_lean": 0.5, "stall_plan_lean": 0.0},
             ),
             ("p70-80-ml.8", {"stall_plan_at": (25, 40, 60, 70, 80), "model_lean": 0.8}),
+            ("p70-80-ml.9", {"stall_plan_at": (25, 40, 60, 70, 80), "model_lean": 0.9}),
+            ("p70-80-ml.95", {"stall_plan_at": (25, 40, 60, 70, 80), "model_lean": 0.95}),
             # the first trials spent on fresh random controllers: information for the fits
             ("p70-80-pr15", {"stall_plan_at": (25, 40, 60, 70, 80), "probe": (0, 15, 1.0)}),
             ("p70-80-pr30", {"stall_plan_at": (25, 40, 60, 70, 80), "probe": (0, 30, 1.0)}),

@@ -306,6 +306,21 @@ def test_learn_model_plans_option_gives_the_librarys_run() -> None:
     assert not np.allclose(fit7.theta, fit.theta)  # the plan's fit reaches the run
 
 
+def test_learn_model_lean_option_gives_the_librarys_run() -> None:
+    args = ["learn", "load-unload", "--samples", "8", "--horizon", "12", "--seed", "1"]
+    args += ["--model-restarts", "1", "--json"]
+    result = runner.invoke(app, [*args, "--model-lean", "0.5"])
+    assert result.exit_code == 0, result.output
+    env = scarce.make("load-unload", horizon=12)
+    policy = scarce.FiniteStateController(5, 2, 2)
+    same = scarce.learn(env, policy, 8, seed=1, model_lean=0.5, model_restarts=1)
+    other = scarce.learn(env, policy, 8, seed=1, model_restarts=1)
+    theta = json.loads(result.stdout)["theta"]
+    assert np.allclose(theta, same.theta) and not np.allclose(theta, other.theta)
+    bad = runner.invoke(app, [*args, "--model-lean", "1"])
+    assert bad.exit_code != 0 and "model_lean must be in [0, 1)" in bad.output
+
+
 def test_learn_trial_seed_option_gives_the_librarys_run() -> None:
     args = ["learn", "tiger", "--samples", "4", "--control", "table", "--json"]
     result = runner.invoke(app, [*args, "--trial-seed", "3"])

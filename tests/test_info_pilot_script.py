@@ -30,3 +30,30 @@ def test_the_pilot_scores_a_plan_from_each_set_of_trials_per_seed(
         assert mean == pytest.approx(sum(s[j] for s in scores) / 2, abs=0.011)
         above = int(re.search(r"\((\d+) of 2 above 0.9\)", summary).group(1))  # type: ignore[union-attr]
         assert above == sum(s[j] > 0.9 for s in scores)
+
+
+def test_the_pilots_plan_fits_from_the_start_it_is_given() -> None:
+    import numpy as np
+
+    import scarce
+    from scarce.envs.registry import model_of
+    from scarce.experience import Experience
+
+    pilot = benchmark_script("info_pilot")
+    model = model_of(scarce.make("load-unload"))
+    assert model is not None
+    policy = scarce.FiniteStateController(model.n_observations, model.n_actions, 2)
+    rng = np.random.default_rng(3)
+    trials = Experience.from_episodes(
+        [scarce.sample(model, policy, policy.random_params(rng), rng) for _ in range(6)]
+    )
+    # two EM steps from one start: far from converged, so each start's fit is its own
+    config = scarce.LearnConfig(model_plan_iter=2, model_plan_restarts=1)
+    theta = policy.uniform_params()
+    fits = {
+        start: pilot.plan_value(model, policy, trials, theta, config, 0, start)
+        for start in ("random", "lean", "true")
+    }
+    assert len({ll for _, ll in fits.values()}) == 3, fits
+    # from the true model EM starts where the data are likeliest among the three
+    assert fits["true"][1] > max(fits["random"][1], fits["lean"][1]), fits

@@ -152,6 +152,13 @@ def learn_cmd(
         help="Random starts each time the model is fitted afresh (--control model; 0: only "
         "warm-started refits).",
     ),
+    model_lean: float = typer.Option(
+        0.0,
+        "--model-lean",
+        help="How far each random EM start's observation rows lean to one observation per "
+        "state, in [0, 1) (--control model, the plans' fits too; 0, the default: plain "
+        "random starts).",
+    ),
     model_gradient: float = typer.Option(
         0.0,
         "--model-gradient",
@@ -310,6 +317,7 @@ def learn_cmd(
         control=control,
         model_states=model_states,
         model_restarts=model_restarts,
+        model_lean=model_lean,
         model_gradient=model_gradient,
         snr=snr,
         init_scale=init_scale,

@@ -246,6 +246,16 @@ CONFIGS: tuple[Config, ...] = (
         ("model_plans", (25, 40, 60, 70, 80)),
         ("model_plan_restarts", 10),
     ),
+    # and EM's random starts, the control's fits and the plans', each state's observation rows
+    # leaning 0.95 of the way to one observation (fit_models(lean=)): on the tuning seeds 4x3
+    # 0.85 against 0.77 (the rows -ml.5 to -ml.95 of benchmarks/tuning.py)
+    _init(
+        "proxy-gradient-dr-init-s12-test-b2-fb-sr-ret-plan-fit10-p70-80-ml.95",
+        *_RETURNS_JUDGE,
+        ("model_plans", (25, 40, 60, 70, 80)),
+        ("model_plan_restarts", 10),
+        ("model_lean", 0.95),
+    ),
     # and each of the plan's ten fresh fits 300 EM steps long instead of 50 (on 32 tuning
     # seeds +0.018 ± 0.010 over 4x3, paint, cheese and loadunload; paint 0.84 against 0.78;
     # on the report seeds 4x3 -0.017 ± 0.025, paint +0.013 ± 0.022, at 3x tiger's CPU: not
