@@ -248,7 +248,9 @@ CONFIGS: tuple[Config, ...] = (
     ),
     # and EM's random starts, the control's fits and the plans', each state's observation rows
     # leaning 0.95 of the way to one observation (fit_models(lean=)): on the tuning seeds 4x3
-    # 0.85 against 0.77 (the rows -ml.5 to -ml.95 of benchmarks/tuning.py)
+    # 0.85 against 0.77 (the rows -ml.5 to -ml.95 of benchmarks/tuning.py); on the report
+    # seeds the four problems' mean 0.859 against 0.874 (loadunload -0.046, paint -0.027):
+    # not the defaults
     _init(
         "proxy-gradient-dr-init-s12-test-b2-fb-sr-ret-plan-fit10-p70-80-ml.95",
         *_RETURNS_JUDGE,
