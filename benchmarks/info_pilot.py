@@ -24,7 +24,8 @@ per set the mean, how many plans score above 0.9 and the fits' mean
 log-likelihood.
 
     python benchmarks/info_pilot.py [--problems 4x3,paint] [--trials 60] [--extra 30]
-        [--seeds 10] [--start random|lean|true] [--lean 0.5]
+        [--seeds 10] [--start random|lean|true] [--lean 0.5] [--fit-restarts 10]
+        [--fit-iter 50]
 """
 
 from __future__ import annotations
@@ -84,8 +85,16 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--optimum-restarts", type=int, default=30, help="the score's ceiling")
     parser.add_argument("--start", choices=("random", "lean", "true"), default="random")
     parser.add_argument("--lean", type=float, default=0.5, help="with --start lean")
+    parser.add_argument(
+        "--fit-restarts", type=int, default=None, help="the plans' EM starts (the loop's: 10)"
+    )
+    parser.add_argument(
+        "--fit-iter", type=int, default=None, help="EM steps from each start (the loop's: 50)"
+    )
     args = parser.parse_args(argv)
-    config = scarce.LearnConfig()
+    config = scarce.LearnConfig()  # the loop's: the runs are the same whatever the pilot fits
+    fit = {"model_plan_restarts": args.fit_restarts, "model_plan_iter": args.fit_iter}
+    plan_config = scarce.LearnConfig(**{k: v for k, v in fit.items() if v is not None})
     sets = ("loop", "diverse .3", "diverse 1", f"loop + {args.extra}")
     with threadpool_limits(1):
         for name in args.problems.split(","):
@@ -124,7 +133,7 @@ def main(argv: list[str] | None = None) -> None:
                         policy,
                         Experience.from_episodes(trials),
                         result.theta,
-                        config,
+                        plan_config,
                         k,
                         args.start,
                         args.lean,
