@@ -514,11 +514,12 @@ def run(
     return out
 
 
-class _Defensive:
-    """``inner``'s trial policy mixed with the uniform one: (1 − eps)·π + eps·uniform."""
+class _Wrapped:
+    """A row's wrapper of the loop's pick-sample routine ``inner``: ``inner`` picks first
+    (its draws stay in step whatever the wrapper does), then :meth:`adjust` may replace its
+    (trial parameters, exploit) pair."""
 
-    def __init__(self, inner: Any, eps: float) -> None:
-        self.inner, self.eps = inner, eps
+    inner: Any
 
     def __call__(
         self,
@@ -529,12 +530,41 @@ class _Defensive:
         rng: np.random.Generator,
     ) -> tuple[np.ndarray, bool]:
         theta, exploit = self.inner(policy, proxy, theta_star, i, rng)
+        return self.adjust(policy, proxy, theta_star, rng, theta, exploit)
+
+    def adjust(
+        self,
+        policy: scarce.FiniteStateController,
+        proxy: scarce.Proxy,
+        theta_star: np.ndarray,
+        rng: np.random.Generator,
+        theta: np.ndarray,
+        exploit: bool,
+    ) -> tuple[np.ndarray, bool]:
+        raise NotImplementedError
+
+
+class _Defensive(_Wrapped):
+    """``inner``'s trial policy mixed with the uniform one: (1 − eps)·π + eps·uniform."""
+
+    def __init__(self, inner: Any, eps: float) -> None:
+        self.inner, self.eps = inner, eps
+
+    def adjust(
+        self,
+        policy: scarce.FiniteStateController,
+        proxy: scarce.Proxy,
+        theta_star: np.ndarray,
+        rng: np.random.Generator,
+        theta: np.ndarray,
+        exploit: bool,
+    ) -> tuple[np.ndarray, bool]:
         uniform = policy.probabilities(policy.uniform_params())
         mixed = (1 - self.eps) * policy.probabilities(theta) + self.eps * uniform
         return policy.params(mixed), exploit
 
 
-class _Probe:
+class _Probe(_Wrapped):
     """Each trial after ``start`` and before ``stop`` stored ones from a fresh random
     controller, ``scale`` times ``policy.random_params(rng)``, not θ* — unless a challenger
     runs (its duel takes turns with θ*) — and ``inner`` is asked too, so its draws stay in
@@ -546,15 +576,15 @@ class _Probe:
     def __init__(self, inner: Any, start: int, stop: int, scale: float) -> None:
         self.inner, self.start, self.stop, self.scale = inner, start, stop, scale
 
-    def __call__(
+    def adjust(
         self,
         policy: scarce.FiniteStateController,
         proxy: scarce.Proxy,
         theta_star: np.ndarray,
-        i: int,
         rng: np.random.Generator,
+        theta: np.ndarray,
+        exploit: bool,
     ) -> tuple[np.ndarray, bool]:
-        theta, exploit = self.inner(policy, proxy, theta_star, i, rng)
         restart = getattr(self.inner, "restart", None)
         busy = restart is not None and restart.challenger is not None
         if self.start <= len(proxy) < self.stop and not busy:
@@ -562,7 +592,7 @@ class _Probe:
         return theta, exploit
 
 
-class _Soften:
+class _Soften(_Wrapped):
     """``inner``'s trial, unless the last ``k`` returns say the same (their spread at most 1 %
     of every return's so far): then θ* times ``scale``, a softer controller whose trial can
     tell what θ*'s identical ones cannot (a stalled run on a near-deterministic loop)."""
@@ -570,15 +600,15 @@ class _Soften:
     def __init__(self, inner: Any, k: int, scale: float) -> None:
         self.inner, self.k, self.scale = inner, k, scale
 
-    def __call__(
+    def adjust(
         self,
         policy: scarce.FiniteStateController,
         proxy: scarce.Proxy,
         theta_star: np.ndarray,
-        i: int,
         rng: np.random.Generator,
+        theta: np.ndarray,
+        exploit: bool,
     ) -> tuple[np.ndarray, bool]:
-        theta, exploit = self.inner(policy, proxy, theta_star, i, rng)
         returns = np.asarray(proxy.experience.returns, dtype=np.float64)
         if len(returns) >= self.k and np.ptp(returns[-self.k :]) <= 0.01 * np.ptp(returns):
             return self.scale * np.asarray(theta_star, dtype=np.float64), False

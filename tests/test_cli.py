@@ -2,6 +2,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -269,55 +270,47 @@ def test_learn_stall_restarts_option_reaches_the_loop() -> None:
     assert json.loads(runs[0].stdout)["theta"] != json.loads(runs[1].stdout)["theta"]
 
 
-def test_learn_model_plans_option_gives_the_librarys_run() -> None:
-    args = ["learn", "load-unload", "--samples", "8", "--horizon", "12", "--seed", "1"]
-    args += ["--model-restarts", "1", "--json"]
-    result = runner.invoke(app, [*args, "--model-plans", "4"])
-    assert result.exit_code == 0, result.output
+#: A short load-unload run (8 trials of 12 steps, seed 1, one EM start), as the CLI and
+#: as the library runs it (:func:`_short_library_run`).
+_SHORT_RUN = ["learn", "load-unload", "--samples", "8", "--horizon", "12", "--seed", "1"]
+_SHORT_RUN += ["--model-restarts", "1", "--json"]
+
+
+def _short_library_run(**options: Any) -> scarce.LearnResult:
     env = scarce.make("load-unload", horizon=12)
     policy = scarce.FiniteStateController(5, 2, 2)
-    same = scarce.learn(env, policy, 8, seed=1, model_plans=(4,), model_restarts=1)
-    other = scarce.learn(env, policy, 8, seed=1, model_restarts=1)
+    return scarce.learn(env, policy, 8, seed=1, model_restarts=1, **options)
+
+
+def test_learn_model_plans_option_gives_the_librarys_run() -> None:
+    result = runner.invoke(app, [*_SHORT_RUN, "--model-plans", "4"])
+    assert result.exit_code == 0, result.output
+    same = _short_library_run(model_plans=(4,))
+    other = _short_library_run()
     theta = json.loads(result.stdout)["theta"]
     assert np.allclose(theta, same.theta) and not np.allclose(theta, other.theta)
-    none = runner.invoke(app, [*args, "--model-plans", "none"])
+    none = runner.invoke(app, [*_SHORT_RUN, "--model-plans", "none"])
     assert np.allclose(json.loads(none.stdout)["theta"], other.theta)
-    wider = runner.invoke(app, [*args, "--model-plans", "4", "--model-plan-restarts", "3"])
+    wider = runner.invoke(app, [*_SHORT_RUN, "--model-plans", "4", "--model-plan-restarts", "3"])
     assert wider.exit_code == 0, wider.output
-    fit = scarce.learn(
-        env, policy, 8, seed=1, model_plans=(4,), model_plan_restarts=3, model_restarts=1
-    )
+    fit = _short_library_run(model_plans=(4,), model_plan_restarts=3)
     assert np.allclose(json.loads(wider.stdout)["theta"], fit.theta)
-    longer = runner.invoke(
-        app, [*args, "--model-plans", "4", "--model-plan-restarts", "3", "--model-plan-iter", "7"]
-    )
+    plans = ["--model-plans", "4", "--model-plan-restarts", "3", "--model-plan-iter", "7"]
+    longer = runner.invoke(app, [*_SHORT_RUN, *plans])
     assert longer.exit_code == 0, longer.output
-    fit7 = scarce.learn(
-        env,
-        policy,
-        8,
-        seed=1,
-        model_plans=(4,),
-        model_plan_restarts=3,
-        model_plan_iter=7,
-        model_restarts=1,
-    )
+    fit7 = _short_library_run(model_plans=(4,), model_plan_restarts=3, model_plan_iter=7)
     assert np.allclose(json.loads(longer.stdout)["theta"], fit7.theta)
     assert not np.allclose(fit7.theta, fit.theta)  # the plan's fit reaches the run
 
 
 def test_learn_model_lean_option_gives_the_librarys_run() -> None:
-    args = ["learn", "load-unload", "--samples", "8", "--horizon", "12", "--seed", "1"]
-    args += ["--model-restarts", "1", "--json"]
-    result = runner.invoke(app, [*args, "--model-lean", "0.5"])
+    result = runner.invoke(app, [*_SHORT_RUN, "--model-lean", "0.5"])
     assert result.exit_code == 0, result.output
-    env = scarce.make("load-unload", horizon=12)
-    policy = scarce.FiniteStateController(5, 2, 2)
-    same = scarce.learn(env, policy, 8, seed=1, model_lean=0.5, model_restarts=1)
-    other = scarce.learn(env, policy, 8, seed=1, model_restarts=1)
+    same = _short_library_run(model_lean=0.5)
+    other = _short_library_run()
     theta = json.loads(result.stdout)["theta"]
     assert np.allclose(theta, same.theta) and not np.allclose(theta, other.theta)
-    bad = runner.invoke(app, [*args, "--model-lean", "1"])
+    bad = runner.invoke(app, [*_SHORT_RUN, "--model-lean", "1"])
     assert bad.exit_code != 0 and "model_lean must be in [0, 1)" in bad.output
 
 

@@ -1229,15 +1229,21 @@ def test_fitted_model_plan_climbs_the_fit_from_theta_star_and_fresh_starts(
         fitted_model_plan(table, theta, [], bound=4.0)
 
 
+def _proxy_with_fit(env: gym.Env[Any, Any], trials: int, seed: int) -> scarce.Proxy:
+    """A pdwis-dr proxy on a 2-memory FSC of load-unload, its model control's fit of 3
+    states after two EM steps from one start, holding ``trials`` random trials."""
+    policy = FiniteStateController(5, 2, 2)
+    control = scarce.ModelControl(states=3, restarts=1, first_iterations=2)
+    proxy = scarce.Proxy(policy, estimator="pdwis-dr", control=control)
+    add_random_trials(proxy, env, trials, np.random.default_rng(seed))
+    return proxy
+
+
 def test_a_plan_with_its_own_fit_plans_in_the_likelier_model(short_env: gym.Env[Any, Any]) -> None:
     from scarce.learning import StallRestart
 
-    policy = FiniteStateController(5, 2, 2)
-    rng = np.random.default_rng(2)
     # the proxy's own fit after two EM steps; the plan's from four starts of 30 steps
-    control = scarce.ModelControl(states=3, restarts=1, first_iterations=2)
-    proxy = scarce.Proxy(policy, estimator="pdwis-dr", control=control)
-    add_random_trials(proxy, short_env, 6, rng)
+    proxy = _proxy_with_fit(short_env, 6, 2)
     own = StallRestart(scarce.AdamStep(), plan_at=(6,))
     assert own._plan_models(proxy) == [None]  # the proxy's own fit
     wider = StallRestart(scarce.AdamStep(), plan_at=(6,), plan_fit_restarts=4, plan_fit_iter=30)
@@ -1280,11 +1286,8 @@ def test_the_plans_fits_may_have_their_own_size_and_their_starts_their_own_scale
     import scarce.learning.stall as stall
     from scarce.learning import AdamStep, ModelPlan, StallRestart
 
-    policy = FiniteStateController(5, 2, 2)
-    rng = np.random.default_rng(3)
-    control = scarce.ModelControl(states=3, restarts=1, first_iterations=2)
-    proxy = scarce.Proxy(policy, estimator="pdwis-dr", control=control)
-    add_random_trials(proxy, short_env, 6, rng)
+    proxy = _proxy_with_fit(short_env, 6, 3)
+    policy = proxy.policy
     # fits of 2 states: the fresh fits alone (the proxy's 3-state fit is likelier, not better)
     small = StallRestart(AdamStep(), plan_fit_restarts=3, plan_fit_iter=20, plan_fit_states=2)
     (model,) = small._plan_models(proxy)
@@ -1339,11 +1342,7 @@ def test_plan_fits_resample_the_trials_with_plan_bootstrap_and_lean_with_plan_le
     # the trials, does not compete
     from scarce.learning import AdamStep, StallRestart
 
-    policy = FiniteStateController(5, 2, 2)
-    rng = np.random.default_rng(4)
-    control = scarce.ModelControl(states=3, restarts=1, first_iterations=2)
-    proxy = scarce.Proxy(policy, estimator="pdwis-dr", control=control)
-    add_random_trials(proxy, short_env, 8, rng)
+    proxy = _proxy_with_fit(short_env, 8, 4)
     boot = StallRestart(AdamStep(), plan_fit_restarts=2, plan_fit_iter=5, plan_bootstrap=True,
                         plan_models=2)  # fmt: skip
     got = boot._plan_models(proxy)
