@@ -15,8 +15,9 @@ iterations) — in fits to four sets of as many trials:
 
 ``--start`` chooses EM's starts: ``random`` (the loop's), ``lean`` (each random
 start's observation rows leaning ``--lean`` to one observation per state,
-``fit_models(lean=)``) or ``true`` (one start, the true model: the likelihood and
-plan a fit could reach, for the gap EM's local optima leave).
+``fit_models(lean=)``), ``history`` (the trials' histories clustered by their last
+``--history`` steps, ``fit_models(history=)``) or ``true`` (one start, the true model:
+the likelihood and plan a fit could reach, for the gap EM's local optima leave).
 
 Prints each plan's race score in truth (0: uniform, 1: the FSC-2 optimum from
 ``exact_optimum`` with ``--optimum-restarts`` starts) beside θ*'s, per seed, then
@@ -24,8 +25,8 @@ per set the mean, how many plans score above 0.9 and the fits' mean
 log-likelihood.
 
     python benchmarks/info_pilot.py [--problems 4x3,paint] [--trials 60] [--extra 30]
-        [--seeds 10] [--start random|lean|true] [--lean 0.5] [--fit-restarts 10]
-        [--fit-iter 50]
+        [--seeds 10] [--start random|lean|history|true] [--lean 0.5] [--history 1]
+        [--fit-restarts 10] [--fit-iter 50]
 """
 
 from __future__ import annotations
@@ -52,9 +53,10 @@ def plan_value(
     seed: int,
     start: str = "random",
     lean: float = 0.5,
+    history: int = 1,
 ) -> tuple[float, float]:
     """The true exact value of the plan in a fit to ``trials``, as the loop plans, and the
-    fit's log-likelihood; EM from ``start`` (``random``, ``lean`` or ``true``)."""
+    fit's log-likelihood; EM from ``start`` (``random``, ``lean``, ``history`` or ``true``)."""
     truth = None
     if start == "true":  # the true model as EM's one start (rewards by state and action)
         steps = np.arange(trials.rewards.shape[1])[None, :] < trials.lengths[:, None]
@@ -69,6 +71,7 @@ def plan_value(
         start=truth,
         restarts=int(config.model_plan_restarts or 10),
         lean=lean if start == "lean" else 0.0,
+        history=history if start == "history" else 0,
     )[0]
     starts = [0.3 * policy.random_params(np.random.default_rng([seed, j])) for j in range(3)]
     horizon = None if fit.model.discount < 1.0 else int(trials.lengths.max())
@@ -83,8 +86,9 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--extra", type=int, default=30)
     parser.add_argument("--seeds", type=int, default=10)
     parser.add_argument("--optimum-restarts", type=int, default=30, help="the score's ceiling")
-    parser.add_argument("--start", choices=("random", "lean", "true"), default="random")
+    parser.add_argument("--start", choices=("random", "lean", "history", "true"), default="random")
     parser.add_argument("--lean", type=float, default=0.5, help="with --start lean")
+    parser.add_argument("--history", type=int, default=1, help="with --start history")
     parser.add_argument(
         "--fit-restarts", type=int, default=None, help="the plans' EM starts (the loop's: 10)"
     )
@@ -137,6 +141,7 @@ def main(argv: list[str] | None = None) -> None:
                         k,
                         args.start,
                         args.lean,
+                        args.history,
                     )
                     got[label].append(score(value))
                     likelihood[label].append(ll)

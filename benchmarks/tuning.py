@@ -393,6 +393,22 @@ CONFIGS: dict[str, dict[str, Any]] = {
             ("p70-80-ml.8", {"stall_plan_at": (25, 40, 60, 70, 80), "model_lean": 0.8}),
             ("p70-80-ml.9", {"stall_plan_at": (25, 40, 60, 70, 80), "model_lean": 0.9}),
             ("p70-80-ml.95", {"stall_plan_at": (25, 40, 60, 70, 80), "model_lean": 0.95}),
+            # EM started from the trials' histories clustered by their last d steps
+            # (fitting.fit_models(history=d)): the control's fits and the plans' (mh), the
+            # plans' only (ph)
+            ("p70-80-mh1", {"stall_plan_at": (25, 40, 60, 70, 80), "model_history": 1}),
+            ("p70-80-mh2", {"stall_plan_at": (25, 40, 60, 70, 80), "model_history": 2}),
+            ("p70-80-ph1", {"stall_plan_at": (25, 40, 60, 70, 80), "stall_plan_history": 1}),
+            ("p70-80-ph2", {"stall_plan_at": (25, 40, 60, 70, 80), "stall_plan_history": 2}),
+            ("p70-80-ph3", {"stall_plan_at": (25, 40, 60, 70, 80), "stall_plan_history": 3}),
+            (
+                "p70-80-mh1-ph2",
+                {
+                    "stall_plan_at": (25, 40, 60, 70, 80),
+                    "model_history": 1,
+                    "stall_plan_history": 2,
+                },
+            ),
             # the first trials spent on fresh random controllers: information for the fits
             ("p70-80-pr15", {"stall_plan_at": (25, 40, 60, 70, 80), "probe": (0, 15, 1.0)}),
             ("p70-80-pr30", {"stall_plan_at": (25, 40, 60, 70, 80), "probe": (0, 30, 1.0)}),

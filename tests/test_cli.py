@@ -314,6 +314,24 @@ def test_learn_model_lean_option_gives_the_librarys_run() -> None:
     assert bad.exit_code != 0 and "model_lean must be in [0, 1)" in bad.output
 
 
+def test_learn_model_history_option_gives_the_librarys_run() -> None:
+    result = runner.invoke(app, [*_SHORT_RUN, "--model-history", "1"])
+    assert result.exit_code == 0, result.output
+    same = _short_library_run(model_history=1)
+    other = _short_library_run()
+    theta = json.loads(result.stdout)["theta"]
+    assert np.allclose(theta, same.theta) and not np.allclose(theta, other.theta)
+    bad = runner.invoke(app, [*_SHORT_RUN, "--model-history", "1", "--model-lean", "0.5"])
+    assert bad.exit_code != 0 and "model_history=1 starts EM" in bad.output
+    plans = ["--model-plans", "5", "--model-plan-restarts", "2", "--model-plan-history", "2"]
+    recall = runner.invoke(app, [*_SHORT_RUN, *plans])
+    assert recall.exit_code == 0, recall.output
+    fit = _short_library_run(model_plans=(5,), model_plan_restarts=2, model_plan_history=2)
+    random = _short_library_run(model_plans=(5,), model_plan_restarts=2)
+    theta = json.loads(recall.stdout)["theta"]
+    assert np.allclose(theta, fit.theta) and not np.allclose(theta, random.theta)
+
+
 def test_learn_trial_seed_option_gives_the_librarys_run() -> None:
     args = ["learn", "tiger", "--samples", "4", "--control", "table", "--json"]
     result = runner.invoke(app, [*args, "--trial-seed", "3"])

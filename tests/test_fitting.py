@@ -160,6 +160,90 @@ def test_leaning_starts_fit_the_4x3_trials_better_than_plain_random_starts() -> 
         assert lean.log_likelihood > plain.log_likelihood, seed
 
 
+def test_weighted_kmeans_finds_separated_clusters_and_weights_pull_the_centres() -> None:
+    # three blobs far apart: every seeding of k-means++ labels them as three clusters (the
+    # labels' names aside); one heavy point among two light ones claims its cluster's centre
+    from scarce.fitting import _weighted_kmeans
+
+    rng = np.random.default_rng(0)
+    centres = np.array([[0.0, 0.0], [5.0, 0.0], [0.0, 5.0]])
+    truth = np.repeat(np.arange(3), 20)
+    points = centres[truth] + 0.1 * rng.standard_normal((60, 2))
+    for seed in range(5):
+        label = _weighted_kmeans(points, np.ones(60), 3, np.random.default_rng(seed))
+        assert len(set(zip(truth, label, strict=True))) == 3, seed
+    pair = np.array([[0.0], [1.0], [10.0]])
+    label = _weighted_kmeans(pair, np.array([1.0, 98.0, 1.0]), 2, np.random.default_rng(1))
+    assert label[0] == label[1] != label[2]
+
+
+def test_a_history_start_counts_its_tables_from_the_labelled_suffixes(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    # with the noise off and the clustering fixed (each suffix key its own state, mod S),
+    # the start's tables are the counts of the hard states, step by step as a loop counts
+    # them; the suffix of depth 1 is (o_t, a_{t-1}, o_{t-1}), (o_0, none) at the start
+    from scarce import fitting
+
+    _, exp = tiger_trials(6, 5, seed=4)
+    s = 5
+    monkeypatch.setattr(fitting, "HISTORY_NOISE", 0.0)
+    monkeypatch.setattr(fitting, "_weighted_kmeans", lambda f, w, k, rng: np.arange(len(w)) % s)
+    valid = np.arange(exp.observations.shape[1])[None, :] < exp.lengths[:, None]
+    (start,) = fitting._history_starts(exp, valid, s, 3, 3, np.random.default_rng(0), 1.0, 1, 1)
+    first, first_obs, trans, emit, reward, var = start
+    keys: dict[tuple[int, ...], int] = {}
+    for i in range(len(exp.lengths)):
+        for t in range(exp.lengths[i]):
+            o, a = exp.observations[i], exp.actions[i]
+            keys[(o[t], a[t - 1] + 1, o[t - 1]) if t else (o[t], 0, -1)] = 0
+    index = {k: j for j, k in enumerate(sorted(keys, key=lambda k: (k[0], k[1] * 3 + k[2])))}
+    c_first, c_obs0 = np.full(s, fitting.PSEUDO), np.full((s, 3), fitting.PSEUDO)
+    c_trans, c_emit = np.full((3, s, s), fitting.PSEUDO), np.full((3, s, 3), fitting.PSEUDO)
+    for i in range(len(exp.lengths)):
+        o, a = exp.observations[i], exp.actions[i]
+        z = [
+            index[(o[t], a[t - 1] + 1, o[t - 1]) if t else (o[t], 0, -1)] % s
+            for t in range(exp.lengths[i])
+        ]
+        c_first[z[0]] += 1
+        c_obs0[z[0], o[0]] += 1
+        for t in range(exp.lengths[i] - 1):
+            c_trans[a[t], z[t], z[t + 1]] += 1
+            c_emit[a[t], z[t + 1], o[t + 1]] += 1
+    np.testing.assert_allclose(first, c_first / c_first.sum())
+    np.testing.assert_allclose(first_obs, c_obs0 / c_obs0.sum(axis=1, keepdims=True))
+    np.testing.assert_allclose(trans, c_trans / c_trans.sum(axis=2, keepdims=True))
+    np.testing.assert_allclose(emit, c_emit / c_emit.sum(axis=2, keepdims=True))
+    assert reward.shape == (3, s, s) and var > 0
+
+
+def test_history_starts_fit_the_4x3_trials_better_than_random_starts_and_repeat() -> None:
+    # the pilot of issue 15 on a small scale (the trials of the leaning test above): fits
+    # started from the trials' histories clustered by their last step end likelier than fits
+    # from plain random starts, on each of three seeds; the same generator gives the same fit
+    env = scarce.make("4x3")
+    model = model_of(env)
+    assert model is not None
+    policy = FiniteStateController(model.n_observations, model.n_actions, 2)
+    o, a = model.n_observations, model.n_actions
+    for seed in range(3):
+        rng = np.random.default_rng([seed, 1])
+        episodes = [
+            scarce.sample(model, policy, 0.3 * policy.random_params(rng), rng) for _ in range(40)
+        ]
+        exp = scarce.Experience.from_episodes(episodes)
+        plain, history, again = (
+            fit_model(
+                exp, o, a, n_states=11, iterations=30, restarts=6, history=d,
+                rng=np.random.default_rng([seed, 2]),
+            )
+            for d in (0, 1, 1)
+        )  # fmt: skip
+        assert history.log_likelihood > plain.log_likelihood, seed
+        np.testing.assert_array_equal(history.model.transitions, again.model.transitions)
+
+
 @pytest.mark.parametrize(
     ("kwargs", "message"),
     [
@@ -170,6 +254,18 @@ def test_leaning_starts_fit_the_4x3_trials_better_than_plain_random_starts() -> 
         ({"lean": 1.0, "rng": np.random.default_rng(0)}, r"lean must be in \[0, 1\) \(0: plain"),
         ({"lean": -0.1, "rng": np.random.default_rng(0)}, r"lean must be in \[0, 1\)"),
         ({"lean": True, "rng": np.random.default_rng(0)}, r"lean must be in \[0, 1\)"),
+        (
+            {"history": -1, "rng": np.random.default_rng(0)},
+            r"history must be an int >= 0 \(0: random starts; d: the trials' histories "
+            r"clustered by their last d steps\), got -1",
+        ),
+        ({"history": True, "rng": np.random.default_rng(0)}, "history must be an int >= 0"),
+        ({"history": 1.0, "rng": np.random.default_rng(0)}, "history must be an int >= 0"),
+        (
+            {"history": 2, "lean": 0.5, "rng": np.random.default_rng(0)},
+            r"history=2 starts EM from the trials' histories, which lean=0.5 does not apply "
+            r"to: set one of them to 0",
+        ),
     ],
 )
 def test_fit_model_refuses_bad_input(kwargs: dict[str, object], message: str) -> None:
@@ -193,6 +289,8 @@ def test_fit_model_refuses_trials_that_do_not_fit_the_sizes() -> None:
         ({"weight": 1.5}, r"weight must be in \[0, 1\]"),
         ({"restarts": -1}, "restarts must be a non-negative int"),
         ({"lean": 1.5}, r"lean must be in \[0, 1\)"),
+        ({"history": -2}, "history must be an int >= 0"),
+        ({"history": 1, "lean": 0.2}, "history=1 starts EM from the trials' histories"),
     ],
 )
 def test_model_control_refuses_bad_fields(kwargs: dict[str, object], message: str) -> None:

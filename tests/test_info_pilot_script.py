@@ -52,8 +52,8 @@ def test_the_pilots_plan_fits_from_the_start_it_is_given() -> None:
     theta = policy.uniform_params()
     fits = {
         start: pilot.plan_value(model, policy, trials, theta, config, 0, start)
-        for start in ("random", "lean", "true")
+        for start in ("random", "lean", "history", "true")
     }
-    assert len({ll for _, ll in fits.values()}) == 3, fits
+    assert len({ll for _, ll in fits.values()}) == 4, fits
     # from the true model EM starts where the data are likeliest among the three
     assert fits["true"][1] > max(fits["random"][1], fits["lean"][1]), fits

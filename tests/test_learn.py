@@ -236,6 +236,11 @@ def test_model_free_env_reports_no_exact_value(short_env: gym.Env[Any, Any]) -> 
         ({"control": "model", "model_states": 0}, r"model_states must be a positive int"),
         ({"model_restarts": -1}, r"model_restarts must be a non-negative int"),
         ({"model_lean": 1.0}, r"model_lean must be in \[0, 1\) \(0: plain random starts"),
+        ({"model_history": -1}, r"model_history must be an int >= 0 \(0: random starts"),
+        (
+            {"model_history": 1, "model_lean": 0.5},
+            r"model_history=1 starts EM from the trials' histories, which lean=0.5 does not",
+        ),
         ({"model_gradient": 1.5}, r"model_gradient must be in \[0, 1\], got 1.5"),
         (
             {"model_gradient": 0.5, "control": "table"},
@@ -342,6 +347,7 @@ def test_model_free_env_reports_no_exact_value(short_env: gym.Env[Any, Any]) -> 
         ),
         ({"model_plan_restarts": 3, "algorithm": "proxy"}, r"model_plan_restarts=3 fits the"),
         ({"model_plan_iter": 0}, r"model_plan_iter must be a positive integer, got 0"),
+        ({"model_plan_history": -1}, r"model_plan_history must be an int >= 0 \(0: random"),
     ],
 )
 def test_bad_input(kwargs: dict[str, Any], message: str, short_env: gym.Env[Any, Any]) -> None:
@@ -942,6 +948,8 @@ def test_model_control_reaches_the_proxy_and_changes_the_run(
     assert learner.data.control == scarce.ModelControl(states=3, restarts=3)
     once = scarce.Learner(policy, scarce.LearnConfig(model_restarts=0), seed=0)
     assert once.data.control == scarce.ModelControl(restarts=0)
+    recall = scarce.Learner(policy, scarce.LearnConfig(model_history=2), seed=0)
+    assert recall.data.control == scarce.ModelControl(history=2)
     # the default with pdwis-dr; the table where the model cannot apply
     assert scarce.LearnConfig().control == "model"
     assert scarce.LearnConfig(estimator="pdwis").control == "table"
@@ -1229,11 +1237,14 @@ def test_fitted_model_plan_climbs_the_fit_from_theta_star_and_fresh_starts(
         fitted_model_plan(table, theta, [], bound=4.0)
 
 
-def _proxy_with_fit(env: gym.Env[Any, Any], trials: int, seed: int) -> scarce.Proxy:
+def _proxy_with_fit(
+    env: gym.Env[Any, Any], trials: int, seed: int, history: int = 0
+) -> scarce.Proxy:
     """A pdwis-dr proxy on a 2-memory FSC of load-unload, its model control's fit of 3
-    states after two EM steps from one start, holding ``trials`` random trials."""
+    states after two EM steps from one start (``history``: the control's), holding
+    ``trials`` random trials."""
     policy = FiniteStateController(5, 2, 2)
-    control = scarce.ModelControl(states=3, restarts=1, first_iterations=2)
+    control = scarce.ModelControl(states=3, restarts=1, first_iterations=2, history=history)
     proxy = scarce.Proxy(policy, estimator="pdwis-dr", control=control)
     add_random_trials(proxy, env, trials, np.random.default_rng(seed))
     return proxy
@@ -1384,6 +1395,44 @@ def test_plan_fits_resample_the_trials_with_plan_bootstrap_and_lean_with_plan_le
         StallRestart(AdamStep(), plan_bootstrap=True)
     # as many resamples as models: plan_models is not bounded by the starts with the bootstrap
     StallRestart(AdamStep(), plan_fit_restarts=1, plan_models=3, plan_bootstrap=True)
+
+
+def test_plan_fits_start_from_the_histories_of_the_control_or_of_plan_history(
+    short_env: gym.Env[Any, Any],
+) -> None:
+    # the plan's fresh fits: history starts when the model control's are (history=1), or
+    # when plan_history says so; an explicit plan_lean or plan_history replaces both of the
+    # control's (the proxy's own fit competes in each case)
+    from scarce.learning import AdamStep, StallRestart
+
+    def plan_fit(proxy: scarce.Proxy, **fit: Any) -> np.ndarray:
+        fits = scarce.fit_models(
+            proxy.experience, 5, 2, n_states=3, iterations=5,
+            rng=np.random.default_rng([0, 8, 7]), restarts=2, **fit,
+        )  # fmt: skip
+        own = proxy.fitted_model
+        assert own is not None
+        return max((own, *fits), key=lambda f: f.log_likelihood).model.transitions
+
+    recall = _proxy_with_fit(short_env, 8, 4, history=1)
+    plans = {"plan_fit_restarts": 2, "plan_fit_iter": 5}
+    cases = (
+        (recall, {}, {"history": 1}),
+        (recall, {"plan_lean": 0.5}, {"lean": 0.5}),
+        (recall, {"plan_history": 0}, {}),
+        (_proxy_with_fit(short_env, 8, 4), {"plan_history": 2}, {"history": 2}),
+    )
+    got = []
+    for proxy, own, fit in cases:
+        (model,) = StallRestart(AdamStep(), **plans, **own)._plan_models(proxy)
+        assert model is not None
+        np.testing.assert_array_equal(model.transitions, plan_fit(proxy, **fit))
+        got.append(model.transitions)
+    assert not np.array_equal(got[0], got[2])  # the history start made a difference
+    with pytest.raises(ValueError, match=r"plan_history must be an int >= 0"):
+        StallRestart(AdamStep(), plan_history=-1)
+    with pytest.raises(ValueError, match=r"plan_history=1 starts EM .* lean=0.5 does not"):
+        StallRestart(AdamStep(), plan_history=1, plan_lean=0.5)
 
 
 def test_the_agreed_plan_is_the_one_whose_least_gain_across_the_fits_is_largest(
@@ -1549,6 +1598,11 @@ def test_model_plan_restarts_reach_the_plans_fit() -> None:
     assert wider.plan_fit_iter == scarce.LearnConfig().model_plan_iter
     longer = scarce.LearnConfig(model_plan_iter=300).routines(policy).optimize
     assert isinstance(longer, StallRestart) and longer.plan_fit_iter == 300
+    # the plan's fits from the trials' histories (0: the control's starts, plan_history None)
+    recall = scarce.LearnConfig(model_plan_history=2).routines(policy).optimize
+    assert isinstance(recall, StallRestart) and recall.plan_history == 2
+    plain = scarce.LearnConfig(model_plan_history=0).routines(policy).optimize
+    assert isinstance(plain, StallRestart) and plain.plan_history is None
 
 
 @pytest.mark.parametrize(

@@ -34,6 +34,10 @@ __all__ = ["FittedModel", "ModelControl", "fit_model", "fit_models"]
 PSEUDO = 1e-3
 #: The model control fits afresh (``ModelControl.restarts``) once the trials grow by this factor.
 RESTART_GROWTH = 1.5
+#: A history start's tables are this share a random start's (so its restarts differ).
+HISTORY_NOISE = 0.2
+#: Lloyd iterations of the weighted k-means that clusters a history start's suffixes.
+KMEANS_ITER = 30
 
 
 @dataclass(frozen=True)
@@ -51,7 +55,9 @@ class ModelControl:
     local optimum (``restarts=0``: the first fit only, one start);
     ``seed``: the random starts'; ``lean``: how far each random start's
     observation rows lean to one observation per state (:func:`fit_models`; 0:
-    plain random starts); ``weight``: β, the control variate's
+    plain random starts); ``history``: d > 0 starts EM instead from the trials'
+    histories clustered by their last d steps (:func:`fit_models`; 0: random
+    starts); ``weight``: β, the control variate's
     coefficient (the table's is ½). ``model``: a known model to use instead
     of fitting one (e.g. the true one, for the ceiling of what a fitted
     model can give; the fitting fields are then unused).
@@ -64,6 +70,7 @@ class ModelControl:
     seed: int = 0
     weight: float = 1.0
     lean: float = 0.0
+    history: int = 0
     model: TabularPOMDP | None = field(default=None, compare=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -76,6 +83,7 @@ class ModelControl:
         if not 0.0 <= self.weight <= 1.0:
             raise ValueError(f"weight must be in [0, 1], got {self.weight!r}")
         check_lean("lean", self.lean)
+        check_history("history", self.history, self.lean)
 
 
 class FittedModel(NamedTuple):
@@ -103,6 +111,20 @@ def check_lean(name: str, lean: float) -> None:
         raise ValueError(
             f"{name} must be in [0, 1) (0: plain random starts; 0.5: each state's observation "
             f"rows half one observation), got {lean!r}"
+        )
+
+
+def check_history(name: str, history: int, lean: float = 0.0) -> None:
+    """``history`` must be an int >= 0, and not combined with leaning random starts."""
+    if isinstance(history, bool) or not isinstance(history, (int, np.integer)) or history < 0:
+        raise ValueError(
+            f"{name} must be an int >= 0 (0: random starts; d: the trials' histories "
+            f"clustered by their last d steps), got {history!r}"
+        )
+    if history and lean:
+        raise ValueError(
+            f"{name}={history} starts EM from the trials' histories, which lean={lean!r} does "
+            "not apply to: set one of them to 0"
         )
 
 
@@ -138,6 +160,123 @@ def _random_start(
         reward,
         var,
     )
+
+
+def _history_starts(
+    experience: Experience,
+    valid: np.ndarray,
+    n_states: int,
+    n_obs: int,
+    n_actions: int,
+    rng: np.random.Generator,
+    scale: float,
+    depth: int,
+    restarts: int,
+) -> list[tuple[FloatArray, ...]]:
+    r"""EM starts from the trials' own histories, one per restart.
+
+    Each step's suffix — its observation and the ``depth`` (action, observation) pairs
+    before it — is a key; the keys are clustered into ``n_states`` by weighted k-means
+    (k-means++ seeding from ``rng``, fresh for each restart) on what follows them: the
+    next observation's frequencies after each action, smoothed toward all keys', beside
+    the key's own observation. Every step then takes its key's cluster as its hidden
+    state, the tables are counted from those states (plus ``PSEUDO``), and mixed
+    ``HISTORY_NOISE`` of the way to a random start. Histories that predict alike start as
+    one state, so EM begins near a model whose states carry what the trials remember
+    (histories are alike when their futures are, as in predictive-state and spectral
+    learning of HMMs), not at a random one.
+    """
+    obs, act, rew = experience.observations, experience.actions, experience.rewards
+    n, t_max = obs.shape
+    steps = np.arange(t_max)[None, :]
+    cols = [np.where(valid, obs, 0)]
+    for j in range(1, depth + 1):  # the pair j steps back, 0 before the trial's start
+        back = (steps >= j) & valid
+        pair = np.roll(act, j, axis=1) * n_obs + np.roll(obs, j, axis=1) + 1
+        cols.append(np.where(back, pair, 0))
+    keys, inverse = np.unique(np.stack(cols, axis=-1)[valid], axis=0, return_inverse=True)
+    key = np.zeros((n, t_max), dtype=np.int64)
+    key[valid] = inverse.reshape(-1)
+    n_keys = keys.shape[0]
+    nxt = np.zeros_like(valid)
+    nxt[:, :-1] = valid[:, 1:]  # steps followed by an observation
+    o_next = np.roll(obs, -1, axis=1)
+    follow = np.zeros((n_keys, n_actions, n_obs))
+    np.add.at(follow, (key[nxt], act[nxt], o_next[nxt]), 1.0)
+    weight = follow.sum(axis=(1, 2)) + 1.0
+    overall = follow.sum(axis=0) + PSEUDO
+    overall /= overall.sum(axis=1, keepdims=True)
+    predict = (follow + overall[None]) / (follow.sum(axis=2, keepdims=True) + 1.0)
+    features = np.concatenate(
+        [predict.reshape(n_keys, -1), 2.0 * np.eye(n_obs)[keys[:, 0]]], axis=1
+    )
+    last = valid & ~nxt
+    mean_reward = np.zeros(n_actions)
+    np.divide(
+        np.bincount(act[valid], weights=rew[valid], minlength=n_actions),
+        np.bincount(act[valid], minlength=n_actions),
+        out=mean_reward,
+        where=np.bincount(act[valid], minlength=n_actions) > 0,
+    )
+    variance = np.array(max(float(np.var(rew[valid])), (0.02 * scale) ** 2))
+    s = n_states
+    starts = []
+    for _ in range(restarts):
+        label = _weighted_kmeans(features, weight, min(s, n_keys), rng)
+        z = np.where(valid, label[key], 0)
+        z_next = np.roll(z, -1, axis=1)
+        first = np.bincount(z[:, 0], minlength=s) + PSEUDO
+        first_obs = np.full((s, n_obs), PSEUDO)
+        np.add.at(first_obs, (z[:, 0], obs[:, 0]), 1.0)
+        trans = np.full((n_actions, s, s), PSEUDO)
+        np.add.at(trans, (act[nxt], z[nxt], z_next[nxt]), 1.0)
+        emit = np.full((n_actions, s, n_obs), PSEUDO)
+        np.add.at(emit, (act[nxt], z_next[nxt], o_next[nxt]), 1.0)
+        r_sum, r_count = np.zeros((n_actions, s, s)), np.zeros((n_actions, s, s))
+        np.add.at(r_sum, (act[nxt], z[nxt], z_next[nxt]), rew[nxt])
+        np.add.at(r_count, (act[nxt], z[nxt], z_next[nxt]), 1.0)
+        np.add.at(r_sum, (act[last], z[last]), rew[last][:, None])  # next state unseen
+        np.add.at(r_count, (act[last], z[last]), 1.0)
+        reward = np.where(r_count > 0, r_sum / np.maximum(r_count, 1.0), mean_reward[:, None, None])
+        hard = (
+            first / first.sum(),
+            first_obs / first_obs.sum(axis=1, keepdims=True),
+            trans / trans.sum(axis=2, keepdims=True),
+            emit / emit.sum(axis=2, keepdims=True),
+        )
+        noise = _random_start(s, n_obs, n_actions, rng, scale)
+        mixed = tuple(
+            (1.0 - HISTORY_NOISE) * h + HISTORY_NOISE * r for h, r in zip(hard, noise, strict=False)
+        )
+        starts.append((*mixed, reward, variance))
+    return starts
+
+
+def _weighted_kmeans(
+    features: FloatArray, weight: FloatArray, k: int, rng: np.random.Generator
+) -> np.ndarray:
+    """Cluster labels ``(K,)`` of the rows of ``features`` ``(K, F)`` into ``k`` clusters:
+    k-means++ seeding by ``weight`` ``(K,)``, then ``KMEANS_ITER`` weighted Lloyd steps."""
+    centers = features[[rng.choice(len(weight), p=weight / weight.sum())]]
+    for _ in range(1, k):
+        gap = ((features[:, None] - centers[None]) ** 2).sum(axis=2).min(axis=1) * weight
+        pick = (
+            rng.choice(len(weight), p=gap / gap.sum())
+            if gap.sum() > 0
+            else rng.integers(len(weight))
+        )
+        centers = np.vstack([centers, features[pick]])
+    label = np.zeros(len(weight), dtype=np.int64)
+    for _ in range(KMEANS_ITER):
+        label = ((features[:, None] - centers[None]) ** 2).sum(axis=2).argmin(axis=1)
+        mass = np.bincount(label, weights=weight, minlength=k)
+        sums = np.zeros_like(centers)
+        np.add.at(sums, label, weight[:, None] * features)
+        moved = np.where(mass[:, None] > 0, sums / np.maximum(mass, 1e-300)[:, None], centers)
+        if np.allclose(moved, centers):
+            break
+        centers = moved
+    return label
 
 
 @njit(cache=True)
@@ -249,12 +388,14 @@ def fit_model(
     start: FittedModel | None = None,
     restarts: int = 1,
     lean: float = 0.0,
+    history: int = 0,
 ) -> FittedModel:
     r"""Fit an input-output HMM of ``n_states`` states to ``experience`` by ``iterations`` EM steps.
 
     Starts from ``start`` (a previous fit, e.g. on fewer trials) if given, else
     from ``restarts`` random starts drawn in turn with ``rng`` (required then),
-    leaning by ``lean`` (:func:`fit_models`), keeping the fit of highest likelihood
+    leaning by ``lean`` or from the trials' histories (``history``, :func:`fit_models`),
+    keeping the fit of highest likelihood
     (:func:`fit_models` keeps them all).
     Observations must be in ``[0, n_obs)`` and actions in ``[0, n_actions)``.
     """
@@ -268,6 +409,7 @@ def fit_model(
         start=start,
         restarts=restarts,
         lean=lean,
+        history=history,
     )[0]
 
 
@@ -282,6 +424,7 @@ def fit_models(
     start: FittedModel | None = None,
     restarts: int = 1,
     lean: float = 0.0,
+    history: int = 0,
 ) -> tuple[FittedModel, ...]:
     r"""Fits of an input-output HMM of ``n_states`` states to ``experience``, ``iterations`` EM
     steps from each start, likeliest first (ties in the order of the starts).
@@ -292,12 +435,16 @@ def fit_models(
     to one observation per state (state *s* to observation *s* mod ``n_obs``), so that EM
     begins from states that tell the observations apart — on 4x3 its fits are likelier
     and their plans better than from plain random starts, whose EM stays in local optima
-    far below the true model's likelihood (issue 15). Observations must be in
+    far below the true model's likelihood (issue 15). ``history`` d > 0: each start is
+    instead the trials' histories clustered by their last d steps into states (a fresh
+    clustering per restart; ``_history_starts``), which on 4x3 reaches likelier fits still
+    and plans near the true model's. Observations must be in
     ``[0, n_obs)`` and actions in ``[0, n_actions)``.
     """
     check_positive_int("iterations", iterations)
     check_positive_int("restarts", restarts)
     check_lean("lean", lean)
+    check_history("history", history, lean)
     obs, act, rew, lengths = (
         experience.observations,
         experience.actions,
@@ -318,9 +465,14 @@ def fit_models(
         check_positive_int("n_states", n_states)
         if rng is None:
             raise ValueError("fit_model needs rng for its random start (or a previous fit)")
-        starts = [
-            _random_start(n_states, n_obs, n_actions, rng, scale, lean) for _ in range(restarts)
-        ]
+        if history:
+            starts = _history_starts(
+                experience, valid, n_states, n_obs, n_actions, rng, scale, history, restarts
+            )
+        else:
+            starts = [
+                _random_start(n_states, n_obs, n_actions, rng, scale, lean) for _ in range(restarts)
+            ]
     else:
         m = start.model
         if m.n_observations != n_obs or m.n_actions != n_actions:

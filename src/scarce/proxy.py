@@ -644,6 +644,7 @@ class Proxy:
                 rng=rng,
                 restarts=max(control.restarts, 1),
                 lean=control.lean,
+                history=control.history,
             )
             fits.append(fresh)
             self._fresh_at = n

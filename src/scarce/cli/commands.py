@@ -159,6 +159,13 @@ def learn_cmd(
         "state, in [0, 1) (--control model, the plans' fits too; 0, the default: plain "
         "random starts).",
     ),
+    model_history: int = typer.Option(
+        0,
+        "--model-history",
+        help="Start EM from the trials' histories clustered by their last d steps instead "
+        "of random tables (--control model, the plans' fits too; 0, the default: random "
+        "starts).",
+    ),
     model_gradient: float = typer.Option(
         0.0,
         "--model-gradient",
@@ -243,6 +250,12 @@ def learn_cmd(
         help="EM steps from each of --model-plan-restarts' random starts (default: the "
         "algorithm's own, 50).",
     ),
+    model_plan_history: int | None = typer.Option(
+        None,
+        "--model-plan-history",
+        help="Start the plans' fresh fits from the trials' histories clustered by their last "
+        "d steps (0: the model control's starts; default: the algorithm's own, 0).",
+    ),
     floor: float = typer.Option(0.0, "--floor", help="Probability floor ε (each ≥ ε/K)."),
     horizon: int | None = typer.Option(None, "--horizon", help="Steps per trial."),
     seed: int = typer.Option(0, "--seed", help="Random seed."),
@@ -318,6 +331,7 @@ def learn_cmd(
         model_states=model_states,
         model_restarts=model_restarts,
         model_lean=model_lean,
+        model_history=model_history,
         model_gradient=model_gradient,
         snr=snr,
         init_scale=init_scale,
@@ -330,6 +344,7 @@ def learn_cmd(
         model_plans=None if model_plans is None else plan_trials(model_plans),
         model_plan_restarts=model_plan_restarts,
         model_plan_iter=model_plan_iter,
+        model_plan_history=model_plan_history,
         trial_seed=trial_seed,
     )
     n_obs, n_actions = env_sizes(env)

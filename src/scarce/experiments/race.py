@@ -258,6 +258,17 @@ CONFIGS: tuple[Config, ...] = (
         ("model_plan_restarts", 10),
         ("model_lean", 0.95),
     ),
+    # and the plan's ten fresh fits started from the trials' histories clustered by their
+    # last two steps (fit_models(history=2)) instead of random tables: on the tuning seeds
+    # +0.021 ± 0.009 over 4x3, paint, cheese and loadunload (4x3 0.86 against 0.77, the
+    # tuning row -ph2), -0.001 ± 0.004 over the other four
+    _init(
+        "proxy-gradient-dr-init-s12-test-b2-fb-sr-ret-plan-fit10-p70-80-ph2",
+        *_RETURNS_JUDGE,
+        ("model_plans", (25, 40, 60, 70, 80)),
+        ("model_plan_restarts", 10),
+        ("model_plan_history", 2),
+    ),
     # and each of the plan's ten fresh fits 300 EM steps long instead of 50 (on 32 tuning
     # seeds +0.018 ± 0.010 over 4x3, paint, cheese and loadunload; paint 0.84 against 0.78;
     # on the report seeds 4x3 -0.017 ± 0.025, paint +0.013 ± 0.022, at 3x tiger's CPU: not

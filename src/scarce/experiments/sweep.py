@@ -214,6 +214,7 @@ AS_MEASURED: dict[str, Any] = {
     "model_plans": (),
     "model_plan_restarts": 0,
     "model_plan_iter": 50,
+    "model_plan_history": 0,
 }
 
 

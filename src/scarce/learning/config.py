@@ -22,7 +22,7 @@ from scarce._validate import (
     check_trial_counts,
 )
 from scarce.estimators import ESTIMATORS, EstimatorName, spec
-from scarce.fitting import ModelControl, check_lean
+from scarce.fitting import ModelControl, check_history, check_lean
 from scarce.learning.add_data import AddData, KeepRelevant, keep_all, keep_last
 from scarce.learning.evidence import ChallengeExplore, EvidenceGate, NoiseSwitch
 from scarce.learning.optimize import (
@@ -72,11 +72,11 @@ LEARN_ESTIMATORS: tuple[str, ...] = (*ESTIMATORS, "auto")
 class AlgorithmDefaults(NamedTuple):
     """What ``estimator``, ``lr``, ``gate``, ``window``, ``control``, ``init_scale``,
     ``beta2``, ``model_test``, ``model_fallback``, ``stall_restarts``, ``stall_judge``,
-    ``model_plans``, ``model_plan_restarts`` and ``model_plan_iter`` left at None mean for
-    one algorithm (``model_test`` and ``model_plans`` only with the fitted model's control,
-    ``model_fallback`` only with ``model_test``, ``model_plan_restarts`` only with
-    ``model_plans``: 0 or none otherwise; ``model_plan_iter`` acts only with
-    ``model_plan_restarts``)."""
+    ``model_plans``, ``model_plan_restarts``, ``model_plan_iter`` and ``model_plan_history``
+    left at None mean for one algorithm (``model_test`` and ``model_plans`` only with the
+    fitted model's control, ``model_fallback`` only with ``model_test``,
+    ``model_plan_restarts`` only with ``model_plans``: 0 or none otherwise;
+    ``model_plan_iter`` and ``model_plan_history`` act only with ``model_plan_restarts``)."""
 
     estimator: EstimatorName
     lr: float
@@ -92,6 +92,7 @@ class AlgorithmDefaults(NamedTuple):
     model_plans: tuple[int, ...] = ()
     model_plan_restarts: int = 0
     model_plan_iter: int = 50
+    model_plan_history: int = 0
 
 
 #: ``learn``'s algorithm when none is named: chosen on the race's tuning seeds (issue 15).
@@ -179,8 +180,9 @@ class LearnConfig:
     stored returns-to-go per observation and action) or ``"model"`` (a POMDP
     of ``model_states`` hidden states, 12, fitted to the trials by EM,
     :class:`scarce.ModelControl`, ``model_restarts`` random starts each time
-    it fits afresh, leaning by ``model_lean`` to one observation per state —
-    the plans' fits too, :func:`scarce.fitting.fit_models`); None: the
+    it fits afresh, leaning by ``model_lean`` to one observation per state, or
+    with ``model_history`` d > 0 from the trials' histories clustered by their
+    last d steps — the plans' fits too, :func:`scarce.fitting.fit_models`); None: the
     algorithm's own — ``model`` for
     ``proxy-gradient`` with ``pdwis-dr``, else ``table``; ``model_gradient``:
     α, the share of the fitted model's exact gradient in each Adam step
@@ -233,7 +235,10 @@ class LearnConfig:
     ``model_plans``; None: the algorithm's own where plans are made — 10 for
     ``proxy-gradient``, chosen on the tuning seeds, else 0); ``model_plan_iter``: EM steps
     from each of those starts (``StallRestart``'s ``plan_fit_iter``; None: the algorithm's
-    own, 50);
+    own, 50); ``model_plan_history``: d > 0 starts those fits from the trials' histories
+    clustered by their last d steps instead of the model control's starts
+    (``StallRestart``'s ``plan_history``, :func:`scarce.fitting.fit_models`; 0: the
+    control's random, leaning or history starts; None: the algorithm's own, 0);
     ``trial_seed``: where the trials' noise comes from — None (the
     default), the run's generator, interleaved with the learner's own draws; an int ≥ 0,
     trial *i*'s own generator :func:`~scarce.learning.trial_rng` (``trial_seed``, *i*),
@@ -264,6 +269,7 @@ class LearnConfig:
     model_states: int = 12
     model_restarts: int = 3
     model_lean: float = 0.0
+    model_history: int = 0
     model_gradient: float = 0.0
     snr: float = 0.0
     init_scale: float | None = None
@@ -276,6 +282,7 @@ class LearnConfig:
     model_plans: tuple[int, ...] | None = None
     model_plan_restarts: int | None = None
     model_plan_iter: int | None = None
+    model_plan_history: int | None = None
     trial_seed: int | None = None
 
     def __post_init__(self) -> None:
@@ -319,6 +326,11 @@ class LearnConfig:
         if self.model_plan_iter is None:
             object.__setattr__(self, "model_plan_iter", own.model_plan_iter)
         check_positive_int("model_plan_iter", self.model_plan_iter)
+        history = self.model_plan_history
+        if history is None:
+            history = own.model_plan_history
+            object.__setattr__(self, "model_plan_history", history)
+        check_history("model_plan_history", history)
         if self.stall_restarts and self.algorithm != "proxy-gradient":
             raise ValueError(
                 f"stall_restarts={self.stall_restarts!r} restarts proxy-gradient's Adam climb; "
@@ -425,6 +437,7 @@ class LearnConfig:
         check_positive_int("model_states", self.model_states)
         check_non_negative_int("model_restarts", self.model_restarts)
         check_lean("model_lean", self.model_lean)
+        check_history("model_history", self.model_history, self.model_lean)
         check_probability("model_gradient", self.model_gradient)
         # the fitted model's gradient in the Adam steps: proxy-gradient with the model only
         # (AdamStep checks the rest — model_test's range, and that it takes no blend)
@@ -538,6 +551,7 @@ class LearnConfig:
                         plan_at=tuple(self.model_plans or ()),
                         plan_fit_restarts=int(self.model_plan_restarts or 0),
                         plan_fit_iter=int(self.model_plan_iter or 50),
+                        plan_history=self.model_plan_history or None,
                     )
                     optimizer, pick = restart, StallExplore(pick, restart)
             else:
@@ -559,7 +573,10 @@ class LearnConfig:
             control: str | ModelControl = "table"
             if self.control == "model":
                 control = ModelControl(
-                    states=self.model_states, restarts=self.model_restarts, lean=self.model_lean
+                    states=self.model_states,
+                    restarts=self.model_restarts,
+                    lean=self.model_lean,
+                    history=self.model_history,
                 )
             return Routines(pick, add, optimizer, estimator, self.window or None, control)
         step = GradientStep(self.step_size, self.baseline)
@@ -603,6 +620,7 @@ class LearnOptions(TypedDict, total=False):
     model_states: int
     model_restarts: int
     model_lean: float
+    model_history: int
     model_gradient: float
     snr: float
     init_scale: float | None
@@ -615,6 +633,7 @@ class LearnOptions(TypedDict, total=False):
     model_plans: tuple[int, ...] | None
     model_plan_restarts: int | None
     model_plan_iter: int | None
+    model_plan_history: int | None
     trial_seed: int | None
 
 

@@ -291,10 +291,10 @@ def iter_learn(
         ``explore_bonus``, ``lcb``,
         ``horizon``, ``exact_every``, ``gate``, ``p_challenge``, ``max_trials``,
         ``window``, ``control``, ``model_states``, ``model_restarts``, ``model_lean``,
-        ``model_gradient``,
+        ``model_history``, ``model_gradient``,
         ``snr``, ``init_scale``, ``beta2``, ``model_test``, ``model_fallback``,
         ``noise_draws``, ``stall_restarts``, ``stall_judge``, ``model_plans``,
-        ``model_plan_restarts``, ``model_plan_iter``, ``trial_seed``;
+        ``model_plan_restarts``, ``model_plan_iter``, ``model_plan_history``, ``trial_seed``;
         see :class:`~scarce.learning.LearnConfig`).
         An unknown keyword is a ``TypeError``.
     seed:

@@ -31,7 +31,7 @@ from scarce._validate import (
 )
 from scarce.envs.model import TabularPOMDP
 from scarce.experience import Experience
-from scarce.fitting import FittedModel, ModelControl, check_lean, fit_models
+from scarce.fitting import FittedModel, ModelControl, check_history, check_lean, fit_models
 from scarce.learning.optimize import AdamStep, control_model, fitted_model_plan, fitted_value
 from scarce.learning.pick_sample import PickSample, reset_routine
 from scarce.policies.fsc import FiniteStateController
@@ -121,7 +121,10 @@ class StallRestart:
     resamples, ``"most"``: −0.038 ± 0.011, 4x3 0.62 — a resample's fit is a worse fit, and
     its plans are worse in truth; not the defaults). ``plan_lean``: the plan's fresh fits'
     random starts lean so far to one observation per state
-    (:func:`~scarce.fitting.fit_models`; None: the model control's ``lean``).
+    (:func:`~scarce.fitting.fit_models`; None: the model control's ``lean``);
+    ``plan_history``: d > 0 starts them from the trials' histories clustered by their last
+    d steps instead (None: the model control's ``history``). Given here, either one
+    replaces both of the control's (a history start does not lean).
     """
 
     inner: AdamStep
@@ -152,6 +155,7 @@ class StallRestart:
     plan_anneal: tuple[float, ...] = ()
     plan_bootstrap: bool = False
     plan_lean: float | None = None
+    plan_history: int | None = None
     _planned: bool = field(default=False, init=False, repr=False, compare=False)
     _challenger: tuple[FloatArray, AdamStep] | None = field(
         default=None, init=False, repr=False, compare=False
@@ -221,6 +225,8 @@ class StallRestart:
             raise ValueError("plan_from_star=False climbs from fresh starts only: plan_starts >= 1")
         if self.plan_lean is not None:
             check_lean("plan_lean", self.plan_lean)
+        if self.plan_history is not None:
+            check_history("plan_history", self.plan_history, self.plan_lean or 0.0)
         if self.plan_bootstrap and not self.plan_fit_restarts:
             raise ValueError(
                 "plan_bootstrap fits fresh models to resamples of the trials: "
@@ -379,6 +385,10 @@ class StallRestart:
         states = control.states if self.plan_fit_states is None else self.plan_fit_states
         rng = np.random.default_rng([control.seed, n, 7])
 
+        lean, history = control.lean, control.history
+        if self.plan_lean is not None or self.plan_history is not None:  # given: both replaced
+            lean, history = self.plan_lean or 0.0, self.plan_history or 0
+
         def fits_to(experience: Experience) -> tuple[FittedModel, ...]:
             return fit_models(
                 experience,
@@ -388,7 +398,8 @@ class StallRestart:
                 iterations=self.plan_fit_iter,
                 rng=rng,
                 restarts=self.plan_fit_restarts,
-                lean=control.lean if self.plan_lean is None else self.plan_lean,
+                lean=lean,
+                history=history,
             )
 
         if self.plan_bootstrap:  # one resample each, then its fits' random starts

@@ -126,8 +126,9 @@ def stored_config(config: dict[str, Any]) -> LearnConfig:
     Adam's steps unweighted; ``init_scale``: 1, the first θ* as drawn; ``beta2``: 0.999,
     Adam's; ``model_test``: 0, no test of the model's step; ``model_fallback``: 0, none
     taken untested; ``stall_restarts``: 0, no fresh start; ``stall_judge``: θ*'s estimate;
-    ``model_plans``: none; ``model_plan_restarts``: 0; ``model_plan_iter``: 50), so an old
-    study resumes as it was made."""
+    ``model_plans``: none; ``model_plan_restarts``: 0; ``model_plan_iter``: 50;
+    ``model_plan_history``: 0, the control's starts), so an old study resumes as it was
+    made."""
     old = {
         "window": 0,
         "control": "table",
@@ -143,6 +144,7 @@ def stored_config(config: dict[str, Any]) -> LearnConfig:
         "model_plans": (),
         "model_plan_restarts": 0,
         "model_plan_iter": 50,
+        "model_plan_history": 0,
     }
     return LearnConfig(**{**old, **config})
 
