@@ -9,7 +9,7 @@ exact value, for each seed.
     python benchmarks/learn_speed.py [--problem load-unload] [--samples 200] [--seeds 0,1,2]
         [--only defaults]
     python benchmarks/learn_speed.py --problem tiger --samples 100 --seeds 0,1,2 --only defaults
-        [--model-plans 25,40,60,70,80] [--model-plan-iter 300]
+        [--model-plans 25,40,60,70,80] [--model-plan-iter 300] [--model-plan-history 0]
 
 A first run of 30 trials (past the first planned challenger) loads every cached
 kernel before the clock starts: a run's steady cost, not the first import's.
@@ -38,6 +38,12 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument(
         "--model-plan-iter", type=int, default=None, help="and these EM steps per plan fit start"
     )
+    parser.add_argument(
+        "--model-plan-history",
+        type=int,
+        default=None,
+        help="and the plan fits' starts (0: the control's random ones)",
+    )
     args = parser.parse_args(argv)
     env = scarce.make(args.problem)
     policy = scarce.FiniteStateController(env.observation_space.n, env.action_space.n, 2)
@@ -45,7 +51,9 @@ def main(argv: list[str] | None = None) -> None:
     configs = {
         "paper": paper,
         "defaults": scarce.LearnConfig(
-            model_plans=args.model_plans, model_plan_iter=args.model_plan_iter
+            model_plans=args.model_plans,
+            model_plan_iter=args.model_plan_iter,
+            model_plan_history=args.model_plan_history,
         ),
     }
     with threadpool_limits(1):

@@ -40,6 +40,7 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, Ti
 from scarce.experiments import plots
 from scarce.experiments.race import (
     CONFIGS,
+    DEFAULTS_ROW,
     PAIRED_SUFFIX,
     Problem,
     RaceLine,
@@ -214,7 +215,7 @@ def main(argv: list[str] | None = None) -> str:
     }
     (args.out / "race.json").write_text(json.dumps(doc, indent=1) + "\n")
     if not args.no_plot:
-        plots.plot_race(args.out / "race.png", lines)
+        plots.plot_race(args.out / "race.png", lines, highlight=DEFAULTS_ROW)
     return table
 
 
@@ -271,7 +272,7 @@ def rerender(args: argparse.Namespace) -> str:
     doc.pop("ppo_rerun", None)
     (args.out / "race.json").write_text(json.dumps(doc, indent=1) + "\n")
     if not args.no_plot:
-        plots.plot_race(args.out / "race.png", lines)
+        plots.plot_race(args.out / "race.png", lines, highlight=DEFAULTS_ROW)
     return table
 
 

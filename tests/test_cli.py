@@ -283,53 +283,58 @@ def _short_library_run(**options: Any) -> scarce.LearnResult:
 
 
 def test_learn_model_plans_option_gives_the_librarys_run() -> None:
-    result = runner.invoke(app, [*_SHORT_RUN, "--model-plans", "4"])
+    result = runner.invoke(app, [*_SHORT_RUN, "--model-plans", "6"])
     assert result.exit_code == 0, result.output
-    same = _short_library_run(model_plans=(4,))
+    same = _short_library_run(model_plans=(6,))
     other = _short_library_run()
     theta = json.loads(result.stdout)["theta"]
     assert np.allclose(theta, same.theta) and not np.allclose(theta, other.theta)
     none = runner.invoke(app, [*_SHORT_RUN, "--model-plans", "none"])
     assert np.allclose(json.loads(none.stdout)["theta"], other.theta)
-    wider = runner.invoke(app, [*_SHORT_RUN, "--model-plans", "4", "--model-plan-restarts", "3"])
+    wider = runner.invoke(app, [*_SHORT_RUN, "--model-plans", "6", "--model-plan-restarts", "3"])
     assert wider.exit_code == 0, wider.output
-    fit = _short_library_run(model_plans=(4,), model_plan_restarts=3)
+    fit = _short_library_run(model_plans=(6,), model_plan_restarts=3)
     assert np.allclose(json.loads(wider.stdout)["theta"], fit.theta)
-    plans = ["--model-plans", "4", "--model-plan-restarts", "3", "--model-plan-iter", "7"]
+    plans = ["--model-plans", "6", "--model-plan-restarts", "3", "--model-plan-iter", "7"]
     longer = runner.invoke(app, [*_SHORT_RUN, *plans])
     assert longer.exit_code == 0, longer.output
-    fit7 = _short_library_run(model_plans=(4,), model_plan_restarts=3, model_plan_iter=7)
+    fit7 = _short_library_run(model_plans=(6,), model_plan_restarts=3, model_plan_iter=7)
     assert np.allclose(json.loads(longer.stdout)["theta"], fit7.theta)
     assert not np.allclose(fit7.theta, fit.theta)  # the plan's fit reaches the run
 
 
-def test_learn_model_lean_option_gives_the_librarys_run() -> None:
-    result = runner.invoke(app, [*_SHORT_RUN, "--model-lean", "0.5"])
-    assert result.exit_code == 0, result.output
-    same = _short_library_run(model_lean=0.5)
-    other = _short_library_run()
-    theta = json.loads(result.stdout)["theta"]
-    assert np.allclose(theta, same.theta) and not np.allclose(theta, other.theta)
-    bad = runner.invoke(app, [*_SHORT_RUN, "--model-lean", "1"])
-    assert bad.exit_code != 0 and "model_lean must be in [0, 1)" in bad.output
+_PLANS_2 = {"model_plans": (5,), "model_plan_restarts": 2}
 
 
-def test_learn_model_history_option_gives_the_librarys_run() -> None:
-    result = runner.invoke(app, [*_SHORT_RUN, "--model-history", "1"])
+@pytest.mark.parametrize(
+    ("args", "options", "baseline", "bad", "message"),
+    [
+        (["--model-lean", "0.5"], {"model_lean": 0.5}, {}, ["--model-lean", "1"],
+         "model_lean must be in [0, 1)"),
+        (["--model-history", "1"], {"model_history": 1}, {},
+         ["--model-history", "1", "--model-lean", "0.5"], "model_history=1 starts EM"),
+        # the plans' fits from the control's random starts, against the default's histories
+        (["--model-plans", "5", "--model-plan-restarts", "2", "--model-plan-history", "0"],
+         {**_PLANS_2, "model_plan_history": 0}, _PLANS_2, ["--model-plan-history=-1"],
+         "model_plan_history must be an int >= 0"),
+    ],
+)  # fmt: skip
+def test_learn_em_start_options_give_the_librarys_run(
+    args: list[str],
+    options: dict[str, Any],
+    baseline: dict[str, Any],
+    bad: list[str],
+    message: str,
+) -> None:
+    # each option of EM's starts gives the library's run with it, not the run without it,
+    # and a bad value is refused with the library's message
+    result = runner.invoke(app, [*_SHORT_RUN, *args])
     assert result.exit_code == 0, result.output
-    same = _short_library_run(model_history=1)
-    other = _short_library_run()
     theta = json.loads(result.stdout)["theta"]
-    assert np.allclose(theta, same.theta) and not np.allclose(theta, other.theta)
-    bad = runner.invoke(app, [*_SHORT_RUN, "--model-history", "1", "--model-lean", "0.5"])
-    assert bad.exit_code != 0 and "model_history=1 starts EM" in bad.output
-    plans = ["--model-plans", "5", "--model-plan-restarts", "2", "--model-plan-history", "2"]
-    recall = runner.invoke(app, [*_SHORT_RUN, *plans])
-    assert recall.exit_code == 0, recall.output
-    fit = _short_library_run(model_plans=(5,), model_plan_restarts=2, model_plan_history=2)
-    random = _short_library_run(model_plans=(5,), model_plan_restarts=2)
-    theta = json.loads(recall.stdout)["theta"]
-    assert np.allclose(theta, fit.theta) and not np.allclose(theta, random.theta)
+    assert np.allclose(theta, _short_library_run(**options).theta)
+    assert not np.allclose(theta, _short_library_run(**baseline).theta)
+    refused = runner.invoke(app, [*_SHORT_RUN, *bad])
+    assert refused.exit_code != 0 and message in refused.output
 
 
 def test_learn_trial_seed_option_gives_the_librarys_run() -> None:

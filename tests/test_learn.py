@@ -1598,7 +1598,10 @@ def test_model_plan_restarts_reach_the_plans_fit() -> None:
     assert wider.plan_fit_iter == scarce.LearnConfig().model_plan_iter
     longer = scarce.LearnConfig(model_plan_iter=300).routines(policy).optimize
     assert isinstance(longer, StallRestart) and longer.plan_fit_iter == 300
-    # the plan's fits from the trials' histories (0: the control's starts, plan_history None)
+    # the plan's fits from the trials' histories (0: the control's starts, plan_history None),
+    # the last two steps for proxy-gradient (chosen on the tuning seeds), none for the others
+    assert wider.plan_history == 2 == scarce.LearnConfig().model_plan_history
+    assert scarce.LearnConfig(algorithm="proxy").model_plan_history == 0
     recall = scarce.LearnConfig(model_plan_history=2).routines(policy).optimize
     assert isinstance(recall, StallRestart) and recall.plan_history == 2
     plain = scarce.LearnConfig(model_plan_history=0).routines(policy).optimize

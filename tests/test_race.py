@@ -82,7 +82,7 @@ def test_paired_table_gives_per_run_differences_against_the_base() -> None:
 def test_race_configs_keep_the_control_they_were_measured_with() -> None:
     # learn's defaults moved (the fitted model control, its restarts, the model gradient);
     # a race row must still mean what it measured: the table unless it names the model
-    from scarce.experiments.race import CONFIGS
+    from scarce.experiments.race import CONFIGS, DEFAULTS_ROW
     from scarce.experiments.sweep import series_options
 
     series = {s.series.split("/")[1]: s for s in race_series(default_problems()[:1], CONFIGS, 5)}
@@ -109,7 +109,8 @@ def test_race_configs_keep_the_control_they_were_measured_with() -> None:
         assert config.model_test == 0.0 and config.beta2 == 0.999, name  # before the test
     # the row of learn's defaults means them: every field the same (proxy-gradient runs every
     # trial by θ*, p* = 1 whatever it is given as, and takes no explore strategy)
-    s = series["proxy-gradient-dr-init-s12-test-b2-fb-sr-ret-plan-fit10-p70-80"]
+    s = series[DEFAULTS_ROW]
+    assert DEFAULTS_ROW == "proxy-gradient-dr-init-s12-test-b2-fb-sr-ret-plan-fit10-p70-80-ph2"
     row = scarce.LearnConfig(
         estimator=s.estimator, algorithm=s.algorithm, lr=s.lr, **series_options(s)
     )
@@ -119,6 +120,9 @@ def test_race_configs_keep_the_control_they_were_measured_with() -> None:
     assert (row.model_test, row.beta2, row.model_states) == (3.0, 0.9, 12)
     assert row.model_fallback == 1.5 and row.stall_restarts == 2
     assert row.model_plans == (25, 40, 60, 70, 80) and row.model_plan_restarts == 10
+    assert row.model_plan_history == 2
+    later = series["proxy-gradient-dr-init-s12-test-b2-fb-sr-ret-plan-fit10-p70-80"]  # before
+    assert scarce.LearnConfig(**series_options(later)).model_plan_history == 0
     early = series["proxy-gradient-dr-init-s12-test-b2-fb-sr-ret-plan-fit10"]  # the ones before
     assert scarce.LearnConfig(**series_options(early)).model_plans == (25, 40, 60)
     own = series["proxy-gradient-dr-init-s12-test-b2-fb-sr-ret-plan"]  # before the wider fit

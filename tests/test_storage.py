@@ -275,6 +275,18 @@ def test_a_study_stored_before_control_existed_resumes_with_the_table(
     assert len(again.resumed) == 3
 
 
+def test_a_study_stored_before_model_plan_history_existed_resumes_with_random_plan_fits(
+    tmp_path: Path, short_env: gym.Env[Any, Any], fsc2: FiniteStateController
+) -> None:
+    # the plans' fits start from the trials' histories by default now; a study made before
+    # fitted them from the control's random starts (plan_history None), and resumes so
+    again = study_without(tmp_path, short_env, fsc2, "model_plan_history")
+    assert again.config.model_plan_history == 0
+    assert isinstance(again.opt, scarce.StallRestart) and again.opt.plan_history is None
+    fresh = scarce.Learner(fsc2, scarce.LearnConfig(), seed=0)
+    assert isinstance(fresh.opt, scarce.StallRestart) and fresh.opt.plan_history == 2
+
+
 def test_a_study_stored_before_model_restarts_existed_resumes_with_warm_refits(
     tmp_path: Path, short_env: gym.Env[Any, Any], fsc2: FiniteStateController
 ) -> None:

@@ -254,7 +254,8 @@ def learn_cmd(
         None,
         "--model-plan-history",
         help="Start the plans' fresh fits from the trials' histories clustered by their last "
-        "d steps (0: the model control's starts; default: the algorithm's own, 0).",
+        "d steps (0: the model control's starts; default: the algorithm's own, 2 for "
+        "proxy-gradient where it plans, else 0).",
     ),
     floor: float = typer.Option(0.0, "--floor", help="Probability floor ε (each ≥ ε/K)."),
     horizon: int | None = typer.Option(None, "--horizon", help="Steps per trial."),

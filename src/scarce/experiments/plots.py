@@ -127,11 +127,16 @@ def plot_load_unload(path: str | Path, summary: list, optimum: float) -> Path:
     return out
 
 
-def plot_race(path: str | Path, lines: list, threshold: float = 0.9) -> Path:
+def plot_race(
+    path: str | Path, lines: list, threshold: float = 0.9, highlight: str | None = None
+) -> Path:
     """One panel per problem: mean score of θ* vs trials, one line per configuration.
 
     Each configuration keeps one colour in every panel: tab20's ten dark hues, then its
     ten light ones (dashed beyond twenty, and for the paper's and REINFORCE's rows).
+    ``highlight``: a configuration drawn thick and black on top of the others (with or
+    without the paired rows' suffix), e.g. learn's defaults. The legend takes as many
+    columns as its longest label leaves room for.
     """
     problems = list(dict.fromkeys(ln.problem for ln in lines))
     configs = list(dict.fromkeys(ln.config for ln in lines))
@@ -148,19 +153,33 @@ def plot_race(path: str | Path, lines: list, threshold: float = 0.9) -> Path:
         for ln in (x for x in lines if x.problem == problem):
             n = np.arange(1, ln.mean_curve.size + 1)
             style = "--" if ln.config in dashed else "-"
+            if highlight is not None and ln.config.split("+")[0] == highlight:
+                label = f"{ln.config} (learn's defaults)"
+                ax.plot(n, ln.mean_curve, "-", lw=2.8, color="k", label=label, zorder=5)
+                continue
             ax.plot(n, ln.mean_curve, style, lw=1.4, color=color[ln.config], label=ln.config)
         ax.axhline(threshold, color="k", ls=":", lw=1)
         ax.set_title(problem, fontsize=10)
         ax.set_xlabel("number of trials")
-        ax.set_ylabel("score of θ* (0 uniform, 1 optimum)")
+        if ax in axes[:, 0]:  # one label a row: the panels sit close
+            ax.set_ylabel("score of θ*")
         ax.set_ylim(-0.2, 1.05)
         ax.grid(True, alpha=0.3)
     for ax in list(axes.flat)[len(problems) :]:
         ax.set_axis_off()
     handles, labels = axes.flat[0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="outside lower center", ncols=min(len(labels), 7), fontsize=9)
+    longest = max((len(label) for label in labels), default=1)
+    room = int(4.6 * cols * 72 / (0.55 * 9 * longest + 40))  # points across / points a label
+    fig.legend(
+        handles, labels, loc="outside lower center", ncols=max(1, min(len(labels), 7, room)),
+        fontsize=9,
+    )  # fmt: skip
     seeds = lines[0].seeds if lines else 0
-    fig.suptitle(f"sample-efficiency race — mean over {seeds} seeds; dotted: 90 %", fontsize=11)
+    fig.suptitle(
+        f"sample-efficiency race — mean score of θ* over {seeds} seeds (0: uniform, "
+        "1: the optimum); dotted: 90 %",
+        fontsize=11,
+    )
     out = Path(path)
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=110)

@@ -33,6 +33,7 @@ from scarce.policies.fsc import ReactivePolicy, parse_policy
 
 __all__ = [
     "CONFIGS",
+    "DEFAULTS_ROW",
     "PAIRED_SUFFIX",
     "Config",
     "Problem",
@@ -100,6 +101,9 @@ _RETURNS_JUDGE: tuple[tuple[str, Any], ...] = (
 
 
 #: The configurations raced by ``benchmarks/race.py`` (``paper`` is the paper's).
+#: The row whose configuration is :func:`scarce.learn`'s defaults (``tests/test_race.py``).
+DEFAULTS_ROW = "proxy-gradient-dr-init-s12-test-b2-fb-sr-ret-plan-fit10-p70-80-ph2"
+
 CONFIGS: tuple[Config, ...] = (
     Config("paper", options=(("explore", "uniform"), ("lcb", 0.0))),
     Config("reinforce", algorithm="reinforce", p_star=1.0, lr=0.1),
@@ -237,7 +241,7 @@ CONFIGS: tuple[Config, ...] = (
         ("model_plans", (25, 40, 60)),
         ("model_plan_restarts", 10),
     ),
-    # the defaults: and two more plans, after 70 and 80 trials (on the tuning seeds 4x3 0.77
+    # the defaults before: and two more plans, after 70 and 80 trials (on the tuning seeds 4x3 0.77
     # against 0.70, late chances to leave a hill of the true value; tiger's 100 trials take
     # 7-8 s of CPU since EM's faster E step, 10-14 s before it)
     _init(
@@ -258,10 +262,11 @@ CONFIGS: tuple[Config, ...] = (
         ("model_plan_restarts", 10),
         ("model_lean", 0.95),
     ),
-    # and the plan's ten fresh fits started from the trials' histories clustered by their
-    # last two steps (fit_models(history=2)) instead of random tables: on the tuning seeds
-    # +0.021 ± 0.009 over 4x3, paint, cheese and loadunload (4x3 0.86 against 0.77, the
-    # tuning row -ph2), -0.001 ± 0.004 over the other four
+    # the defaults: and the plan's ten fresh fits started from the trials' histories clustered
+    # by their last two steps (fit_models(history=2)) instead of random tables: on the tuning
+    # seeds +0.021 ± 0.009 over 4x3, paint, cheese and loadunload (4x3 0.86 against 0.77, the
+    # tuning row -ph2), -0.001 ± 0.004 over the other four; on the report seeds 0.939 against
+    # 0.927 over the eight (4x3 +0.085 ± 0.038, docs/figures/race-hist/)
     _init(
         "proxy-gradient-dr-init-s12-test-b2-fb-sr-ret-plan-fit10-p70-80-ph2",
         *_RETURNS_JUDGE,

@@ -116,6 +116,7 @@ ALGORITHM_DEFAULTS: dict[str, AlgorithmDefaults] = {
         stall_judge="returns",
         model_plans=(25, 40, 60, 70, 80),
         model_plan_restarts=10,
+        model_plan_history=2,
     ),
     "proxy": AlgorithmDefaults("pdwis-floor", 0.1, 1.0),
     "reinforce": AlgorithmDefaults("is", 0.1, 0.0),
@@ -238,7 +239,8 @@ class LearnConfig:
     own, 50); ``model_plan_history``: d > 0 starts those fits from the trials' histories
     clustered by their last d steps instead of the model control's starts
     (``StallRestart``'s ``plan_history``, :func:`scarce.fitting.fit_models`; 0: the
-    control's random, leaning or history starts; None: the algorithm's own, 0);
+    control's random, leaning or history starts; None: the algorithm's own — 2 for
+    ``proxy-gradient``, chosen on the tuning seeds, else 0);
     ``trial_seed``: where the trials' noise comes from — None (the
     default), the run's generator, interleaved with the learner's own draws; an int ≥ 0,
     trial *i*'s own generator :func:`~scarce.learning.trial_rng` (``trial_seed``, *i*),
