@@ -211,12 +211,13 @@ def _history_starts(
         [predict.reshape(n_keys, -1), 2.0 * np.eye(n_obs)[keys[:, 0]]], axis=1
     )
     last = valid & ~nxt
-    mean_reward = np.zeros(n_actions)
+    tried = np.bincount(act[valid], minlength=n_actions)
+    mean_reward = np.zeros(n_actions)  # each action's, where no step of a cell shows one
     np.divide(
         np.bincount(act[valid], weights=rew[valid], minlength=n_actions),
-        np.bincount(act[valid], minlength=n_actions),
+        tried,
         out=mean_reward,
-        where=np.bincount(act[valid], minlength=n_actions) > 0,
+        where=tried > 0,
     )
     variance = np.array(max(float(np.var(rew[valid])), (0.02 * scale) ** 2))
     s = n_states
