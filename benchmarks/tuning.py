@@ -401,6 +401,23 @@ CONFIGS: dict[str, dict[str, Any]] = {
             ("p70-80-ph1", {"stall_plan_at": (25, 40, 60, 70, 80), "stall_plan_history": 1}),
             ("p70-80-ph2", {"stall_plan_at": (25, 40, 60, 70, 80), "stall_plan_history": 2}),
             ("p70-80-ph3", {"stall_plan_at": (25, 40, 60, 70, 80), "stall_plan_history": 3}),
+            # and from the history starts (the defaults since) longer EM, or more starts
+            (
+                "p70-80-ph2-it100",
+                {
+                    "stall_plan_at": (25, 40, 60, 70, 80),
+                    "stall_plan_history": 2,
+                    "stall_plan_fit_iter": 100,
+                },
+            ),
+            (
+                "p70-80-ph2-r20",
+                {
+                    "stall_plan_at": (25, 40, 60, 70, 80),
+                    "stall_plan_history": 2,
+                    "stall_plan_fit_restarts": 20,
+                },
+            ),
             (
                 "p70-80-mh1-ph2",
                 {
