@@ -52,6 +52,9 @@ import scarce
 from scarce.experiments.race import default_problems
 from scarce.experiments.sweep import AS_MEASURED
 
+#: The plans after 25, 40, 60, 70 and 80 trials (the ``p70-80`` rows and their variants).
+_LATE: dict[str, Any] = {"stall_plan_at": (25, 40, 60, 70, 80)}
+
 #: The defaults' options on top of :func:`_model_row` since the fallback (issue 15).
 _FB: dict[str, Any] = {
     "init_scale": 0.3,
@@ -310,15 +313,15 @@ CONFIGS: dict[str, dict[str, Any]] = {
             ("fit20", {"stall_plan_fit_restarts": 20}),
             ("p80", {"stall_plan_at": (25, 40, 60, 80)}),
             ("m0", {"stall_plan_margin": 0.0}),
-            ("p70-80", {"stall_plan_at": (25, 40, 60, 70, 80)}),
+            ("p70-80", _LATE),
             ("p50-80", {"stall_plan_at": (25, 40, 50, 60, 70, 80)}),
             ("pm3", {"stall_plan_models": 3}),
-            ("p70-80-pm3", {"stall_plan_at": (25, 40, 60, 70, 80), "stall_plan_models": 3}),
-            ("p70-80-away", {"stall_plan_at": (25, 40, 60, 70, 80), "stall_plan_from_star": False}),
+            ("p70-80-pm3", {**_LATE, "stall_plan_models": 3}),
+            ("p70-80-away", {**_LATE, "stall_plan_from_star": False}),
             (
                 "p70-80-pm3-most",
                 {
-                    "stall_plan_at": (25, 40, 60, 70, 80),
+                    **_LATE,
                     "stall_plan_models": 3,
                     "stall_plan_pick": "most",
                 },
@@ -326,24 +329,24 @@ CONFIGS: dict[str, dict[str, Any]] = {
             # the plan's fresh starts at full scale (on the true 4x3 model 38 % of such climbs
             # end above 0.9 against 8 % from 0.3 times a random controller), longer EM for the
             # plan's fits, fits of fewer states (paint has 4)
-            ("p70-80-ps1", {"stall_plan_at": (25, 40, 60, 70, 80), "stall_plan_scale": 1.0}),
-            ("p70-80-it300", {"stall_plan_at": (25, 40, 60, 70, 80), "stall_plan_fit_iter": 300}),
+            ("p70-80-ps1", {**_LATE, "stall_plan_scale": 1.0}),
+            ("p70-80-it300", {**_LATE, "stall_plan_fit_iter": 300}),
             (
                 "p70-80-fs4-it300",
                 {
-                    "stall_plan_at": (25, 40, 60, 70, 80),
+                    **_LATE,
                     "stall_plan_fit_states": 4,
                     "stall_plan_fit_iter": 300,
                 },
             ),
             # the duel's power: on paint a plan worth 1.5 (sd of its returns 1.6) against θ*'s
             # 0.35 clears two standard errors within 15 trials about a time in four
-            ("p70-80-z1", {"stall_plan_at": (25, 40, 60, 70, 80), "stall_plan_z": 1.0}),
-            ("p70-80-dt30", {"stall_plan_at": (25, 40, 60, 70, 80), "stall_plan_trials": 30}),
+            ("p70-80-z1", {**_LATE, "stall_plan_z": 1.0}),
+            ("p70-80-dt30", {**_LATE, "stall_plan_trials": 30}),
             (
                 "p70-80-dt30-z1.5",
                 {
-                    "stall_plan_at": (25, 40, 60, 70, 80),
+                    **_LATE,
                     "stall_plan_trials": 30,
                     "stall_plan_z": 1.5,
                 },
@@ -352,12 +355,12 @@ CONFIGS: dict[str, dict[str, Any]] = {
             # (on the true 4x3 model 10 of 10 starts reach the optimum's hill, 0 of 10 without)
             (
                 "p70-80-an",
-                {"stall_plan_at": (25, 40, 60, 70, 80), "stall_plan_anneal": (0.03, 0.01, 0.003)},
+                {**_LATE, "stall_plan_anneal": (0.03, 0.01, 0.003)},
             ),
             (
                 "p70-80-an-it300",
                 {
-                    "stall_plan_at": (25, 40, 60, 70, 80),
+                    **_LATE,
                     "stall_plan_anneal": (0.03, 0.01, 0.003),
                     "stall_plan_fit_iter": 300,
                 },
@@ -365,7 +368,7 @@ CONFIGS: dict[str, dict[str, Any]] = {
             (
                 "p70-80-fs6-it200",
                 {
-                    "stall_plan_at": (25, 40, 60, 70, 80),
+                    **_LATE,
                     "stall_plan_fit_states": 6,
                     "stall_plan_fit_iter": 200,
                 },
@@ -373,39 +376,39 @@ CONFIGS: dict[str, dict[str, Any]] = {
             # the plan's fits to bootstrap resamples of the trials: a draw from the fits the
             # trials allow, not the likeliest (successive plans on other hills), and with three
             # the plan some resample's fit rates highest (a trial where the fits disagree)
-            ("p70-80-bs", {"stall_plan_at": (25, 40, 60, 70, 80), "stall_plan_bootstrap": True}),
+            ("p70-80-bs", {**_LATE, "stall_plan_bootstrap": True}),
             (
                 "p70-80-bs3",
                 {
-                    "stall_plan_at": (25, 40, 60, 70, 80),
+                    **_LATE,
                     "stall_plan_bootstrap": True,
                     "stall_plan_models": 3,
                 },
             ),
             # EM's random starts leaning to one observation per state (fitting.fit_models): the
             # model control's fits and the plans' (ml), the plans' only (pl), the control's only
-            ("p70-80-ml.5", {"stall_plan_at": (25, 40, 60, 70, 80), "model_lean": 0.5}),
-            ("p70-80-pl.5", {"stall_plan_at": (25, 40, 60, 70, 80), "stall_plan_lean": 0.5}),
+            ("p70-80-ml.5", {**_LATE, "model_lean": 0.5}),
+            ("p70-80-pl.5", {**_LATE, "stall_plan_lean": 0.5}),
             (
                 "p70-80-ml.5-pl0",
-                {"stall_plan_at": (25, 40, 60, 70, 80), "model_lean": 0.5, "stall_plan_lean": 0.0},
+                {**_LATE, "model_lean": 0.5, "stall_plan_lean": 0.0},
             ),
-            ("p70-80-ml.8", {"stall_plan_at": (25, 40, 60, 70, 80), "model_lean": 0.8}),
-            ("p70-80-ml.9", {"stall_plan_at": (25, 40, 60, 70, 80), "model_lean": 0.9}),
-            ("p70-80-ml.95", {"stall_plan_at": (25, 40, 60, 70, 80), "model_lean": 0.95}),
+            ("p70-80-ml.8", {**_LATE, "model_lean": 0.8}),
+            ("p70-80-ml.9", {**_LATE, "model_lean": 0.9}),
+            ("p70-80-ml.95", {**_LATE, "model_lean": 0.95}),
             # EM started from the trials' histories clustered by their last d steps
             # (fitting.fit_models(history=d)): the control's fits and the plans' (mh), the
             # plans' only (ph)
-            ("p70-80-mh1", {"stall_plan_at": (25, 40, 60, 70, 80), "model_history": 1}),
-            ("p70-80-mh2", {"stall_plan_at": (25, 40, 60, 70, 80), "model_history": 2}),
-            ("p70-80-ph1", {"stall_plan_at": (25, 40, 60, 70, 80), "stall_plan_history": 1}),
-            ("p70-80-ph2", {"stall_plan_at": (25, 40, 60, 70, 80), "stall_plan_history": 2}),
-            ("p70-80-ph3", {"stall_plan_at": (25, 40, 60, 70, 80), "stall_plan_history": 3}),
+            ("p70-80-mh1", {**_LATE, "model_history": 1}),
+            ("p70-80-mh2", {**_LATE, "model_history": 2}),
+            ("p70-80-ph1", {**_LATE, "stall_plan_history": 1}),
+            ("p70-80-ph2", {**_LATE, "stall_plan_history": 2}),
+            ("p70-80-ph3", {**_LATE, "stall_plan_history": 3}),
             # and from the history starts (the defaults since) longer EM, or more starts
             (
                 "p70-80-ph2-it100",
                 {
-                    "stall_plan_at": (25, 40, 60, 70, 80),
+                    **_LATE,
                     "stall_plan_history": 2,
                     "stall_plan_fit_iter": 100,
                 },
@@ -413,7 +416,7 @@ CONFIGS: dict[str, dict[str, Any]] = {
             (
                 "p70-80-ph2-r20",
                 {
-                    "stall_plan_at": (25, 40, 60, 70, 80),
+                    **_LATE,
                     "stall_plan_history": 2,
                     "stall_plan_fit_restarts": 20,
                 },
@@ -421,22 +424,22 @@ CONFIGS: dict[str, dict[str, Any]] = {
             (
                 "p70-80-mh1-ph2",
                 {
-                    "stall_plan_at": (25, 40, 60, 70, 80),
+                    **_LATE,
                     "model_history": 1,
                     "stall_plan_history": 2,
                 },
             ),
             # the first trials spent on fresh random controllers: information for the fits
-            ("p70-80-pr15", {"stall_plan_at": (25, 40, 60, 70, 80), "probe": (0, 15, 1.0)}),
-            ("p70-80-pr30", {"stall_plan_at": (25, 40, 60, 70, 80), "probe": (0, 30, 1.0)}),
-            ("p70-80-pr30s.3", {"stall_plan_at": (25, 40, 60, 70, 80), "probe": (0, 30, 0.3)}),
+            ("p70-80-pr15", {**_LATE, "probe": (0, 15, 1.0)}),
+            ("p70-80-pr30", {**_LATE, "probe": (0, 30, 1.0)}),
+            ("p70-80-pr30s.3", {**_LATE, "probe": (0, 30, 0.3)}),
             # or once θ* has settled, before the last plans (no challenger runs meanwhile)
-            ("p70-80-lp50-70", {"stall_plan_at": (25, 40, 60, 70, 80), "probe": (50, 70, 1.0)}),
-            ("p70-80-lp50-70s.3", {"stall_plan_at": (25, 40, 60, 70, 80), "probe": (50, 70, 0.3)}),
+            ("p70-80-lp50-70", {**_LATE, "probe": (50, 70, 1.0)}),
+            ("p70-80-lp50-70s.3", {**_LATE, "probe": (50, 70, 0.3)}),
             (
                 "p70-80-bs3-most",
                 {
-                    "stall_plan_at": (25, 40, 60, 70, 80),
+                    **_LATE,
                     "stall_plan_bootstrap": True,
                     "stall_plan_models": 3,
                     "stall_plan_pick": "most",

@@ -247,7 +247,8 @@ def _history_starts(
         )
         noise = _random_start(s, n_obs, n_actions, rng, scale)
         mixed = tuple(
-            (1.0 - HISTORY_NOISE) * h + HISTORY_NOISE * r for h, r in zip(hard, noise, strict=False)
+            (1.0 - HISTORY_NOISE) * h + HISTORY_NOISE * r
+            for h, r in zip(hard, noise[:4], strict=True)
         )
         starts.append((*mixed, reward, variance))
     return starts
