@@ -429,6 +429,26 @@ CONFIGS: dict[str, dict[str, Any]] = {
                     "stall_plan_history": 2,
                 },
             ),
+            # from the history starts, the plan's climbs annealed (the fits are nearer the
+            # truth now, whose optimum the annealed climb finds on 4x3), or a plan that leads
+            # θ* when the duel ends kept without a clear win (on paint a plan worth 1.5 against
+            # θ*'s 0.35 clears two standard errors within 15 trials about one time in four)
+            (
+                "p70-80-ph2-an",
+                {
+                    **_LATE,
+                    "stall_plan_history": 2,
+                    "stall_plan_anneal": (0.03, 0.01, 0.003),
+                },
+            ),
+            (
+                "p70-80-ph2-zf0",
+                {**_LATE, "stall_plan_history": 2, "stall_plan_z_final": 0.0},
+            ),
+            (
+                "p70-80-ph2-zf1",
+                {**_LATE, "stall_plan_history": 2, "stall_plan_z_final": 1.0},
+            ),
             # the first trials spent on fresh random controllers: information for the fits
             ("p70-80-pr15", {**_LATE, "probe": (0, 15, 1.0)}),
             ("p70-80-pr30", {**_LATE, "probe": (0, 30, 1.0)}),

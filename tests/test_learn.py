@@ -1339,6 +1339,8 @@ def test_the_plans_fits_may_have_their_own_size_and_their_starts_their_own_scale
         ({"plan_fit_states": 0}, "plan_fit_states must be a positive integer"),
         ({"plan_anneal": (0.1, 0.0)}, r"plan_anneal must hold L2 weights > 0"),
         ({"plan_trials": 0}, "plan_trials must be a positive integer"),
+        ({"plan_z_final": -0.5}, r"plan_z_final must be >= 0 \(standard errors the plan"),
+        ({"plan_z_final": float("nan")}, r"plan_z_final must be >= 0 .* got nan"),
     ):
         with pytest.raises(ValueError, match=message):
             StallRestart(AdamStep(), **bad)  # type: ignore[arg-type]
@@ -1523,12 +1525,16 @@ def test_a_planned_challenger_takes_turns_with_theta_star_and_wins_only_clearly(
         assert adopted == np.allclose(star, expect)
         assert wrapped.challengers == 0  # a plan is not a stall restart
     # ahead, but by less than two standard errors (0.60 against 0.89): dropped after
-    # `trials` of the duel (or `plan_trials`, the duel's own limit), θ* kept
+    # `trials` of the duel (or `plan_trials`, the duel's own limit), θ* kept — unless
+    # `plan_z_final` asks for a smaller lead at the limit (0.60 is 0.67 of them)
     noisy = np.random.default_rng(9).normal(1.0, 1.0, 6)
-    for limits, ends in (
-        ({"trials": 6}, True),
-        ({"trials": 15, "plan_trials": 6}, True),
-        ({"trials": 6, "plan_trials": 15}, False),
+    for limits, ends, adopted in (
+        ({"trials": 6}, True, False),
+        ({"trials": 15, "plan_trials": 6}, True, False),
+        ({"trials": 6, "plan_trials": 15}, False, False),
+        ({"trials": 6, "plan_z_final": 0.7}, True, False),
+        ({"trials": 6, "plan_z_final": 0.5}, True, True),
+        ({"trials": 6, "plan_z_final": 0.0}, True, True),
     ):
         wrapped = StallRestart(AdamStep(lr=0.2), limit=0, plan_at=(4,), **limits)  # type: ignore[arg-type]
         proxy = _Bowl(list(base), n_params)
@@ -1536,13 +1542,16 @@ def test_a_planned_challenger_takes_turns_with_theta_star_and_wins_only_clearly(
         for k in range(3):
             proxy.experience.returns += [noisy[2 * k + 1] + 0.01, noisy[2 * k]]
             kept = copy.deepcopy(wrapped.inner)
-            star_before = star
+            star_before, before = star, wrapped.challenger
+            twin = copy.deepcopy(wrapped._challenger[1])  # type: ignore[index]
             star, _ = wrapped(proxy, star, k + 1, np.random.default_rng(k + 1))
         assert (wrapped.challenger is None) == ends
-        if ends:
+        if ends and not adopted:
             np.testing.assert_allclose(
                 star, kept(proxy, star_before, 3, np.random.default_rng(3))[0]
             )
+        if adopted:  # the challenger is θ*, with its own moments
+            np.testing.assert_allclose(star, twin(proxy, before, 3, np.random.default_rng(3))[0])
     # a plan the fit does not rate above θ* by the margin: no challenger
     monkeypatch.setattr(
         stall,

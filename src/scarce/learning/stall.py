@@ -106,7 +106,10 @@ class StallRestart:
     paint's four states lift paint to 0.85, 4x3 falls to 0.66); ``plan_trials``, the duel's
     own limit instead of ``trials`` (30: −0.021; on paint a plan worth 1.5 against θ*'s
     0.35 clears two standard errors within 15 trials about one time in four, yet longer
-    duels or ``plan_z=1`` did not help); ``plan_anneal``, L2 weights times the returns'
+    duels or ``plan_z=1`` did not help); ``plan_z_final``, the lead in standard errors a
+    plan needs when the duel reaches its limit instead of ``plan_z`` (0: the higher mean
+    return wins, so a plan that leads without a clear win is kept; early verdicts keep
+    ``plan_z``); ``plan_anneal``, L2 weights times the returns'
     standard deviation that each of the plan's climbs passes through first
     (:func:`~scarce.planning.climb`: (0.03, 0.01, 0.003) finds the true 4x3 model's
     optimum from 10 of 10 near-uniform starts against 0 of 10, ``benchmarks/anneal_pilot.py``;
@@ -152,6 +155,7 @@ class StallRestart:
     plan_scale: float | None = None
     plan_fit_states: int | None = None
     plan_trials: int | None = None
+    plan_z_final: float | None = None
     plan_anneal: tuple[float, ...] = ()
     plan_bootstrap: bool = False
     plan_lean: float | None = None
@@ -215,6 +219,12 @@ class StallRestart:
             check_positive_int("plan_fit_states", self.plan_fit_states)
         if self.plan_trials is not None:
             check_positive_int("plan_trials", self.plan_trials)
+        if self.plan_z_final is not None and not self.plan_z_final >= 0.0:
+            raise ValueError(
+                f"plan_z_final must be >= 0 (standard errors the plan must lead by when the "
+                f"duel ends; 0: the higher mean return wins) or None (plan_z), got "
+                f"{self.plan_z_final!r}"
+            )
         self.plan_anneal = tuple(float(w) for w in self.plan_anneal)
         if any(not w > 0.0 for w in self.plan_anneal):
             raise ValueError(
@@ -361,7 +371,8 @@ class StallRestart:
             done = len(mine) + len(theirs) >= limit
             if done or abs(diff) > self.plan_z * se or se == 0.0:
                 self._challenger = None
-                if diff > self.plan_z * se:  # a clear win only: θ* keeps a tie
+                z = self.plan_z if self.plan_z_final is None or not done else self.plan_z_final
+                if diff > z * se:  # a clear win only: θ* keeps a tie
                     self.inner = step
                     return self.inner(proxy, theta, i, rng)
                 return self.inner(proxy, theta_star, i, rng)
