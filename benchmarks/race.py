@@ -81,11 +81,13 @@ def run_ppo(problems: tuple[Problem, ...], args: argparse.Namespace) -> dict[str
     jobs = [(p.env, s) for p in problems for s in range(args.ppo_seeds)]
 
     def one(env: str, seed: int) -> list:
-        settings = {
+        settings: dict[str, int | float] = {
             "seed": seed + 1000 * args.base_seed,
             "episodes": args.ppo_episodes,
             "every": args.ppo_every,
         }
+        if args.ppo_lr is not None:  # only when given: the default's cached curves keep their keys
+            settings["learning_rate"] = args.ppo_lr
         # keyed by everything the curve depends on: settings and package versions
         key = ppo_fingerprint(env_name=env, **settings)
         path = folder / f"{env}-{settings['seed']}-{args.ppo_episodes}-{key}.json"
@@ -138,6 +140,12 @@ def main(argv: list[str] | None = None) -> str:
     parser.add_argument("--ppo-episodes", type=int, default=1000)
     parser.add_argument(
         "--ppo-every", type=int, default=50, help="episodes between PPO checkpoints"
+    )
+    parser.add_argument(
+        "--ppo-lr",
+        type=float,
+        default=None,
+        help="recurrent PPO's learning rate (default: sb3's 3e-4, the issue's baseline)",
     )
     parser.add_argument(
         "--from-json",

@@ -231,6 +231,30 @@ def test_the_ppo_baseline_learns_and_is_valued_by_monte_carlo() -> None:
     assert all(-2000.0 < p.value < 0.0 and p.se > 0 for p in points)
 
 
+def test_the_ppo_baseline_takes_its_learning_rate(monkeypatch: pytest.MonkeyPatch) -> None:
+    sb3_contrib = pytest.importorskip("sb3_contrib")
+    from scarce.experiments.baselines import recurrent_ppo_curve
+
+    made: list[dict[str, object]] = []
+
+    class Stop(Exception):
+        pass
+
+    class Agent:
+        def __init__(self, *args: object, **kwargs: object) -> None:
+            made.append(kwargs)
+
+        def learn(self, **kwargs: object) -> None:
+            raise Stop
+
+    monkeypatch.setattr(sb3_contrib, "RecurrentPPO", Agent)
+    for given, expect in (({}, 3e-4), ({"learning_rate": 1e-3}, 1e-3)):
+        with pytest.raises(Stop):
+            recurrent_ppo_curve("tiger", seed=0, episodes=10, every=10, **given)  # type: ignore[arg-type]
+        assert made[-1]["learning_rate"] == expect  # sb3's default unless given
+        assert made[-1]["n_steps"] == 5 * 90 and made[-1]["gamma"] == 0.95
+
+
 def test_the_ppo_evaluation_leaves_the_training_generator_alone() -> None:
     torch = pytest.importorskip("torch")
     pytest.importorskip("sb3_contrib")
@@ -427,3 +451,44 @@ def test_basins_of_the_exact_climb_show_4x3s_local_optima_and_cheeses_single_bas
     assert np.all(cheese.final > 0.9) and np.all((cheese.first > 1) & (cheese.first <= 60))
     short = quality.basins("cheese", 0.3, 2, 10)  # the same draws, 10 steps: not there yet
     assert np.all(short.first == -1) and np.all(short.final < cheese.final)
+
+
+def test_the_race_caches_ppo_curves_by_their_settings(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import argparse
+    from types import SimpleNamespace
+
+    from scarce.experiments import baselines
+
+    module = benchmark_script("race")
+    calls: list[dict[str, object]] = []
+
+    def curve(env: str, **settings: object) -> list[baselines.PPOPoint]:
+        calls.append({"env": env, **settings})
+        return [baselines.PPOPoint(10, -50.0, 1.0)]
+
+    monkeypatch.setattr(baselines, "recurrent_ppo_curve", curve)
+    problems = (SimpleNamespace(env="tiger"),)
+    for lr in (None, 1e-3):
+        args = argparse.Namespace(
+            out=tmp_path,
+            ppo_seeds=1,
+            base_seed=1,
+            ppo_episodes=10,
+            ppo_every=10,
+            jobs=1,
+            ppo_lr=lr,
+        )
+        for _ in range(2):  # the second time from the cache
+            assert module.run_ppo(problems, args) == {"tiger": [[[10, -50.0]]]}
+    settings = {"seed": 1000, "episodes": 10, "every": 10}
+    # sb3's learning rate unless given: the key of the curves cached before --ppo-lr existed
+    assert calls == [
+        {"env": "tiger", **settings},
+        {"env": "tiger", **settings, "learning_rate": 1e-3},
+    ]
+    names = sorted(p.name for p in (tmp_path / "ppo").iterdir())
+    keys = {baselines.ppo_fingerprint(env_name="tiger", **settings)}
+    keys.add(baselines.ppo_fingerprint(env_name="tiger", **settings, learning_rate=1e-3))
+    assert names == sorted(f"tiger-1000-10-{key}.json" for key in keys)

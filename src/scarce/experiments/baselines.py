@@ -113,9 +113,11 @@ def recurrent_ppo_curve(
     every: int = 50,
     eval_episodes: int = 100,
     rollout_episodes: int = 5,
+    learning_rate: float = 3e-4,
 ) -> list[PPOPoint]:
     """Train ``RecurrentPPO`` (``MlpLstmPolicy``) on ``env_name`` and value it every ``every``
-    episodes; returns one :class:`PPOPoint` per checkpoint (``every``, ``2·every``, …)."""
+    episodes; returns one :class:`PPOPoint` per checkpoint (``every``, ``2·every``, …).
+    ``learning_rate``: Adam's step (sb3's default 3e-4)."""
     if not baselines_available():
         raise ImportError('the PPO baseline needs sb3-contrib: pip install -e ".[baselines]"')
     import torch
@@ -132,6 +134,7 @@ def recurrent_ppo_curve(
         _OneHot(train),
         n_steps=rollout_episodes * horizon,
         gamma=discount,
+        learning_rate=learning_rate,
         seed=seed,
         device="cpu",
         verbose=0,
