@@ -124,8 +124,17 @@ def main(argv: list[str] | None = None) -> str:
     )
     parser.add_argument("--backend", default="loky")
     parser.add_argument("--out", type=Path, default=Path("results/race"))
-    parser.add_argument("--problems", default="", help="comma-separated labels (default: all)")
-    parser.add_argument("--configs", default="", help="comma-separated names (default: all)")
+    parser.add_argument(
+        "--problems",
+        default="",
+        help="comma-separated labels (default: all; with --from-json: the lines kept)",
+    )
+    parser.add_argument(
+        "--configs",
+        default="",
+        help="comma-separated names (default: all; with --from-json: the lines kept, a name "
+        "without +crn keeps its paired line too)",
+    )
     parser.add_argument("--no-plot", action="store_true")
     parser.add_argument(
         "--paired",
@@ -253,6 +262,28 @@ def merged_lines(doc: dict[str, Any], other: dict[str, Any]) -> list[dict[str, A
     return lines
 
 
+def kept_lines(lines: list[dict[str, Any]], problems: str, configs: str) -> list[dict[str, Any]]:
+    """The race lines of the comma-separated ``problems`` and ``configs`` (all where empty);
+    a configuration named without :data:`PAIRED_SUFFIX` keeps its paired line too."""
+    for kind, text, have in (
+        ("problems", problems, {ln["problem"] for ln in lines}),
+        ("configurations", configs, {ln["config"].removesuffix(PAIRED_SUFFIX) for ln in lines}),
+    ):
+        missing = set(text.split(",")) - have if text else set()
+        if missing:
+            raise SystemExit(f"race.json has no lines of the {kind} {sorted(missing)}")
+    return [
+        ln
+        for ln in lines
+        if (not problems or ln["problem"] in problems.split(","))
+        and (
+            not configs
+            or ln["config"] in configs.split(",")
+            or ln["config"].removesuffix(PAIRED_SUFFIX) in configs.split(",")
+        )
+    ]
+
+
 def rerender(args: argparse.Namespace) -> str:
     """``--from-json``: the tables, PPO comparison and figure of a finished race, again."""
     doc = json.loads((args.out / "race.json").read_text())
@@ -263,6 +294,7 @@ def rerender(args: argparse.Namespace) -> str:
         )
     if args.merge is not None:
         doc["lines"] = merged_lines(doc, json.loads((args.merge / "race.json").read_text()))
+    doc["lines"] = kept_lines(doc["lines"], args.problems, args.configs)
     scale = {k: Scale(**v) for k, v in doc["scales"].items()}
     lines = [
         RaceLine(**{**ln, "mean_curve": np.asarray(ln["mean_curve"], dtype=float)})

@@ -174,31 +174,45 @@ def test_benchmark_script_runs_a_tiny_race(tmp_path: Path) -> None:
     assert (out / "race.png").stat().st_size > 10_000
     with pytest.raises(SystemExit, match="is of --base-seed 0, not 1"):
         module.main([*argv, "--from-json", "--base-seed", "1"])
-    # --merge adds the lines of another race on the same seeds (a new configuration)
+    # --merge adds the lines of another race on the same seeds (a new configuration);
+    # with --from-json, --configs keeps only the lines named, so these name none
+    plain = argv[:-2]
     other = tmp_path / "other"
     module.main([*argv[:-1], "reinforce", "--out", str(other), "--no-plot"])
-    merged = module.main([*argv, "--from-json", "--merge", str(other), "--no-plot"])
+    merged = module.main([*plain, "--from-json", "--merge", str(other), "--no-plot"])
     assert merged.count("| tiger |") == 3 and "| reinforce |" in merged
     assert json.loads((out / "race.json").read_text())["lines"][-1]["config"] == "reinforce"
     # scales recomputed elsewhere agree to rounding: merged; any real difference is refused
     doc_other = json.loads((other / "race.json").read_text())
     doc_other["scales"]["tiger"]["optimum"] *= 1 + 1e-9
     (other / "race.json").write_text(json.dumps(doc_other))
-    assert module.main([*argv, "--from-json", "--merge", str(other), "--no-plot"]) == merged
+    assert module.main([*plain, "--from-json", "--merge", str(other), "--no-plot"]) == merged
     doc_other["scales"]["tiger"]["optimum"] *= 1 + 1e-3
     (other / "race.json").write_text(json.dumps(doc_other))
     with pytest.raises(SystemExit, match="cannot merge: the scales of tiger differ"):
-        module.main([*argv, "--from-json", "--merge", str(other)])
+        module.main([*plain, "--from-json", "--merge", str(other)])
     shorter = json.loads((other / "race.json").read_text())
     shorter["trials"] = 7
     (other / "race.json").write_text(json.dumps(shorter))
     with pytest.raises(SystemExit, match="cannot merge: trials is 7 there"):
-        module.main([*argv, "--from-json", "--merge", str(other)])
+        module.main([*plain, "--from-json", "--merge", str(other)])
     # --paired rows are named CONFIG+crn and merge beside the unpaired ones
     crn = tmp_path / "crn"
     table = module.main([*argv, "--out", str(crn), "--no-plot", "--paired"])
     assert "| paper+crn |" in table and "| rows+crn |" in table
     assert "against paper+crn | runs that differ |" in table  # the per-run differences
+    # --from-json with --configs keeps only the lines named (a paired line by its plain name)
+    kept = module.main([*argv, "--out", str(crn), "--no-plot", "--from-json", "--configs", "rows"])
+    assert "| rows+crn |" in kept and "| paper+crn |" not in kept
+    assert [ln["config"] for ln in json.loads((crn / "race.json").read_text())["lines"]] == [
+        "rows+crn"
+    ]
+    with pytest.raises(
+        SystemExit, match=r"race.json has no lines of the configurations \['nope'\]"
+    ):
+        module.main([*argv, "--out", str(crn), "--from-json", "--configs", "nope"])
+    with pytest.raises(SystemExit, match=r"no lines of the problems \['paint'\]"):
+        module.main([*argv, "--out", str(crn), "--from-json", "--problems", "paint"])
 
 
 def test_ppo_comparison_finds_the_episodes_the_baseline_needs() -> None:
