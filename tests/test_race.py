@@ -506,3 +506,35 @@ def test_the_race_caches_ppo_curves_by_their_settings(
     keys = {baselines.ppo_fingerprint(env_name="tiger", **settings)}
     keys.add(baselines.ppo_fingerprint(env_name="tiger", **settings, learning_rate=1e-3))
     assert names == sorted(f"tiger-1000-10-{key}.json" for key in keys)
+
+
+def test_the_ppo_figure_scores_each_baseline_against_the_learner(tmp_path: Path) -> None:
+    module = benchmark_script("race_ppo_figure")
+    scales = {"p": {"uniform": 0.0, "optimum": 10.0}, "q": {"uniform": -5.0, "optimum": 5.0}}
+    lines = [
+        {"problem": "p", "config": "c+crn", "mean_curve": [0.1, 0.5, 0.9]},
+        {"problem": "q", "config": "c+crn", "mean_curve": [0.0, 0.2]},
+        {"problem": "q", "config": "other", "mean_curve": [0.3, 0.3]},
+    ]
+    curves = {"p": [[[50, 2.0], [100, 6.0]]], "q": [[[50, -5.0], [100, 0.0]]]}
+    for name, ppo in (("race", curves), ("fast", {"p": [[[50, 9.0], [100, 9.5]]]})):
+        (tmp_path / name).mkdir()
+        doc = {"scales": scales, "lines": lines, "ppo": ppo}
+        (tmp_path / name / "race.json").write_text(json.dumps(doc))
+    argv = ["--race", str(tmp_path / "race"), "--config", "c", "--out", str(tmp_path / "f.png")]
+    argv += ["--ppo", f"lr 3e-4={tmp_path / 'race'}", "--ppo", f"lr 1e-3={tmp_path / 'fast'}"]
+    out = module.main(argv)
+    assert out.stat().st_size > 10_000
+    with pytest.raises(SystemExit):  # a configuration the race does not hold
+        module.main([*argv, "--config", "nope"])
+    with pytest.raises(SystemExit):  # a PPO folder without its label
+        module.main([*argv, "--ppo", str(tmp_path / "race")])
+    with pytest.raises(SystemExit, match="does not exist"):
+        module.main([*argv, "--long", str(tmp_path / "missing")])
+
+
+def test_the_ppo_figure_needs_a_problem_with_a_scale(tmp_path: Path) -> None:
+    from scarce.experiments.plots import plot_race_ppo
+
+    with pytest.raises(ValueError, match="no problem has both"):
+        plot_race_ppo(tmp_path / "f.png", {"p": [np.zeros(3)]}, {}, {"q": (0.0, 1.0)})

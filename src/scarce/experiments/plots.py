@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import matplotlib
@@ -12,7 +13,7 @@ import numpy as np
 
 from scarce import bounds
 
-__all__ = ["plot_bandit", "plot_bounds", "plot_load_unload", "plot_race"]
+__all__ = ["plot_bandit", "plot_bounds", "plot_load_unload", "plot_race", "plot_race_ppo"]
 
 
 def plot_bounds(
@@ -180,6 +181,77 @@ def plot_race(
         "1: the optimum); dotted: 90 %",
         fontsize=11,
     )
+    out = Path(path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
+
+
+def plot_race_ppo(
+    path: str | Path,
+    learner: Mapping[str, Sequence[np.ndarray]],
+    ppo: Mapping[str, Mapping[str, Sequence[Sequence[tuple[int, float]]]]],
+    scale: Mapping[str, tuple[float, float]],
+    *,
+    learner_label: str = "scarce (learn's defaults)",
+    threshold: float = 0.9,
+) -> Path:
+    r"""One panel per problem: the learner's mean score per trial against recurrent PPO's
+    mean score per training episode (trials and episodes on one axis: one of each is one
+    episode in the world).
+
+    ``learner[problem]``: mean score curves, shape ``(trials,)``, drawn in order (a longer
+    run after a shorter one shows where the shorter stops). ``ppo[label][problem]``: one
+    curve per PPO seed, ``(episodes, value)`` checkpoints, scored as
+    :math:`(v - V_\text{uniform}) / (V^* - V_\text{uniform})` with
+    ``scale[problem] = (V_uniform, V*)``; the mean over seeds is drawn, with each seed
+    faint beside it.
+    """
+    problems = [p for p in learner if p in scale]
+    if not problems:
+        raise ValueError("no problem has both a learner curve and a scale")
+    cols = min(4, len(problems))
+    rows = -(-len(problems) // cols)
+    fig, axes = plt.subplots(
+        rows, cols, figsize=(3.8 * cols, 3.1 * rows), squeeze=False, constrained_layout=True
+    )
+    colours = ["tab:red", "tab:blue", "tab:green", "tab:purple"]
+    for ax, problem in zip(axes.flat, problems, strict=False):
+        low, high = scale[problem]
+        for k, curve in enumerate(learner[problem]):
+            n = np.arange(1, len(curve) + 1)
+            label = learner_label if k == 0 else None
+            ax.plot(n, curve, "-", color="k", lw=2.4 if k == 0 else 1.4, label=label, zorder=5)
+        for (name, by_problem), colour in zip(ppo.items(), colours, strict=False):
+            curves = by_problem.get(problem)
+            if not curves:
+                continue
+            episodes = np.array([e for e, _ in curves[0]], dtype=float)
+            scores = (np.array([[v for _, v in c] for c in curves]) - low) / (high - low)
+            for seed_scores in scores:
+                ax.plot(episodes, seed_scores, "-", color=colour, lw=0.7, alpha=0.3)
+            ax.plot(episodes, scores.mean(axis=0), "o-", color=colour, lw=1.6, ms=4, label=name)
+        ax.axhline(threshold, color="k", ls=":", lw=1)
+        ax.set_title(problem, fontsize=10)
+        ax.set_xlabel("trials / training episodes")
+        if ax in axes[:, 0]:
+            ax.set_ylabel("score (0: uniform, 1: optimum)")
+        ax.set_ylim(-0.6, 1.05)
+        ax.grid(True, alpha=0.3)
+    for ax in list(axes.flat)[len(problems) :]:
+        ax.set_axis_off()
+    handles, labels = axes.flat[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside lower center", ncols=max(1, len(labels)), fontsize=9)
+    fig.suptitle(
+        "scarce against recurrent PPO: mean score after each trial / training episode; "
+        "dotted: 90 % (PPO scores below -0.6 drawn at the edge)",
+        fontsize=10,
+    )
+    for ax in axes.flat:
+        for line in ax.get_lines():
+            y = np.asarray(line.get_ydata(), dtype=float)
+            line.set_ydata(np.maximum(y, -0.6))
     out = Path(path)
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=110)
