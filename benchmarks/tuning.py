@@ -449,6 +449,19 @@ CONFIGS: dict[str, dict[str, Any]] = {
                 "p70-80-ph2-zf1",
                 {**_LATE, "stall_plan_history": 2, "stall_plan_z_final": 1.0},
             ),
+            # and a sixth plan after 90 trials, now that the history starts' plans are worth
+            # more (4x3 still climbs after 100 trials: 0.82, 0.85 after 200)
+            (
+                "p70-80-ph2-p90",
+                {"stall_plan_at": (25, 40, 60, 70, 80, 90), "stall_plan_history": 2},
+            ),
+            # every plan the fit prefers tried (no margin), or more starts of the plan's climb,
+            # now that the history starts' fits are nearer the truth
+            ("p70-80-ph2-m0", {**_LATE, "stall_plan_history": 2, "stall_plan_margin": 0.0}),
+            ("p70-80-ph2-ps8", {**_LATE, "stall_plan_history": 2, "stall_plan_starts": 8}),
+            # ps8 lost (4x3 0.80 against 0.87: the fit overrates far plans), so fewer
+            ("p70-80-ph2-ps1", {**_LATE, "stall_plan_history": 2, "stall_plan_starts": 1}),
+            ("p70-80-ph2-ps0", {**_LATE, "stall_plan_history": 2, "stall_plan_starts": 0}),
             # the first trials spent on fresh random controllers: information for the fits
             ("p70-80-pr15", {**_LATE, "probe": (0, 15, 1.0)}),
             ("p70-80-pr30", {**_LATE, "probe": (0, 30, 1.0)}),
