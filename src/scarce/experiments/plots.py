@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import Any
 
 import matplotlib
 
@@ -128,6 +129,20 @@ def plot_load_unload(path: str | Path, summary: list, optimum: float) -> Path:
     return out
 
 
+def _score_panel(
+    ax: Any, axes: Any, problem: str, threshold: float, xlabel: str, ylabel: str, low: float
+) -> None:
+    """A race panel's frame: title, the threshold dotted, the y label on the first column only
+    (the panels sit close), scores from ``low`` to just above 1."""
+    ax.axhline(threshold, color="k", ls=":", lw=1)
+    ax.set_title(problem, fontsize=10)
+    ax.set_xlabel(xlabel)
+    if ax in axes[:, 0]:
+        ax.set_ylabel(ylabel)
+    ax.set_ylim(low, 1.05)
+    ax.grid(True, alpha=0.3)
+
+
 def plot_race(
     path: str | Path, lines: list, threshold: float = 0.9, highlight: str | None = None
 ) -> Path:
@@ -159,13 +174,7 @@ def plot_race(
                 ax.plot(n, ln.mean_curve, "-", lw=2.8, color="k", label=label, zorder=5)
                 continue
             ax.plot(n, ln.mean_curve, style, lw=1.4, color=color[ln.config], label=ln.config)
-        ax.axhline(threshold, color="k", ls=":", lw=1)
-        ax.set_title(problem, fontsize=10)
-        ax.set_xlabel("number of trials")
-        if ax in axes[:, 0]:  # one label a row: the panels sit close
-            ax.set_ylabel("score of θ*")
-        ax.set_ylim(-0.2, 1.05)
-        ax.grid(True, alpha=0.3)
+        _score_panel(ax, axes, problem, threshold, "number of trials", "score of θ*", -0.2)
     for ax in list(axes.flat)[len(problems) :]:
         ax.set_axis_off()
     handles, labels = axes.flat[0].get_legend_handles_labels()
@@ -232,13 +241,8 @@ def plot_race_ppo(
             for seed_scores in scores:
                 ax.plot(episodes, seed_scores, "-", color=colour, lw=0.7, alpha=0.3)
             ax.plot(episodes, scores.mean(axis=0), "o-", color=colour, lw=1.6, ms=4, label=name)
-        ax.axhline(threshold, color="k", ls=":", lw=1)
-        ax.set_title(problem, fontsize=10)
-        ax.set_xlabel("trials / training episodes")
-        if ax in axes[:, 0]:
-            ax.set_ylabel("score (0: uniform, 1: optimum)")
-        ax.set_ylim(-0.6, 1.05)
-        ax.grid(True, alpha=0.3)
+        ylabel = "score (0: uniform, 1: optimum)"
+        _score_panel(ax, axes, problem, threshold, "trials / training episodes", ylabel, -0.6)
     for ax in list(axes.flat)[len(problems) :]:
         ax.set_axis_off()
     handles, labels = axes.flat[0].get_legend_handles_labels()
