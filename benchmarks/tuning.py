@@ -462,6 +462,10 @@ CONFIGS: dict[str, dict[str, Any]] = {
             # ps8 lost (4x3 0.80 against 0.87: the fit overrates far plans), so fewer
             ("p70-80-ph2-ps1", {**_LATE, "stall_plan_history": 2, "stall_plan_starts": 1}),
             ("p70-80-ph2-ps0", {**_LATE, "stall_plan_history": 2, "stall_plan_starts": 0}),
+            # the plans' fits of fewer states, started from the histories (paint has 4 states;
+            # from random starts 4 states lost: paint 0.85, 4x3 0.66)
+            ("p70-80-ph2-fs4", {**_LATE, "stall_plan_history": 2, "stall_plan_fit_states": 4}),
+            ("p70-80-ph2-fs6", {**_LATE, "stall_plan_history": 2, "stall_plan_fit_states": 6}),
             # the first trials spent on fresh random controllers: information for the fits
             ("p70-80-pr15", {**_LATE, "probe": (0, 15, 1.0)}),
             ("p70-80-pr30", {**_LATE, "probe": (0, 30, 1.0)}),
