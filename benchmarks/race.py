@@ -265,21 +265,25 @@ def merged_lines(doc: dict[str, Any], other: dict[str, Any]) -> list[dict[str, A
 def kept_lines(lines: list[dict[str, Any]], problems: str, configs: str) -> list[dict[str, Any]]:
     """The race lines of the comma-separated ``problems`` and ``configs`` (all where empty);
     a configuration named without :data:`PAIRED_SUFFIX` keeps its paired line too."""
-    for kind, text, have in (
-        ("problems", problems, {ln["problem"] for ln in lines}),
-        ("configurations", configs, {ln["config"].removesuffix(PAIRED_SUFFIX) for ln in lines}),
-    ):
-        missing = set(text.split(",")) - have if text else set()
-        if missing:
-            raise SystemExit(f"race.json has no lines of the {kind} {sorted(missing)}")
+    wanted = {
+        "problems": set(problems.split(",")) - {""},
+        "configurations": set(configs.split(",")) - {""},
+    }
+    have = {
+        "problems": {ln["problem"] for ln in lines},
+        "configurations": {ln["config"].removesuffix(PAIRED_SUFFIX) for ln in lines}
+        | {ln["config"] for ln in lines},
+    }
+    for kind, names in wanted.items():
+        if names - have[kind]:
+            raise SystemExit(f"race.json has no lines of the {kind} {sorted(names - have[kind])}")
     return [
         ln
         for ln in lines
-        if (not problems or ln["problem"] in problems.split(","))
+        if (not wanted["problems"] or ln["problem"] in wanted["problems"])
         and (
-            not configs
-            or ln["config"] in configs.split(",")
-            or ln["config"].removesuffix(PAIRED_SUFFIX) in configs.split(",")
+            not wanted["configurations"]
+            or {ln["config"], ln["config"].removesuffix(PAIRED_SUFFIX)} & wanted["configurations"]
         )
     ]
 

@@ -197,6 +197,10 @@ def plot_race(
     return out
 
 
+#: The lowest score :func:`plot_race_ppo` shows (PPO's early scores reach far below it).
+_PPO_FLOOR = -0.6
+
+
 def plot_race_ppo(
     path: str | Path,
     learner: Mapping[str, Sequence[np.ndarray]],
@@ -238,24 +242,22 @@ def plot_race_ppo(
                 continue
             episodes = np.array([e for e, _ in curves[0]], dtype=float)
             scores = (np.array([[v for _, v in c] for c in curves]) - low) / (high - low)
-            for seed_scores in scores:
+            mean = np.maximum(scores.mean(axis=0), _PPO_FLOOR)  # drawn at the edge below it
+            for seed_scores in np.maximum(scores, _PPO_FLOOR):
                 ax.plot(episodes, seed_scores, "-", color=colour, lw=0.7, alpha=0.3)
-            ax.plot(episodes, scores.mean(axis=0), "o-", color=colour, lw=1.6, ms=4, label=name)
+            ax.plot(episodes, mean, "o-", color=colour, lw=1.6, ms=4, label=name)
         ylabel = "score (0: uniform, 1: optimum)"
-        _score_panel(ax, axes, problem, threshold, "trials / training episodes", ylabel, -0.6)
+        xlabel = "trials / training episodes"
+        _score_panel(ax, axes, problem, threshold, xlabel, ylabel, _PPO_FLOOR)
     for ax in list(axes.flat)[len(problems) :]:
         ax.set_axis_off()
     handles, labels = axes.flat[0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="outside lower center", ncols=max(1, len(labels)), fontsize=9)
     fig.suptitle(
         "scarce against recurrent PPO: mean score after each trial / training episode; "
-        "dotted: 90 % (PPO scores below -0.6 drawn at the edge)",
+        f"dotted: 90 % (PPO scores below {_PPO_FLOOR} drawn at the edge)",
         fontsize=10,
     )
-    for ax in axes.flat:
-        for line in ax.get_lines():
-            y = np.asarray(line.get_ydata(), dtype=float)
-            line.set_ydata(np.maximum(y, -0.6))
     out = Path(path)
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=110)
