@@ -466,6 +466,14 @@ CONFIGS: dict[str, dict[str, Any]] = {
             # from random starts 4 states lost: paint 0.85, 4x3 0.66)
             ("p70-80-ph2-fs4", {**_LATE, "stall_plan_history": 2, "stall_plan_fit_states": 4}),
             ("p70-80-ph2-fs6", {**_LATE, "stall_plan_history": 2, "stall_plan_fit_states": 6}),
+            # the plan made in the fit with a reward penalty where the trials say little (MOPO):
+            # the fit rates most plans far above θ* that are no better in truth
+            ("p70-80-ph2-pe.1", {**_LATE, "stall_plan_history": 2, "stall_plan_pessimism": 0.1}),
+            ("p70-80-ph2-pe.3", {**_LATE, "stall_plan_history": 2, "stall_plan_pessimism": 0.3}),
+            # pessimism lost on 4x3 and paint (0.80 against 0.87 and 0.82), so the other way:
+            # a bonus where the trials say little (MBIE-EB), the plans' trials for information
+            ("p70-80-ph2-po.1", {**_LATE, "stall_plan_history": 2, "stall_plan_pessimism": -0.1}),
+            ("p70-80-ph2-po.3", {**_LATE, "stall_plan_history": 2, "stall_plan_pessimism": -0.3}),
             # the first trials spent on fresh random controllers: information for the fits
             ("p70-80-pr15", {**_LATE, "probe": (0, 15, 1.0)}),
             ("p70-80-pr30", {**_LATE, "probe": (0, 30, 1.0)}),
@@ -813,6 +821,13 @@ def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--trials", type=int, default=100)
     parser.add_argument("--seeds", type=int, default=8)
+    parser.add_argument(
+        "--first-seed",
+        type=int,
+        default=0,
+        help="tuning seeds k = FIRST .. FIRST + SEEDS - 1: fresh seeds for rows compared "
+        "with defaults chosen on 0 .. 15 (whose lead there is partly those seeds' luck)",
+    )
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--problems", default=",".join(p.env for p in default_problems()))
     parser.add_argument("--configs", default="coord-wis,wis-gate1,pdwis-gate1,auto-gate1")
@@ -835,12 +850,15 @@ def main(argv: list[str] | None = None) -> None:
     unknown = [n for n in names if n not in CONFIGS]
     if unknown:
         parser.error(f"unknown configurations {unknown}; choose from {', '.join(CONFIGS)}")
-    jobs = [(p, n, k) for p in problems for n in names for k in range(args.seeds)]
+    if args.first_seed < 0:
+        parser.error(f"--first-seed must be >= 0, got {args.first_seed}")
+    seeds = range(args.first_seed, args.first_seed + args.seeds)
+    jobs = [(p, n, k) for p in problems for n in names for k in seeds]
     out = Parallel(n_jobs=args.jobs)(
         delayed(run)(p, CONFIGS[n], k, args.trials, args.cache, args.paired) for p, n, k in jobs
     )
     paired = ", trials paired (spawn_key=(8,))" if args.paired else ""
-    print(f"tuning seeds SeedSequence(k, spawn_key=(7,)), k = 0..{args.seeds - 1}{paired}")
+    print(f"tuning seeds SeedSequence(k, spawn_key=(7,)), k = {seeds[0]}..{seeds[-1]}{paired}")
     print("| problem | configuration | score @25 | @50 | final | collapses | s/run |")
     print("|---|---|---:|---:|---:|---:|---:|")
     for p in problems:
@@ -861,7 +879,7 @@ def main(argv: list[str] | None = None) -> None:
     finals = {n: np.empty((len(problems), args.seeds)) for n in names}  # (problems, seeds)
     for (p, n, k), r in zip(jobs, out, strict=True):
         lo, hi = scales[p][0], scales[p][1]
-        finals[n][problems.index(p), k] = (r["values"][-1] - lo) / (hi - lo)
+        finals[n][problems.index(p), k - args.first_seed] = (r["values"][-1] - lo) / (hi - lo)
     print("\n" + mean_table(finals, names[0]))
 
 

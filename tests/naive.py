@@ -13,6 +13,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from scarce import Episode, FiniteStateController
+from scarce._types import FloatArray
 from scarce.envs.model import TabularPOMDP
 
 
@@ -199,14 +200,15 @@ def naive_dr(
 
 def naive_em_step(
     model: TabularPOMDP, variance: float, data: Sequence[Episode], pseudo: float
-) -> tuple[TabularPOMDP, float, float]:
+) -> tuple[TabularPOMDP, float, float, FloatArray]:
     r"""One Baum-Welch step of :func:`scarce.fit_model`'s input-output HMM by enumerating
     every hidden path :math:`s_0 \ldots s_L` of every trial (so only for tiny S and L).
 
     A path's weight is start(s₀) first_obs(s₀, o₀) Πₜ T(sₜ₊₁|sₜ, aₜ)
     N(rₜ; R[aₜ, sₜ, sₜ₊₁], var) O(oₜ₊₁|aₜ, sₜ₊₁) (no observation after the last step);
     the posterior counts, plus ``pseudo`` on every probability table, give the next model.
-    Returns (next model, next variance, the trials' log-likelihood under ``model``).
+    Returns (next model, next variance, the trials' log-likelihood under ``model``, the
+    expected visits of each (action, state) under ``model`` ``(A, S)``).
     """
     n_s, n_a, n_o = model.n_states, model.n_actions, model.n_observations
     trans, emit, reward = np.asarray(model.transitions), model.observations, model.rewards[..., 0]
@@ -250,4 +252,4 @@ def naive_em_step(
         horizon=model.horizon,
         name="naive",
     )
-    return fitted, var, loglik
+    return fitted, var, loglik, c_trans.sum(axis=2)

@@ -58,8 +58,12 @@ def test_one_em_step_matches_enumerating_every_hidden_path() -> None:
     exp = scarce.Experience.from_episodes(episodes)
     start = fit_model(exp, 3, 3, n_states=3, iterations=1, rng=np.random.default_rng(9))
     step = fit_model(exp, 3, 3, iterations=1, start=start)
-    model, var, loglik = naive_em_step(start.model, start.reward_variance, episodes, 1e-3)
+    model, var, loglik, visits = naive_em_step(start.model, start.reward_variance, episodes, 1e-3)
     assert step.log_likelihood == pytest.approx(loglik, rel=1e-10)
+    # the visits of each (action, state) under the model before the step: every step once
+    assert step.visits is not None and step.visits.shape == (3, 3)
+    np.testing.assert_allclose(step.visits, visits, atol=1e-10)
+    assert step.visits.sum() == pytest.approx(sum(len(e) for e in episodes))
     assert step.reward_variance == pytest.approx(max(var, 0.0), rel=1e-9)
     for name in ("start", "initial_observations", "transitions", "observations", "rewards"):
         np.testing.assert_allclose(

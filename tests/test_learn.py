@@ -1346,6 +1346,49 @@ def test_the_plans_fits_may_have_their_own_size_and_their_starts_their_own_scale
             StallRestart(AdamStep(), **bad)  # type: ignore[arg-type]
 
 
+def test_a_pessimistic_plan_is_made_in_fits_whose_rewards_fall_where_they_saw_little(
+    short_env: gym.Env[Any, Any], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import scarce.learning.stall as stall
+    from scarce.learning import AdamStep, ModelPlan, StallRestart
+
+    proxy = _proxy_with_fit(short_env, 6, 3)
+    proxy.model_action_values()  # the control's fit, made when first needed
+    fit = proxy.fitted_model
+    assert fit is not None and fit.visits is not None
+    low = stall.pessimistic(fit, 0.5)
+    drop = np.asarray(fit.model.rewards) - np.asarray(low.rewards)  # (A, S, S', O)
+    want = 0.5 / np.sqrt(fit.visits + 1.0)
+    np.testing.assert_allclose(drop, np.broadcast_to(want[:, :, None, None], drop.shape))
+    np.testing.assert_array_equal(low.transitions, fit.model.transitions)
+    with pytest.raises(ValueError, match="a pessimistic plan needs the fit's visits"):
+        stall.pessimistic(fit._replace(visits=None), 0.5)
+    # in the loop: the proxy's own fit (or the plan's fits) lowered by λ times the rewards' range
+    seen: list[Any] = []
+
+    def plan(proxy, theta, starts, bound, max_iter, model, from_theta, anneal):  # type: ignore[no-untyped-def]
+        seen.append(model)
+        return ModelPlan(theta, 0.0, 0.0)
+
+    monkeypatch.setattr(stall, "fitted_model_plan", plan)
+    exp = proxy.experience
+    live = np.arange(exp.rewards.shape[1])[None, :] < exp.lengths[:, None]
+    spread = float(np.ptp(exp.rewards[live]))
+    assert spread > 0
+    theta = np.zeros(proxy.policy.n_params)
+    for options in ({}, {"plan_pessimism": 0.2}, {"plan_pessimism": 0.2, "plan_fit_restarts": 2}):
+        restart = StallRestart(AdamStep(), limit=0, plan_at=(6,), **options)  # type: ignore[arg-type]
+        restart(proxy, theta, 0, np.random.default_rng(9))
+    plain, own, wider = seen
+    assert plain is None  # no pessimism: the proxy's fit as it is
+    np.testing.assert_allclose(own.rewards, stall.pessimistic(fit, 0.2 * spread).rewards)
+    fits = StallRestart(AdamStep(), plan_fit_restarts=2)._fits(proxy)
+    assert fits[0] is not None
+    np.testing.assert_allclose(wider.rewards, stall.pessimistic(fits[0], 0.2 * spread).rewards)
+    with pytest.raises(ValueError, match=r"plan_pessimism must be a finite number .* got nan"):
+        StallRestart(AdamStep(), plan_pessimism=float("nan"))
+
+
 def test_plan_fits_resample_the_trials_with_plan_bootstrap_and_lean_with_plan_lean(
     short_env: gym.Env[Any, Any],
 ) -> None:

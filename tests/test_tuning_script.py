@@ -34,6 +34,21 @@ def test_a_tiny_tuning_run_prints_its_table(
         tuning.main([*argv, "--configs", "no-such-row"])
 
 
+def test_first_seed_runs_fresh_tuning_seeds(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    tuning = _tuning()
+    argv = ["--trials", "2", "--seeds", "2", "--jobs", "1", "--problems", "tiger"]
+    argv += ["--configs", "proxy-gradient-dr-restarts", "--cache", str(tmp_path)]
+    tuning.main([*argv, "--first-seed", "5"])
+    out = capsys.readouterr().out
+    assert "k = 5..6" in out
+    assert sorted(p.name.split("-")[1] for p in tmp_path.glob("tiger-*.json")) == ["5", "6"]
+    with pytest.raises(SystemExit):
+        tuning.main([*argv, "--first-seed", "-1"])
+    assert "--first-seed must be >= 0, got -1" in capsys.readouterr().err
+
+
 def test_the_soften_row_tries_a_softer_theta_only_after_k_alike_returns() -> None:
     from types import SimpleNamespace
 

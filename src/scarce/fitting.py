@@ -93,12 +93,15 @@ class FittedModel(NamedTuple):
     longest length; rewards the same for every next observation);
     ``reward_variance``: the Gaussian reward emission's variance;
     ``log_likelihood``: the trials' log-likelihood under the model as it was
-    before the last M step (the reward as a density).
+    before the last M step (the reward as a density); ``visits``: the expected
+    number of times each action was taken in each hidden state, ``(A, S)``, under
+    the same model (how much the trials say about each of the model's rows).
     """
 
     model: TabularPOMDP
     reward_variance: float
     log_likelihood: float
+    visits: FloatArray | None = None
 
 
 def check_lean(name: str, lean: float) -> None:
@@ -548,6 +551,7 @@ def _em(d: _Steps, tables: tuple[FloatArray, ...], iterations: int) -> FittedMod
     fac = np.empty((d.code_act.shape[0], n_states, n_states))
     fac_t = np.empty_like(fac)
     loglik = -np.inf
+    visits = np.zeros((n_actions, n_states))
     for _ in range(iterations):
         c0 = np.zeros(n_states)
         c_first = np.full((n_states, n_obs), PSEUDO)
@@ -575,6 +579,7 @@ def _em(d: _Steps, tables: tuple[FloatArray, ...], iterations: int) -> FittedMod
         )
         _counts(fac, gram, d.code_act, d.code_obs, code_r, c_trans, c_obs, c_r, c_r2)
         loglik -= 0.5 * np.log(2 * np.pi * v) * n_steps
+        visits = c_trans.sum(axis=2)
         first = (c0 + PSEUDO) / (c0.sum() + PSEUDO * n_states)
         first_obs = c_first / c_first.sum(axis=1, keepdims=True)
         weight = c_trans + 1e-9
@@ -594,4 +599,4 @@ def _em(d: _Steps, tables: tuple[FloatArray, ...], iterations: int) -> FittedMod
         horizon=int(d.lengths.max()),
         name="fitted",
     )
-    return FittedModel(model, float(var), loglik)
+    return FittedModel(model, float(var), loglik, visits)

@@ -46,6 +46,17 @@ JUDGES: tuple[str, ...] = ("returns", "estimate")
 PLAN_PICKS: tuple[str, ...] = ("least", "most")
 
 
+def pessimistic(fit: FittedModel, weight: float) -> TabularPOMDP:
+    r"""``fit.model`` with each step's reward lowered by
+    :math:`w / \sqrt{n(a, s) + 1}` (``weight`` *w*, :math:`n` = ``fit.visits`` ``(A, S)``)."""
+    if fit.visits is None:
+        raise ValueError("a pessimistic plan needs the fit's visits (a FittedModel of fit_models)")
+    model = fit.model
+    rewards = np.array(model.rewards, dtype=np.float64)  # (A, S, S', O)
+    penalty = weight / np.sqrt(np.asarray(fit.visits, dtype=np.float64) + 1.0)  # (A, S)
+    return model.replace(rewards=rewards - penalty[:, :, None, None])
+
+
 @dataclass
 class StallRestart:
     r"""Climb a challenger from a fresh start where θ*'s trials have stalled (``optimize``).
@@ -128,6 +139,14 @@ class StallRestart:
     ``plan_history``: d > 0 starts them from the trials' histories clustered by their last
     d steps instead (None: the model control's ``history``). Given here, either one
     replaces both of the control's (a history start does not lean).
+    ``plan_pessimism`` λ > 0 plans (and rates the plan and θ*) in each fit with every
+    step's reward lowered by :math:`\lambda\,\Delta r / \sqrt{n(a, s) + 1}`, where
+    :math:`n(a, s)` is the fit's expected count of action *a* in hidden state *s*
+    (:attr:`~scarce.fitting.FittedModel.visits`) and :math:`\Delta r` the range of the
+    stored rewards: a plan must not profit from the rows the trials say little about
+    (MOPO's uncertainty penalty; the diagnosis of issue 15: the fit rates most plans
+    0.3–5 above θ* that are no better in truth); λ < 0 raises them instead, a bonus for
+    the trials that teach the fit most (optimism in the face of uncertainty, MBIE-EB).
     """
 
     inner: AdamStep
@@ -160,6 +179,7 @@ class StallRestart:
     plan_bootstrap: bool = False
     plan_lean: float | None = None
     plan_history: int | None = None
+    plan_pessimism: float = 0.0
     _planned: bool = field(default=False, init=False, repr=False, compare=False)
     _challenger: tuple[FloatArray, AdamStep] | None = field(
         default=None, init=False, repr=False, compare=False
@@ -233,6 +253,11 @@ class StallRestart:
             )
         if not self.plan_from_star and self.plan_starts == 0:
             raise ValueError("plan_from_star=False climbs from fresh starts only: plan_starts >= 1")
+        if not np.isfinite(self.plan_pessimism):
+            raise ValueError(
+                f"plan_pessimism must be a finite number (0: plan in the fit as it is; < 0: "
+                f"a bonus where the trials say little), got {self.plan_pessimism!r}"
+            )
         if self.plan_lean is not None:
             check_lean("plan_lean", self.plan_lean)
         if self.plan_history is not None:
@@ -379,12 +404,25 @@ class StallRestart:
         return self._climb_challenger(proxy, theta_star, i, rng)
 
     def _plan_models(self, proxy: Proxy) -> list[TabularPOMDP | None]:
+        """The models to plan in (:meth:`_fits`), each lowered by ``plan_pessimism``."""
+        models = self._fits(proxy)
+        if not self.plan_pessimism:
+            return [None if fit is None else fit.model for fit in models]
+        exp = proxy.experience
+        live = np.arange(exp.rewards.shape[1])[None, :] < exp.lengths[:, None]
+        spread = float(np.ptp(exp.rewards[live])) if live.any() else 0.0
+        return [
+            None if fit is None else pessimistic(fit, self.plan_pessimism * spread)
+            for fit in models
+        ]
+
+    def _fits(self, proxy: Proxy) -> list[FittedModel | None]:
         """The models to plan in: [None] (the proxy's own fit) unless ``plan_fit_restarts``,
         then the ``plan_models`` likeliest of that fit and the fits from ``plan_fit_restarts``
         random starts of ``plan_fit_iter`` EM steps (their draws from the control's seed and
         the trial count, apart from the learner's); with ``plan_bootstrap`` the likeliest fit
         of each of ``plan_models`` bootstrap resamples of the trials (drawn alike)."""
-        if not self.plan_fit_restarts:
+        if not self.plan_fit_restarts and not self.plan_pessimism:
             return [None]
         control = proxy.control
         if not isinstance(control, ModelControl) or control.model is not None:
@@ -392,6 +430,8 @@ class StallRestart:
         control_model(proxy, "planning needs the proxy's model control (control='model')")
         own = proxy.fitted_model
         assert own is not None
+        if not self.plan_fit_restarts:
+            return [own]
         n = len(proxy)
         states = control.states if self.plan_fit_states is None else self.plan_fit_states
         rng = np.random.default_rng([control.seed, n, 7])
@@ -415,7 +455,7 @@ class StallRestart:
 
         if self.plan_bootstrap:  # one resample each, then its fits' random starts
             return [
-                fits_to(proxy.experience.subset(rng.integers(0, n, size=n)))[0].model
+                fits_to(proxy.experience.subset(rng.integers(0, n, size=n)))[0]
                 for _ in range(self.plan_models)
             ]
         fresh = fits_to(proxy.experience)
@@ -423,7 +463,7 @@ class StallRestart:
         # other sizes are not comparable: more states fit the same trials better)
         mine = (own,) if states == control.states else ()
         fits = sorted((*mine, *fresh), key=lambda fit: fit.log_likelihood, reverse=True)
-        return [fit.model for fit in fits[: self.plan_models]]
+        return list(fits[: self.plan_models])
 
     def _agreed_plan(
         self,
