@@ -1,13 +1,16 @@
-"""Pilot (issue 15): does an annealed climb find the optimum's hill where a plain one does not?
+"""Pilot (issue 15): does an annealed climb (or one from the uniform controller) find the
+optimum's hill where a plain one does not?
 
 Climbs the *true* model's exact value of an FSC-2 by L-BFGS-B as a plan does
 (:func:`scarce.planning.climb`: logits boxed to ±3, 100 iterations, the
 infinite-horizon discounted value), from ``--starts`` near-uniform controllers
 (0.3 times learn's random ones, as the plans' fresh starts), once plainly and once
-through ``V − λ·|θ|²`` for each λ of ``--anneal`` first. Prints each end's race
-score (0: uniform, 1: the FSC-2 optimum, from ``exact_optimum`` with
-``--optimum-restarts`` starts, 30)
-and how many ends score above 0.9.
+through ``V − λ·|θ|²`` for each λ of ``--anneal`` first, and plainly from the
+uniform controller (all logits 0: its memory gradient is zero, so the climb never
+learns to use the memory — why a uniform plan start was no jump). Prints each end's
+race score (0: uniform, 1: the FSC-2 optimum, from ``exact_optimum`` with
+``--optimum-restarts`` starts, 30) and how many ends score above 0.9, then the score
+of the best controller within the plan's box (``exact_optimum(logit_bound=3)``).
 
     python benchmarks/anneal_pilot.py [--problems 4x3,paint,cheese] [--starts 10]
         [--anneal 0.03,0.01,0.003]
@@ -57,14 +60,23 @@ def main(argv: list[str] | None = None) -> None:
                 0.3 * policy.random_params(np.random.default_rng([j, 1]))
                 for j in range(args.starts)
             ]
-            for label, weights in (("plain", ()), (f"annealed {anneal}", anneal)):
+            flat = [policy.uniform_params()]
+            for label, points, weights in (
+                ("plain", starts, ()),
+                (f"annealed {anneal}", starts, anneal),
+                ("from the uniform controller", flat, ()),
+            ):
                 c0 = time.process_time()
-                score = (ends(model, policy, starts, weights) - uniform) / (top - uniform)
+                score = (ends(model, policy, points, weights) - uniform) / (top - uniform)
                 print(
                     f"{name} {label}: {np.array2string(score, precision=2)}; "
-                    f"{int(np.sum(score > 0.9))} of {len(starts)} above 0.9; "
+                    f"{int(np.sum(score > 0.9))} of {len(points)} above 0.9; "
                     f"{time.process_time() - c0:.0f} s CPU"
                 )
+            boxed = scarce.exact_optimum(
+                model, policy, restarts=args.optimum_restarts, seed=0, logit_bound=3.0
+            ).value
+            print(f"{name} best within ±3: {(boxed - uniform) / (top - uniform):.3f}")
 
 
 if __name__ == "__main__":
