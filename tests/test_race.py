@@ -538,3 +538,95 @@ def test_the_ppo_figure_needs_a_problem_with_a_scale(tmp_path: Path) -> None:
 
     with pytest.raises(ValueError, match="no problem has both"):
         plot_race_ppo(tmp_path / "f.png", {"p": [np.zeros(3)]}, {}, {"q": (0.0, 1.0)})
+
+
+def _ppo_run(*points: tuple[int, float]) -> list[tuple[int, float]]:
+    return list(points)
+
+
+def test_the_third_of_ppo_check_reads_each_race_between_its_checkpoints() -> None:
+    from scarce.experiments.race import ppo_third
+
+    scale = Scale(uniform=-1.0, optimum=3.0)  # value = -1 + 4 score
+    curve = np.full(10, 0.375)  # value 0.5 after every trial
+    # two seeds whose mean first reaches 0.5 at 20 episodes: in (10, 20]
+    slow = {
+        "p": [_ppo_run((10, 0.0), (20, 0.4), (30, 1.0)), _ppo_run((10, 0.2), (20, 0.6), (30, 0.8))]
+    }
+    check = ppo_third("p", curve, scale, [slow], trials=(2, 5, 8))
+    assert check.values == pytest.approx((0.5, 0.5, 0.5))
+    assert check.reached == (((10, 20), (10, 20), (10, 20)),)
+    # 3n = 6: PPO needs more than 10; 3n = 15 lies in (10, 20]; 3n = 24 > 20
+    assert check.verdicts == ("holds", "undecided", "fails")
+    # a value PPO never reaches within its 30 episodes holds only where 30 >= 3n
+    high = ppo_third("p", np.full(12, 0.9), scale, [slow], trials=(10, 11))
+    assert high.reached == (((30, None), (30, None)),) and high.verdicts == ("holds", "undecided")
+    # against two races the faster one decides: it reaches 0.5 within the first 5 episodes
+    fast = {"p": [_ppo_run((5, 0.6), (10, 0.7))]}
+    both = ppo_third("p", curve, scale, [slow, fast], trials=(1, 2))
+    assert both.reached[1] == ((0, 5), (0, 5))
+    assert both.verdicts == ("undecided", "fails")  # 3n = 3 in (0, 5]; 3n = 6 > 5
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        ({"curve": np.zeros((2, 2))}, r"curve must be a non-empty \(T,\) mean score curve"),
+        ({"trials": (0,)}, r"trials must lie in 1 \.\. 4 \(the curve's length\), got \(0,\)"),
+        ({"trials": (5,)}, r"trials must lie in 1 \.\. 4"),
+        ({"races": []}, "every PPO race needs curves of 'p'"),
+        ({"races": [{"q": [[(1, 0.0)]]}]}, "every PPO race needs curves of 'p'"),
+        (
+            {"races": [{"p": [[(1, 0.0)], [(2, 0.0)]]}]},
+            "the PPO seeds' curves must share their checkpoints",
+        ),
+    ],
+)
+def test_the_third_of_ppo_check_refuses_bad_input(args: dict[str, object], message: str) -> None:
+    from scarce.experiments.race import ppo_third
+
+    call: dict[str, object] = {
+        "problem": "p",
+        "curve": np.zeros(4),
+        "scale": Scale(0.0, 1.0),
+        "races": [{"p": [[(1, 0.0)]]}],
+        "trials": (1,),
+        **args,
+    }
+    with pytest.raises(ValueError, match=message):
+        ppo_third(**call)  # type: ignore[arg-type]
+
+
+def test_the_third_of_ppo_table_gives_episodes_and_verdicts() -> None:
+    from scarce.experiments.race import PPOThird, ppo_third_table
+
+    rows = [
+        PPOThird("p", (33, 100), (-1.5, 2.0), (((50, 100), (300, None)),), ("undecided", "holds")),
+        PPOThird("q", (33, 100), (1.0, 2.0), (((100, 150), (300, None)),), ("holds", "holds")),
+    ]
+    table = ppo_third_table(rows, ["PPO"]).splitlines()
+    assert table[0] == (
+        "| problem | learner's value after 33 / 100 trials | PPO: episodes to each "
+        "| at most a third of the faster PPO's episodes (33 / 100 trials) |"
+    )
+    assert table[2] == "| p | −1.5 / 2 | 100 / > 300 | 33: undecided, 100: holds |"
+    assert table[3] == "| q | 1 / 2 | 150 / > 300 | holds |"
+    with pytest.raises(ValueError, match="one race per label"):
+        ppo_third_table(rows, ["PPO", "other"])
+    with pytest.raises(ValueError, match="no checks to tabulate"):
+        ppo_third_table([], ["PPO"])
+
+
+def test_merged_ppo_runs_take_the_union_of_checkpoints_and_refuse_other_seeds() -> None:
+    from scarce.experiments.race import merge_ppo_curves
+
+    coarse = {"p": [_ppo_run((50, 1.0), (100, 2.0))]}
+    fine = {"p": [_ppo_run((10, 0.1), (50, 1.0), (60, 1.2))]}
+    merged = merge_ppo_curves(coarse, fine)
+    assert merged == {"p": [[(10, 0.1), (50, 1.0), (60, 1.2), (100, 2.0)]]}
+    with pytest.raises(
+        ValueError, match=r"p: the runs disagree at 50 episodes \(1.0 against 1.5\)"
+    ):
+        merge_ppo_curves(coarse, {"p": [_ppo_run((50, 1.5))]})
+    with pytest.raises(ValueError, match="different numbers of seeds"):
+        merge_ppo_curves(coarse, {"p": [_ppo_run((10, 0.1)), _ppo_run((10, 0.2))]})

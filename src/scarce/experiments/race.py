@@ -18,12 +18,13 @@ and the worst score any seed falls to after it first reached 0.9.
 from __future__ import annotations
 
 import json
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, NamedTuple
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from scarce.envs.registry import BENCHMARKS, make, model_of
 from scarce.exact import exact_value, trial_horizon
@@ -36,14 +37,18 @@ __all__ = [
     "DEFAULTS_ROW",
     "PAIRED_SUFFIX",
     "Config",
+    "PPOThird",
     "Problem",
     "RaceLine",
     "Scale",
     "analyse",
     "default_problems",
     "format_table",
+    "merge_ppo_curves",
     "paired_table",
     "ppo_comparison",
+    "ppo_third",
+    "ppo_third_table",
     "race_series",
     "scales",
 ]
@@ -566,3 +571,144 @@ def ppo_comparison(
             f"| {mean[-1]:.4g} | {reach} |"
         )
     return "\n".join([head, *body])
+
+
+#: A PPO race's curves per problem: one list of ``(episodes, value)`` checkpoints per seed.
+PPOCurves = Mapping[str, Sequence[Sequence[tuple[int, float]]]]
+
+
+class PPOThird(NamedTuple):
+    r"""Issue 15's third-of-PPO check of one problem (:func:`ppo_third`).
+
+    ``trials``: the learner's trial counts *n* checked; ``values``: its mean value after
+    each; ``reached[r][k]``: the interval ``(lo, hi]`` of training episodes within which
+    PPO race *r*'s mean curve over its seeds first reaches ``values[k]`` (``lo`` the
+    checkpoint before, 0 before the first; ``hi`` None where it never does within its last
+    checkpoint ``lo``); ``verdicts[k]`` against the faster race: ``"holds"`` where every
+    race's ``lo`` ≥ 3n (PPO needs at least three times the episodes), ``"fails"`` where
+    some race's ``hi`` < 3n, else ``"undecided"`` (finer checkpoints would tell).
+    """
+
+    problem: str
+    trials: tuple[int, ...]
+    values: tuple[float, ...]
+    reached: tuple[tuple[tuple[int, int | None], ...], ...]
+    verdicts: tuple[str, ...]
+
+
+def _first_reach(
+    curves: Sequence[Sequence[tuple[int, float]]], value: float
+) -> tuple[int, int | None]:
+    """``(lo, hi]``: where the seeds' mean curve first reaches ``value`` (``hi`` None: never)."""
+    episodes = [int(e) for e, _ in curves[0]]
+    for c in curves:
+        if [int(e) for e, _ in c] != episodes:
+            raise ValueError("the PPO seeds' curves must share their checkpoints")
+    mean = np.mean([[v for _, v in c] for c in curves], axis=0)
+    hit = np.flatnonzero(mean >= value)
+    if not hit.size:
+        return episodes[-1], None
+    j = int(hit[0])
+    return (episodes[j - 1] if j else 0), episodes[j]
+
+
+def ppo_third(
+    problem: str,
+    curve: ArrayLike,
+    scale: Scale,
+    races: Sequence[PPOCurves],
+    trials: Sequence[int] = (33, 50, 100),
+) -> PPOThird:
+    r"""Does the learner need at most a third of the episodes recurrent PPO needs (issue 15)?
+
+    ``curve``: the learner's mean *score* after each trial ``(T,)`` (a
+    :attr:`RaceLine.mean_curve`), turned into values by ``scale``; ``races``: PPO races
+    (e.g. one per learning rate), each holding ``problem``'s curves; ``trials``: the trial
+    counts checked, each at most T. See :class:`PPOThird` for the verdicts.
+    """
+    score = np.asarray(curve, dtype=np.float64)
+    if score.ndim != 1 or not score.size:
+        raise ValueError(
+            f"curve must be a non-empty (T,) mean score curve, got shape {score.shape}"
+        )
+    counts = tuple(int(n) for n in trials)
+    if not counts or any(n < 1 or n > score.size for n in counts):
+        raise ValueError(f"trials must lie in 1 .. {score.size} (the curve's length), got {counts}")
+    if not races or any(not race.get(problem) for race in races):
+        raise ValueError(f"every PPO race needs curves of {problem!r}")
+    values = tuple(
+        float(scale.uniform + score[n - 1] * (scale.optimum - scale.uniform)) for n in counts
+    )
+    reached = tuple(tuple(_first_reach(race[problem], v) for v in values) for race in races)
+    verdicts = []
+    for k, n in enumerate(counts):
+        spans = [r[k] for r in reached]
+        if all(lo >= 3 * n for lo, _ in spans):
+            verdicts.append("holds")
+        elif any(hi is not None and hi < 3 * n for _, hi in spans):
+            verdicts.append("fails")
+        else:
+            verdicts.append("undecided")
+    return PPOThird(problem, counts, values, reached, tuple(verdicts))
+
+
+def ppo_third_table(checks: Iterable[PPOThird], labels: Sequence[str]) -> str:
+    """A Markdown table of :func:`ppo_third`'s checks: the learner's values, the episodes
+    each PPO race (``labels``, in order) needed for each (its checkpoint ``hi``; "> lo" where
+    never), and the verdicts."""
+    rows = list(checks)
+    if not rows:
+        raise ValueError("no checks to tabulate")
+    counts = rows[0].trials
+    if any(c.trials != counts for c in rows) or any(len(c.reached) != len(labels) for c in rows):
+        raise ValueError("every check must have the same trial counts and one race per label")
+    at = " / ".join(str(n) for n in counts)
+    head = (
+        f"| problem | learner's value after {at} trials | "
+        + " | ".join(f"{label}: episodes to each" for label in labels)
+        + f" | at most a third of the faster PPO's episodes ({at} trials) |"
+    )
+    rule = "|---|---:|" + "---:|" * len(labels) + "---|"
+    body = []
+    for c in rows:
+        cells = [
+            " / ".join(f"> {lo}" if hi is None else str(hi) for lo, hi in race)
+            for race in c.reached
+        ]
+        verdict = (
+            "holds"
+            if all(v == "holds" for v in c.verdicts)
+            else ", ".join(f"{n}: {v}" for n, v in zip(c.trials, c.verdicts, strict=True))
+        )
+        values = " / ".join(f"{v:.4g}".replace("-", "−") for v in c.values)
+        body.append(f"| {c.problem} | {values} | " + " | ".join(cells) + f" | {verdict} |")
+    return "\n".join([head, rule, *body])
+
+
+def merge_ppo_curves(
+    first: PPOCurves, *more: PPOCurves
+) -> dict[str, list[list[tuple[int, float]]]]:
+    """The checkpoints of several runs of the *same* PPO seeds and settings merged per seed
+    (e.g. a rerun with finer checkpoints): per problem of ``first``, seed by seed, the union of the
+    checkpoints in episode order. A checkpoint in two runs must agree (training is the same
+    whatever the checkpoints: evaluation leaves its generator alone), else ValueError."""
+    out: dict[str, list[list[tuple[int, float]]]] = {}
+    for problem in first:
+        runs = [first[problem], *(m[problem] for m in more if problem in m)]
+        if len({len(r) for r in runs}) != 1:
+            raise ValueError(f"{problem}: the runs to merge have different numbers of seeds")
+        merged = []
+        for seed_curves in zip(*runs, strict=True):
+            points: dict[int, float] = {}
+            for c in seed_curves:
+                for e, v in c:
+                    e, v = int(e), float(v)
+                    if e in points and not np.isclose(points[e], v, rtol=1e-9, atol=1e-9):
+                        raise ValueError(
+                            f"{problem}: the runs disagree at {e} episodes ({points[e]} against "
+                            f"{v}): not the same seeds and settings"
+                        )
+                    points[e] = v
+            merged.append(sorted(points.items()))
+        out[problem] = merged
+    return out
