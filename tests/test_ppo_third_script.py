@@ -31,13 +31,13 @@ def test_the_table_merges_reruns_of_one_label_and_refuses_what_it_cannot_read(
     alone = script.main([*argv, "--ppo", f"A={race}"])
     assert (
         alone.splitlines()[2]
-        == "| p | 1 / 5 / 8 | 5 / 10 / 10 | 1: undecided, 2: undecided, 3: undecided |"
+        == "| p | 1 / 5 / 8 | 0–5 / 5–10 / 5–10 | 1: undecided, 2: undecided, 3: undecided |"
     )
     # the finer rerun of the same seeds: value 1 first reached within (1, 2] episodes
     table = script.main([*argv, "--ppo", f"A={race}", "--ppo", f"A={fine}"])
     assert (
         table.splitlines()[2]
-        == "| p | 1 / 5 / 8 | 2 / 10 / 10 | 1: fails, 2: undecided, 3: undecided |"
+        == "| p | 1 / 5 / 8 | 1–2 / 5–10 / 5–10 | 1: fails, 2: undecided, 3: undecided |"
     )
     assert "| p |" in capsys.readouterr().out
     with pytest.raises(SystemExit, match=r"race\.json does not exist"):

@@ -609,8 +609,8 @@ def test_the_third_of_ppo_table_gives_episodes_and_verdicts() -> None:
         "| problem | learner's value after 33 / 100 trials | PPO: episodes to each "
         "| at most a third of the faster PPO's episodes (33 / 100 trials) |"
     )
-    assert table[2] == "| p | −1.5 / 2 | 100 / > 300 | 33: undecided, 100: holds |"
-    assert table[3] == "| q | 1 / 2 | 150 / > 300 | holds |"
+    assert table[2] == "| p | −1.5 / 2 | 50–100 / > 300 | 33: undecided, 100: holds |"
+    assert table[3] == "| q | 1 / 2 | 100–150 / > 300 | holds |"
     with pytest.raises(ValueError, match="one race per label"):
         ppo_third_table(rows, ["PPO", "other"])
     with pytest.raises(ValueError, match="no checks to tabulate"):

@@ -654,8 +654,8 @@ def ppo_third(
 
 def ppo_third_table(checks: Iterable[PPOThird], labels: Sequence[str]) -> str:
     """A Markdown table of :func:`ppo_third`'s checks: the learner's values, the episodes
-    each PPO race (``labels``, in order) needed for each (its checkpoint ``hi``; "> lo" where
-    never), and the verdicts."""
+    each PPO race (``labels``, in order) needed for each ("lo–hi": more than lo, at most hi;
+    "> lo" where never within its checkpoints), and the verdicts."""
     rows = list(checks)
     if not rows:
         raise ValueError("no checks to tabulate")
@@ -672,7 +672,7 @@ def ppo_third_table(checks: Iterable[PPOThird], labels: Sequence[str]) -> str:
     body = []
     for c in rows:
         cells = [
-            " / ".join(f"> {lo}" if hi is None else str(hi) for lo, hi in race)
+            " / ".join(f"> {lo}" if hi is None else f"{lo}–{hi}" for lo, hi in race)
             for race in c.reached
         ]
         verdict = (
