@@ -474,6 +474,17 @@ CONFIGS: dict[str, dict[str, Any]] = {
             # a bonus where the trials say little (MBIE-EB), the plans' trials for information
             ("p70-80-ph2-po.1", {**_LATE, "stall_plan_history": 2, "stall_plan_pessimism": -0.1}),
             ("p70-80-ph2-po.3", {**_LATE, "stall_plan_history": 2, "stall_plan_pessimism": -0.3}),
+            # earlier plans, now that the history starts' fits are nearer the truth (plans after 10
+            # and 20 trials lost before them, with the Adam step's box): 4x3 is at 0.27 after 25
+            # trials, where PPO at 1e-3 needs 61-70 episodes for the defaults' value after 33
+            (
+                "p70-80-ph2-p15",
+                {"stall_plan_at": (15, 25, 40, 60, 70, 80), "stall_plan_history": 2},
+            ),
+            (
+                "p70-80-ph2-p10-15",
+                {"stall_plan_at": (10, 15, 25, 40, 60, 70, 80), "stall_plan_history": 2},
+            ),
             # the first trials spent on fresh random controllers: information for the fits
             ("p70-80-pr15", {**_LATE, "probe": (0, 15, 1.0)}),
             ("p70-80-pr30", {**_LATE, "probe": (0, 30, 1.0)}),

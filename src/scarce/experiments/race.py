@@ -279,6 +279,18 @@ CONFIGS: tuple[Config, ...] = (
         ("model_plan_restarts", 10),
         ("model_plan_history", 2),
     ),
+    # and a sixth plan, after 15 trials (the tuning row -ph2-p15): on the tuning seeds the score
+    # after 25 trials 4x3 0.55 against 0.26, cheese 0.95 against 0.43, loadunload 0.89 against
+    # 0.39 — the early trials where recurrent PPO at 1e-3 is within three times the defaults'
+    # episodes — and the final score -0.010 ± 0.009 over the four (paint 0.78 against 0.82);
+    # on the fresh tuning seeds 16-31 -0.002 ± 0.010 (paint 0.81 against 0.76)
+    _init(
+        "proxy-gradient-dr-init-s12-test-b2-fb-sr-ret-plan-fit10-p70-80-ph2-p15",
+        *_RETURNS_JUDGE,
+        ("model_plans", (15, 25, 40, 60, 70, 80)),
+        ("model_plan_restarts", 10),
+        ("model_plan_history", 2),
+    ),
     # and each of the plan's ten fresh fits 300 EM steps long instead of 50 (on 32 tuning
     # seeds +0.018 ± 0.010 over 4x3, paint, cheese and loadunload; paint 0.84 against 0.78;
     # on the report seeds 4x3 -0.017 ± 0.025, paint +0.013 ± 0.022, at 3x tiger's CPU: not

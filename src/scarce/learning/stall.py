@@ -417,7 +417,8 @@ class StallRestart:
         ]
 
     def _fits(self, proxy: Proxy) -> list[FittedModel | None]:
-        """The models to plan in: [None] (the proxy's own fit) unless ``plan_fit_restarts``,
+        """The fits to plan in: [None] (the proxy's own fit; the fit itself where
+        ``plan_pessimism`` needs its visits) unless ``plan_fit_restarts``,
         then the ``plan_models`` likeliest of that fit and the fits from ``plan_fit_restarts``
         random starts of ``plan_fit_iter`` EM steps (their draws from the control's seed and
         the trial count, apart from the learner's); with ``plan_bootstrap`` the likeliest fit
