@@ -18,26 +18,18 @@ PPO race's mean curve first reaches it, and the verdict against the faster race
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
-from typing import Any
 
 from scarce.experiments.race import (
     PAIRED_SUFFIX,
     PPOCurves,
     Scale,
+    labelled_ppo,
     merge_ppo_curves,
     ppo_third,
     ppo_third_table,
+    read_race,
 )
-
-
-def _doc(folder: Path) -> dict[str, Any]:
-    path = folder / "race.json"
-    if not path.exists():
-        raise SystemExit(f"{path} does not exist: give the folder of a finished race")
-    doc: dict[str, Any] = json.loads(path.read_text())
-    return doc
 
 
 def main(argv: list[str] | None = None) -> str:
@@ -61,7 +53,11 @@ def main(argv: list[str] | None = None) -> str:
         parser.error(f"--trials must be comma-separated integers, got {args.trials!r}")
     if not args.ppo:
         parser.error("give at least one --ppo LABEL=DIR")
-    doc = _doc(args.race)
+    try:
+        doc = read_race(args.race)
+        found = [labelled_ppo(item) for item in args.ppo]
+    except (FileNotFoundError, ValueError) as error:
+        parser.error(str(error))
     curves = {  # race.json rounds the mean curve to 4 places; its last point is "final"
         ln["problem"]: [*ln["mean_curve"][:-1], ln["final"]]
         for ln in doc["lines"]
@@ -71,13 +67,7 @@ def main(argv: list[str] | None = None) -> str:
         have = sorted({ln["config"] for ln in doc["lines"]})
         parser.error(f"{args.race}/race.json has no lines of {args.config!r}; it has {have}")
     runs: dict[str, list[PPOCurves]] = {}
-    for item in args.ppo:
-        label, sep, folder = item.rpartition("=")
-        if not sep or not label:
-            parser.error(f"--ppo {item!r}: write LABEL=DIR")
-        ppo = _doc(Path(folder)).get("ppo") or {}
-        if not ppo:
-            parser.error(f"{folder}/race.json holds no PPO curves")
+    for label, ppo in found:
         runs.setdefault(label, []).append(ppo)
     races = {label: merge_ppo_curves(*found) for label, found in runs.items()}
     wanted = [p for p in args.problems.split(",") if p] or list(curves)

@@ -15,22 +15,13 @@ the recurrent-PPO curves stored in each ``--ppo LABEL=DIR``'s ``race.json``.
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from scarce.experiments import plots
-from scarce.experiments.race import PAIRED_SUFFIX
-
-
-def _doc(folder: Path) -> dict[str, Any]:
-    path = folder / "race.json"
-    if not path.exists():
-        raise SystemExit(f"{path} does not exist: give the folder of a finished race")
-    doc: dict[str, Any] = json.loads(path.read_text())
-    return doc
+from scarce.experiments.race import PAIRED_SUFFIX, labelled_ppo, read_race
 
 
 def _curves(doc: dict[str, Any], config: str) -> dict[str, np.ndarray]:
@@ -58,24 +49,21 @@ def main(argv: list[str] | None = None) -> Path:
     )
     parser.add_argument("--out", type=Path, required=True)
     args = parser.parse_args(argv)
-    doc = _doc(args.race)
+    try:
+        doc = read_race(args.race)
+        longer = [read_race(folder) for folder in args.long]
+        found = [labelled_ppo(item) for item in args.ppo]
+    except (FileNotFoundError, ValueError) as error:
+        parser.error(str(error))
     first = _curves(doc, args.config)
     if not first:
         have = sorted({ln["config"] for ln in doc["lines"]})
         parser.error(f"{args.race}/race.json has no lines of {args.config!r}; it has {have}")
     learner: dict[str, list[np.ndarray]] = {p: [c] for p, c in first.items()}
-    for folder in args.long:
-        for problem, curve in _curves(_doc(folder), args.config).items():
+    for other in longer:
+        for problem, curve in _curves(other, args.config).items():
             learner.setdefault(problem, []).append(curve)
-    ppo: dict[str, dict[str, Any]] = {}
-    for item in args.ppo:
-        label, sep, folder = item.rpartition("=")
-        if not sep or not label:
-            parser.error(f"--ppo {item!r}: write LABEL=DIR")
-        curves = _doc(Path(folder)).get("ppo") or {}
-        if not curves:
-            parser.error(f"{folder}/race.json holds no PPO curves")
-        ppo[label] = curves
+    ppo: dict[str, Any] = dict(found)
     scale = {p: (s["uniform"], s["optimum"]) for p, s in doc["scales"].items()}
     out: Path = plots.plot_race_ppo(args.out, learner, ppo, scale)
     print(out)

@@ -40,9 +40,12 @@ def test_the_table_merges_reruns_of_one_label_and_refuses_what_it_cannot_read(
         == "| p | 1 / 5 / 8 | 1–2 / 5–10 / 5–10 | 1: fails, 2: undecided, 3: undecided |"
     )
     assert "| p |" in capsys.readouterr().out
-    with pytest.raises(SystemExit, match=r"race\.json does not exist"):
-        script.main([*argv, "--ppo", f"A={tmp_path}"])
     for bad, message in (
+        (
+            ["--ppo", f"A={tmp_path}"],
+            "race.json does not exist: give the folder of a finished race",
+        ),
+        (["--ppo", f"A={_race(tmp_path / 'none', [], {})}"], "none/race.json holds no PPO curves"),
         (["--ppo", str(race)], "write LABEL=DIR"),
         (["--ppo", f"A={fine}", "--problems", "q"], "no learner's curve or no PPO curves of ['q']"),
         ([], "give at least one --ppo LABEL=DIR"),

@@ -508,7 +508,9 @@ def test_the_race_caches_ppo_curves_by_their_settings(
     assert names == sorted(f"tiger-1000-10-{key}.json" for key in keys)
 
 
-def test_the_ppo_figure_scores_each_baseline_against_the_learner(tmp_path: Path) -> None:
+def test_the_ppo_figure_scores_each_baseline_against_the_learner(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     module = benchmark_script("race_ppo_figure")
     scales = {"p": {"uniform": 0.0, "optimum": 10.0}, "q": {"uniform": -5.0, "optimum": 5.0}}
     lines = [
@@ -529,8 +531,10 @@ def test_the_ppo_figure_scores_each_baseline_against_the_learner(tmp_path: Path)
         module.main([*argv, "--config", "nope"])
     with pytest.raises(SystemExit):  # a PPO folder without its label
         module.main([*argv, "--ppo", str(tmp_path / "race")])
-    with pytest.raises(SystemExit, match="does not exist"):
+    capsys.readouterr()
+    with pytest.raises(SystemExit):
         module.main([*argv, "--long", str(tmp_path / "missing")])
+    assert "missing/race.json does not exist" in capsys.readouterr().err
 
 
 def test_the_ppo_figure_needs_a_problem_with_a_scale(tmp_path: Path) -> None:

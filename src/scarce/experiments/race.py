@@ -44,12 +44,14 @@ __all__ = [
     "analyse",
     "default_problems",
     "format_table",
+    "labelled_ppo",
     "merge_ppo_curves",
     "paired_table",
     "ppo_comparison",
     "ppo_third",
     "ppo_third_table",
     "race_series",
+    "read_race",
     "scales",
 ]
 
@@ -724,3 +726,23 @@ def merge_ppo_curves(
             merged.append(sorted(points.items()))
         out[problem] = merged
     return out
+
+
+def read_race(folder: Path) -> dict[str, Any]:
+    """The ``race.json`` of a finished race's folder (as ``benchmarks/race.py`` writes it)."""
+    path = Path(folder) / "race.json"
+    if not path.exists():
+        raise FileNotFoundError(f"{path} does not exist: give the folder of a finished race")
+    doc: dict[str, Any] = json.loads(path.read_text())
+    return doc
+
+
+def labelled_ppo(item: str) -> tuple[str, PPOCurves]:
+    """``"LABEL=DIR"`` → the label and the PPO curves stored in ``DIR/race.json``."""
+    label, sep, folder = item.rpartition("=")
+    if not sep or not label:
+        raise ValueError(f"{item!r}: write LABEL=DIR")
+    curves = read_race(Path(folder)).get("ppo") or {}
+    if not curves:
+        raise ValueError(f"{folder}/race.json holds no PPO curves")
+    return label, curves
