@@ -4,7 +4,8 @@ A planned challenger's duel with θ* is judged by the two runs' returns. A
 doubly-robust duel would subtract from each return the action-noise control variate
 of a model, :math:`\sum_t \gamma^t \big(V(h_t) - Q(h_t, a_t)\big)` with
 :math:`V(h_t) = \sum_a \pi(a \mid h_t) Q(h_t, a)` (zero mean under the controller's
-own choices, :func:`scarce.planning.history_action_values` for Q). With the *true*
+own choices, :func:`scarce.planning.history_action_values` for Q, ``pdwis-dr``'s
+:func:`scarce.policies.control.control_values` for V). With the *true*
 model — the most such a correction could remove — this prints, per problem and
 controller (the FSC-2 optimum, it clipped to the plan's box ±3, it at 0.3 of its
 logits, a random controller), the mean return, the corrected mean (the same within
@@ -24,25 +25,8 @@ from threadpoolctl import threadpool_limits
 import scarce
 from scarce.envs.registry import model_of
 from scarce.planning import history_action_values
-
-
-def action_probabilities(
-    policy: scarce.FiniteStateController, theta: np.ndarray, exp: scarce.Experience
-) -> np.ndarray:
-    r""":math:`\pi(a \mid h_t)` after each step's history, the memory filtered under the
-    controller's own choices (memory starts in 0): shape ``(N, T, A)``, 0 past each length."""
-    pi = policy.probabilities(theta)  # (M, O, A, M)
-    n, t = exp.observations.shape
-    out = np.zeros((n, t, policy.n_actions))
-    for i in range(n):
-        belief = np.zeros(policy.n_memory)
-        belief[0] = 1.0
-        for s in range(int(exp.lengths[i])):
-            joint = belief[:, None, None] * pi[:, exp.observations[i, s]]  # (M, A, M')
-            out[i, s] = joint.sum(axis=(0, 2))
-            following = joint[:, exp.actions[i, s], :].sum(axis=0)
-            belief = following / following.sum()
-    return out
+from scarce.policies.control import control_values
+from scarce.policies.likelihood import encode
 
 
 def corrected_returns(
@@ -52,15 +36,15 @@ def corrected_returns(
     exp: scarce.Experience,
 ) -> np.ndarray:
     """Each trial's return plus the true model's action-noise control variate, ``(N,)``."""
-    q = history_action_values(
-        model, policy.probabilities(theta), exp.observations, exp.actions, exp.lengths
-    )  # (N, T, A)
+    pi = policy.probabilities(theta)  # (M, O, A, M)
+    q = history_action_values(model, pi, exp.observations, exp.actions, exp.lengths)  # (N, T, A)
     t = exp.observations.shape[1]
     live = np.arange(t)[None, :] < exp.lengths[:, None]
-    v = (action_probabilities(policy, theta, exp) * q).sum(axis=2)
+    data = encode(policy, exp)
+    v, _ = control_values(data.block, data.lengths, pi, q)  # pdwis-dr's V(h_t), memory filtered
     taken = np.take_along_axis(q, exp.actions[:, :, None], axis=2)[:, :, 0]
     disc = model.discount ** np.arange(t)
-    return np.asarray(exp.returns) + ((v - taken) * disc * live).sum(axis=1)
+    return np.asarray(exp.returns) + (np.where(live, v - taken, 0.0) * disc).sum(axis=1)
 
 
 def main(argv: list[str] | None = None) -> None:

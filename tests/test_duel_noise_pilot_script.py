@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 import scarce
+from scarce.planning import history_action_values
 from tests.helpers import benchmark_script
 
 
@@ -24,11 +25,16 @@ def test_the_correction_has_mean_zero_and_removes_the_action_noise() -> None:
     for x in (plain, fixed):
         assert abs(x.mean() - value) < 4 * x.std() / np.sqrt(len(x))
     assert fixed.var() < 0.9 * plain.var()
-    # the filtered action probabilities are distributions on live steps, 0 after
-    p = pilot.action_probabilities(policy, theta, exp)
-    live = np.arange(p.shape[1])[None, :] < exp.lengths[:, None]
-    np.testing.assert_allclose(p.sum(axis=2)[live], 1.0)
-    assert not p[~live].any()
+    # at the uniform controller pi(a | h) = 1/A whatever the memory: the correction is the
+    # discounted sum of each step's mean action value less the taken one's
+    q = history_action_values(
+        model, policy.probabilities(theta), exp.observations, exp.actions, exp.lengths
+    )
+    t = q.shape[1]
+    live = np.arange(t)[None, :] < exp.lengths[:, None]
+    taken = np.take_along_axis(q, exp.actions[:, :, None], axis=2)[:, :, 0]
+    step = np.where(live, q.mean(axis=2) - taken, 0.0) * model.discount ** np.arange(t)
+    np.testing.assert_allclose(fixed - plain, step.sum(axis=1), atol=1e-9)
 
 
 def test_the_pilot_prints_one_line_per_controller(capsys: pytest.CaptureFixture[str]) -> None:

@@ -551,7 +551,6 @@ def _em(d: _Steps, tables: tuple[FloatArray, ...], iterations: int) -> FittedMod
     fac = np.empty((d.code_act.shape[0], n_states, n_states))
     fac_t = np.empty_like(fac)
     loglik = -np.inf
-    visits = np.zeros((n_actions, n_states))
     for _ in range(iterations):
         c0 = np.zeros(n_states)
         c_first = np.full((n_states, n_obs), PSEUDO)
@@ -579,7 +578,6 @@ def _em(d: _Steps, tables: tuple[FloatArray, ...], iterations: int) -> FittedMod
         )
         _counts(fac, gram, d.code_act, d.code_obs, code_r, c_trans, c_obs, c_r, c_r2)
         loglik -= 0.5 * np.log(2 * np.pi * v) * n_steps
-        visits = c_trans.sum(axis=2)
         first = (c0 + PSEUDO) / (c0.sum() + PSEUDO * n_states)
         first_obs = c_first / c_first.sum(axis=1, keepdims=True)
         weight = c_trans + 1e-9
@@ -599,4 +597,5 @@ def _em(d: _Steps, tables: tuple[FloatArray, ...], iterations: int) -> FittedMod
         horizon=int(d.lengths.max()),
         name="fitted",
     )
-    return FittedModel(model, float(var), loglik, visits)
+    # the last E step's visits of each (action, state), under the model the likelihood is of
+    return FittedModel(model, float(var), loglik, c_trans.sum(axis=2))

@@ -26,6 +26,7 @@ from typing import Any, NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike
 
+from scarce._types import FloatArray
 from scarce.envs.registry import BENCHMARKS, make, model_of
 from scarce.exact import exact_value, trial_horizon
 from scarce.experiments.sweep import Row, Series
@@ -576,10 +577,9 @@ def ppo_comparison(
             continue
         s = scale[ln.problem]
         final = s.uniform + ln.final * (s.optimum - s.uniform)
-        episodes = [e for e, _ in curves[0]]
-        mean = np.mean([[v for _, v in c] for c in curves], axis=0)
-        hit = np.flatnonzero(mean >= final)
-        reach = str(episodes[hit[0]]) if hit.size else f"not within {episodes[-1]}"
+        _, mean = _mean_curve(curves)
+        last, hit = _first_reach(curves, final)
+        reach = f"not within {last}" if hit is None else str(hit)
         body.append(
             f"| {ln.problem} | {ln.config} | {ln.mean_curve.size} | {final:.4g} "
             f"| {mean[-1]:.4g} | {reach} |"
@@ -610,15 +610,20 @@ class PPOThird(NamedTuple):
     verdicts: tuple[str, ...]
 
 
-def _first_reach(
-    curves: Sequence[Sequence[tuple[int, float]]], value: float
-) -> tuple[int, int | None]:
-    """``(lo, hi]``: where the seeds' mean curve first reaches ``value`` (``hi`` None: never)."""
+def _mean_curve(curves: Sequence[Sequence[tuple[int, float]]]) -> tuple[list[int], FloatArray]:
+    """The seeds' shared checkpoints and their mean value at each ``(K,)``."""
     episodes = [int(e) for e, _ in curves[0]]
     for c in curves:
         if [int(e) for e, _ in c] != episodes:
             raise ValueError("the PPO seeds' curves must share their checkpoints")
-    mean = np.mean([[v for _, v in c] for c in curves], axis=0)
+    return episodes, np.mean([[v for _, v in c] for c in curves], axis=0)
+
+
+def _first_reach(
+    curves: Sequence[Sequence[tuple[int, float]]], value: float
+) -> tuple[int, int | None]:
+    """``(lo, hi]``: where the seeds' mean curve first reaches ``value`` (``hi`` None: never)."""
+    episodes, mean = _mean_curve(curves)
     hit = np.flatnonzero(mean >= value)
     if not hit.size:
         return episodes[-1], None
